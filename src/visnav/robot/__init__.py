@@ -1,0 +1,166 @@
+"""The body every algorithm talks to: the :class:`Robot` protocol and its data.
+
+The thesis's platform (Sect. 1.5) is a differential-drive base with wheel
+encoders, a forward ultrasonic range finder and a camera on a pan-tilt head.
+:class:`Robot` is exactly that, and nothing more: no method returns ground
+truth. ``visnav.sim.SimRobot`` implements it in MuJoCo; a real robot joins
+visnav by implementing the same methods (see the README).
+
+Frames: the odometry frame F is the base pose at the last
+:meth:`Robot.reset_odometry` (Sect. 2.2.1: poses ``P_k = (x, y, theta)`` "in a
+relative coordinate reference frame with respect to an initial camera pose").
+The base frame has x forward, y left, z up.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from visnav.geometry.camera import CameraIntrinsics
+
+__all__ = ["Frame", "SonarReading", "DriveReport", "CameraMount", "Robot"]
+
+
+@dataclass(frozen=True)
+class CameraMount:
+    """Where the camera sits on the base.
+
+    Attributes
+    ----------
+    height_m : float
+        Height ``h`` of the optical centre above the floor (Sect. 3.3.2).
+    forward_m : float
+        Offset of the pan axis ahead of the base origin along base x.
+    tilt_rad : float
+        Default downward tilt ``A`` of the optical axis below the horizontal
+        (Sect. 3.3.2; positive looks down).
+    pan_limits_rad, tilt_limits_rad : tuple of float
+        Mechanical range of the head.
+    """
+
+    height_m: float
+    forward_m: float
+    tilt_rad: float
+    pan_limits_rad: tuple[float, float]
+    tilt_limits_rad: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One capture from the robot's camera.
+
+    Attributes
+    ----------
+    image : uint8 array, shape (H, W, 3)
+        RGB image.
+    timestamp_s : float
+        Robot clock at capture, seconds.
+    odom_pose : float array, shape (3,)
+        Odometry estimate ``(x, y, theta)`` of the base in frame F, metres and
+        radians. This is dead reckoning from the encoders, not ground truth.
+    pan_rad, tilt_rad : float
+        Head angles at capture (pan: positive turns left; tilt: positive down).
+    """
+
+    image: np.ndarray
+    timestamp_s: float
+    odom_pose: np.ndarray
+    pan_rad: float
+    tilt_rad: float
+
+
+@dataclass(frozen=True)
+class SonarReading:
+    """Forward ultrasonic range.
+
+    ``range_m`` is the distance to the nearest echo inside the sonar cone, or
+    ``None`` when there is no echo within ``max_range_m`` (never reported as 0).
+    """
+
+    range_m: float | None
+    max_range_m: float
+
+    @property
+    def has_echo(self) -> bool:
+        return self.range_m is not None
+
+
+@dataclass(frozen=True)
+class DriveReport:
+    """What happened during one :meth:`Robot.drive` call.
+
+    Attributes
+    ----------
+    duration_s : float
+        Time actually driven (shorter than asked when ``stopped_by_bumper``).
+    v_mps, omega_radps : float
+        The command after clipping to the robot's speed limits.
+    bumped : bool
+        The bumper touched something during the motion.
+    stopped_by_bumper : bool
+        Motion was cut short because ``stop_on_bump`` was set and it bumped.
+    """
+
+    duration_s: float
+    v_mps: float
+    omega_radps: float
+    bumped: bool
+    stopped_by_bumper: bool = False
+    extra: dict = field(default_factory=dict)
+
+
+@runtime_checkable
+class Robot(Protocol):
+    """A differential-drive robot with encoders, sonar, bumper and a pan-tilt camera."""
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        """Calibrated camera intrinsics (known, Sect. 1.5)."""
+        ...
+
+    @property
+    def camera_mount(self) -> CameraMount:
+        """Known camera height and tilt (Sect. 3.3.2)."""
+        ...
+
+    @property
+    def max_speed(self) -> tuple[float, float]:
+        """Speed limits ``(v_max m/s, omega_max rad/s)``."""
+        ...
+
+    def capture(self) -> Frame:
+        """Take one camera frame."""
+        ...
+
+    def sonar(self) -> SonarReading:
+        """Read the forward sonar."""
+        ...
+
+    def bumper(self) -> bool:
+        """True while the bumper touches something."""
+        ...
+
+    def odometry(self) -> np.ndarray:
+        """Current odometry pose ``(x, y, theta)`` in frame F, shape ``(3,)``."""
+        ...
+
+    def reset_odometry(self) -> None:
+        """Make the current base pose the origin of frame F."""
+        ...
+
+    def drive(self, v: float, omega: float, duration: float, *, stop_on_bump: bool = True) -> DriveReport:
+        """Drive with forward speed ``v`` (m/s) and yaw rate ``omega`` (rad/s,
+        positive left) for ``duration`` seconds, then stop. Commands beyond
+        :attr:`max_speed` are clipped."""
+        ...
+
+    def set_pan_tilt(self, pan: float, tilt: float) -> None:
+        """Move the head to ``pan`` and ``tilt`` radians and wait until it is there."""
+        ...
+
+    def time(self) -> float:
+        """The robot's clock, seconds."""
+        ...

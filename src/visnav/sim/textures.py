@@ -1,0 +1,143 @@
+"""Textures made from real photographs that scikit-image ships in its wheel.
+
+Only files present in ``skimage/data`` after ``pip install scikit-image`` are
+used (no download), so a world builds with nothing but the package's
+dependencies. Each texture is encoded to PNG bytes in memory and handed to
+MuJoCo as an asset (MuJoCo reads PNG, not JPEG); nothing is written to disk.
+
+Surface textures (floor, walls, furniture) are tinted, contrast-reduced crops
+of grey photographs: ``gravel`` reads as a terrazzo or speckled vinyl floor,
+``grass`` (desaturated) as a carpet, ``brick`` as a brick wall, ``moon`` as a
+painted plaster wall. Posters are the colour photographs as they are.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+__all__ = ["TextureRecipe", "SURFACES", "POSTERS", "texture_png", "texture_rgb"]
+
+# Photographs shipped in scikit-image's wheel (loader name in skimage.data).
+POSTERS = (
+    "astronaut",
+    "chelsea",
+    "coffee",
+    "rocket",
+    "motorcycle_left",
+    "hubble_deep_field",
+    "coins",
+    "camera",
+    "retina",
+    "immunohistochemistry",
+    "horse",
+    "page",
+)
+
+
+@dataclass(frozen=True)
+class TextureRecipe:
+    """How a surface texture is made from a photograph.
+
+    ``tint`` is the mean RGB colour (0-255); ``contrast`` scales the
+    photograph's grey deviations around its mean; ``size`` is the square side
+    in pixels; ``blur`` a Gaussian sigma in pixels applied first.
+    """
+
+    photo: str
+    tint: tuple[int, int, int]
+    contrast: float
+    size: int = 512
+    blur: float = 0.0
+
+
+SURFACES: dict[str, TextureRecipe] = {
+    "floor_terrazzo": TextureRecipe("gravel", (150, 146, 138), 0.9),
+    "floor_carpet": TextureRecipe("grass", (88, 96, 112), 1.1),
+    "floor_vinyl": TextureRecipe("gravel", (182, 170, 150), 0.55, blur=1.0),
+    "wall_plaster": TextureRecipe("moon", (214, 210, 198), 0.45),
+    "wall_plaster_blue": TextureRecipe("moon", (170, 188, 205), 0.45),
+    "wall_brick": TextureRecipe("brick", (170, 110, 86), 0.8),
+    "desk_laminate": TextureRecipe("gravel", (196, 176, 140), 0.25, blur=2.0),
+    "desk_grey": TextureRecipe("gravel", (120, 124, 128), 0.3, blur=2.0),
+    "fabric_blue": TextureRecipe("grass", (40, 60, 110), 0.6),
+    "fabric_red": TextureRecipe("grass", (120, 40, 40), 0.6),
+    "cardboard": TextureRecipe("gravel", (168, 128, 84), 0.35, blur=1.5),
+    "metal_dark": TextureRecipe("gravel", (45, 47, 52), 0.3, blur=2.0),
+    "door_wood": TextureRecipe("brick", (130, 90, 60), 0.25, blur=3.0),
+}
+
+
+#: Files in ``skimage/data`` (present in the wheel, no download needed).
+_FILES = {
+    "astronaut": "astronaut.png",
+    "brick": "brick.png",
+    "camera": "camera.png",
+    "chelsea": "chelsea.png",
+    "coffee": "coffee.png",
+    "coins": "coins.png",
+    "grass": "grass.png",
+    "gravel": "gravel.png",
+    "horse": "horse.png",
+    "hubble_deep_field": "hubble_deep_field.jpg",
+    "immunohistochemistry": "ihc.png",
+    "moon": "moon.png",
+    "motorcycle_left": "motorcycle_left.png",
+    "page": "page.png",
+    "retina": "retina.jpg",
+    "rocket": "rocket.jpg",
+}
+
+
+def _load_photo(name: str) -> np.ndarray:
+    """RGB uint8 photograph from scikit-image's data folder."""
+    import os  # noqa: PLC0415
+
+    import skimage  # noqa: PLC0415  (only when a world is built)
+
+    from PIL import Image  # noqa: PLC0415
+
+    path = os.path.join(os.path.dirname(skimage.__file__), "data", _FILES[name])
+    try:
+        with Image.open(path) as im:
+            return np.asarray(im.convert("RGB"), dtype=np.uint8)
+    except FileNotFoundError as exc:
+        raise FileNotFoundError(f"scikit-image's photograph {path} is missing; reinstall scikit-image") from exc
+
+
+@lru_cache(maxsize=None)
+def texture_rgb(name: str) -> np.ndarray:
+    """RGB texture ``(S, S, 3)`` uint8 for a surface name or a poster name.
+
+    Raises KeyError for an unknown name.
+    """
+    if name in SURFACES:
+        r = SURFACES[name]
+        grey = cv2.cvtColor(_load_photo(r.photo), cv2.COLOR_RGB2GRAY).astype(np.float32)
+        h, w = grey.shape
+        side = min(h, w)
+        grey = grey[(h - side) // 2 : (h - side) // 2 + side, (w - side) // 2 : (w - side) // 2 + side]
+        grey = cv2.resize(grey, (r.size, r.size), interpolation=cv2.INTER_AREA)
+        if r.blur > 0:
+            grey = cv2.GaussianBlur(grey, (0, 0), r.blur)
+        dev = (grey - grey.mean()) / max(float(grey.std()), 1e-6)
+        rgb = np.asarray(r.tint, np.float32)[None, None, :] + (r.contrast * 40.0) * dev[..., None]
+        return np.clip(rgb, 0, 255).astype(np.uint8)
+    if name in POSTERS:
+        img = _load_photo(name)
+        h, w = img.shape[:2]
+        scale = 512.0 / max(h, w)
+        return cv2.resize(img, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
+    raise KeyError(f"unknown texture {name!r}")
+
+
+@lru_cache(maxsize=None)
+def texture_png(name: str) -> bytes:
+    """PNG bytes of :func:`texture_rgb` (what MuJoCo's asset loader takes)."""
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(texture_rgb(name), cv2.COLOR_RGB2BGR))
+    if not ok:  # pragma: no cover - cv2 fails only on invalid arrays
+        raise RuntimeError(f"could not encode texture {name}")
+    return buf.tobytes()
