@@ -757,33 +757,39 @@ def _pick_start(spec: WorldSpec, reachable: np.ndarray, rng) -> tuple[float, flo
 
 
 def _pick_person_path(spec: WorldSpec, reachable: np.ndarray, rng):
+    """End points of a straight walk through free floor, away from the robot's
+    start; the longest found, with looser limits where the floor is tight."""
     free = spec.free_mask()
     dist = ndimage.distance_transform_edt(free) * GRID_RESOLUTION
-    ok = reachable & (dist > 0.45)
     X, Y = spec.cell_centers()
-    idx = np.flatnonzero(ok)
-    sx, sy = spec.start_pose[:2]
-    best = None
-    for _ in range(300):
-        a, c = rng.choice(idx, 2)
-        p, q = np.array([X.flat[a], Y.flat[a]]), np.array([X.flat[c], Y.flat[c]])
-        length = float(np.linalg.norm(q - p))
-        if length < 2.5:
+    start = np.array(spec.start_pose[:2])
+    for min_len, clear, away in ((2.5, 0.45, 1.0), (1.5, 0.35, 0.7), (1.0, 0.3, 0.5)):
+        ok = reachable & (dist > clear)
+        idx = np.flatnonzero(ok)
+        if idx.size < 2:
             continue
-        n = int(length / 0.05) + 2
-        pts = p[None] + np.linspace(0, 1, n)[:, None] * (q - p)[None]
-        r, cc = spec.world_to_cell(pts[:, 0], pts[:, 1])
-        if not ok[r, cc].all():
-            continue
-        # keep the walk away from the robot's start
-        t = np.clip(np.dot(np.array([sx, sy]) - p, q - p) / length**2, 0, 1)
-        if np.linalg.norm(p + t * (q - p) - np.array([sx, sy])) < 1.0:
-            continue
-        if best is None or length > best[0]:
-            best = (length, (tuple(map(float, p)), tuple(map(float, q))))
-        if length > 4.0:
-            break
-    return None if best is None else best[1]
+        best = None
+        for _ in range(400):
+            a, c = rng.choice(idx, 2)
+            p, q = np.array([X.flat[a], Y.flat[a]]), np.array([X.flat[c], Y.flat[c]])
+            length = float(np.linalg.norm(q - p))
+            if length < min_len:
+                continue
+            n = int(length / 0.05) + 2
+            pts = p[None] + np.linspace(0, 1, n)[:, None] * (q - p)[None]
+            r, cc = spec.world_to_cell(pts[:, 0], pts[:, 1])
+            if not ok[r, cc].all():
+                continue
+            t = np.clip(np.dot(start - p, q - p) / length**2, 0, 1)
+            if np.linalg.norm(p + t * (q - p) - start) < away:
+                continue
+            if best is None or length > best[0]:
+                best = (length, (tuple(map(float, p)), tuple(map(float, q))))
+            if length > 4.0:
+                break
+        if best is not None:
+            return best[1]
+    return None
 
 
 def _move_furniture(spec: WorldSpec, rng) -> WorldSpec:

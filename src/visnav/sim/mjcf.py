@@ -112,7 +112,7 @@ def _robot_xml(spec: WorldSpec, cfg: RobotConfig) -> tuple[str, str, str]:
       <geom name="robot/chassis" type="cylinder" pos="0 0 {ch_z:.4f}" size="{base_r} {ch_h:.4f}" mass="4.0" rgba="0.85 0.55 0.1 1" {grp}/>
       <geom name="robot/mast" type="box" pos="{cam.forward_m - 0.04:.4f} 0 {chassis_top - r + mast_h:.4f}" size="0.015 0.015 {mast_h:.4f}" mass="0.3" rgba="0.3 0.3 0.3 1" {grp}/>
       <geom name="robot/caster_front" type="sphere" pos="{base_r - 0.04:.4f} 0 {0.02 - r:.4f}" size="0.02" mass="0.05" priority="1" condim="1" friction="0 0 0" rgba="0.2 0.2 0.2 1" {grp}/>
-      <geom name="robot/caster_rear" type="sphere" pos="{-(base_r - 0.04):.4f} 0 {0.02 - r:.4f}" size="0.02" mass="0.05" priority="1" condim="1" friction="0 0 0" rgba="0.2 0.2 0.2 1" {grp}/>
+      <geom name="robot/caster_rear" type="sphere" pos="{-(base_r - 0.04):.4f} 0 {0.025 - r:.4f}" size="0.02" mass="0.05" priority="1" condim="1" friction="0 0 0" rgba="0.2 0.2 0.2 1" {grp}/>
       {"".join(sonar_sites)}
       <body name="wheel_left" pos="0 {half_track} 0">
         <joint name="wheel_left" type="hinge" axis="0 1 0" damping="0.01"/>
@@ -134,8 +134,8 @@ def _robot_xml(spec: WorldSpec, cfg: RobotConfig) -> tuple[str, str, str]:
     </body>"""
     wmax = cfg.v_max / r + cfg.omega_max * half_track / r
     actuators = f"""
-    <velocity name="wheel_left" joint="wheel_left" kv="{WHEEL_KV}" ctrlrange="{-1.2 * wmax:.4f} {1.2 * wmax:.4f}" forcerange="-3 3"/>
-    <velocity name="wheel_right" joint="wheel_right" kv="{WHEEL_KV}" ctrlrange="{-1.2 * wmax:.4f} {1.2 * wmax:.4f}" forcerange="-3 3"/>
+    <velocity name="wheel_left" joint="wheel_left" kv="{WHEEL_KV}" ctrlrange="{-1.2 * wmax:.4f} {1.2 * wmax:.4f}" forcerange="-0.5 0.5"/>
+    <velocity name="wheel_right" joint="wheel_right" kv="{WHEEL_KV}" ctrlrange="{-1.2 * wmax:.4f} {1.2 * wmax:.4f}" forcerange="-0.5 0.5"/>
     <position name="pan" joint="pan" kp="12" ctrlrange="{-pan_lim:.4f} {pan_lim:.4f}"/>
     <position name="tilt" joint="tilt" kp="12" ctrlrange="{t_lo:.4f} {t_hi:.4f}"/>"""
     sensors = "".join(
@@ -178,12 +178,12 @@ def world_xml(spec: WorldSpec, cfg: RobotConfig, *, width: int | None = None, he
       <geom name="person/head" type="sphere" pos="0 0 1.6" size="0.12" rgba="0.85 0.7 0.6 1"/>
     </body>"""
     body, actuators, sensors = _robot_xml(spec, cfg)
-    w = max(width or cfg.camera.width, 640)
-    h = max(height or cfg.camera.height, 480)
+    w = max(width or cfg.camera.width, 1024)
+    h = max(height or cfg.camera.height, 768)
     w, h = min(w, MAX_RESOLUTION[0]), min(h, MAX_RESOLUTION[1])
     return f"""<mujoco model="visnav-{spec.layout}-{spec.seed}">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{PHYSICS_TIMESTEP}" integrator="implicitfast"/>
+  <option timestep="{PHYSICS_TIMESTEP}" integrator="implicitfast" cone="elliptic"/>
   <visual>
     <quality shadowsize="0" offsamples="0"/>
     <global offwidth="{w}" offheight="{h}"/>

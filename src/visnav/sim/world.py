@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from visnav.errors import InvalidInputError
 from visnav.sim.config import RobotConfig, WorldOptions
 from visnav.sim.gl import import_mujoco
 from visnav.sim.layouts import WorldSpec, make_world
@@ -122,6 +123,9 @@ class SimWorld:
     # ------------------------------------------------------------------ rendering
     def renderer(self, width: int, height: int, *, segmentation: bool = False):
         key = (int(width), int(height), bool(segmentation))
+        buf = (int(self.model.vis.global_.offwidth), int(self.model.vis.global_.offheight))
+        if not (0 < key[0] <= buf[0] and 0 < key[1] <= buf[1]):
+            raise InvalidInputError(f"render size {width}x{height} is outside 1x1 .. {buf[0]}x{buf[1]} for this world")
         if key not in self._renderers:
             r = self.mj.Renderer(self.model, height=int(height), width=int(width))
             if segmentation:

@@ -1,0 +1,122 @@
+"""The ``visnav`` command.
+
+Every user error (a :class:`~visnav.errors.VisnavError` or a bad argument)
+ends with one line on stderr, ``visnav: error: ...``, and exit code 2. Any
+other exception is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from visnav.errors import InvalidInputError, VisnavError
+
+__all__ = ["main", "build_parser"]
+
+DEFAULT_LAYOUT = "lab-cluttered"
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error message (exit code 2)."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        self.exit(2, f"visnav: error: {message} (see '{self.prog} --help')\n")
+
+
+def _world_args(p: argparse.ArgumentParser, *, required: bool) -> None:
+    from visnav.sim.config import LIGHTING_PRESETS  # noqa: PLC0415
+
+    p.add_argument("--layout", default=None if required else DEFAULT_LAYOUT, required=required,
+                   help="world layout: lab-cluttered, lab-open or corridor")
+    p.add_argument("--seed", type=int, default=0, help="world seed (same seed, same world)")
+    p.add_argument("--lighting", default="normal", choices=LIGHTING_PRESETS, help="lighting preset")
+    p.add_argument("--scene-change", action="store_true", help="move part of the furniture")
+    p.add_argument("--moving-obstacle", action="store_true", help="add a person walking back and forth")
+    p.add_argument("--width", type=int, default=320, help="camera width in pixels (default 320)")
+    p.add_argument("--height", type=int, default=240, help="camera height in pixels (default 240)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="visnav", description="Vision-based robot navigation from an online visual experience.")
+    parser.add_argument("--quiet", action="store_true", help="no progress messages")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    demo = sub.add_parser("demo", help="the main job: teach route through the default world, image database, report")
+    _world_args(demo, required=False)
+    demo.add_argument("--out", default="out/demo", help="report folder (default out/demo)")
+
+    world = sub.add_parser("world", help="inspect simulated worlds")
+    wsub = world.add_subparsers(dest="world_command", required=True, parser_class=_Parser)
+    show = wsub.add_parser("show", help="PNGs of the map and of camera views of one world")
+    _world_args(show, required=True)
+    show.add_argument("--out", required=True, help="output folder")
+
+    bench = sub.add_parser("bench", help="benchmarks that write JSON")
+    bsub = bench.add_subparsers(dest="bench_command", required=True, parser_class=_Parser)
+    bsim = bsub.add_parser("sim", help="rendering frames/s and physics steps/s")
+    bsim.add_argument("--json", required=True, help="output JSON file")
+    bsim.add_argument("--frames", type=int, default=300, help="frames rendered per resolution")
+    return parser
+
+
+def _configs(args):
+    from visnav.sim.config import CameraConfig, RobotConfig, WorldOptions  # noqa: PLC0415
+    from visnav.sim.layouts import LAYOUTS  # noqa: PLC0415
+
+    if args.layout not in LAYOUTS:
+        raise InvalidInputError(f"unknown layout {args.layout!r}; choose one of {', '.join(LAYOUTS)}")
+    if args.seed < 0:
+        raise InvalidInputError(f"seed must be >= 0, got {args.seed}")
+    camera = CameraConfig(width=args.width, height=args.height)
+    camera.validate()
+    options = WorldOptions(lighting=args.lighting, scene_change=args.scene_change, moving_obstacle=args.moving_obstacle)
+    return options, RobotConfig(camera=camera)
+
+
+def _run(args) -> int:
+    progress = not args.quiet
+    if args.command == "demo":
+        from visnav.experiments.teach import TeachConfig, run_teach  # noqa: PLC0415
+
+        options, robot = _configs(args)
+        cfg = TeachConfig(layout=args.layout, seed=args.seed, options=options, robot=robot)
+        summary = run_teach(cfg, args.out, progress=progress)
+        out = Path(args.out)
+        print(f"demo: {summary['views']} views stored in {out / 'memory.sqlite'}; report: {out / 'map.png'}, "
+              f"{out / 'views.png'}, {out / 'summary.json'}")
+        return 0
+    if args.command == "world":
+        from visnav.experiments.world_show import show_world  # noqa: PLC0415
+
+        options, robot = _configs(args)
+        show_world(args.layout, args.seed, args.out, options=options, robot=robot, progress=progress)
+        print(f"world: pictures in {args.out}")
+        return 0
+    if args.command == "bench":
+        from visnav.experiments.bench_sim import bench_sim  # noqa: PLC0415
+
+        if args.frames < 1:
+            raise InvalidInputError(f"--frames must be >= 1, got {args.frames}")
+        res = bench_sim(args.json, frames=args.frames, progress=progress)
+        print(f"bench: render {res['render_fps_320x240']:.0f} fps at 320x240, {res['render_fps_640x480']:.0f} fps at "
+              f"640x480, physics {res['physics_steps_per_s']:.0f} steps/s -> {args.json}")
+        return 0
+    raise AssertionError(f"unhandled command {args.command}")  # pragma: no cover
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return _run(args)
+    except VisnavError as exc:
+        print(f"visnav: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("visnav: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,80 @@
+"""Helpers shared by the experiments: output folders, result files, progress."""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import sys
+import time
+from dataclasses import asdict, is_dataclass
+from pathlib import Path
+
+import numpy as np
+
+from visnav.errors import InvalidInputError
+
+__all__ = ["prepare_out_dir", "write_json", "versions", "Progress", "jsonable"]
+
+
+def prepare_out_dir(path: str | Path) -> Path:
+    """Create the output folder (and parents); refuse a path that is a file."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise InvalidInputError(f"output path {p} exists and is not a folder")
+    p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def jsonable(obj):
+    """Convert dataclasses, numpy scalars/arrays and tuples to JSON types."""
+    if is_dataclass(obj) and not isinstance(obj, type):
+        return jsonable(asdict(obj))
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def versions() -> dict:
+    """Versions of Python, visnav and the libraries results depend on."""
+    out = {"python": sys.version.split()[0], "platform": platform.platform()}
+    import visnav  # noqa: PLC0415
+
+    out["visnav"] = visnav.__version__
+    for mod in ("numpy", "scipy", "cv2", "skimage", "sklearn", "networkx", "mujoco", "gymnasium", "matplotlib"):
+        try:
+            out[mod] = __import__(mod).__version__
+        except Exception:  # noqa: BLE001 - a missing optional library is just not listed
+            pass
+    return out
+
+
+def write_json(path: str | Path, payload: dict) -> Path:
+    """Write ``payload`` as indented JSON (atomically: temp file, then rename)."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_suffix(p.suffix + ".tmp")
+    tmp.write_text(json.dumps(jsonable(payload), indent=2, sort_keys=False) + "\n")
+    tmp.replace(p)
+    return p
+
+
+class Progress:
+    """One-line progress messages on stderr, with elapsed wall time."""
+
+    def __init__(self, stage: str, enabled: bool = True):
+        self.stage = stage
+        self.enabled = enabled
+        self.t0 = time.perf_counter()
+
+    def __call__(self, message: str) -> None:
+        if self.enabled:
+            print(f"[{self.stage} {time.perf_counter() - self.t0:6.1f}s] {message}", file=sys.stderr, flush=True)

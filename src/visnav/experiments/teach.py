@@ -1,0 +1,312 @@
+"""The teach run: drive a route through a world and build the image database.
+
+This is the classical human-guided teach phase that the thesis's exploration
+(Ch. 3) replaces. The "teacher" plans a route on the oracle's floor map and
+steers the robot along it with ground truth, as a person with a joystick
+would; the robot itself only records what it senses. At the start and then
+every ``view_spacing_m`` of travel (or ``view_turn_deg`` of turning) the
+robot stops and stores a front view (pan 0) and a rear view (pan pi) with its
+odometry pose ``P_k = (x, y, theta)`` in the frame F of its initial pose
+(Sect. 2.2.1; front and rear views as in Sect. 3.3).
+
+Outputs in the report folder: ``memory.sqlite`` (the image database),
+``map.png`` (floor map, true route, odometry route, camera poses),
+``views.png`` (mosaic of the views) and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import networkx as nx
+import numpy as np
+from scipy import ndimage
+
+from visnav.errors import NoPathError
+from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
+from visnav.experiments.figures import draw_floor_map, save_mosaic
+from visnav.geometry.pose import apply, compose, relative, wrap_angle
+from visnav.memory.store import ImageDatabase
+from visnav.sim.config import RobotConfig, WorldOptions, config_to_dict
+from visnav.sim.layouts import GRID_RESOLUTION
+from visnav.sim.oracle import Oracle
+from visnav.sim.robot import SimRobot
+from visnav.sim.world import SimWorld
+
+__all__ = ["TeachConfig", "plan_teach_route", "run_teach"]
+
+
+@dataclass(frozen=True)
+class TeachConfig:
+    """Parameters of the teach run (the demo's defaults)."""
+
+    layout: str = "lab-cluttered"
+    seed: int = 0
+    robot_seed: int = 1
+    waypoints: int = 7
+    clearance_m: float = 0.33
+    view_spacing_m: float = 0.6
+    view_turn_deg: float = 40.0
+    cruise_speed: float = 0.25
+    lookahead_m: float = 0.35
+    max_sim_time_s: float = 900.0
+    options: WorldOptions = field(default_factory=WorldOptions)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+
+
+def _planning_grid(oracle: Oracle, clearance: float) -> np.ndarray:
+    free = oracle.spec.free_mask()
+    ok = ndimage.distance_transform_edt(free) * GRID_RESOLUTION > clearance
+    lab, _ = ndimage.label(ok, structure=np.ones((3, 3)))
+    r, c = oracle.spec.world_to_cell(*oracle.robot_pose()[:2])
+    if lab[r, c] == 0:
+        # the start itself is tighter than the clearance: use the nearest component
+        dist, (ri, ci) = ndimage.distance_transform_edt(lab == 0, return_indices=True)
+        r, c = ri[r, c], ci[r, c]
+    return lab == lab[r, c]
+
+
+def plan_teach_route(oracle: Oracle, n_waypoints: int, clearance_m: float, rng: np.random.Generator) -> np.ndarray:
+    """A route through the world that visits spread-out places.
+
+    Waypoints are chosen by farthest-point sampling on the floor that keeps
+    ``clearance_m`` to obstacles, visited greedily nearest-first, joined by
+    shortest grid paths (networkx A*) and shortened by line-of-sight.
+
+    Returns
+    -------
+    array, shape (M, 2)
+        World (x, y) points of the route, starting at the robot.
+
+    Raises
+    ------
+    NoPathError
+        When no free floor with that clearance is connected to the robot.
+    """
+    spec = oracle.spec
+    ok = _planning_grid(oracle, clearance_m)
+    cells = np.argwhere(ok)
+    if len(cells) < 4:
+        raise NoPathError(f"no free floor with {clearance_m} m clearance around the robot")
+    X, Y = spec.cell_centers()
+    start = oracle.robot_pose()[:2]
+    pts = np.column_stack([X[ok], Y[ok]])
+    chosen = [start]
+    d = np.linalg.norm(pts - start, axis=1)
+    for _ in range(n_waypoints):
+        k = int(np.argmax(d + rng.uniform(0, 0.3, len(d))))
+        chosen.append(pts[k])
+        d = np.minimum(d, np.linalg.norm(pts - pts[k], axis=1))
+    # greedy nearest-neighbour order from the start
+    order = [0]
+    left = set(range(1, len(chosen)))
+    while left:
+        last = chosen[order[-1]]
+        nxt = min(left, key=lambda i: float(np.linalg.norm(chosen[i] - last)))
+        order.append(nxt)
+        left.remove(nxt)
+    G = nx.grid_2d_graph(*ok.shape)
+    G.remove_nodes_from([tuple(n) for n in np.argwhere(~ok)])
+    for (r, c) in list(G.nodes):
+        for dr, dc in ((1, 1), (1, -1)):
+            if (r + dr, c + dc) in G and (r + dr, c) in G and (r, c + dc) in G:
+                G.add_edge((r, c), (r + dr, c + dc), weight=math.sqrt(2))
+    nx.set_edge_attributes(G, {e: 1.0 for e in G.edges if "weight" not in G.edges[e]}, "weight")
+
+    def cell_of(p):
+        r, c = spec.world_to_cell(p[0], p[1])
+        if (int(r), int(c)) in G:
+            return int(r), int(c)
+        k = int(np.argmin(np.linalg.norm(cells - np.array([r, c]), axis=1)))
+        return int(cells[k, 0]), int(cells[k, 1])
+
+    def h(a, b):
+        return math.hypot(a[0] - b[0], a[1] - b[1])
+
+    legs = []
+    here = cell_of(chosen[order[0]])
+    for i in order[1:]:
+        goal = cell_of(chosen[i])
+        try:
+            path = nx.astar_path(G, here, goal, heuristic=h, weight="weight")
+        except nx.NetworkXNoPath:
+            continue
+        leg = np.array([[X[r, c], Y[r, c]] for r, c in path])
+        if not legs:
+            leg[0] = start
+        # shorten each leg on its own: shortcuts across legs would skip places
+        legs.append(_shortcut(leg, ok, spec) if len(leg) > 1 else leg)
+        here = goal
+    if not legs:
+        raise NoPathError("no waypoint is reachable from the robot's start")
+    return np.vstack([legs[0]] + [leg[1:] for leg in legs[1:]])
+
+
+def _line_free(a, b, ok, spec) -> bool:
+    n = int(np.linalg.norm(b - a) / (GRID_RESOLUTION / 2)) + 2
+    s = np.linspace(0, 1, n)[:, None]
+    p = a[None] * (1 - s) + b[None] * s
+    r, c = spec.world_to_cell(p[:, 0], p[:, 1])
+    return bool(ok[r, c].all())
+
+
+def _shortcut(xy: np.ndarray, ok, spec) -> np.ndarray:
+    out = [xy[0]]
+    i = 0
+    while i < len(xy) - 1:
+        j = len(xy) - 1
+        while j > i + 1 and not _line_free(xy[i], xy[j], ok, spec):
+            j -= 1
+        out.append(xy[j])
+        i = j
+    return np.array(out)
+
+
+def _capture_place(robot: SimRobot, place: int) -> list[dict]:
+    """Front and rear views at the current stop (pan 0 and pan pi)."""
+    out = []
+    tilt = robot.camera_mount.tilt_rad
+    for facing, pan in (("front", 0.0), ("rear", math.pi)):
+        robot.set_pan_tilt(pan, tilt)
+        f = robot.capture()
+        out.append({"image": f.image, "odom_pose": f.odom_pose, "pan_rad": f.pan_rad, "tilt_rad": f.tilt_rad,
+                    "timestamp_s": f.timestamp_s, "place": place, "facing": facing})
+    robot.set_pan_tilt(0.0, tilt)
+    return out
+
+
+def run_teach(cfg: TeachConfig, out_dir: str | Path, *, progress: bool = True) -> dict:
+    """Drive the teach route, save the image database and the report.
+
+    Returns the summary dict (also written to ``summary.json``).
+    """
+    t_wall = time.perf_counter()
+    out = prepare_out_dir(out_dir)
+    say = Progress("teach", progress)
+    say(f"building world {cfg.layout} seed {cfg.seed}")
+    world = SimWorld(cfg.layout, cfg.seed, cfg.options, robot_config=cfg.robot)
+    oracle = Oracle(world)
+    robot = SimRobot(world, cfg.robot_seed)
+    rng = np.random.default_rng([cfg.seed, cfg.robot_seed, 5])
+    route = plan_teach_route(oracle, cfg.waypoints, cfg.clearance_m, rng)
+    route_len = float(np.linalg.norm(np.diff(route, axis=0), axis=1).sum())
+    say(f"route of {len(route)} points, {route_len:.1f} m; driving")
+
+    world_from_F = oracle.robot_pose()  # frame F = initial base pose (for scoring only)
+    db = ImageDatabase.create(
+        out / "memory.sqlite",
+        intrinsics=robot.intrinsics,
+        metadata={"layout": cfg.layout, "seed": cfg.seed, "camera_height_m": robot.camera_mount.height_m,
+                  "camera_tilt_rad": robot.camera_mount.tilt_rad, "source": "teach route"},
+        overwrite=True,
+    )
+    truth_track, odom_track, view_truth = [oracle.robot_pose()], [robot.odometry()], []
+    views = _capture_place(robot, 0)
+    db.add_views(views)
+    view_truth += [oracle.robot_pose()] * 2
+    place = 1
+    last_view_odom = robot.odometry()
+    bumps = 0
+    target = 1
+    vmax, wmax = robot.max_speed
+    while target < len(route) and world.time < cfg.max_sim_time_s:
+        pose = oracle.robot_pose()
+        # pure pursuit on the polyline: aim at the lookahead point
+        goal = route[target]
+        dist = float(np.linalg.norm(goal - pose[:2]))
+        if dist < 0.12:
+            target += 1
+            continue
+        aim = goal if dist < cfg.lookahead_m or target == len(route) - 1 else pose[:2] + (goal - pose[:2]) / dist * cfg.lookahead_m
+        err = float(wrap_angle(math.atan2(aim[1] - pose[1], aim[0] - pose[0]) - pose[2]))
+        if abs(err) > math.radians(35):
+            rep = robot.drive(0.0, float(np.clip(1.5 * err, -wmax, wmax)), 0.2)
+        else:
+            v = min(cfg.cruise_speed, vmax, 0.6 * dist + 0.05)
+            rep = robot.drive(v, float(np.clip(2.0 * err, -wmax, wmax)), 0.25)
+        if rep.bumped:
+            # the teacher backs off and gives up on this route point
+            bumps += 1
+            robot.drive(-0.15, 0.0, 1.0, stop_on_bump=False)
+            target += 1
+        truth_track.append(oracle.robot_pose())
+        odom_track.append(robot.odometry())
+        od = robot.odometry()
+        moved = float(np.linalg.norm(od[:2] - last_view_odom[:2]))
+        turned = abs(float(wrap_angle(od[2] - last_view_odom[2])))
+        if moved >= cfg.view_spacing_m or turned >= math.radians(cfg.view_turn_deg):
+            db.add_views(_capture_place(robot, place))
+            view_truth += [oracle.robot_pose()] * 2
+            last_view_odom = robot.odometry()
+            place += 1
+            if place % 5 == 0:
+                say(f"{place} places, {2 * place} views, sim time {world.time:.0f} s")
+    db.add_views(_capture_place(robot, place))
+    view_truth += [oracle.robot_pose()] * 2
+    place += 1
+
+    truth = np.array(truth_track)
+    odom = np.array(odom_track)
+    truth_in_F = np.array([relative(world_from_F, p) for p in truth])
+    drift = np.linalg.norm(truth_in_F[:, :2] - odom[:, :2], axis=1)
+    driven = float(np.linalg.norm(np.diff(truth[:, :2], axis=0), axis=1).sum())
+    heading_err = np.abs(wrap_angle(truth_in_F[:, 2] - odom[:, 2]))
+
+    stored = list(db.views())
+    _plot_map(oracle, route, truth, odom, world_from_F, stored, out / "map.png")
+    pick = stored if len(stored) <= 24 else [stored[i] for i in np.linspace(0, len(stored) - 1, 24).astype(int)]
+    save_mosaic([v.image for v in pick], [f"#{v.id} place {v.place} {v.facing}" for v in pick], out / "views.png")
+    db.close()
+
+    summary = {
+        "stage": "teach",
+        "world": {"layout": cfg.layout, "seed": cfg.seed, "floor_area_m2": world.spec.floor_area_m2,
+                  "options": config_to_dict(cfg.options)},
+        "views": len(stored),
+        "places": place,
+        "route_planned_m": route_len,
+        "path_length_m": driven,
+        "reached_end": bool(target >= len(route)),
+        "bumper_contacts": bumps,
+        "odometry_drift_final_m": float(drift[-1]),
+        "odometry_drift_max_m": float(drift.max()),
+        "odometry_drift_fraction": float(drift[-1] / max(driven, 1e-9)),
+        "odometry_heading_error_final_deg": float(np.degrees(heading_err[-1])),
+        "sim_time_s": world.time,
+        "wall_time_s": time.perf_counter() - t_wall,
+        "files": {"memory": "memory.sqlite", "map": "map.png", "views": "views.png"},
+        "seeds": {"world": cfg.seed, "robot": cfg.robot_seed},
+        "config": config_to_dict(cfg),
+        "versions": versions(),
+    }
+    write_json(out / "summary.json", summary)
+    world.close()
+    say(f"{len(stored)} views in {out / 'memory.sqlite'}; odometry drift {drift[-1]:.3f} m over {driven:.1f} m")
+    return summary
+
+
+def _plot_map(oracle, route, truth, odom, world_from_F, stored, path) -> None:
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    fig, ax = plt.subplots(figsize=(8, 7))
+    draw_floor_map(oracle.spec, ax)
+    ax.plot(route[:, 0], route[:, 1], ":", color="#999999", lw=1, label="planned route")
+    ax.plot(truth[:, 0], truth[:, 1], "-", color="#1f77b4", lw=1.6, label="driven (ground truth)")
+    odom_w = apply(world_from_F, odom[:, :2])
+    ax.plot(odom_w[:, 0], odom_w[:, 1], "-", color="#ff7f0e", lw=1.0, label="odometry (frame F drawn at start)")
+    for v in stored:
+        p = compose(world_from_F, v.odom_pose)
+        heading = p[2] + v.pan_rad
+        ax.arrow(p[0], p[1], 0.25 * math.cos(heading), 0.25 * math.sin(heading), width=0.015,
+                 color="#2ca02c" if v.facing == "front" else "#d62728", length_includes_head=True)
+    ax.plot([], [], color="#2ca02c", lw=3, label="front view (odometry pose)")
+    ax.plot([], [], color="#d62728", lw=3, label="rear view")
+    ax.plot(*truth[0, :2], "k^", ms=9, label="start")
+    ax.legend(loc="upper left", fontsize=7, framealpha=0.85)
+    ax.set_title(f"teach route: {oracle.spec.layout} seed {oracle.spec.seed}, {len(stored)} views")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
