@@ -157,11 +157,12 @@ class ImageDatabase:
         with open(p, "rb") as fh:
             if fh.read(16) != b"SQLite format 3\x00":
                 raise StoreError(f"{p} is not a visnav memory store (not an SQLite file)")
+        conn = sqlite3.connect(f"file:{p}?mode=rw", uri=True, isolation_level=None)
         try:
-            conn = sqlite3.connect(f"file:{p}?mode=rw", uri=True, isolation_level=None)
             rows = dict(conn.execute("SELECT key, value FROM meta").fetchall())
         except sqlite3.DatabaseError as exc:
-            raise StoreError(f"{p} is not a readable visnav memory store: {exc}") from exc
+            conn.close()
+            raise StoreError(f"{p} is not a visnav memory store ({exc})") from exc
         if rows.get("application") != APPLICATION:
             conn.close()
             raise StoreError(f"{p} is an SQLite file but not a visnav memory store")

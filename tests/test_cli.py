@@ -1,0 +1,74 @@
+"""The command line: bad input gives one clear line and exit code 2."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+
+def _run(*args, env=None, timeout=300):
+    e = dict(os.environ)
+    if env:
+        e.update(env)
+    return subprocess.run([sys.executable, "-m", "visnav.cli", *args], capture_output=True, text=True, env=e, timeout=timeout)
+
+
+def _one_error_line(proc):
+    assert proc.returncode == 2, proc.stderr
+    lines = [l for l in proc.stderr.splitlines() if l.strip() and not l.startswith("[")]
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("visnav: error:")
+    assert "Traceback" not in proc.stderr
+    return lines[0]
+
+
+def test_help_lists_the_commands():
+    proc = _run("--help")
+    assert proc.returncode == 0
+    for cmd in ("demo", "world", "bench"):
+        assert cmd in proc.stdout
+
+
+def test_unknown_layout(tmp_path):
+    line = _one_error_line(_run("world", "show", "--layout", "kitchen", "--out", str(tmp_path)))
+    assert "unknown layout 'kitchen'" in line
+
+
+@pytest.mark.parametrize("size", [("5", "4"), ("100000", "240"), ("0", "0")])
+def test_impossible_resolution(tmp_path, size):
+    line = _one_error_line(_run("world", "show", "--layout", "corridor", "--width", size[0], "--height", size[1], "--out", str(tmp_path)))
+    assert "resolution" in line
+
+
+def test_bad_arguments():
+    _one_error_line(_run("frobnicate"))
+    _one_error_line(_run("world", "show", "--layout", "corridor"))  # --out missing
+    _one_error_line(_run("world", "show", "--layout", "corridor", "--seed", "x", "--out", "o"))
+
+
+def test_no_gl_is_one_line(tmp_path):
+    # hide every EGL driver from libglvnd and ask for no other backend: no GL here
+    proc = _run("world", "show", "--layout", "corridor", "--out", str(tmp_path),
+                env={"MUJOCO_GL": "egl", "__EGL_VENDOR_LIBRARY_FILENAMES": str(tmp_path / "none.json")})
+    line = _one_error_line(proc)
+    assert "cannot render" in line and "install" in line
+
+
+def test_world_show_writes_pictures(tmp_path, gl_backend):
+    proc = _run("--quiet", "world", "show", "--layout", "lab-open", "--seed", "3", "--out", str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    for name in ("map.png", "overview.png", "view_pan000.png", "view_pan180.png", "labels_front.png", "world.json"):
+        assert (tmp_path / name).stat().st_size > 1000, name
+    meta = json.loads((tmp_path / "world.json").read_text())
+    assert meta["layout"] == "lab-open" and 30 <= meta["floor_area_m2"] <= 80
+
+
+def test_bench_sim_writes_the_keys(tmp_path, gl_backend):
+    out = tmp_path / "b.json"
+    proc = _run("--quiet", "bench", "sim", "--json", str(out), "--frames", "20")
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(out.read_text())
+    for key in ("render_fps_320x240", "render_fps_640x480", "physics_steps_per_s"):
+        assert res[key] > 0

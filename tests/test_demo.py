@@ -1,0 +1,31 @@
+"""The main job end to end: teach route, image database, report."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from visnav.experiments.teach import TeachConfig, run_teach
+from visnav.memory.store import ImageDatabase
+
+
+@pytest.mark.slow
+def test_demo_builds_the_image_database(tmp_path, gl_backend):
+    summary = run_teach(TeachConfig(layout="lab-open", seed=4, waypoints=3), tmp_path, progress=False)
+    assert summary["reached_end"]
+    assert summary["bumper_contacts"] <= 1
+    assert summary["views"] >= 6 and summary["views"] % 2 == 0
+    assert summary["odometry_drift_fraction"] < 0.05
+    for name in ("map.png", "views.png", "summary.json", "memory.sqlite"):
+        assert (tmp_path / name).stat().st_size > 1000
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert on_disk["views"] == summary["views"] and on_disk["seeds"] == {"world": 4, "robot": 1}
+    with ImageDatabase.open(tmp_path / "memory.sqlite") as db:
+        views = list(db.views())
+        assert len(views) == summary["views"]
+        # poses in frame F: the first place is the origin; front and rear views alternate
+        assert np.allclose(views[0].odom_pose, 0.0, atol=0.02)
+        assert [v.facing for v in views[:4]] == ["front", "rear", "front", "rear"]
+        assert abs(abs(views[1].pan_rad) - math.pi) < 0.01
+        assert db.intrinsics.width == 320 and views[0].image.shape == (240, 320, 3)

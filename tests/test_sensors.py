@@ -1,0 +1,156 @@
+"""Sonar against an independent ray cast; odometry error within the stated noise; bumper."""
+
+import math
+
+import numpy as np
+import pytest
+
+from visnav.geometry.pose import relative
+from visnav.sim import OdometryNoise, Oracle, RobotConfig, SimRobot, SimWorld, SonarConfig
+from visnav.sim.layouts import BLOCKING_HEIGHT
+
+
+def _ray_box_2d(ox, oy, dx, dy, b):
+    """Distance from (ox, oy) along unit (dx, dy) to a rotated rectangle (slab method), or inf."""
+    c, s = math.cos(b.yaw), math.sin(b.yaw)
+    rx, ry = ox - b.center[0], oy - b.center[1]
+    lo = np.array([c * rx + s * ry, -s * rx + c * ry])
+    ld = np.array([c * dx + s * dy, -s * dx + c * dy])
+    tmin, tmax = -math.inf, math.inf
+    for k in range(2):
+        h = b.half[k]
+        if abs(ld[k]) < 1e-12:
+            if abs(lo[k]) > h:
+                return math.inf
+            continue
+        t1, t2 = (-h - lo[k]) / ld[k], (h - lo[k]) / ld[k]
+        tmin, tmax = max(tmin, min(t1, t2)), min(tmax, max(t1, t2))
+    if tmax < max(tmin, 0.0):
+        return math.inf
+    return tmin if tmin >= 0 else math.inf
+
+
+def _analytic_sonar(spec, pose, cfg: RobotConfig):
+    x, y, th = pose
+    z = cfg.sonar.height_m
+    boxes = [b for b in spec.all_boxes() if b.label != "ceiling" and b.zmin <= z <= b.center[2] + b.half[2]]
+    n, half = cfg.sonar.rays, math.radians(cfg.sonar.cone_half_angle_deg)
+    best = math.inf
+    for k in range(n):
+        a = -half + 2 * half * k / (n - 1)
+        ox = x + (cfg.base_radius_m + 0.002) * math.cos(th + a)
+        oy = y + (cfg.base_radius_m + 0.002) * math.sin(th + a)
+        dx, dy = math.cos(th + a), math.sin(th + a)
+        best = min(best, min(_ray_box_2d(ox, oy, dx, dy, b) for b in boxes))
+    return best
+
+
+@pytest.mark.parametrize("layout", ["lab-cluttered", "corridor"])
+def test_sonar_matches_ray_cast_ground_truth(gl_backend, layout):
+    cfg = RobotConfig(sonar=SonarConfig(noise_sigma_m=0.0, max_range_m=6.0))
+    world = SimWorld(layout, 2, robot_config=cfg, rendering=False)
+    oracle = Oracle(world)
+    acc = oracle.accessible_grid(0.3)
+    X, Y = world.spec.cell_centers()
+    rng = np.random.default_rng(5)
+    checked = 0
+    for k in rng.choice(np.flatnonzero(acc), 12, replace=False):
+        world.reset((float(X.flat[k]), float(Y.flat[k]), float(rng.uniform(-math.pi, math.pi))))
+        bot = SimRobot(world, 0)
+        reading = bot.sonar()
+        truth = _analytic_sonar(world.spec, oracle.robot_pose(), cfg)
+        if truth > cfg.sonar.max_range_m:
+            assert reading.range_m is None
+        else:
+            assert reading.range_m is not None
+            assert abs(reading.range_m - truth) < 0.02, (reading.range_m, truth)
+            checked += 1
+    assert checked >= 6
+    world.close()
+
+
+def test_sonar_reports_no_echo_not_zero(gl_backend):
+    cfg = RobotConfig(sonar=SonarConfig(max_range_m=0.3))
+    world = SimWorld("lab-open", 0, robot_config=cfg, rendering=False)
+    reading = SimRobot(world, 0).sonar()  # the start keeps > 0.4 m to obstacles
+    assert reading.range_m is None and not reading.has_echo and reading.max_range_m == 0.3
+    world.close()
+
+
+def _drive_square_route(bot):
+    for _ in range(4):
+        bot.drive(0.25, 0.0, 2.0)
+        bot.drive(0.0, 0.8, 1.2)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_odometry_error_grows_within_the_stated_noise(gl_backend, seed):
+    """Drive the same loop with the default noise: after every leg the
+    position error stays under 3 % of the distance driven (plus 2 cm) and the
+    heading error under 6 % of the angle turned (plus 1 degree), as stated in
+    OdometryNoise; perfect encoders stay within the physical slip alone."""
+    errs = {}
+    for name, noise in (("default", OdometryNoise()), ("perfect", OdometryNoise.none())):
+        world = SimWorld("lab-open", 0, robot_config=RobotConfig(odometry=noise), rendering=False)
+        oracle = Oracle(world)
+        bot = SimRobot(world, seed)
+        p0 = oracle.robot_pose()
+        dist = turned = 0.0
+        last = p0
+        out = []
+        for leg in range(3):
+            rep = bot.drive(0.25, 0.0, 2.0)
+            assert not rep.bumped
+            bot.drive(0.0, 0.8, 1.2)
+            now = oracle.robot_pose()
+            dist += float(np.linalg.norm(now[:2] - last[:2]))
+            turned += abs(relative(last, now)[2])
+            last = now
+            truth = relative(p0, now)
+            od = bot.odometry()
+            pos_err = float(np.linalg.norm(truth[:2] - od[:2]))
+            ang_err = abs((truth[2] - od[2] + math.pi) % (2 * math.pi) - math.pi)
+            assert pos_err <= 0.03 * dist + 0.02, (name, leg, pos_err, dist)
+            assert ang_err <= 0.06 * turned + math.radians(1), (name, leg, math.degrees(ang_err), turned)
+            out.append(pos_err)
+        errs[name] = out
+        world.close()
+    # the error grows as the robot drives (dead reckoning never gets better on its own)
+    assert errs["default"][-1] > 0.3 * max(errs["default"])
+
+
+def test_odometry_starts_at_frame_f_origin(gl_backend):
+    world = SimWorld("lab-open", 0, rendering=False)
+    bot = SimRobot(world, 0)
+    assert np.allclose(bot.odometry(), 0.0)
+    bot.drive(0.2, 0.0, 1.0)
+    assert bot.odometry()[0] > 0.1
+    bot.reset_odometry()
+    assert np.allclose(bot.odometry(), 0.0)
+    world.close()
+
+
+def test_bumper_and_stop_on_bump(gl_backend):
+    world = SimWorld("corridor", 0, rendering=False)
+    oracle = Oracle(world)
+    bot = SimRobot(world, 0)
+    # turn to face the nearest wall-side obstacle by sonar, then drive into it
+    best = None
+    for k in range(16):
+        r = bot.sonar().range_m
+        if r is not None and (best is None or r < best[0]):
+            best = (r, k)
+        bot.drive(0.0, 0.8, math.tau / 16 / 0.8)
+    assert best is not None
+    for _ in range(best[1]):
+        bot.drive(0.0, 0.8, math.tau / 16 / 0.8)
+    rep = bot.drive(0.2, 0.0, best[0] / 0.2 + 4.0)
+    assert rep.bumped and rep.stopped_by_bumper
+    assert rep.duration_s < best[0] / 0.2 + 4.0
+    assert bot.bumper() or bot.sonar().range_m < 0.1
+    _ = oracle
+    world.close()
+
+
+def test_blocking_height_is_above_the_robot():
+    assert BLOCKING_HEIGHT > RobotConfig().height_m

@@ -1,0 +1,140 @@
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+import textwrap
+
+import numpy as np
+import pytest
+
+from visnav.errors import InvalidInputError, StoreError
+from visnav.geometry.camera import intrinsics_from_hfov
+from visnav.memory.store import ImageDatabase, array_from_bytes, array_to_bytes
+
+K = intrinsics_from_hfov(32, 24, 1.0)
+
+
+def _view(i, rng):
+    return {"image": rng.integers(0, 256, (24, 32, 3), dtype=np.uint8), "odom_pose": [i * 0.5, 0.1 * i, 0.2],
+            "pan_rad": 0.0, "tilt_rad": 0.26, "timestamp_s": float(i), "place": i, "facing": "front"}
+
+
+def test_round_trip(tmp_path):
+    rng = np.random.default_rng(0)
+    views = [_view(i, rng) for i in range(5)]
+    with ImageDatabase.create(tmp_path / "m.sqlite", intrinsics=K, metadata={"layout": "x"}) as db:
+        ids = db.add_views(views)
+    with ImageDatabase.open(tmp_path / "m.sqlite") as db:
+        assert len(db) == 5 and db.intrinsics == K and db.metadata == {"layout": "x"}
+        for vid, v in zip(ids, views):
+            got = db.view(vid)
+            assert np.array_equal(got.image, v["image"])
+            assert np.allclose(got.odom_pose, v["odom_pose"])
+        assert db.poses().shape == (5, 3)
+
+
+def test_arrays_never_unpickle():
+    a = np.arange(6.0).reshape(2, 3)
+    assert np.array_equal(array_from_bytes(array_to_bytes(a)), a)
+    with pytest.raises(InvalidInputError):
+        array_to_bytes(np.array([{"a": 1}], dtype=object))
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    with pytest.raises(StoreError):
+        array_from_bytes(buf.getvalue())
+
+
+def test_bad_views_are_rejected_and_nothing_is_written(tmp_path):
+    rng = np.random.default_rng(0)
+    with ImageDatabase.create(tmp_path / "m.sqlite", intrinsics=K) as db:
+        db.add_views([_view(0, rng)])
+        bad = _view(1, rng)
+        bad["image"] = bad["image"][:, :, 0]
+        with pytest.raises(InvalidInputError, match="uint8"):
+            db.add_views([_view(2, rng), bad])
+        bad2 = _view(3, rng)
+        bad2["image"] = bad2["image"].astype(np.float32)
+        with pytest.raises(InvalidInputError):
+            db.add_views([bad2])
+        assert len(db) == 1
+
+
+def test_not_a_store_is_refused_and_untouched(tmp_path):
+    f = tmp_path / "notes.txt"
+    f.write_text("hello")
+    with pytest.raises(StoreError, match="not a visnav memory store"):
+        ImageDatabase.open(f)
+    with pytest.raises(StoreError):
+        ImageDatabase.create(f, intrinsics=K, overwrite=True)
+    assert f.read_text() == "hello"
+    other = tmp_path / "other.sqlite"
+    sqlite3.connect(other).execute("CREATE TABLE t(x)").connection.commit()
+    with pytest.raises(StoreError, match="not a visnav memory store"):
+        ImageDatabase.open(other)
+    with pytest.raises(StoreError, match="no memory store"):
+        ImageDatabase.open(tmp_path / "missing.sqlite")
+    with pytest.raises(StoreError, match="already exists"):
+        ImageDatabase.create(f, intrinsics=K)
+
+
+def test_other_schema_version_is_refused(tmp_path):
+    p = tmp_path / "m.sqlite"
+    ImageDatabase.create(p, intrinsics=K).close()
+    conn = sqlite3.connect(p)
+    conn.execute("UPDATE meta SET value='99' WHERE key='schema_version'")
+    conn.commit()
+    conn.close()
+    before = p.read_bytes()
+    with pytest.raises(StoreError, match="schema version 99"):
+        ImageDatabase.open(p)
+    assert p.read_bytes() == before
+
+
+def test_corrupt_file_is_refused(tmp_path):
+    p = tmp_path / "m.sqlite"
+    with ImageDatabase.create(p, intrinsics=K) as db:
+        db.add_views([_view(i, np.random.default_rng(i)) for i in range(20)])
+    data = bytearray(p.read_bytes())
+    data[200:4000] = b"\xff" * 3800
+    p.write_bytes(bytes(data))
+    with pytest.raises(StoreError):
+        ImageDatabase.open(p)
+
+
+def test_killed_writer_leaves_previous_content(tmp_path):
+    """A process killed (SIGKILL) while adding views in batches of 7: the store
+    opens afterwards and holds whole batches only."""
+    p = tmp_path / "m.sqlite"
+    with ImageDatabase.create(p, intrinsics=K) as db:
+        db.add_views([_view(0, np.random.default_rng(0))])
+    script = textwrap.dedent(f"""
+        import numpy as np, sys
+        from visnav.geometry.camera import CameraIntrinsics
+        from visnav.memory.store import ImageDatabase
+        db = ImageDatabase.open({str(p)!r})
+        rng = np.random.default_rng(1)
+        k = 0
+        while True:
+            batch = [{{"image": rng.integers(0, 256, (24, 32, 3), dtype=np.uint8), "odom_pose": [k, 0, 0],
+                      "pan_rad": 0.0, "tilt_rad": 0.0, "timestamp_s": 0.0, "place": k, "facing": "rear"}}
+                     for _ in range(7)]
+            db.add_views(batch)
+            k += 1
+            if k == 3:
+                print("ready", flush=True)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "ready"
+    time.sleep(0.3)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    with ImageDatabase.open(p) as db:
+        n = len(db)
+        assert n >= 1 + 3 * 7 and (n - 1) % 7 == 0
+        for v in db.views():
+            assert v.image.shape == (24, 32, 3)
