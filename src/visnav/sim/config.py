@@ -74,10 +74,14 @@ class OdometryNoise:
     ``wheel_radius_sigma`` and ``track_sigma`` are relative calibration errors
     drawn once per episode (systematic drift); ``slip_sigma`` is a relative
     random error of each wheel's travel over one control interval (slip and
-    uneven floor). ``ticks_per_rev`` quantizes the encoders. With the defaults
-    the position error after a route is typically 0.5-2 % of the distance
-    driven (tests assert below 3 %), and the heading error about 1 degree
-    per metre at most.
+    uneven floor). ``ticks_per_rev`` quantizes the encoders. On top of these,
+    the wheels really slip a little in MuJoCo's contact model (most in
+    turns), which no encoder sees.
+
+    Stated noise, with the defaults: the position error stays below 3 % of the
+    distance driven plus 2 cm, and the heading error below 6 % of the angle
+    turned plus 1 degree (``tests/test_sensors.py`` checks both after every
+    leg of a driven loop; the demo's 18.6 m teach route ends 0.51 m off, 2.8 %).
     """
 
     ticks_per_rev: int = 2048
