@@ -64,7 +64,7 @@ def _planning_grid(oracle: Oracle, clearance: float) -> np.ndarray:
     r, c = oracle.spec.world_to_cell(*oracle.robot_pose()[:2])
     if lab[r, c] == 0:
         # the start itself is tighter than the clearance: use the nearest component
-        dist, (ri, ci) = ndimage.distance_transform_edt(lab == 0, return_indices=True)
+        _, (ri, ci) = ndimage.distance_transform_edt(lab == 0, return_indices=True)
         r, c = ri[r, c], ci[r, c]
     return lab == lab[r, c]
 

@@ -74,7 +74,6 @@ class Box:
     yaw: float
     material: str
     label: str
-    emission: float = 0.0
 
     @property
     def zmin(self) -> float:
