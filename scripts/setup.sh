@@ -15,6 +15,8 @@ want="$(sha256sum pyproject.toml | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     echo "setup: installing visnav and its dependencies into .venv (first run takes a few minutes)" >&2
     .venv/bin/python -m pip install --quiet --upgrade pip >&2
+    # the contrib build of OpenCV replaces the plain one (both install cv2)
+    .venv/bin/python -m pip uninstall --quiet -y opencv-python-headless opencv-python >/dev/null 2>&1 || true
     .venv/bin/python -m pip install --quiet -e ".[test]" >&2
     echo "$want" > "$stamp"
 fi

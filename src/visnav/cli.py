@@ -53,6 +53,14 @@ def build_parser() -> argparse.ArgumentParser:
     _world_args(show, required=True)
     show.add_argument("--out", required=True, help="output folder")
 
+    ev = sub.add_parser("eval", help="evaluations that write JSON")
+    esub = ev.add_subparsers(dest="eval_command", required=True, parser_class=_Parser)
+    eh = esub.add_parser("homography", help="homography accuracy on image pairs (Oxford affine format)")
+    eh.add_argument("--dataset", required=True, help="folder with img1.*, img2.*, ... and H1to2p, ...")
+    eh.add_argument("--json", required=True, help="output JSON file")
+    eh.add_argument("--detector", default="sift", choices=("sift", "orb", "akaze"), help="feature detector (default sift)")
+    eh.add_argument("--no-affine", action="store_true", help="skip affine view synthesis (ASIFT): faster, fails on wide baselines")
+
     bench = sub.add_parser("bench", help="benchmarks that write JSON")
     bsub = bench.add_subparsers(dest="bench_command", required=True, parser_class=_Parser)
     bsim = bsub.add_parser("sim", help="rendering frames/s and physics steps/s")
@@ -93,6 +101,13 @@ def _run(args) -> int:
         options, robot = _configs(args)
         show_world(args.layout, args.seed, args.out, options=options, robot=robot, progress=progress)
         print(f"world: pictures in {args.out}")
+        return 0
+    if args.command == "eval" and args.eval_command == "homography":
+        from visnav.experiments.eval_homography import eval_homography  # noqa: PLC0415
+
+        res = eval_homography(args.dataset, args.json, detector=args.detector, affine=not args.no_affine, progress=progress)
+        print(f"eval homography: {sum(r['success'] for r in res['pairs'])}/{len(res['pairs'])} pairs under "
+              f"{res['success_threshold_px']:.0f} px, median corner error {res['median_corner_error_px']:.2f} px -> {args.json}")
         return 0
     if args.command == "bench":
         from visnav.experiments.bench_sim import bench_sim  # noqa: PLC0415

@@ -1,0 +1,1 @@
+"""Image processing: features and matching (later: floor segmentation, horizons)."""

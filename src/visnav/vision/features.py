@@ -1,0 +1,127 @@
+"""Local features and their matching (OpenCV).
+
+ORB is the default (fast enough for the servo loop: about 3 ms per 320x240
+frame); SIFT and AKAZE are selectable. Matching is a brute-force k-NN with
+Lowe's ratio test, optionally a mutual (cross) check. For wide viewpoint
+changes, :func:`detect` with ``affine=True`` runs the detector on affine
+simulated views (ASIFT, Morel & Yu 2009, as ``cv2.AffineFeature``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from visnav.errors import InvalidInputError
+
+__all__ = ["FeatureConfig", "Features", "DETECTORS", "to_grey", "detect", "match"]
+
+DETECTORS = ("orb", "sift", "akaze")
+#: Above this many float descriptors matching uses FLANN instead of brute force.
+FLANN_ABOVE = 3000
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """Detector and matcher settings.
+
+    ``ratio`` is Lowe's ratio test threshold (0 disables it); ``cross_check``
+    keeps only mutual nearest neighbours; ``affine`` simulates affine views
+    (ASIFT) before detection, for wide baselines (slow: about 15x).
+    """
+
+    detector: str = "orb"
+    max_features: int = 1000
+    ratio: float = 0.8
+    cross_check: bool = False
+    affine: bool = False
+
+    def validate(self) -> None:
+        if self.detector not in DETECTORS:
+            raise InvalidInputError(f"unknown detector {self.detector!r}; choose one of {', '.join(DETECTORS)}")
+        if not (0.0 <= self.ratio < 1.0):
+            raise InvalidInputError(f"ratio must be in [0, 1), got {self.ratio}")
+        if self.max_features < 8:
+            raise InvalidInputError(f"max_features must be >= 8, got {self.max_features}")
+
+
+@dataclass(frozen=True)
+class Features:
+    """Keypoints ``xy`` (N, 2) in pixels (u, v) and descriptors (N, D)."""
+
+    xy: np.ndarray
+    descriptors: np.ndarray
+    norm: int
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+
+def to_grey(image: np.ndarray) -> np.ndarray:
+    """uint8 grey image from ``(H, W)`` grey or ``(H, W, 3)`` RGB uint8."""
+    img = np.asarray(image)
+    if img.dtype != np.uint8:
+        raise InvalidInputError(f"expected a uint8 image, got dtype {img.dtype}")
+    if img.ndim == 2:
+        return img
+    if img.ndim == 3 and img.shape[2] == 3:
+        return cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+    raise InvalidInputError(f"expected an (H, W) or (H, W, 3) image, got shape {img.shape}")
+
+
+def _detector(cfg: FeatureConfig):
+    if cfg.detector == "orb":
+        return cv2.ORB_create(nfeatures=cfg.max_features, fastThreshold=10), cv2.NORM_HAMMING
+    if cfg.detector == "sift":
+        return cv2.SIFT_create(nfeatures=cfg.max_features), cv2.NORM_L2
+    # OpenCV 5 moved AKAZE to the contrib module xfeatures2d; 4.x has it at the top level
+    create = getattr(cv2, "AKAZE_create", None) or cv2.xfeatures2d.AKAZE_create
+    return create(threshold=5e-4), cv2.NORM_HAMMING
+
+
+def detect(image: np.ndarray, cfg: FeatureConfig | None = None) -> Features:
+    """Detect keypoints and compute descriptors on a uint8 image."""
+    cfg = cfg or FeatureConfig()
+    cfg.validate()
+    grey = to_grey(image)
+    det, norm = _detector(cfg)
+    if cfg.affine:
+        det = cv2.AffineFeature_create(det)
+    kps, desc = det.detectAndCompute(grey, None)
+    if desc is None or len(kps) == 0:
+        dim = 32 if norm == cv2.NORM_HAMMING else 128
+        return Features(np.zeros((0, 2), np.float32), np.zeros((0, dim), np.uint8 if dim == 32 else np.float32), norm)
+    xy = np.array([k.pt for k in kps], dtype=np.float32)
+    return Features(xy, desc, norm)
+
+
+def match(a: Features, b: Features, cfg: FeatureConfig | None = None) -> np.ndarray:
+    """Putative matches between two feature sets.
+
+    Returns
+    -------
+    int array, shape (M, 2)
+        Index pairs ``(i in a, j in b)``.
+    """
+    cfg = cfg or FeatureConfig()
+    if len(a) < 2 or len(b) < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    if a.norm == cv2.NORM_L2 and min(len(a), len(b)) > FLANN_ABOVE:
+        # large float sets (affine-simulated views): approximate k-NN with KD-trees
+        bf = cv2.FlannBasedMatcher(dict(algorithm=1, trees=4), dict(checks=64))
+    else:
+        bf = cv2.BFMatcher(a.norm)
+    if cfg.ratio > 0:
+        pairs = []
+        for m in bf.knnMatch(a.descriptors, b.descriptors, k=2):
+            if len(m) == 2 and m[0].distance < cfg.ratio * m[1].distance:
+                pairs.append((m[0].queryIdx, m[0].trainIdx))
+        out = np.array(pairs, dtype=np.int64).reshape(-1, 2)
+    else:
+        out = np.array([(m.queryIdx, m.trainIdx) for m in bf.match(a.descriptors, b.descriptors)], dtype=np.int64).reshape(-1, 2)
+    if cfg.cross_check and len(out):
+        back = {m.queryIdx: m.trainIdx for m in cv2.BFMatcher(a.norm).match(b.descriptors, a.descriptors)}
+        out = out[[back.get(int(j)) == int(i) for i, j in out]]
+    return out
