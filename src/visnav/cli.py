@@ -61,6 +61,10 @@ def build_parser() -> argparse.ArgumentParser:
     eh.add_argument("--detector", default="sift", choices=("sift", "orb", "akaze"), help="feature detector (default sift)")
     eh.add_argument("--no-affine", action="store_true", help="skip affine view synthesis (ASIFT): faster, fails on wide baselines")
 
+    es = esub.add_parser("servo-sim", help="the thesis's simulated servo experiments (Figs. 4.9-4.12, App. B Fig. 5)")
+    es.add_argument("--out", required=True, help="output folder for figures and result.json")
+    es.add_argument("--json", required=True, help="output JSON file")
+
     bench = sub.add_parser("bench", help="benchmarks that write JSON")
     bsub = bench.add_subparsers(dest="bench_command", required=True, parser_class=_Parser)
     bsim = bsub.add_parser("sim", help="rendering frames/s and physics steps/s")
@@ -108,6 +112,13 @@ def _run(args) -> int:
         res = eval_homography(args.dataset, args.json, detector=args.detector, affine=not args.no_affine, progress=progress)
         print(f"eval homography: {sum(r['success'] for r in res['pairs'])}/{len(res['pairs'])} pairs under "
               f"{res['success_threshold_px']:.0f} px, median corner error {res['median_corner_error_px']:.2f} px -> {args.json}")
+        return 0
+    if args.command == "eval" and args.eval_command == "servo-sim":
+        from visnav.experiments.servo_sim import eval_servo_sim  # noqa: PLC0415
+
+        res = eval_servo_sim(args.out, args.json, progress=progress)
+        ok = sum(e["converged"] for e in res["experiments"].values())
+        print(f"eval servo-sim: {ok}/{len(res['experiments'])} runs converged; figures in {args.out} -> {args.json}")
         return 0
     if args.command == "bench":
         from visnav.experiments.bench_sim import bench_sim  # noqa: PLC0415

@@ -1,0 +1,1 @@
+"""Servo control laws: pure functions from a geometric estimate to a velocity screw."""

@@ -1,0 +1,310 @@
+"""``visnav eval servo-sim``: the thesis's servo simulations, re-run.
+
+A free-flying 512x512 camera (T = 40 ms) starts away from a goal pose in
+front of a planar target and servos back from images only:
+
+``fig4_9_planar_points``
+    Sect. 4.5, Figs. 4.9-4.11: points on a plane, the homography-based 3-D
+    law; image trajectories, exponential error decrease, velocity screw,
+    camera path.
+``fig4_12_contour``
+    Fig. 4.12: the same with points sampled along a planar contour.
+``appB_fig5_*``
+    App. B Fig. 5: the proposed (visibility) law against the 3-D law and
+    2 1/2 D servoing (Malis et al. 1999), plus IBVS as the classical
+    image-based reference, from one start.
+``noise_calibration``
+    image noise sigma = 0.1 px and a 5 % focal-length error in the
+    controller's calibration.
+
+Per iteration: the image points give ``H`` by the DLT (correspondences are
+known), :func:`~visnav.geometry.homography.decompose` gives ``(R, t/d*, n)``,
+a normal prior picks the solution on the first iteration and consistency
+with the previous one afterwards, the law gives ``(nu, omega)`` and the
+camera moves. A run has converged when the mean feature error is under
+1 px and the speed under 1 mm/s and 0.1 deg/s.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from visnav.control.laws import law_2half_d, law_3d, law_ibvs, law_visibility, depth_from_homography
+from visnav.errors import DegenerateGeometryError
+from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
+from visnav.geometry.homography import HomographySolution, decompose, normalize_homography
+from visnav.geometry.rotation import angle_axis_from_matrix
+from visnav.sim.camera_sim import FreeCamera, contour_points, look_at, plane_points
+
+__all__ = ["ServoConfig", "run_servo", "eval_servo_sim", "LAWS"]
+
+LAWS = ("3d", "visibility", "2half_d", "ibvs")
+
+
+@dataclass(frozen=True)
+class ServoConfig:
+    """One simulated positioning task.
+
+    The target plane passes through the origin with normal ``+z`` (world);
+    the goal camera looks straight at it from ``goal_distance_m``; the start
+    camera sits at ``start_eye_m`` (world), looks at ``start_target_m`` on the
+    plane and is rolled by ``start_roll_deg`` about its optical axis, so the
+    whole target is in view at the start.
+    """
+
+    law: str = "3d"
+    target: str = "points"
+    n_points: int = 25
+    target_size_m: float = 0.3
+    goal_distance_m: float = 1.0
+    start_eye_m: tuple[float, float, float] = (0.25, 0.2, 1.3)
+    start_target_m: tuple[float, float, float] = (0.04, -0.03, 0.0)
+    start_roll_deg: float = 40.0
+    gain: float = 0.8
+    d_goal_error: float = 0.1
+    noise_px: float = 0.0
+    focal_error: float = 0.0
+    max_iterations: int = 1500
+    seed: int = 0
+
+
+@dataclass
+class ServoTrace:
+    times: list = field(default_factory=list)
+    error_px: list = field(default_factory=list)
+    nu: list = field(default_factory=list)
+    omega: list = field(default_factory=list)
+    cam_xyz: list = field(default_factory=list)
+    pixels: list = field(default_factory=list)
+
+
+def _choose(sols: list[HomographySolution], previous: HomographySolution | None, n_prior: np.ndarray) -> HomographySolution:
+    if len(sols) == 1:
+        return sols[0]
+    if previous is None or previous.n is None:
+        return max(sols, key=lambda s: float(s.n @ n_prior))
+    return min(sols, key=lambda s: float(np.abs(s.R - previous.R).sum() + np.abs(s.n - previous.n).sum()))
+
+
+def run_servo(cfg: ServoConfig) -> dict:
+    """Run one task; returns metrics and the trace (lists) for plotting."""
+    if cfg.law not in LAWS:
+        raise ValueError(f"unknown law {cfg.law!r}")
+    rng = np.random.default_rng(cfg.seed)
+    if cfg.target == "contour":
+        pts = contour_points((0, 0, 0), (0, 0, 1), cfg.target_size_m / 2, count=max(cfg.n_points, 48))
+    else:
+        pts = plane_points((0, 0, 0), (0, 0, 1), cfg.target_size_m, cfg.n_points)
+    goal = look_at((0.0, 0.0, cfg.goal_distance_m), (0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0))
+    start = look_at(cfg.start_eye_m, cfg.start_target_m, up=(0.0, 1.0, 0.0), roll=math.radians(cfg.start_roll_deg))
+    cam_goal = FreeCamera.thesis_camera(goal)
+    px_goal, Z_goal, vis_goal = cam_goal.observe(pts)
+    if not vis_goal.all():
+        raise DegenerateGeometryError("target not fully visible from the goal pose")
+    K_true = cam_goal.intrinsics.K
+    K_bel = K_true.copy()
+    K_bel[0, 0] *= 1 + cfg.focal_error
+    K_bel[1, 1] *= 1 + cfg.focal_error
+    cam = FreeCamera.thesis_camera(start, noise_px=cfg.noise_px, K_believed=K_bel, rng=rng)
+    Kinv = np.linalg.inv(K_bel)
+    m_goal = np.c_[px_goal, np.ones(len(px_goal))] @ Kinv.T
+    d_hat = cfg.goal_distance_m * (1 + cfg.d_goal_error)
+    n_prior = np.array([0.0, 0.0, 1.0])  # the target faces the goal camera
+    tr = ServoTrace()
+    prev = None
+    converged = False
+    lost = 0
+    it = 0
+    for it in range(cfg.max_iterations):
+        px, Z_true, vis = cam.observe(pts)
+        if vis.sum() < 4:
+            break
+        lost = max(lost, int((~vis).sum()))
+        err = float(np.linalg.norm(px[vis] - px_goal[vis], axis=1).mean())
+        G, _ = cv2.findHomography(px_goal[vis], px[vis], 0)
+        if G is None:
+            break
+        sols = decompose(G, K=K_bel, points_ref=px_goal[vis])
+        sol = _choose(sols, prev, n_prior)
+        prev = sol
+        Hn = normalize_homography(Kinv @ G @ K_bel)
+        if np.linalg.det(Hn) < 0:
+            Hn = -Hn
+        m_cur = np.c_[px, np.ones(len(px))] @ Kinv.T
+        if cfg.law == "3d":
+            nu, om = law_3d(sol.R, sol.t_over_d, d_hat, lambda_v=cfg.gain, lambda_w=cfg.gain)
+        elif cfg.law == "visibility":
+            c_cur, c_goal = m_cur[vis, :2].mean(axis=0), m_goal[vis, :2].mean(axis=0)
+            nu, om = law_visibility(sol.R, sol.t_over_d, sol.n if sol.n is not None else n_prior, Hn, d_hat, c_cur, c_goal,
+                                    lambda_v=cfg.gain, lambda_xy=cfg.gain, lambda_z=cfg.gain)
+        elif cfg.law == "2half_d":
+            k = int(np.argmin(np.linalg.norm(m_goal[:, :2] - m_goal[:, :2].mean(axis=0), axis=1)))
+            n = sol.n if sol.n is not None else n_prior
+            rho = float((Hn @ m_goal[k])[2])
+            Zg = d_hat / float(n @ m_goal[k])
+            nu, om = law_2half_d(sol.R, m_cur[k, :2], m_goal[k, :2], math.log(max(rho, 1e-9)), rho * Zg, lam=cfg.gain)
+        else:
+            n = sol.n if sol.n is not None else n_prior
+            Zs = np.array([depth_from_homography(Hn, sol.R, n, d_hat, m) for m in m_cur[vis]])
+            nu, om = law_ibvs(m_cur[vis, :2], m_goal[vis, :2], Zs, lam=cfg.gain)
+        tr.times.append(it * cam.dt)
+        tr.error_px.append(err)
+        tr.nu.append(nu.tolist())
+        tr.omega.append(om.tolist())
+        tr.cam_xyz.append(cam.world_from_cam[:3, 3].tolist())
+        tr.pixels.append(px.tolist())
+        if err < 1.0 and np.linalg.norm(nu) < 1e-3 and np.linalg.norm(om) < math.radians(0.1):
+            converged = True
+            break
+        cam.step(nu, om)
+    T_err = np.linalg.inv(goal) @ cam.world_from_cam
+    return {
+        "config": cfg,
+        "converged": converged,
+        "iterations": it + 1,
+        "time_s": (it + 1) * cam.dt,
+        "final_error_px": tr.error_px[-1] if tr.error_px else None,
+        "final_translation_error_mm": float(np.linalg.norm(T_err[:3, 3]) * 1000),
+        "final_rotation_error_deg": float(np.degrees(np.linalg.norm(angle_axis_from_matrix(T_err[:3, :3])))),
+        "max_points_out_of_view": lost,
+        "trace": tr,
+        "goal_pixels": px_goal.tolist(),
+    }
+
+
+def _plot_run(res: dict, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    tr = res["trace"]
+    P = np.array(tr.pixels)
+    t = np.array(tr.times)
+    fig = plt.figure(figsize=(13, 9))
+    ax = fig.add_subplot(2, 2, 1)
+    for k in range(P.shape[1]):
+        ax.plot(P[:, k, 0], P[:, k, 1], "-", lw=0.7, color="#1f77b4")
+    g = np.array(res["goal_pixels"])
+    ax.plot(P[0, :, 0], P[0, :, 1], "o", ms=3, color="#d62728", label="start")
+    ax.plot(g[:, 0], g[:, 1], "x", ms=5, color="#2ca02c", label="goal")
+    ax.set_xlim(0, 511)
+    ax.set_ylim(511, 0)
+    ax.set_aspect("equal")
+    ax.set_title("feature trajectories in the image (512x512)")
+    ax.legend(fontsize=8)
+    ax = fig.add_subplot(2, 2, 2)
+    ax.semilogy(t, tr.error_px)
+    ax.axhline(1.0, color="k", ls=":", lw=0.8)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("mean feature error [px]")
+    ax.set_title("error (straight line on a log scale = exponential decrease)")
+    ax = fig.add_subplot(2, 2, 3)
+    nu, om = np.array(tr.nu), np.array(tr.omega)
+    for k, name in enumerate("xyz"):
+        ax.plot(t, nu[:, k], label=f"nu_{name} [m/s]")
+    for k, name in enumerate("xyz"):
+        ax.plot(t, om[:, k], "--", label=f"omega_{name} [rad/s]")
+    ax.set_xlabel("time [s]")
+    ax.set_title("velocity screw")
+    ax.legend(fontsize=7, ncol=2)
+    ax = fig.add_subplot(2, 2, 4, projection="3d")
+    C = np.array(tr.cam_xyz)
+    ax.plot(C[:, 0], C[:, 1], C[:, 2], "-", color="#1f77b4")
+    ax.scatter(*C[0], color="#d62728", label="start")
+    ax.scatter(*C[-1], color="#2ca02c", label="end")
+    ax.set_title("camera path (world, metres); target at z = 0")
+    ax.legend(fontsize=8)
+    fig.suptitle(title + ("" if res["converged"] else "  (NOT converged)"))
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _plot_comparison(results: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    names = list(results)
+    fig, axes = plt.subplots(2, len(names), figsize=(4.2 * len(names), 8), squeeze=False)
+    for j, name in enumerate(names):
+        res = results[name]
+        tr = res["trace"]
+        t = np.array(tr.times)
+        nu, om = np.array(tr.nu), np.array(tr.omega)
+        ax = axes[0, j]
+        for k in range(3):
+            ax.plot(t, nu[:, k], label=f"nu_{'xyz'[k]}")
+            ax.plot(t, om[:, k], "--", label=f"omega_{'xyz'[k]}")
+        ax.set_title(f"{name}: velocity screw")
+        ax.set_xlabel("time [s]")
+        if j == 0:
+            ax.legend(fontsize=7, ncol=2)
+        ax = axes[1, j]
+        P = np.array(tr.pixels)
+        for k in range(P.shape[1]):
+            ax.plot(P[:, k, 0], P[:, k, 1], "-", lw=0.7)
+        ax.set_xlim(0, 511)
+        ax.set_ylim(511, 0)
+        ax.set_aspect("equal")
+        ax.set_title(f"{name}: features ({res['iterations']} it., {'ok' if res['converged'] else 'NOT converged'})")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _summary(res: dict) -> dict:
+    keep = ("converged", "iterations", "time_s", "final_error_px", "final_translation_error_mm",
+            "final_rotation_error_deg", "max_points_out_of_view")
+    return {k: res[k] for k in keep} | {"config": res["config"]}
+
+
+def eval_servo_sim(out_dir: str | Path, json_path: str | Path | None = None, *, progress: bool = True) -> dict:
+    """Run all simulated servo experiments; figures and ``result.json`` in ``out_dir``."""
+    out = prepare_out_dir(out_dir)
+    say = Progress("servo-sim", progress)
+    t0 = time.perf_counter()
+    runs: dict[str, dict] = {}
+    single = {
+        "fig4_9_planar_points": ServoConfig(law="3d", target="points"),
+        "fig4_12_contour": ServoConfig(law="3d", target="contour", start_eye_m=(-0.2, 0.15, 1.25),
+                                        start_target_m=(-0.03, 0.02, 0.0), start_roll_deg=-30.0),
+        "noise_calibration": ServoConfig(law="visibility", noise_px=0.1, focal_error=0.05, seed=3),
+    }
+    for name, cfg in single.items():
+        res = run_servo(cfg)
+        _plot_run(res, out / f"{name}.png", name)
+        runs[name] = res
+        say(f"{name}: {'converged' if res['converged'] else 'NOT converged'} in {res['iterations']} iterations")
+    comp = {}
+    # a large roll and a start whose optical axis points off the target centre: the 3-D law's
+    # straight camera path lets features drift in the image, the proposed law keeps them in view
+    start = dict(start_eye_m=(0.45, -0.35, 1.2), start_target_m=(0.1, -0.08, 0.0), start_roll_deg=120.0)
+    for law, label in (("visibility", "proposed"), ("3d", "3d"), ("2half_d", "2half_d"), ("ibvs", "ibvs")):
+        res = run_servo(ServoConfig(law=law, **start))
+        comp[label] = res
+        runs[f"appB_fig5_{label}"] = res
+        say(f"appB_fig5 {label}: {'converged' if res['converged'] else 'NOT converged'} in {res['iterations']} iterations, "
+            f"{res['max_points_out_of_view']} points out of view at most")
+    _plot_comparison(comp, out / "appB_fig5_laws.png")
+    payload = {
+        "experiments": {k: _summary(v) for k, v in runs.items()},
+        "all_converged": all(v["converged"] for v in runs.values()),
+        "camera": {"width": 512, "height": 512, "f_px": 800.0, "T_s": 0.04},
+        "convergence_rule": "mean feature error < 1 px and |nu| < 1 mm/s and |omega| < 0.1 deg/s",
+        "figures": sorted(p.name for p in out.glob("*.png")),
+        "wall_time_s": time.perf_counter() - t0,
+        "versions": versions(),
+    }
+    write_json(out / "result.json", payload)
+    if json_path is not None:
+        write_json(json_path, payload)
+    return payload
