@@ -97,3 +97,32 @@ def test_bad_shapes_and_nan():
         homography_from_pose(np.eye(3), [0, 0, 0], [0, 0, 0], 1.0)
     with pytest.raises(InvalidInputError):
         homography_from_pose(np.diag([1, 1, -1.0]), [0, 0, 0], [0, 0, 1], 1.0)
+
+
+def test_second_plane_picks_the_compatible_pair_and_refines():
+    from visnav.experiments.bench_geometry import _K, _observe, _plane_points_in_view, _random_normal_facing, random_configuration, solution_correct
+    from visnav.geometry.homography import refine_two_planes, select_by_normal_prior, select_by_previous, select_by_second_plane
+
+    rng = np.random.default_rng(5)
+    good = total = 0
+    while total < 40:
+        cfg = random_configuration(rng)
+        if cfg is None:
+            continue
+        T, n, d, X = cfg
+        n2 = _random_normal_facing(rng)
+        X2 = _plane_points_in_view(rng, n2, rng.uniform(1, 4), T, 50)
+        if X2 is None or abs(n2 @ n) > 0.96:
+            continue
+        total += 1
+        r1, c1 = _observe(X, np.eye(4), rng, 0.0), _observe(X, T, rng, 0.0)
+        r2, c2 = _observe(X2, np.eye(4), rng, 0.0), _observe(X2, T, rng, 0.0)
+        s1 = decompose(cv2.findHomography(r1, c1, 0)[0], K=_K, points_ref=r1)
+        s2 = decompose(cv2.findHomography(r2, c2, 0)[0], K=_K, points_ref=r2)
+        a, b = select_by_second_plane(s1, s2)
+        a = refine_two_planes(a, b, r1, c1, r2, c2, K=_K)
+        good += solution_correct(a, T[:3, :3], T[:3, 3] / d, n, deg=0.01, rel=1e-3)
+        # the other two rules agree on noise-free data
+        assert solution_correct(select_by_normal_prior(s1, n), T[:3, :3], T[:3, 3] / d, n, deg=0.01, rel=1e-3)
+        assert select_by_previous(s1, a) is not None
+    assert good == total

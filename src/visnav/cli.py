@@ -70,6 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
     bsim = bsub.add_parser("sim", help="rendering frames/s and physics steps/s")
     bsim.add_argument("--json", required=True, help="output JSON file")
     bsim.add_argument("--frames", type=int, default=300, help="frames rendered per resolution")
+    bgeo = bsub.add_parser("geometry", help="homography decomposition accuracy and servo-iteration time")
+    bgeo.add_argument("--json", required=True, help="output JSON file")
+    bgeo.add_argument("--configs", type=int, default=1000, help="random configurations (default 1000)")
     return parser
 
 
@@ -119,6 +122,15 @@ def _run(args) -> int:
         res = eval_servo_sim(args.out, args.json, progress=progress)
         ok = sum(e["converged"] for e in res["experiments"].values())
         print(f"eval servo-sim: {ok}/{len(res['experiments'])} runs converged; figures in {args.out} -> {args.json}")
+        return 0
+    if args.command == "bench" and args.bench_command == "geometry":
+        from visnav.experiments.bench_geometry import bench_geometry  # noqa: PLC0415
+
+        if args.configs < 1:
+            raise InvalidInputError(f"--configs must be >= 1, got {args.configs}")
+        res = bench_geometry(args.json, configs=args.configs, progress=progress)
+        print(f"bench geometry: decomposition correct {res['decomposition_correct_rate']:.3f}, servo iteration "
+              f"{res['servo_iteration_ms_median']:.2f} ms vs OpenCV {res['opencv_pipeline_ms_median']:.2f} ms -> {args.json}")
         return 0
     if args.command == "bench":
         from visnav.experiments.bench_sim import bench_sim  # noqa: PLC0415

@@ -19,6 +19,7 @@ plane's camera side, ``n^T m_ref > 0``) leaves two.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +27,18 @@ import numpy as np
 from visnav.errors import DegenerateGeometryError, InvalidInputError
 from visnav.geometry.rotation import check_rotation, skew
 
-__all__ = ["HomographySolution", "homography_from_pose", "normalize_homography", "decompose", "filter_visible"]
+__all__ = [
+    "HomographySolution",
+    "homography_from_pose",
+    "normalize_homography",
+    "decompose",
+    "filter_visible",
+    "rotation_angle_between",
+    "select_by_normal_prior",
+    "select_by_previous",
+    "select_by_second_plane",
+    "refine_two_planes",
+]
 
 #: Below this relative gap between the largest and smallest singular value
 #: the homography is a pure rotation and the plane is not observable.
@@ -175,3 +187,114 @@ def filter_visible(solutions: list[HomographySolution], rays_ref) -> list[Homogr
         if np.mean(m @ s.n > 0) >= 0.9:
             out.append(s)
     return out
+
+
+def rotation_angle_between(Ra, Rb) -> float:
+    """Angle (radians) of ``Ra^T Rb``."""
+    c = (np.trace(np.asarray(Ra).T @ np.asarray(Rb)) - 1.0) / 2.0
+    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def select_by_normal_prior(solutions: list[HomographySolution], n_prior) -> HomographySolution:
+    """The solution whose plane normal is closest to a prior (reference frame)."""
+    if not solutions:
+        raise DegenerateGeometryError("no decomposition to choose from")
+    n0 = np.asarray(n_prior, float) / np.linalg.norm(n_prior)
+    return max(solutions, key=lambda s: -np.inf if s.n is None else float(s.n @ n0))
+
+
+def select_by_previous(solutions: list[HomographySolution], previous: HomographySolution) -> HomographySolution:
+    """The solution closest to the previous step's (rotation angle plus normal
+    angle): the motion between two servo iterations is small."""
+    if not solutions:
+        raise DegenerateGeometryError("no decomposition to choose from")
+
+    def cost(s):
+        c = rotation_angle_between(s.R, previous.R)
+        if s.n is not None and previous.n is not None:
+            c += float(np.arccos(np.clip(s.n @ previous.n, -1.0, 1.0)))
+        return c
+
+    return min(solutions, key=cost)
+
+
+def select_by_second_plane(solutions_a: list[HomographySolution], solutions_b: list[HomographySolution]
+                           ) -> tuple[HomographySolution, HomographySolution]:
+    """The compatible pair of two planes' decompositions (App. B Sect. 2).
+
+    Both planes share the camera motion: the right solutions have the same
+    ``R`` and translations ``t/d_a`` and ``t/d_b`` that differ only by a
+    positive scale. Returns the pair minimising the rotation angle between
+    them plus the angle between the translation directions.
+    """
+    best, pair = np.inf, None
+    for a in solutions_a:
+        for b in solutions_b:
+            c = rotation_angle_between(a.R, b.R)
+            na, nb = np.linalg.norm(a.t_over_d), np.linalg.norm(b.t_over_d)
+            if na > 1e-12 and nb > 1e-12:
+                c += float(np.arccos(np.clip(a.t_over_d @ b.t_over_d / (na * nb), -1.0, 1.0)))
+            if c < best:
+                best, pair = c, (a, b)
+    if pair is None:
+        raise DegenerateGeometryError("no decomposition to choose from")
+    return pair
+
+
+def _normal_from_angles(a: float, b: float) -> np.ndarray:
+    return np.array([math.sin(a) * math.cos(b), math.sin(a) * math.sin(b), math.cos(a)])
+
+
+def _angles_from_normal(n: np.ndarray) -> tuple[float, float]:
+    n = n / np.linalg.norm(n)
+    return math.acos(float(np.clip(n[2], -1.0, 1.0))), math.atan2(float(n[1]), float(n[0]))
+
+
+def refine_two_planes(sol_a: HomographySolution, sol_b: HomographySolution, ref_a, cur_a, ref_b, cur_b, K=None
+                      ) -> HomographySolution:
+    """Refine the motion shared by two planes on all their points.
+
+    Starting from a compatible pair (:func:`select_by_second_plane`), the
+    parameters ``R`` (rotation vector), ``t/d_a``, the two normals and the
+    ratio ``d_a/d_b`` are fitted by non-linear least squares (scipy's
+    trust-region reflective solver) on the symmetric transfer errors of both
+    point sets, ``cur ~ (R + t n_i^T / d_i) ref`` and back. Points are pixels when ``K`` is
+    given, else normalised coordinates (N, 2). Returns plane a's solution.
+    """
+    from scipy.optimize import least_squares  # noqa: PLC0415
+
+    from visnav.geometry.rotation import angle_axis_from_matrix, matrix_from_angle_axis  # noqa: PLC0415
+
+    if sol_a.n is None or sol_b.n is None:
+        return sol_a
+    Kinv = np.eye(3) if K is None else np.linalg.inv(np.asarray(K, float))
+
+    def norm_pts(p):
+        p = np.asarray(p, float)
+        q = np.column_stack([p, np.ones(len(p))]) @ Kinv.T
+        return q
+
+    ra, ca, rb, cb = (norm_pts(p) for p in (ref_a, cur_a, ref_b, cur_b))
+    nb_ = float(np.linalg.norm(sol_b.t_over_d))
+    na_ = float(np.linalg.norm(sol_a.t_over_d))
+    ratio0 = nb_ / na_ if na_ > 1e-12 else 1.0  # (t/d_b) / (t/d_a) = d_a / d_b
+    x0 = np.concatenate([angle_axis_from_matrix(sol_a.R), sol_a.t_over_d, _angles_from_normal(sol_a.n),
+                         _angles_from_normal(sol_b.n), [math.log(max(ratio0, 1e-9))]])
+
+    def residuals(x):
+        R = matrix_from_angle_axis(x[:3])
+        ta = x[3:6]
+        na, nb = _normal_from_angles(*x[6:8]), _normal_from_angles(*x[8:10])
+        tb = ta * math.exp(x[10])
+        out = []
+        for H, r, c in ((R + np.outer(ta, na), ra, ca), (R + np.outer(tb, nb), rb, cb)):
+            # symmetric transfer error: both images are noisy
+            h = r @ H.T
+            out.append((h[:, :2] / h[:, 2:3] - c[:, :2]).ravel())
+            g = c @ np.linalg.inv(H).T
+            out.append((g[:, :2] / g[:, 2:3] - r[:, :2]).ravel())
+        return np.concatenate(out)
+
+    res = least_squares(residuals, x0, method="trf", x_scale="jac")
+    x = res.x
+    return HomographySolution(matrix_from_angle_axis(x[:3]), x[3:6].copy(), _normal_from_angles(*x[6:8]))

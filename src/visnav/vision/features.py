@@ -33,7 +33,7 @@ class FeatureConfig:
     """
 
     detector: str = "orb"
-    max_features: int = 1000
+    max_features: int = 500
     ratio: float = 0.8
     cross_check: bool = False
     affine: bool = False
@@ -97,6 +97,10 @@ def detect(image: np.ndarray, cfg: FeatureConfig | None = None) -> Features:
     return Features(xy, desc, norm)
 
 
+def _dist_type(norm: int) -> int:
+    return cv2.CV_32S if norm in (cv2.NORM_HAMMING, cv2.NORM_HAMMING2) else cv2.CV_32F
+
+
 def match(a: Features, b: Features, cfg: FeatureConfig | None = None) -> np.ndarray:
     """Putative matches between two feature sets.
 
@@ -110,18 +114,19 @@ def match(a: Features, b: Features, cfg: FeatureConfig | None = None) -> np.ndar
         return np.zeros((0, 2), dtype=np.int64)
     if a.norm == cv2.NORM_L2 and min(len(a), len(b)) > FLANN_ABOVE:
         # large float sets (affine-simulated views): approximate k-NN with KD-trees
-        bf = cv2.FlannBasedMatcher(dict(algorithm=1, trees=4), dict(checks=64))
+        flann = cv2.FlannBasedMatcher(dict(algorithm=1, trees=4), dict(checks=64))
+        knn = flann.knnMatch(a.descriptors, b.descriptors, k=2)
+        dist = np.array([[m[0].distance, m[1].distance] if len(m) == 2 else [0.0, 0.0] for m in knn], np.float32)
+        idx = np.array([[m[0].trainIdx, m[1].trainIdx] if len(m) == 2 else [-1, -1] for m in knn], np.int64)
     else:
-        bf = cv2.BFMatcher(a.norm)
+        # exact k-NN, vectorised (no per-match Python objects: this is the servo loop's hot path)
+        dist, idx = cv2.batchDistance(a.descriptors, b.descriptors, _dist_type(a.norm), normType=a.norm, K=2)
+    i = np.arange(len(a))
+    keep = idx[:, 0] >= 0
     if cfg.ratio > 0:
-        pairs = []
-        for m in bf.knnMatch(a.descriptors, b.descriptors, k=2):
-            if len(m) == 2 and m[0].distance < cfg.ratio * m[1].distance:
-                pairs.append((m[0].queryIdx, m[0].trainIdx))
-        out = np.array(pairs, dtype=np.int64).reshape(-1, 2)
-    else:
-        out = np.array([(m.queryIdx, m.trainIdx) for m in bf.match(a.descriptors, b.descriptors)], dtype=np.int64).reshape(-1, 2)
+        keep &= dist[:, 0] < cfg.ratio * dist[:, 1]
+    out = np.column_stack([i[keep], idx[keep, 0]]).astype(np.int64)
     if cfg.cross_check and len(out):
-        back = {m.queryIdx: m.trainIdx for m in cv2.BFMatcher(a.norm).match(b.descriptors, a.descriptors)}
-        out = out[[back.get(int(j)) == int(i) for i, j in out]]
+        _, back = cv2.batchDistance(b.descriptors, a.descriptors, _dist_type(a.norm), normType=a.norm, K=1)
+        out = out[back[out[:, 1], 0] == out[:, 0]]
     return out
