@@ -32,7 +32,7 @@ from scipy import ndimage
 
 from visnav.errors import UnknownLayoutError
 from visnav.sim.config import WorldOptions
-from visnav.sim.textures import POSTERS
+from visnav.sim.textures import POSTERS, poster_aspect
 
 __all__ = [
     "LAYOUTS",
@@ -48,6 +48,8 @@ LAYOUTS = ("lab-cluttered", "lab-open", "corridor")
 
 WALL_HEIGHT = 2.6
 WALL_HALF_THICKNESS = 0.05
+#: Walls are built of panels at most this wide (metres).
+WALL_PANEL_M = 1.3
 GRID_RESOLUTION = 0.05
 GRID_MARGIN = 0.25
 #: Boxes whose bottom is below this height block the robot (metres); it is a
@@ -357,17 +359,23 @@ class _Builder:
         cuts.append(length)
         t = WALL_HALF_THICKNESS
         for k in range(0, len(cuts), 2):
-            a, b = cuts[k], cuts[k + 1]
-            if b - a < 1e-6:
+            a0, b0 = cuts[k], cuts[k + 1]
+            if b0 - a0 < 1e-6:
                 continue
-            mid = (a + b) / 2
-            if horizontal:
-                cx, cy = min(x0, x1) + mid, y0
-                half = ((b - a) / 2 + t, t, WALL_HEIGHT / 2)
-            else:
-                cx, cy = x0, min(y0, y1) + mid
-                half = (t, (b - a) / 2 + t, WALL_HEIGHT / 2)
-            self.walls.append(Box(f"wall/{name}{k // 2}", (cx, cy, WALL_HEIGHT / 2), half, 0.0, material, "wall"))
+            # panels of at most WALL_PANEL_M: each face shows its texture once, at a real-world scale
+            n = max(1, math.ceil((b0 - a0) / WALL_PANEL_M))
+            for j in range(n):
+                a, b = a0 + (b0 - a0) * j / n, a0 + (b0 - a0) * (j + 1) / n
+                mid = (a + b) / 2
+                pad_lo = t if j == 0 else 0.0
+                pad_hi = t if j == n - 1 else 0.0
+                if horizontal:
+                    cx, cy = min(x0, x1) + mid + (pad_hi - pad_lo) / 2, y0
+                    half = ((b - a) / 2 + (pad_lo + pad_hi) / 2, t, WALL_HEIGHT / 2)
+                else:
+                    cx, cy = x0, min(y0, y1) + mid + (pad_hi - pad_lo) / 2
+                    half = (t, (b - a) / 2 + (pad_lo + pad_hi) / 2, WALL_HEIGHT / 2)
+                self.walls.append(Box(f"wall/{name}{k // 2}-{j}", (cx, cy, WALL_HEIGHT / 2), half, 0.0, material, "wall"))
 
     def room_walls(self, x0, y0, x1, y1, material, gaps=None):
         gaps = gaps or {}
@@ -377,9 +385,13 @@ class _Builder:
         self.wall("w", x0 - t, y0 - t, x0 - t, y1 + t, gaps.get("w", ()), material)
         self.wall("e", x1 + t, y0 - t, x1 + t, y1 + t, gaps.get("e", ()), material)
 
-    def poster_on(self, name: str, x: float, y: float, yaw: float, width: float, height: float, z: float):
-        """A poster whose face looks along ``yaw`` (the direction into the room)."""
+    def poster_on(self, name: str, x: float, y: float, yaw: float, width: float, height: float | None, z: float):
+        """A poster whose face looks along ``yaw`` (the direction into the room);
+        ``height=None`` keeps the photograph's aspect ratio."""
         photo = self.next_poster()
+        if height is None:
+            height = min(width / poster_aspect(photo), 1.0)
+            width = height * poster_aspect(photo)
         c, s = math.cos(yaw), math.sin(yaw)
         # the box's local y is the facing direction turned by -90 degrees
         self.decor.append(
@@ -583,6 +595,12 @@ def _small_box(rng, p):
     return "box", box_parts(s, float(rng.uniform(0.25, 0.55))), True, None
 
 
+def _poster_count(rng, wall) -> int:
+    """Posters, notice boards and the like: labs have one every 1.5-2 m of wall."""
+    length = math.hypot(wall[2] - wall[0], wall[3] - wall[1])
+    return int(rng.integers(max(1, int(length / 2.0)), max(2, int(length / 1.4)) + 1))
+
+
 def _wall_decor(b: _Builder, rng, x0, y0, x1, y1, inward_yaw, n_posters, n_doors=0):
     length = math.hypot(x1 - x0, y1 - y0)
     ux, uy = (x1 - x0) / length, (y1 - y0) / length
@@ -595,7 +613,8 @@ def _wall_decor(b: _Builder, rng, x0, y0, x1, y1, inward_yaw, n_posters, n_doors
             b.door_on(f"{len(b.decor)}", x, y, inward_yaw)
         elif used < n_doors + n_posters:
             w = float(rng.uniform(0.5, 0.9))
-            b.poster_on(f"{len(b.decor)}", x, y, inward_yaw, w, w * float(rng.uniform(0.7, 1.3)), float(rng.uniform(1.35, 1.65)))
+            # posters, notice boards and pictures hang low enough for a 0.5 m high camera to see them
+            b.poster_on(f"{len(b.decor)}", x, y, inward_yaw, w, None, float(rng.uniform(0.75, 1.3)))
         else:
             break
         used += 1
@@ -607,7 +626,7 @@ def _lab_cluttered(b: _Builder, rng) -> tuple[str, tuple]:
     (x0, y0, x1, y1), = b.rooms
     b.room_walls(x0, y0, x1, y1, "wall_plaster")
     for wall in _walls_inward(x0, y0, x1, y1):
-        _wall_decor(b, rng, *wall, n_posters=int(rng.integers(1, 3)))
+        _wall_decor(b, rng, *wall, n_posters=_poster_count(rng, wall))
     ws = _workstation_maker("desk_laminate", 0.8)
     st = _storage_maker(0.6)
     for k, wall in enumerate(_walls_inward(x0, y0, x1, y1)):
@@ -636,7 +655,7 @@ def _lab_open(b: _Builder, rng) -> tuple[str, tuple]:
     b.room_walls(x0, y0, x1, y1, "wall_plaster_blue")
     walls = _walls_inward(x0, y0, x1, y1)
     for wall in walls:
-        _wall_decor(b, rng, *wall, n_posters=int(rng.integers(1, 4)))
+        _wall_decor(b, rng, *wall, n_posters=_poster_count(rng, wall))
     order = rng.permutation(4)
     _wall_row(b, *walls[order[0]], rng, _workstation_maker("desk_grey", 0.7), gap_range=(0.8, 1.5))
     _wall_row(b, *walls[order[1]], rng, _storage_maker(0.45), gap_range=(1.0, 2.0))
@@ -667,7 +686,7 @@ def _corridor(b: _Builder, rng) -> tuple[str, tuple]:
     b.wall("rooms_e", hx1 + t, hy1 + t, hx1 + t, ry1 + t, (), "wall_plaster")
     b.wall("rooms_mid", mid + t, hy1 + t, mid + t, ry1 + t, (), "wall_plaster")
     # south wall of the hallway: closed doors and posters
-    _wall_decor(b, rng, hx0, hy0, hx1, hy0, math.pi / 2, n_posters=int(rng.integers(2, 4)), n_doors=2)
+    _wall_decor(b, rng, hx0, hy0, hx1, hy0, math.pi / 2, n_posters=_poster_count(rng, (hx0, hy0, hx1, hy0)), n_doors=2)
     _wall_decor(b, rng, hx0, ry1, mid, ry1, -math.pi / 2, n_posters=1)
     _wall_decor(b, rng, mid + 2 * t, ry1, hx1, ry1, -math.pi / 2, n_posters=1)
     # hallway furniture against the south wall, keeping at least 1.2 m passage

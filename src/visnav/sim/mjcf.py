@@ -44,17 +44,23 @@ def assets(spec: WorldSpec) -> dict[str, bytes]:
 
 
 def _material_xml(name: str) -> str:
-    if name in POSTERS:
+    """Texture and material of a name.
+
+    Floors (planes) take a tiled 2-D texture. Boxes take a cube texture with
+    the same image on every face: MuJoCo maps a 2-D texture onto the
+    vertical faces of a box as streaks (one texture axis is constant there).
+    """
+    if name not in POSTERS and name not in SURFACES:
+        raise KeyError(name)
+    if name.startswith("floor"):
         return (
             f'<texture name="{name}" type="2d" file="{name}.png"/>'
-            f'<material name="{name}" texture="{name}" texuniform="false" texrepeat="1 1" specular="0.1"/>'
+            f'<material name="{name}" texture="{name}" texuniform="true" texrepeat="0.8 0.8" specular="0.05"/>'
         )
-    if name not in SURFACES:
-        raise KeyError(name)
-    rep = {"floor": 0.8, "wall": 0.6}.get(name.split("_")[0], 1.5)
+    faces = " ".join(f'file{f}="{name}.png"' for f in ("right", "left", "up", "down", "front", "back"))
     return (
-        f'<texture name="{name}" type="2d" file="{name}.png"/>'
-        f'<material name="{name}" texture="{name}" texuniform="true" texrepeat="{rep} {rep}" specular="0.05"/>'
+        f'<texture name="{name}" type="cube" {faces}/>'
+        f'<material name="{name}" texture="{name}" specular="0.1"/>'
     )
 
 

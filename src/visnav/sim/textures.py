@@ -19,7 +19,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-__all__ = ["TextureRecipe", "SURFACES", "POSTERS", "texture_png", "texture_rgb"]
+__all__ = ["TextureRecipe", "SURFACES", "POSTERS", "texture_png", "texture_rgb", "poster_aspect"]
 
 # Photographs shipped in scikit-image's wheel (loader name in skimage.data).
 POSTERS = (
@@ -58,8 +58,8 @@ SURFACES: dict[str, TextureRecipe] = {
     "floor_terrazzo": TextureRecipe("gravel", (150, 146, 138), 0.9),
     "floor_carpet": TextureRecipe("grass", (88, 96, 112), 1.1),
     "floor_vinyl": TextureRecipe("gravel", (182, 170, 150), 0.55, blur=1.0),
-    "wall_plaster": TextureRecipe("moon", (214, 210, 198), 0.45),
-    "wall_plaster_blue": TextureRecipe("moon", (170, 188, 205), 0.45),
+    "wall_plaster": TextureRecipe("moon", (210, 206, 194), 0.6),
+    "wall_plaster_blue": TextureRecipe("moon", (168, 186, 203), 0.6),
     "wall_brick": TextureRecipe("brick", (170, 110, 86), 0.8),
     "desk_laminate": TextureRecipe("gravel", (196, 176, 140), 0.25, blur=2.0),
     "desk_grey": TextureRecipe("gravel", (120, 124, 128), 0.3, blur=2.0),
@@ -127,11 +127,17 @@ def texture_rgb(name: str) -> np.ndarray:
         rgb = np.asarray(r.tint, np.float32)[None, None, :] + (r.contrast * 40.0) * dev[..., None]
         return np.clip(rgb, 0, 255).astype(np.uint8)
     if name in POSTERS:
-        img = _load_photo(name)
-        h, w = img.shape[:2]
-        scale = 512.0 / max(h, w)
-        return cv2.resize(img, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
+        # square (MuJoCo's cube textures need it); a poster box of the photo's
+        # aspect ratio (poster_aspect) shows it undistorted
+        return cv2.resize(_load_photo(name), (512, 512), interpolation=cv2.INTER_AREA)
     raise KeyError(f"unknown texture {name!r}")
+
+
+@lru_cache(maxsize=None)
+def poster_aspect(name: str) -> float:
+    """Width / height of a poster photograph."""
+    h, w = _load_photo(name).shape[:2]
+    return w / h
 
 
 @lru_cache(maxsize=None)

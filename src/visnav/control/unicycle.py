@@ -1,0 +1,147 @@
+"""A homography-based law for a differential-drive robot (Sect. 4.6's open problem).
+
+The robot can only move forward and turn, so the 6-dof laws of
+:mod:`visnav.control.laws` do not apply. The law here has two parts:
+
+1. *Pose from the views.* The decomposed homography gives the camera motion
+   ``cur_from_goal`` (``R``, ``t/d*``); with the known camera mount
+   (``base_from_cam``: height, forward offset, tilt ``A``) it becomes the goal
+   base pose ``(x, y, theta)`` in the current base frame, up to the scale
+   ``d*`` (the goal plane's distance; a rough estimate acts as a gain, as
+   in App. B where ``d*`` is "considered as a gain ratio").
+   Among the decompositions, planar motion picks the one whose rotation is
+   (nearly) a turn about the robot's vertical axis
+   (:func:`select_planar_solution`), as in Fang et al. (2005) and
+   Lopez-Nicolas, Guerrero & Sagues (2010), who exploit the same constraint.
+2. *Steering.* The polar-coordinate law of Aicardi, Casalino, Bicchi &
+   Balestrino ("Closed loop steering of unicycle-like vehicles via Lyapunov
+   techniques", IEEE Robotics & Automation Magazine 2(1), 1995):
+   with ``e`` the distance to the goal, ``alpha`` the angle between the
+   robot's heading and the direction to the goal, ``phi`` that direction in
+   the goal frame,
+
+   .. math:: v = \\gamma \\cos\\alpha\\, e, \\qquad
+             \\omega = k\\, \\alpha + \\gamma \\frac{\\cos\\alpha \\sin\\alpha}{\\alpha} (\\alpha + h\\, \\phi)
+
+   and ``V = (e^2 + alpha^2 + h phi^2) / 2`` is a Lyapunov function
+   (``dV/dt <= 0``) for any ``gamma, k, h > 0``: the robot converges to the
+   goal pose along smooth paths that head toward the goal, which keeps the
+   goal view's features (ahead of it) in the field of view. Near the goal
+   the angles become ill-defined; there the law turns in place to the
+   goal heading (:func:`unicycle_command`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from visnav.errors import DegenerateGeometryError
+from visnav.geometry.homography import HomographySolution
+from visnav.geometry.rotation import angle_axis_from_matrix
+
+__all__ = ["UnicycleGains", "base_from_camera", "goal_pose_in_base", "select_planar_solution", "polar_law", "unicycle_command"]
+
+
+@dataclass(frozen=True)
+class UnicycleGains:
+    """Gains of the polar law and the final alignment.
+
+    ``gamma`` (1/s), ``k`` (1/s), ``h`` (dimensionless) of Aicardi et al.;
+    ``k_turn`` for the final in-place alignment; ``e_final_m`` the distance
+    below which only the heading is corrected.
+    """
+
+    gamma: float = 0.6
+    k: float = 1.2
+    h: float = 1.0
+    k_turn: float = 1.0
+    e_final_m: float = 0.01
+
+
+def base_from_camera(height_m: float, forward_m: float, tilt_rad: float, pan_rad: float = 0.0) -> np.ndarray:
+    """``base_from_cam`` (4, 4) of a camera at ``forward_m`` ahead of the base
+    origin, ``height_m`` above the floor (the base origin is on the floor),
+    panned by ``pan_rad`` (left positive) and tilted down by ``tilt_rad``.
+    Camera axes as OpenCV; base x forward, y left, z up."""
+    cA, sA = math.cos(tilt_rad), math.sin(tilt_rad)
+    z = np.array([cA, 0.0, -sA])
+    x = np.array([0.0, -1.0, 0.0])
+    y = np.cross(z, x)
+    R = np.column_stack([x, y, z])
+    cp, sp = math.cos(pan_rad), math.sin(pan_rad)
+    Rz = np.array([[cp, -sp, 0.0], [sp, cp, 0.0], [0.0, 0.0, 1.0]])
+    T = np.eye(4)
+    T[:3, :3] = Rz @ R
+    T[:3, 3] = (forward_m, 0.0, height_m)
+    return T
+
+
+def select_planar_solution(solutions: list[HomographySolution], base_from_cam: np.ndarray) -> HomographySolution:
+    """The decomposition whose rotation is closest to a pure turn about the
+    robot's vertical axis (planar motion)."""
+    if not solutions:
+        raise DegenerateGeometryError("no decomposition to choose from")
+    Rbc = base_from_cam[:3, :3]
+
+    def off_plane(s):
+        Rb = Rbc @ s.R @ Rbc.T
+        w = angle_axis_from_matrix(Rb)
+        return float(np.hypot(w[0], w[1]))  # rotation about base x or y: not planar
+
+    return min(solutions, key=off_plane)
+
+
+def goal_pose_in_base(sol: HomographySolution, d_goal_hat: float, base_from_cam: np.ndarray) -> np.ndarray:
+    """The goal base pose ``(x, y, theta)`` in the current base frame.
+
+    ``sol`` is ``cur_from_goal`` of the camera; the metric translation is
+    ``(t/d*) d*_hat``. ``base_cur_from_base_goal = T_bc T_cur_from_goal T_bc^-1``.
+    """
+    T = np.eye(4)
+    T[:3, :3] = sol.R
+    T[:3, 3] = np.asarray(sol.t_over_d) * d_goal_hat
+    # cur_from_goal maps goal-camera points to current-camera points; the goal
+    # camera's pose in the current camera frame is its inverse
+    cam_cur_from_cam_goal = T
+    Tb = base_from_cam @ cam_cur_from_cam_goal @ np.linalg.inv(base_from_cam)
+    yaw = math.atan2(Tb[1, 0], Tb[0, 0])
+    return np.array([Tb[0, 3], Tb[1, 3], yaw])
+
+
+def polar_law(goal_in_base: np.ndarray, gains: UnicycleGains = UnicycleGains()) -> tuple[float, float]:
+    """Aicardi et al. (1995) on the goal pose expressed in the robot frame.
+
+    Returns ``(v m/s, omega rad/s)`` (unsaturated).
+    """
+    xg, yg, thg = (float(v) for v in goal_in_base)
+    e = math.hypot(xg, yg)
+    if e < 1e-9:
+        return 0.0, gains.k_turn * thg
+    # angle of the goal direction in the robot frame: alpha (robot heading error);
+    # the same direction in the goal frame: phi = alpha - theta_g
+    alpha = math.atan2(yg, xg)
+    phi = _wrap(alpha - thg)
+    sinc_term = math.cos(alpha) * (math.sin(alpha) / alpha if abs(alpha) > 1e-9 else 1.0)
+    v = gains.gamma * math.cos(alpha) * e
+    omega = gains.k * alpha + gains.gamma * sinc_term * (alpha + gains.h * phi)
+    return v, omega
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def unicycle_command(goal_in_base: np.ndarray, gains: UnicycleGains = UnicycleGains(), v_max: float = 0.3,
+                     omega_max: float = 1.0) -> tuple[float, float]:
+    """The polar law far from the goal, an in-place turn to the goal heading
+    within ``gains.e_final_m``; both saturated to the robot's limits."""
+    xg, yg, thg = (float(v) for v in goal_in_base)
+    if math.hypot(xg, yg) < gains.e_final_m:
+        v, omega = 0.0, gains.k_turn * _wrap(thg)
+    else:
+        v, omega = polar_law(goal_in_base, gains)
+    scale = max(1.0, abs(v) / v_max, abs(omega) / omega_max)  # keep the path's curvature
+    return v / scale, omega / scale

@@ -1,0 +1,157 @@
+"""The differential-drive homography law on the MuJoCo robot.
+
+A goal view is taken at a pose facing a wall (a dominant plane, as the
+thesis's homography servoing assumes); the robot is put
+80-100 cm away (behind the goal within +-40 degrees of its axis, heading
+within +-15 degrees) and servos back from images only: ORB features of the
+current frame matched to the goal view, a robust homography, its
+decomposition (planar-motion choice, then consistency with the previous
+step), the goal pose in the base frame, the polar law of
+:mod:`visnav.control.unicycle`. It stops when the estimated pose error is
+below 5 mm and 0.3 degrees, or when the mean displacement of the matched
+features is below 1 px. The oracle scores the final pose.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from visnav.control.unicycle import UnicycleGains, base_from_camera, goal_pose_in_base, select_planar_solution, unicycle_command
+from visnav.errors import DegenerateGeometryError
+from visnav.geometry.estimation import estimate_homography
+from visnav.geometry.homography import decompose, select_by_previous
+from visnav.geometry.pose import relative
+from visnav.sim.oracle import Oracle
+from visnav.sim.robot import SimRobot
+from visnav.sim.world import SimWorld
+from visnav.vision.features import FeatureConfig, detect, match
+
+__all__ = ["RobotServoConfig", "servo_robot_to_view", "eval_servo_robot", "pick_goal_and_starts"]
+
+
+@dataclass(frozen=True)
+class RobotServoConfig:
+    layout: str = "lab-open"
+    seed: int = 0
+    goals: int = 3
+    starts_per_goal: int = 3
+    d_goal_hat_m: float = 2.0
+    period_s: float = 0.1
+    max_iterations: int = 400
+    stop_translation_m: float = 0.005
+    stop_rotation_deg: float = 0.3
+    gains: UnicycleGains = UnicycleGains()
+
+
+def pick_goal_and_starts(world: SimWorld, oracle: Oracle, rng: np.random.Generator, n_starts: int):
+    """A goal pose facing a wall 1.2-3 m away (at least 40 % of the goal view is
+    wall: the homography needs a dominant plane) and starts 0.8-1.0 m from it."""
+    spec = world.spec
+    acc = oracle.accessible_grid(0.35)
+    X, Y = spec.cell_centers()
+    idx = np.flatnonzero(acc)
+    for _ in range(500):
+        k = int(rng.choice(idx))
+        goal = (float(X.flat[k]), float(Y.flat[k]), float(rng.uniform(-math.pi, math.pi)))
+        world.reset(goal)
+        probe = SimRobot(world, 0).sonar()
+        if probe.range_m is None or not (1.2 <= probe.range_m <= 3.0):
+            continue
+        # the homography law needs a dominant plane: a view that is mostly wall (posters, doors)
+        if (oracle.pixel_labels() == 1).mean() < 0.4:
+            continue
+        starts = []
+        for _ in range(200):
+            r, beta, delta = rng.uniform(0.8, 1.0), rng.uniform(-0.7, 0.7), rng.uniform(-0.26, 0.26)
+            sx = goal[0] - r * math.cos(goal[2] + beta)
+            sy = goal[1] - r * math.sin(goal[2] + beta)
+            rr, cc = spec.world_to_cell(np.linspace(sx, goal[0], 20), np.linspace(sy, goal[1], 20))
+            if acc[rr, cc].all():
+                starts.append((sx, sy, goal[2] + delta))
+            if len(starts) == n_starts:
+                return goal, starts
+    raise DegenerateGeometryError("no goal pose with room behind it was found in this world")
+
+
+def servo_robot_to_view(robot: SimRobot, goal_image: np.ndarray, cfg: RobotServoConfig) -> dict:
+    """Servo the robot to the pose where ``goal_image`` was taken (images only)."""
+    feat_cfg = FeatureConfig()
+    f_goal = detect(goal_image, feat_cfg)
+    mount = robot.camera_mount
+    T_bc = base_from_camera(mount.height_m, mount.forward_m, mount.tilt_rad)
+    K = robot.intrinsics.K
+    prev = None
+    min_inliers = 10**9
+    reason = "max iterations"
+    it = 0
+    est = np.zeros(3)
+    for it in range(cfg.max_iterations):
+        f = detect(robot.capture().image, feat_cfg)
+        pairs = match(f_goal, f, feat_cfg)
+        try:
+            a, b = f_goal.xy[pairs[:, 0]].astype(float), f.xy[pairs[:, 1]].astype(float)
+            fit = estimate_homography(a, b, threshold_px=2.0, min_inliers=12)
+            sols = decompose(fit.H, K=K, points_ref=a[fit.inliers])
+        except DegenerateGeometryError:
+            reason = "lost the goal view's features"
+            break
+        min_inliers = min(min_inliers, fit.n_inliers)
+        sol = select_planar_solution(sols, T_bc) if prev is None else select_by_previous(sols, prev)
+        prev = sol
+        est = goal_pose_in_base(sol, cfg.d_goal_hat_m, T_bc)
+        disp = float(np.linalg.norm(a[fit.inliers] - b[fit.inliers], axis=1).mean())
+        if (math.hypot(est[0], est[1]) < cfg.stop_translation_m and abs(math.degrees(est[2])) < cfg.stop_rotation_deg) or disp < 1.0:
+            reason = "converged"
+            break
+        v, w = unicycle_command(est, cfg.gains, *robot.max_speed)
+        robot.drive(v, w, cfg.period_s, stop_on_bump=True)
+    return {"iterations": it + 1, "stop_reason": reason, "min_inliers": int(min_inliers), "final_estimate": est.tolist()}
+
+
+def eval_servo_robot(cfg: RobotServoConfig, progress=None) -> dict:
+    """Run every goal/start pair; returns per-run results and the summary."""
+    t0 = time.perf_counter()
+    world = SimWorld(cfg.layout, cfg.seed)
+    oracle = Oracle(world)
+    rng = np.random.default_rng([cfg.seed, 31])
+    runs = []
+    for g in range(cfg.goals):
+        goal, starts = pick_goal_and_starts(world, oracle, rng, cfg.starts_per_goal)
+        world.reset(goal)
+        goal_robot = SimRobot(world, 0)
+        goal_image = goal_robot.capture().image
+        goal_true = oracle.robot_pose()
+        for s, start in enumerate(starts):
+            world.reset(start)
+            robot = SimRobot(world, int(rng.integers(1 << 30)))
+            start_true = oracle.robot_pose()
+            res = servo_robot_to_view(robot, goal_image, cfg)
+            err = relative(goal_true, oracle.robot_pose())
+            res |= {
+                "goal": g,
+                "start_distance_m": float(np.linalg.norm(start_true[:2] - goal_true[:2])),
+                "start_heading_error_deg": float(abs(math.degrees(relative(goal_true, start_true)[2]))),
+                "translational_error_mm": float(np.linalg.norm(err[:2]) * 1000),
+                "rotational_error_deg": float(abs(math.degrees(err[2]))),
+                "sim_time_s": world.time,
+            }
+            res["success"] = bool(res["translational_error_mm"] <= 100 and res["rotational_error_deg"] <= 10)
+            runs.append(res)
+            if progress:
+                progress(f"goal {g} start {s}: {res['start_distance_m'] * 100:.0f} cm away -> {res['translational_error_mm']:.1f} mm, "
+                         f"{res['rotational_error_deg']:.2f} deg ({res['stop_reason']}, {res['iterations']} it.)")
+    world.close()
+    t_err = [r["translational_error_mm"] for r in runs]
+    r_err = [r["rotational_error_deg"] for r in runs]
+    return {
+        "runs": runs,
+        "success_rate": float(np.mean([r["success"] for r in runs])),
+        "translational_error_mm_median": float(np.median(t_err)),
+        "rotational_error_deg_median": float(np.median(r_err)),
+        "success_rule": "within 100 mm and 10 degrees of the goal pose",
+        "wall_time_s": time.perf_counter() - t0,
+    }
