@@ -13,6 +13,9 @@ The robot can only move forward and turn, so the 6-dof laws of
    (nearly) a turn about the robot's vertical axis
    (:func:`select_planar_solution`), as in Fang et al. (2005) and
    Lopez-Nicolas, Guerrero & Sagues (2010), who exploit the same constraint.
+   While the base turns, the pan-tilt head turns the camera back toward the
+   goal's heading, so the goal view's features stay in the field of view
+   (the mount at each frame enters through ``base_from_cam``).
 2. *Steering.* The polar-coordinate law of Aicardi, Casalino, Bicchi &
    Balestrino ("Closed loop steering of unicycle-like vehicles via Lyapunov
    techniques", IEEE Robotics & Automation Magazine 2(1), 1995):
@@ -42,7 +45,7 @@ from visnav.errors import DegenerateGeometryError
 from visnav.geometry.homography import HomographySolution
 from visnav.geometry.rotation import angle_axis_from_matrix
 
-__all__ = ["UnicycleGains", "base_from_camera", "goal_pose_in_base", "select_planar_solution", "polar_law", "unicycle_command"]
+__all__ = ["UnicycleGains", "UnicycleServo", "base_from_camera", "goal_pose_in_base", "select_planar_solution", "polar_law", "unicycle_command"]
 
 
 @dataclass(frozen=True)
@@ -51,14 +54,17 @@ class UnicycleGains:
 
     ``gamma`` (1/s), ``k`` (1/s), ``h`` (dimensionless) of Aicardi et al.;
     ``k_turn`` for the final in-place alignment; ``e_final_m`` the distance
-    below which only the heading is corrected.
+    below which only the heading is corrected; within ``reverse_within_m``
+    a goal behind the robot is reached driving backwards (the law with
+    ``e -> -e``), so a small overshoot is undone without a loop.
     """
 
     gamma: float = 0.6
     k: float = 1.2
     h: float = 1.0
     k_turn: float = 1.0
-    e_final_m: float = 0.01
+    e_final_m: float = 0.03
+    reverse_within_m: float = 0.15
 
 
 def base_from_camera(height_m: float, forward_m: float, tilt_rad: float, pan_rad: float = 0.0) -> np.ndarray:
@@ -79,34 +85,44 @@ def base_from_camera(height_m: float, forward_m: float, tilt_rad: float, pan_rad
     return T
 
 
-def select_planar_solution(solutions: list[HomographySolution], base_from_cam: np.ndarray) -> HomographySolution:
-    """The decomposition whose rotation is closest to a pure turn about the
-    robot's vertical axis (planar motion)."""
+def select_planar_solution(solutions: list[HomographySolution], base_from_cam: np.ndarray,
+                           base_from_cam_goal: np.ndarray | None = None) -> HomographySolution:
+    """The decomposition that fits a ground robot best: its rotation is
+    (nearly) a turn about the robot's vertical axis, and its plane is the
+    floor or a vertical wall. ``base_from_cam_goal`` is the mount at the
+    goal view (default: the same as now)."""
     if not solutions:
         raise DegenerateGeometryError("no decomposition to choose from")
-    Rbc = base_from_cam[:3, :3]
+    Rc = base_from_cam[:3, :3]
+    Rg = (base_from_cam if base_from_cam_goal is None else base_from_cam_goal)[:3, :3]
+    up_goal_cam = Rg.T @ np.array([0.0, 0.0, 1.0])  # world vertical in the goal camera frame
 
-    def off_plane(s):
-        Rb = Rbc @ s.R @ Rbc.T
+    def score(s):
+        Rb = Rc @ s.R @ Rg.T
         w = angle_axis_from_matrix(Rb)
-        return float(np.hypot(w[0], w[1]))  # rotation about base x or y: not planar
+        off = float(np.hypot(w[0], w[1]))  # rotation about base x or y: not planar motion
+        if s.n is not None:
+            c = abs(float(s.n @ up_goal_cam))
+            off += 0.5 * min(c, 1.0 - c)  # neither floor (c = 1) nor wall (c = 0)
+        return off
 
-    return min(solutions, key=off_plane)
+    return min(solutions, key=score)
 
 
-def goal_pose_in_base(sol: HomographySolution, d_goal_hat: float, base_from_cam: np.ndarray) -> np.ndarray:
+def goal_pose_in_base(sol: HomographySolution, d_goal_hat: float, base_from_cam: np.ndarray,
+                      base_from_cam_goal: np.ndarray | None = None) -> np.ndarray:
     """The goal base pose ``(x, y, theta)`` in the current base frame.
 
-    ``sol`` is ``cur_from_goal`` of the camera; the metric translation is
-    ``(t/d*) d*_hat``. ``base_cur_from_base_goal = T_bc T_cur_from_goal T_bc^-1``.
+    ``sol`` is the camera's ``cur_from_goal``; the metric translation is
+    ``(t/d*) d*_hat``. With the head's mount now (``base_from_cam``) and at
+    the goal view (``base_from_cam_goal``, default the same):
+    ``base_cur_from_base_goal = T_bc,now T_cur_from_goal T_bc,goal^-1``.
     """
     T = np.eye(4)
     T[:3, :3] = sol.R
     T[:3, 3] = np.asarray(sol.t_over_d) * d_goal_hat
-    # cur_from_goal maps goal-camera points to current-camera points; the goal
-    # camera's pose in the current camera frame is its inverse
-    cam_cur_from_cam_goal = T
-    Tb = base_from_cam @ cam_cur_from_cam_goal @ np.linalg.inv(base_from_cam)
+    goal_mount = base_from_cam if base_from_cam_goal is None else base_from_cam_goal
+    Tb = base_from_cam @ T @ np.linalg.inv(goal_mount)
     yaw = math.atan2(Tb[1, 0], Tb[0, 0])
     return np.array([Tb[0, 3], Tb[1, 3], yaw])
 
@@ -124,6 +140,10 @@ def polar_law(goal_in_base: np.ndarray, gains: UnicycleGains = UnicycleGains()) 
     # the same direction in the goal frame: phi = alpha - theta_g
     alpha = math.atan2(yg, xg)
     phi = _wrap(alpha - thg)
+    if math.cos(alpha) < 0 and e < gains.reverse_within_m:
+        # the goal is behind: the same law for the robot driving backwards
+        # (heading turned by pi), so a small overshoot is undone by reversing
+        e, alpha, phi = -e, _wrap(alpha + math.pi), _wrap(phi + math.pi)
     sinc_term = math.cos(alpha) * (math.sin(alpha) / alpha if abs(alpha) > 1e-9 else 1.0)
     v = gains.gamma * math.cos(alpha) * e
     omega = gains.k * alpha + gains.gamma * sinc_term * (alpha + gains.h * phi)
@@ -145,3 +165,35 @@ def unicycle_command(goal_in_base: np.ndarray, gains: UnicycleGains = UnicycleGa
         v, omega = polar_law(goal_in_base, gains)
     scale = max(1.0, abs(v) / v_max, abs(omega) / omega_max)  # keep the path's curvature
     return v / scale, omega / scale
+
+
+class UnicycleServo:
+    """:func:`unicycle_command` with hysteresis between approaching and the
+    final alignment: image noise makes the direction to a goal a few
+    centimetres away meaningless, so once within ``e_final_m`` the robot only
+    turns to the goal heading; only when that is done (within
+    ``aligned_rad``) and the estimated distance is above ``2.5 e_final_m``
+    does it approach again. :attr:`done` tells when it is at rest on the goal.
+    """
+
+    def __init__(self, gains: UnicycleGains = UnicycleGains(), v_max: float = 0.3, omega_max: float = 1.0,
+                 aligned_rad: float = math.radians(0.5)):
+        self.gains, self.v_max, self.omega_max, self.aligned_rad = gains, v_max, omega_max, aligned_rad
+        self.aligning = False
+        self.done = False
+
+    def __call__(self, goal_in_base: np.ndarray) -> tuple[float, float]:
+        e = math.hypot(float(goal_in_base[0]), float(goal_in_base[1]))
+        th = _wrap(float(goal_in_base[2]))
+        self.done = False
+        if not self.aligning and e < self.gains.e_final_m:
+            self.aligning = True
+        if self.aligning:
+            if abs(th) > self.aligned_rad:
+                return 0.0, float(np.clip(self.gains.k_turn * th, -self.omega_max, self.omega_max))
+            if e > 2.5 * self.gains.e_final_m:
+                self.aligning = False
+            else:
+                self.done = True
+                return 0.0, 0.0
+        return unicycle_command(goal_in_base, self.gains, self.v_max, self.omega_max)

@@ -5,8 +5,7 @@ thesis's homography servoing assumes); the robot is put
 80-100 cm away (behind the goal within +-40 degrees of its axis, heading
 within +-15 degrees) and servos back from images only: ORB features of the
 current frame matched to the goal view, a robust homography, its
-decomposition (planar-motion choice, then consistency with the previous
-step), the goal pose in the base frame, the polar law of
+decomposition (the planar-motion choice at every frame), the goal pose in the base frame, the polar law of
 :mod:`visnav.control.unicycle`. It stops when the estimated pose error is
 below 5 mm and 0.3 degrees, or when the mean displacement of the matched
 features is below 1 px. The oracle scores the final pose.
@@ -20,10 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from visnav.control.unicycle import UnicycleGains, base_from_camera, goal_pose_in_base, select_planar_solution, unicycle_command
+from visnav.control.unicycle import UnicycleGains, UnicycleServo, base_from_camera, goal_pose_in_base, select_planar_solution
 from visnav.errors import DegenerateGeometryError
 from visnav.geometry.estimation import estimate_homography
-from visnav.geometry.homography import decompose, select_by_previous
+from visnav.geometry.homography import decompose
 from visnav.geometry.pose import relative
 from visnav.sim.oracle import Oracle
 from visnav.sim.robot import SimRobot
@@ -45,9 +44,14 @@ class RobotServoConfig:
     stop_translation_m: float = 0.005
     stop_rotation_deg: float = 0.3
     gains: UnicycleGains = UnicycleGains()
+    width: int = 640
+    height: int = 480
+    features: FeatureConfig = FeatureConfig(max_features=1000)
+    min_goal_features: int = 400
 
 
-def pick_goal_and_starts(world: SimWorld, oracle: Oracle, rng: np.random.Generator, n_starts: int):
+def pick_goal_and_starts(world: SimWorld, oracle: Oracle, rng: np.random.Generator, n_starts: int,
+                         feature_cfg: FeatureConfig | None = None, min_features: int = 0):
     """A goal pose facing a wall 1.2-3 m away (at least 40 % of the goal view is
     wall: the homography needs a dominant plane) and starts 0.8-1.0 m from it."""
     spec = world.spec
@@ -64,6 +68,9 @@ def pick_goal_and_starts(world: SimWorld, oracle: Oracle, rng: np.random.Generat
         # the homography law needs a dominant plane: a view that is mostly wall (posters, doors)
         if (oracle.pixel_labels() == 1).mean() < 0.4:
             continue
+        # and texture to servo on
+        if min_features and len(detect(SimRobot(world, 0).capture().image, feature_cfg)) < min_features:
+            continue
         starts = []
         for _ in range(200):
             r, beta, delta = rng.uniform(0.8, 1.0), rng.uniform(-0.7, 0.7), rng.uniform(-0.26, 0.26)
@@ -77,50 +84,84 @@ def pick_goal_and_starts(world: SimWorld, oracle: Oracle, rng: np.random.Generat
     raise DegenerateGeometryError("no goal pose with room behind it was found in this world")
 
 
-def servo_robot_to_view(robot: SimRobot, goal_image: np.ndarray, cfg: RobotServoConfig) -> dict:
-    """Servo the robot to the pose where ``goal_image`` was taken (images only)."""
-    feat_cfg = FeatureConfig()
+def _fit(f_goal, image, feat_cfg):
+    """Goal-to-current matches and their homography, or (.., .., None)."""
+    f = detect(image, feat_cfg)
+    pairs = match(f_goal, f, feat_cfg)
+    a, b = f_goal.xy[pairs[:, 0]].astype(float), f.xy[pairs[:, 1]].astype(float)
+    try:
+        return a, b, estimate_homography(a, b, threshold_px=2.0, min_inliers=12)
+    except DegenerateGeometryError:
+        return a, b, None
+
+
+def servo_robot_to_view(robot: SimRobot, goal_image: np.ndarray, cfg: RobotServoConfig, *, goal_pan: float = 0.0,
+                        goal_tilt: float | None = None, on_step=None) -> dict:
+    """Servo the robot to the pose where ``goal_image`` was taken (images
+    only); ``goal_pan``/``goal_tilt`` are the head angles of the goal view."""
+    goal_tilt = robot.camera_mount.tilt_rad if goal_tilt is None else goal_tilt
+    feat_cfg = cfg.features
     f_goal = detect(goal_image, feat_cfg)
     mount = robot.camera_mount
-    T_bc = base_from_camera(mount.height_m, mount.forward_m, mount.tilt_rad)
+    T_goal = base_from_camera(mount.height_m, mount.forward_m, goal_tilt, goal_pan)
     K = robot.intrinsics.K
-    prev = None
+    pan_lim = min(abs(mount.pan_limits_rad[0]), abs(mount.pan_limits_rad[1]), math.radians(100))
+    steer = UnicycleServo(cfg.gains, *robot.max_speed)
+    failures = 0
     min_inliers = 10**9
     reason = "max iterations"
     it = 0
     est = np.zeros(3)
     for it in range(cfg.max_iterations):
-        f = detect(robot.capture().image, feat_cfg)
-        pairs = match(f_goal, f, feat_cfg)
+        frame = robot.capture()
+        T_bc = base_from_camera(mount.height_m, mount.forward_m, frame.tilt_rad, frame.pan_rad)
         try:
-            a, b = f_goal.xy[pairs[:, 0]].astype(float), f.xy[pairs[:, 1]].astype(float)
-            fit = estimate_homography(a, b, threshold_px=2.0, min_inliers=12)
+            a, b, fit = _fit(f_goal, frame.image, feat_cfg)
+            if fit is None:
+                raise DegenerateGeometryError("too few consistent matches with the goal view")
             sols = decompose(fit.H, K=K, points_ref=a[fit.inliers])
+            if not sols:
+                raise DegenerateGeometryError("no decomposition puts the plane in front of the camera")
+            failures = 0
         except DegenerateGeometryError:
-            reason = "lost the goal view's features"
-            break
+            failures += 1
+            if failures >= 5:
+                reason = "lost the goal view's features"
+                break
+            robot.drive(0.0, 0.0, cfg.period_s)  # a bad frame: wait for the next
+            continue
         min_inliers = min(min_inliers, fit.n_inliers)
-        sol = select_planar_solution(sols, T_bc) if prev is None else select_by_previous(sols, prev)
-        prev = sol
-        est = goal_pose_in_base(sol, cfg.d_goal_hat_m, T_bc)
+        # the robot moves on the floor: the planar-motion rule applies at every frame
+        sol = select_planar_solution(sols, T_bc, T_goal)
+        est = goal_pose_in_base(sol, cfg.d_goal_hat_m, T_bc, T_goal)
         disp = float(np.linalg.norm(a[fit.inliers] - b[fit.inliers], axis=1).mean())
         if (math.hypot(est[0], est[1]) < cfg.stop_translation_m and abs(math.degrees(est[2])) < cfg.stop_rotation_deg) or disp < 1.0:
             reason = "converged"
             break
-        v, w = unicycle_command(est, cfg.gains, *robot.max_speed)
+        v, w = steer(est)
+        if steer.done:
+            reason = "converged"
+            break
+        # keep the camera looking along the goal's heading: the goal view's features stay in view
+        robot.set_pan_tilt(float(np.clip(est[2] + goal_pan, -pan_lim, pan_lim)), goal_tilt, wait=False)
         robot.drive(v, w, cfg.period_s, stop_on_bump=True)
+        if on_step is not None:
+            on_step()
+    robot.set_pan_tilt(goal_pan, goal_tilt)
     return {"iterations": it + 1, "stop_reason": reason, "min_inliers": int(min_inliers), "final_estimate": est.tolist()}
 
 
 def eval_servo_robot(cfg: RobotServoConfig, progress=None) -> dict:
     """Run every goal/start pair; returns per-run results and the summary."""
     t0 = time.perf_counter()
-    world = SimWorld(cfg.layout, cfg.seed)
+    from visnav.sim.config import CameraConfig, RobotConfig  # noqa: PLC0415
+
+    world = SimWorld(cfg.layout, cfg.seed, robot_config=RobotConfig(camera=CameraConfig(width=cfg.width, height=cfg.height)))
     oracle = Oracle(world)
     rng = np.random.default_rng([cfg.seed, 31])
     runs = []
     for g in range(cfg.goals):
-        goal, starts = pick_goal_and_starts(world, oracle, rng, cfg.starts_per_goal)
+        goal, starts = pick_goal_and_starts(world, oracle, rng, cfg.starts_per_goal, cfg.features, cfg.min_goal_features)
         world.reset(goal)
         goal_robot = SimRobot(world, 0)
         goal_image = goal_robot.capture().image
@@ -129,7 +170,8 @@ def eval_servo_robot(cfg: RobotServoConfig, progress=None) -> dict:
             world.reset(start)
             robot = SimRobot(world, int(rng.integers(1 << 30)))
             start_true = oracle.robot_pose()
-            res = servo_robot_to_view(robot, goal_image, cfg)
+            path = [start_true[:2].tolist()]
+            res = servo_robot_to_view(robot, goal_image, cfg, on_step=lambda: path.append(oracle.robot_pose()[:2].tolist()))
             err = relative(goal_true, oracle.robot_pose())
             res |= {
                 "goal": g,
@@ -138,12 +180,17 @@ def eval_servo_robot(cfg: RobotServoConfig, progress=None) -> dict:
                 "translational_error_mm": float(np.linalg.norm(err[:2]) * 1000),
                 "rotational_error_deg": float(abs(math.degrees(err[2]))),
                 "sim_time_s": world.time,
+                "goal_pose": goal_true.tolist(),
+                "start_pose": start_true.tolist(),
+                "final_pose": oracle.robot_pose().tolist(),
+                "path": path,
             }
             res["success"] = bool(res["translational_error_mm"] <= 100 and res["rotational_error_deg"] <= 10)
             runs.append(res)
             if progress:
                 progress(f"goal {g} start {s}: {res['start_distance_m'] * 100:.0f} cm away -> {res['translational_error_mm']:.1f} mm, "
                          f"{res['rotational_error_deg']:.2f} deg ({res['stop_reason']}, {res['iterations']} it.)")
+    spec = world.spec
     world.close()
     t_err = [r["translational_error_mm"] for r in runs]
     r_err = [r["rotational_error_deg"] for r in runs]
@@ -154,4 +201,30 @@ def eval_servo_robot(cfg: RobotServoConfig, progress=None) -> dict:
         "rotational_error_deg_median": float(np.median(r_err)),
         "success_rule": "within 100 mm and 10 degrees of the goal pose",
         "wall_time_s": time.perf_counter() - t0,
+        "_spec": spec,
     }
+
+
+def plot_robot_runs(result: dict, path) -> None:
+    """Floor map with every servo run: start, path, end, goal."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    from visnav.experiments.figures import draw_floor_map  # noqa: PLC0415
+
+    fig, ax = plt.subplots(figsize=(8, 7))
+    draw_floor_map(result["_spec"], ax)
+    for r in result["runs"]:
+        P = np.array(r["path"])
+        col = "#2ca02c" if r["success"] else "#d62728"
+        ax.plot(P[:, 0], P[:, 1], "-", color=col, lw=1.2)
+        gx, gy, gth = r["goal_pose"]
+        ax.arrow(gx, gy, 0.3 * math.cos(gth), 0.3 * math.sin(gth), width=0.02, color="k", length_includes_head=True)
+        ax.plot(*r["start_pose"][:2], "o", color=col, ms=4)
+    ax.set_title(f"unicycle homography servo: {sum(r['success'] for r in result['runs'])}/{len(result['runs'])} within "
+                 "100 mm and 10 deg (green)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -267,7 +267,8 @@ def _summary(res: dict) -> dict:
     return {k: res[k] for k in keep} | {"config": res["config"]}
 
 
-def eval_servo_sim(out_dir: str | Path, json_path: str | Path | None = None, *, progress: bool = True) -> dict:
+def eval_servo_sim(out_dir: str | Path, json_path: str | Path | None = None, *, progress: bool = True,
+                   robot: bool = True) -> dict:
     """Run all simulated servo experiments; figures and ``result.json`` in ``out_dir``."""
     out = prepare_out_dir(out_dir)
     say = Progress("servo-sim", progress)
@@ -295,9 +296,20 @@ def eval_servo_sim(out_dir: str | Path, json_path: str | Path | None = None, *, 
         say(f"appB_fig5 {label}: {'converged' if res['converged'] else 'NOT converged'} in {res['iterations']} iterations, "
             f"{res['max_points_out_of_view']} points out of view at most")
     _plot_comparison(comp, out / "appB_fig5_laws.png")
+    robot_summary = None
+    if robot:
+        from visnav.experiments.servo_robot import RobotServoConfig, eval_servo_robot, plot_robot_runs  # noqa: PLC0415
+
+        say("unicycle law on the MuJoCo robot: 3 goal views x 3 starts 80-100 cm away")
+        rr = eval_servo_robot(RobotServoConfig(), progress=say)
+        plot_robot_runs(rr, out / "unicycle_robot.png")
+        robot_summary = {k: v for k, v in rr.items() if k != "_spec"}
+        for run in robot_summary["runs"]:
+            run.pop("path", None)
     payload = {
         "experiments": {k: _summary(v) for k, v in runs.items()},
         "all_converged": all(v["converged"] for v in runs.values()),
+        "unicycle_robot": robot_summary,
         "camera": {"width": 512, "height": 512, "f_px": 800.0, "T_s": 0.04},
         "convergence_rule": "mean feature error < 1 px and |nu| < 1 mm/s and |omega| < 0.1 deg/s",
         "figures": sorted(p.name for p in out.glob("*.png")),

@@ -157,8 +157,9 @@ class Robot(Protocol):
         :attr:`max_speed` are clipped."""
         ...
 
-    def set_pan_tilt(self, pan: float, tilt: float) -> None:
-        """Move the head to ``pan`` and ``tilt`` radians and wait until it is there."""
+    def set_pan_tilt(self, pan: float, tilt: float, *, wait: bool = True) -> None:
+        """Move the head to ``pan`` and ``tilt`` radians; with ``wait`` return
+        when it is there, otherwise at once (it keeps moving meanwhile)."""
         ...
 
     def time(self) -> float:

@@ -53,9 +53,12 @@ def _material_xml(name: str) -> str:
     if name not in POSTERS and name not in SURFACES:
         raise KeyError(name)
     if name.startswith("floor"):
+        # a mosaic cell (half a photograph) spans 0.625 m: the photo's stones or grass keep a real size
+        mos = SURFACES[name].mosaic
+        rep = 1.6 / mos if mos > 1 else 0.8
         return (
             f'<texture name="{name}" type="2d" file="{name}.png"/>'
-            f'<material name="{name}" texture="{name}" texuniform="true" texrepeat="0.8 0.8" specular="0.05"/>'
+            f'<material name="{name}" texture="{name}" texuniform="true" texrepeat="{rep} {rep}" specular="0.05"/>'
         )
     faces = " ".join(f'file{f}="{name}.png"' for f in ("right", "left", "up", "down", "front", "back"))
     return (

@@ -149,7 +149,9 @@ class SimRobot:
             self._integrate_odometry()
         return DriveReport(self.world.time - t0, v, omega, bumped, stopped)
 
-    def set_pan_tilt(self, pan: float, tilt: float) -> None:
+    def set_pan_tilt(self, pan: float, tilt: float, *, wait: bool = True) -> None:
+        """Command the head; with ``wait`` (default) step until it is there,
+        otherwise return at once and let it move during the next motions."""
         lo, hi = self._mount.pan_limits_rad
         tlo, thi = self._mount.tilt_limits_rad
         if not (lo <= pan <= hi) or not (tlo <= tilt <= thi):
@@ -160,6 +162,8 @@ class SimRobot:
         d = self.world.data
         d.ctrl[self.world.actuator_id("pan")] = pan
         d.ctrl[self.world.actuator_id("tilt")] = tilt
+        if not wait:
+            return
         t_end = self.world.time + HEAD_TIMEOUT_S
         while self.world.time < t_end:
             self.world.step(self._steps_per_control)

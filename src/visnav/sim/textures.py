@@ -44,7 +44,10 @@ class TextureRecipe:
 
     ``tint`` is the mean RGB colour (0-255); ``contrast`` scales the
     photograph's grey deviations around its mean; ``size`` is the square side
-    in pixels; ``blur`` a Gaussian sigma in pixels applied first.
+    in pixels; ``blur`` a Gaussian sigma in pixels applied first;
+    ``mosaic > 1`` builds a ``mosaic x mosaic`` patchwork of randomly chosen,
+    flipped and rotated crops, so that a large floor does not repeat the same
+    pattern within one view (repetition makes feature matching ambiguous).
     """
 
     photo: str
@@ -52,12 +55,13 @@ class TextureRecipe:
     contrast: float
     size: int = 512
     blur: float = 0.0
+    mosaic: int = 1
 
 
 SURFACES: dict[str, TextureRecipe] = {
-    "floor_terrazzo": TextureRecipe("gravel", (150, 146, 138), 0.9),
-    "floor_carpet": TextureRecipe("grass", (88, 96, 112), 1.1),
-    "floor_vinyl": TextureRecipe("gravel", (182, 170, 150), 0.55, blur=1.0),
+    "floor_terrazzo": TextureRecipe("gravel", (150, 146, 138), 0.9, size=2048, mosaic=8),
+    "floor_carpet": TextureRecipe("grass", (88, 96, 112), 1.1, size=2048, mosaic=8),
+    "floor_vinyl": TextureRecipe("gravel", (182, 170, 150), 0.55, blur=1.0, size=2048, mosaic=8),
     "wall_plaster": TextureRecipe("moon", (210, 206, 194), 0.6),
     "wall_plaster_blue": TextureRecipe("moon", (168, 186, 203), 0.6),
     "wall_brick": TextureRecipe("brick", (170, 110, 86), 0.8),
@@ -108,6 +112,24 @@ def _load_photo(name: str) -> np.ndarray:
         raise FileNotFoundError(f"scikit-image's photograph {path} is missing; reinstall scikit-image") from exc
 
 
+def _mosaic(grey: np.ndarray, size: int, tiles: int, seed: int) -> np.ndarray:
+    """A patchwork of random crops of one photograph (deterministic per seed)."""
+    rng = np.random.default_rng(seed)
+    cell = size // tiles
+    crop = grey.shape[0] // 2
+    out = np.zeros((size, size), np.float32)
+    for i in range(tiles):
+        for j in range(tiles):
+            y0, x0 = rng.integers(0, grey.shape[0] - crop + 1, 2)
+            patch = grey[y0 : y0 + crop, x0 : x0 + crop]
+            patch = np.rot90(patch, int(rng.integers(4)))
+            if rng.random() < 0.5:
+                patch = patch[:, ::-1]
+            out[i * cell : (i + 1) * cell, j * cell : (j + 1) * cell] = cv2.resize(
+                np.ascontiguousarray(patch), (cell, cell), interpolation=cv2.INTER_LINEAR)
+    return out
+
+
 @lru_cache(maxsize=None)
 def texture_rgb(name: str) -> np.ndarray:
     """RGB texture ``(S, S, 3)`` uint8 for a surface name or a poster name.
@@ -120,7 +142,10 @@ def texture_rgb(name: str) -> np.ndarray:
         h, w = grey.shape
         side = min(h, w)
         grey = grey[(h - side) // 2 : (h - side) // 2 + side, (w - side) // 2 : (w - side) // 2 + side]
-        grey = cv2.resize(grey, (r.size, r.size), interpolation=cv2.INTER_AREA)
+        if r.mosaic > 1:
+            grey = _mosaic(grey, r.size, r.mosaic, seed=sum(map(ord, name)))
+        else:
+            grey = cv2.resize(grey, (r.size, r.size), interpolation=cv2.INTER_AREA)
         if r.blur > 0:
             grey = cv2.GaussianBlur(grey, (0, 0), r.blur)
         dev = (grey - grey.mean()) / max(float(grey.std()), 1e-6)

@@ -1,0 +1,112 @@
+"""The differential-drive law: kinematic convergence, pose from the views,
+and the closed loop on the MuJoCo robot."""
+
+import math
+
+import numpy as np
+import pytest
+
+from visnav.control.unicycle import (
+    UnicycleGains,
+    UnicycleServo,
+    base_from_camera,
+    goal_pose_in_base,
+    polar_law,
+    select_planar_solution,
+)
+from visnav.geometry.homography import HomographySolution
+from visnav.geometry.pose import compose, relative
+from visnav.geometry.rotation import matrix_from_angle_axis
+
+
+def _integrate(p, v, w, dt):
+    if abs(w) < 1e-9:
+        return compose(p, [v * dt, 0.0, 0.0])
+    return compose(p, [v / w * math.sin(w * dt), v / w * (1 - math.cos(w * dt)), w * dt])
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_polar_law_converges_from_80_to_100_cm(seed):
+    rng = np.random.default_rng(seed)
+    for _ in range(10):
+        r, beta, delta = rng.uniform(0.8, 1.0), rng.uniform(-1.2, 1.2), rng.uniform(-0.6, 0.6)
+        p = np.array([-r * math.cos(beta), -r * math.sin(beta), delta])
+        steer = UnicycleServo(UnicycleGains(e_final_m=0.005))
+        for _ in range(1500):
+            v, w = steer(relative(p, np.zeros(3)))
+            assert abs(v) <= 0.3 + 1e-9 and abs(w) <= 1.0 + 1e-9
+            p = _integrate(p, v, w, 0.05)
+            if steer.done:
+                break
+        assert steer.done
+        assert np.linalg.norm(p[:2]) < 0.006 and abs(p[2]) < math.radians(0.6)
+
+
+def test_lyapunov_function_decreases():
+    g = UnicycleGains()
+    p = np.array([-0.9, 0.3, 0.4])
+    prev = math.inf
+    for _ in range(300):
+        goal = relative(p, np.zeros(3))
+        e = math.hypot(goal[0], goal[1])
+        if e < 0.05:
+            break
+        alpha = math.atan2(goal[1], goal[0])
+        phi = (alpha - goal[2] + math.pi) % (2 * math.pi) - math.pi
+        V = 0.5 * (e**2 + alpha**2 + g.h * phi**2)
+        assert V <= prev + 1e-6
+        prev = V
+        v, w = polar_law(goal, g)
+        p = _integrate(p, v, w, 0.01)
+
+
+def test_pose_from_camera_motion_round_trip():
+    """A known base displacement, seen as camera motion through the mount,
+    comes back as the goal pose in the base frame."""
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        pan_now, pan_goal = rng.uniform(-1, 1), rng.uniform(-0.3, 0.3)
+        Tn = base_from_camera(0.5, 0.1, math.radians(15), pan_now)
+        Tg = base_from_camera(0.5, 0.1, math.radians(15), pan_goal)
+        x, y, th = rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1)
+        B = np.eye(4)
+        B[:3, :3] = matrix_from_angle_axis([0, 0, th])
+        B[:3, 3] = (x, y, 0.0)
+        cam = np.linalg.inv(Tn) @ B @ Tg  # cur_from_goal of the camera
+        d = 1.7
+        sol = HomographySolution(cam[:3, :3], cam[:3, 3] / d, np.array([0.0, 0.0, 1.0]))
+        assert np.allclose(goal_pose_in_base(sol, d, Tn, Tg), [x, y, th], atol=1e-9)
+
+
+def test_planar_solution_is_preferred():
+    T = base_from_camera(0.5, 0.1, math.radians(15))
+    yaw = np.eye(4)
+    yaw[:3, :3] = matrix_from_angle_axis([0, 0, 0.3])
+    planar = (np.linalg.inv(T) @ yaw @ T)[:3, :3]
+    tilted = matrix_from_angle_axis([0.2, 0.1, 0.3])
+    wall_n = np.linalg.inv(T)[:3, :3] @ np.array([1.0, 0.0, 0.0])
+    sols = [HomographySolution(tilted, np.zeros(3), wall_n), HomographySolution(planar, np.zeros(3), wall_n)]
+    assert select_planar_solution(sols, T) is sols[1]
+
+
+@pytest.mark.slow
+def test_robot_servos_to_a_goal_view_from_85_cm(gl_backend):
+    from visnav.experiments.servo_robot import RobotServoConfig, pick_goal_and_starts, servo_robot_to_view
+    from visnav.sim import CameraConfig, Oracle, RobotConfig, SimRobot, SimWorld
+
+    cfg = RobotServoConfig()
+    world = SimWorld("lab-open", 0, robot_config=RobotConfig(camera=CameraConfig(width=640, height=480)))
+    oracle = Oracle(world)
+    rng = np.random.default_rng([0, 31])
+    pick_goal_and_starts(world, oracle, rng, 3, cfg.features, cfg.min_goal_features)
+    goal, starts = pick_goal_and_starts(world, oracle, rng, 3, cfg.features, cfg.min_goal_features)
+    world.reset(goal)
+    goal_image = SimRobot(world, 0).capture().image
+    goal_true = oracle.robot_pose()
+    world.reset(starts[0])
+    assert 0.8 <= np.linalg.norm(oracle.robot_pose()[:2] - goal_true[:2]) <= 1.0
+    res = servo_robot_to_view(SimRobot(world, 5), goal_image, cfg)
+    err = relative(goal_true, oracle.robot_pose())
+    assert res["stop_reason"] == "converged"
+    assert np.linalg.norm(err[:2]) < 0.1 and abs(math.degrees(err[2])) < 5.0
+    world.close()
