@@ -14,7 +14,7 @@ from visnav.memory.store import ImageDatabase
 def test_demo_builds_the_image_database(tmp_path, gl_backend):
     summary = run_teach(TeachConfig(layout="lab-open", seed=4, waypoints=3), tmp_path, progress=False)
     assert summary["reached_end"]
-    assert summary["bumper_contacts"] <= 1
+    assert summary["bumper_contacts"] == 0 and summary["route_points_skipped"] == 0
     assert summary["views"] >= 6 and summary["views"] % 2 == 0
     assert summary["odometry_drift_fraction"] < 0.05
     for name in ("map.png", "views.png", "summary.json", "memory.sqlite"):

@@ -61,9 +61,9 @@ class UnicycleGains:
 
     gamma: float = 0.6
     k: float = 1.2
-    h: float = 1.0
+    h: float = 2.0
     k_turn: float = 1.0
-    e_final_m: float = 0.03
+    e_final_m: float = 0.02
     reverse_within_m: float = 0.15
 
 
@@ -167,13 +167,19 @@ def unicycle_command(goal_in_base: np.ndarray, gains: UnicycleGains = UnicycleGa
     return v / scale, omega / scale
 
 
+#: Leave the final alignment for a new approach only beyond this many ``e_final_m``.
+REAPPROACH_FACTOR = 4.0
+
+
 class UnicycleServo:
     """:func:`unicycle_command` with hysteresis between approaching and the
     final alignment: image noise makes the direction to a goal a few
     centimetres away meaningless, so once within ``e_final_m`` the robot only
     turns to the goal heading; only when that is done (within
-    ``aligned_rad``) and the estimated distance is above ``2.5 e_final_m``
-    does it approach again. :attr:`done` tells when it is at rest on the goal.
+    ``aligned_rad``) and the estimated distance is above
+    ``REAPPROACH_FACTOR e_final_m`` does it approach again (a lateral offset
+    of a few centimetres needs a parking manoeuvre that costs more heading
+    accuracy than it gains in position). :attr:`done` tells when it is at rest on the goal.
     """
 
     def __init__(self, gains: UnicycleGains = UnicycleGains(), v_max: float = 0.3, omega_max: float = 1.0,
@@ -191,7 +197,7 @@ class UnicycleServo:
         if self.aligning:
             if abs(th) > self.aligned_rad:
                 return 0.0, float(np.clip(self.gains.k_turn * th, -self.omega_max, self.omega_max))
-            if e > 2.5 * self.gains.e_final_m:
+            if e > REAPPROACH_FACTOR * self.gains.e_final_m:
                 self.aligning = False
             else:
                 self.done = True

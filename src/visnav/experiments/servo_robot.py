@@ -51,9 +51,10 @@ class RobotServoConfig:
 
 
 def pick_goal_and_starts(world: SimWorld, oracle: Oracle, rng: np.random.Generator, n_starts: int,
-                         feature_cfg: FeatureConfig | None = None, min_features: int = 0):
+                         feature_cfg: FeatureConfig | None = None, min_features: int = 0,
+                         distance_m: tuple[float, float] = (0.8, 1.0)):
     """A goal pose facing a wall 1.2-3 m away (at least 40 % of the goal view is
-    wall: the homography needs a dominant plane) and starts 0.8-1.0 m from it."""
+    wall: the homography needs a dominant plane) and starts ``distance_m`` from it."""
     spec = world.spec
     acc = oracle.accessible_grid(0.35)
     X, Y = spec.cell_centers()
@@ -73,7 +74,7 @@ def pick_goal_and_starts(world: SimWorld, oracle: Oracle, rng: np.random.Generat
             continue
         starts = []
         for _ in range(200):
-            r, beta, delta = rng.uniform(0.8, 1.0), rng.uniform(-0.7, 0.7), rng.uniform(-0.26, 0.26)
+            r, beta, delta = rng.uniform(*distance_m), rng.uniform(-0.7, 0.7), rng.uniform(-0.26, 0.26)
             sx = goal[0] - r * math.cos(goal[2] + beta)
             sy = goal[1] - r * math.sin(goal[2] + beta)
             rr, cc = spec.world_to_cell(np.linspace(sx, goal[0], 20), np.linspace(sy, goal[1], 20))

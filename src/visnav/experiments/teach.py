@@ -88,6 +88,8 @@ def plan_teach_route(oracle: Oracle, n_waypoints: int, clearance_m: float, rng: 
     """
     spec = oracle.spec
     ok = _planning_grid(oracle, clearance_m)
+    # shortcuts must keep a wider margin than the grid path: the follower cuts corners
+    ok_wide = ok & (ndimage.distance_transform_edt(oracle.spec.free_mask()) * GRID_RESOLUTION > clearance_m + 0.08)
     cells = np.argwhere(ok)
     if len(cells) < 4:
         raise NoPathError(f"no free floor with {clearance_m} m clearance around the robot")
@@ -138,7 +140,7 @@ def plan_teach_route(oracle: Oracle, n_waypoints: int, clearance_m: float, rng: 
         if not legs:
             leg[0] = start
         # shorten each leg on its own: shortcuts across legs would skip places
-        legs.append(_shortcut(leg, ok, spec) if len(leg) > 1 else leg)
+        legs.append(_shortcut(leg, ok_wide, spec) if len(leg) > 1 else leg)
         here = goal
     if not legs:
         raise NoPathError("no waypoint is reachable from the robot's start")
@@ -210,6 +212,7 @@ def run_teach(cfg: TeachConfig, out_dir: str | Path, *, progress: bool = True) -
     place = 1
     last_view_odom = robot.odometry()
     bumps = 0
+    skipped = 0
     target = 1
     vmax, wmax = robot.max_speed
     while target < len(route) and world.time < cfg.max_sim_time_s:
@@ -230,6 +233,7 @@ def run_teach(cfg: TeachConfig, out_dir: str | Path, *, progress: bool = True) -
         if rep.bumped:
             # the teacher backs off and gives up on this route point
             bumps += 1
+            skipped += 1
             robot.drive(-0.15, 0.0, 1.0, stop_on_bump=False)
             target += 1
         truth_track.append(oracle.robot_pose())
@@ -269,7 +273,8 @@ def run_teach(cfg: TeachConfig, out_dir: str | Path, *, progress: bool = True) -
         "places": place,
         "route_planned_m": route_len,
         "path_length_m": driven,
-        "reached_end": bool(target >= len(route)),
+        "reached_end": bool(target >= len(route) and skipped == 0),
+        "route_points_skipped": skipped,
         "bumper_contacts": bumps,
         "odometry_drift_final_m": float(drift[-1]),
         "odometry_drift_max_m": float(drift.max()),

@@ -78,10 +78,12 @@ class OdometryNoise:
     the wheels really slip a little in MuJoCo's contact model (most in
     turns), which no encoder sees.
 
-    Stated noise, with the defaults: the position error stays below 3 % of the
-    distance driven plus 2 cm, and the heading error below 6 % of the angle
-    turned plus 1 degree (``tests/test_sensors.py`` checks both after every
-    leg of a driven loop; the demo's 18.6 m teach route ends 0.51 m off, 2.8 %).
+    Stated noise, with the defaults: the heading error stays below 6 % of
+    the angle turned plus 1 degree, and on a loop of straight legs and turns
+    the position error below 3 % of the distance driven plus 2 cm
+    (``tests/test_sensors.py`` checks both after every leg). On long routes
+    with many turns the position error grows faster (it integrates the
+    heading error): the demo's 26-33 m teach routes end 1-6 % off.
     """
 
     ticks_per_rev: int = 2048

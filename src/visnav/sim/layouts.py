@@ -193,10 +193,12 @@ class WorldSpec:
         return m
 
     def occupied_mask(self) -> np.ndarray:
-        """Cells whose column up to :data:`BLOCKING_HEIGHT` holds a box, bool (rows, cols)."""
+        """Cells whose column up to :data:`BLOCKING_HEIGHT` touches a box, bool (rows, cols)."""
         if "occ" not in self._cache:
             blocking = [b for b in self.all_boxes() if b.zmin < BLOCKING_HEIGHT and b.label != "ceiling"]
-            self._cache["occ"] = rasterize_boxes(self, blocking, inflate=0.0)
+            # conservative: a cell touched by a box is occupied (a 3 cm desk panel
+            # can fall between 5 cm cell centres)
+            self._cache["occ"] = rasterize_boxes(self, blocking, inflate=GRID_RESOLUTION / 2)
         return self._cache["occ"]
 
     def free_mask(self) -> np.ndarray:
