@@ -84,3 +84,16 @@ def test_error_decreases_exponentially_with_the_3d_law():
 def test_noise_and_calibration_error_still_converge():
     res = run_servo(ServoConfig(law="visibility", noise_px=0.1, focal_error=0.05, seed=3))
     assert res["converged"]
+
+
+def test_robust_homography_removes_the_switching_discontinuity():
+    from visnav.experiments.servo_sim import run_multiplane
+
+    single, robust = run_multiplane("single"), run_multiplane("robust")
+    assert single["converged"] and robust["converged"]
+    assert single["plane_switches"] >= 1
+    assert robust["max_velocity_discontinuity"] < 0.5 * single["max_velocity_discontinuity"]
+    W = np.array(robust["weights"])
+    assert np.allclose(W.sum(axis=1), 1.0)
+    assert W[:, 0].min() < 0.1  # plane A fades out near the border ...
+    assert W[-1, 0] > 0.1  # ... and back in when it is well in view again

@@ -16,6 +16,13 @@ front of a planar target and servos back from images only:
 ``noise_calibration``
     image noise sigma = 0.1 px and a 5 % focal-length error in the
     controller's calibration.
+``appB_fig3_4_multiplane``
+    three planes; one plane's homography with switching when it nears the
+    image border, against the weighted robust homography (App. B eq. 3):
+    the largest discontinuity of the velocity screw, and the weights.
+``unicycle_robot``
+    the differential-drive law on the MuJoCo robot, starts 80-100 cm from
+    the goal view (:mod:`visnav.experiments.servo_robot`).
 
 Per iteration: the image points give ``H`` by the DLT (correspondences are
 known), :func:`~visnav.geometry.homography.decompose` gives ``(R, t/d*, n)``,
@@ -296,6 +303,11 @@ def eval_servo_sim(out_dir: str | Path, json_path: str | Path | None = None, *, 
         say(f"appB_fig5 {label}: {'converged' if res['converged'] else 'NOT converged'} in {res['iterations']} iterations, "
             f"{res['max_points_out_of_view']} points out of view at most")
     _plot_comparison(comp, out / "appB_fig5_laws.png")
+    single, robust = run_multiplane("single"), run_multiplane("robust")
+    plot_multiplane(single, robust, out / "appB_fig3_4_multiplane.png")
+    multiplane = {m["mode"]: {k: v for k, v in m.items() if k not in ("trace", "weights")} for m in (single, robust)}
+    say(f"appB_fig3_4: velocity discontinuity {single['max_velocity_discontinuity']:.4f} with plane switching, "
+        f"{robust['max_velocity_discontinuity']:.4f} with the robust homography")
     robot_summary = None
     if robot:
         from visnav.experiments.servo_robot import RobotServoConfig, eval_servo_robot, plot_robot_runs  # noqa: PLC0415
@@ -310,6 +322,7 @@ def eval_servo_sim(out_dir: str | Path, json_path: str | Path | None = None, *, 
         "experiments": {k: _summary(v) for k, v in runs.items()},
         "all_converged": all(v["converged"] for v in runs.values()),
         "unicycle_robot": robot_summary,
+        "multiplane": multiplane,
         "camera": {"width": 512, "height": 512, "f_px": 800.0, "T_s": 0.04},
         "convergence_rule": "mean feature error < 1 px and |nu| < 1 mm/s and |omega| < 0.1 deg/s",
         "figures": sorted(p.name for p in out.glob("*.png")),
@@ -320,3 +333,148 @@ def eval_servo_sim(out_dir: str | Path, json_path: str | Path | None = None, *, 
     if json_path is not None:
         write_json(json_path, payload)
     return payload
+
+
+# --------------------------------------------------------------------------- App. B Figs. 3-4
+
+def _multiplane_scene():
+    """Three planar patches at different depths and slants (world, metres).
+    Plane A sits near the right border of the goal image, so that the large
+    roll of the start makes its points leave the image on the way."""
+    def patch(center, normal, size, k=16):
+        return plane_points(center, normal, size, k)
+
+    return {
+        "A": patch((0.19, -0.19, -0.05), (0.25, 0.0, 1.0), 0.05),
+        "B": patch((-0.08, 0.05, 0.0), (0.0, 0.3, 1.0), 0.1),
+        "C": patch((0.0, -0.09, 0.08), (-0.3, 0.1, 1.0), 0.08),
+    }
+
+
+def run_multiplane(mode: str, *, gain: float = 0.8, max_iterations: int = 1200) -> dict:
+    """Servo on the three-plane scene with the 3-D law.
+
+    ``mode="single"``: one plane's homography at a time, starting with A and
+    switching to the plane with the most visible points when A's points come
+    within 20 px of the border (the classical behaviour, App. B Fig. 3). ``mode="robust"``:
+    ``H_res`` of :func:`~visnav.geometry.multiplane.robust_homography` over all
+    planes (App. B Fig. 4). Returns the trace, the weights and the largest
+    discontinuity of the velocity screw (norm of its second difference).
+    """
+    from visnav.geometry.multiplane import PlaneObservation, robust_homography  # noqa: PLC0415
+
+    planes = _multiplane_scene()
+    names = list(planes)
+    goal = look_at((0.0, 0.0, 0.7), (0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0))
+    start = look_at((-0.15, 0.12, 1.0), (-0.02, 0.01, 0.0), up=(0.0, 1.0, 0.0), roll=math.radians(100))
+    cam_goal = FreeCamera.thesis_camera(goal)
+    cam = FreeCamera.thesis_camera(start)
+    K = cam.intrinsics.K
+    Kinv = np.linalg.inv(K)
+    goal_px = {n: cam_goal.observe(P)[0] for n, P in planes.items()}
+    for n, P in planes.items():
+        if not cam_goal.observe(P)[2].all():
+            raise DegenerateGeometryError(f"plane {n} not in the goal view")
+    m_goal = {n: np.c_[goal_px[n], np.ones(len(goal_px[n]))] @ Kinv.T for n in names}
+    d_hat = 0.7
+    current = "A"
+    prev_area = {n: None for n in names}
+    tr = ServoTrace()
+    weights, chosen = [], []
+    prev_sol = None
+    it = 0
+    converged = False
+    for it in range(max_iterations):
+        obs = []
+        px_all, goal_all = [], []
+        vis_count = {}
+        for n in names:
+            px, _, vis = cam.observe(planes[n])
+            vis_count[n] = int(vis.sum())
+            px_all.append(px[vis])
+            goal_all.append(goal_px[n][vis])
+            if vis.sum() < 6:
+                continue
+            G, _ = cv2.findHomography(goal_px[n][vis], px[vis], 0)
+            if G is None:
+                continue
+            H = Kinv @ G @ K
+            hull = cv2.convexHull(px[vis].astype(np.float32))
+            area = float(cv2.contourArea(hull))
+            rate = 0.0 if prev_area[n] is None or prev_area[n] <= 0 else (area - prev_area[n]) / prev_area[n] / cam.dt
+            prev_area[n] = area
+            inside = px[vis]
+            margin = float(min(inside[:, 0].min(), inside[:, 1].min(), 511 - inside[:, 0].max(), 511 - inside[:, 1].max()))
+            if vis.sum() < len(vis):
+                margin = min(margin, 0.0)
+            m_cur = np.c_[px[vis], np.ones(int(vis.sum()))] @ Kinv.T
+            obs.append((n, PlaneObservation(H, m_goal[n][vis], m_cur, rate, margin)))
+        px_all = np.vstack(px_all)
+        goal_all = np.vstack(goal_all)
+        err = float(np.linalg.norm(px_all - goal_all, axis=1).mean())
+        if not obs:
+            break
+        if mode == "single":
+            # the classical rule: a plane about to be lost (its points within 20 px of the border) is dropped
+            if current not in dict(obs) or dict(obs)[current].margin_px < 20.0:
+                current = max((n for n, o in obs if o.margin_px >= 20.0), key=lambda n: vis_count[n], default=obs[0][0])
+            H = dict(obs)[current].H
+            lam = {n: float(n == current) for n in names}
+        else:
+            Hres, lam_arr = robust_homography([o for _, o in obs])
+            H = Hres
+            lam = {n: 0.0 for n in names}
+            for (n, _), l in zip(obs, lam_arr):
+                lam[n] = float(l)
+        sols = decompose(H)
+        sol = _choose(sols, prev_sol, np.array([0.0, 0.0, 1.0]))
+        prev_sol = sol
+        nu, om = law_3d(sol.R, sol.t_over_d, d_hat, lambda_v=gain, lambda_w=gain)
+        tr.times.append(it * cam.dt)
+        tr.error_px.append(err)
+        tr.nu.append(nu.tolist())
+        tr.omega.append(om.tolist())
+        tr.cam_xyz.append(cam.world_from_cam[:3, 3].tolist())
+        weights.append([lam[n] for n in names])
+        chosen.append(current if mode == "single" else "res")
+        if err < 1.0 and np.linalg.norm(nu) < 1e-3 and np.linalg.norm(om) < math.radians(0.1):
+            converged = True
+            break
+        cam.step(nu, om)
+    V = np.hstack([np.array(tr.nu), np.array(tr.omega)])
+    # a discontinuity shows as a spike of the second difference (a smooth,
+    # exponentially decaying screw has a tiny one)
+    jumps = np.linalg.norm(np.diff(V, n=2, axis=0), axis=1) if len(V) > 2 else np.zeros(1)
+    switches = sum(1 for a, b in zip(chosen, chosen[1:]) if a != b)
+    return {"mode": mode, "converged": converged, "iterations": it + 1, "final_error_px": tr.error_px[-1] if tr.error_px else None,
+            "max_velocity_discontinuity": float(jumps.max()), "plane_switches": switches, "trace": tr, "weights": weights,
+            "planes": names}
+
+
+def plot_multiplane(single: dict, robust: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.5))
+    for ax, res, title in ((axes[0], single, "single plane with switching (App. B Fig. 3)"),
+                           (axes[1], robust, "robust H_res (App. B Fig. 4)")):
+        t = np.array(res["trace"].times)
+        nu, om = np.array(res["trace"].nu), np.array(res["trace"].omega)
+        for k in range(3):
+            ax.plot(t, nu[:, k], label=f"nu_{'xyz'[k]}")
+            ax.plot(t, om[:, k], "--", label=f"omega_{'xyz'[k]}")
+        ax.set_title(f"{title}\nlargest discontinuity {res['max_velocity_discontinuity']:.4f}")
+        ax.set_xlabel("time [s]")
+    axes[0].legend(fontsize=7, ncol=2)
+    W = np.array(robust["weights"])
+    t = np.array(robust["trace"].times)
+    for k, n in enumerate(robust["planes"]):
+        axes[2].plot(t, W[:, k], label=f"plane {n}")
+    axes[2].set_title("normalised weights lambda_i")
+    axes[2].set_xlabel("time [s]")
+    axes[2].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
