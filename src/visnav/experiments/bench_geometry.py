@@ -119,7 +119,7 @@ def solution_correct(sol, R, t_over_d, n, *, deg: float = 1.0, rel: float = 0.02
 
 def _decomposition_rates(configs: int, seed: int, noise_px: float, say) -> dict:
     rng = np.random.default_rng(seed)
-    counts = {"second_plane": 0, "second_plane_unrefined": 0, "normal_prior": 0, "truth_among_visible": 0, "visible_solutions": []}
+    counts = {"second_plane": 0, "second_plane_unrefined": 0, "normal_prior": 0, "big_baseline": 0, "big_baseline_ok": 0, "truth_among_visible": 0, "visible_solutions": []}
     rot_deg = []
     done = 0
     while done < configs:
@@ -151,7 +151,11 @@ def _decomposition_rates(configs: int, seed: int, noise_px: float, say) -> dict:
         a, b = select_by_second_plane(s1, s2)
         counts["second_plane_unrefined"] += solution_correct(a, R, t_d, n)
         a = refine_two_planes(a, b, ref1, cur1, ref2, cur2, K=_K)
-        counts["second_plane"] += solution_correct(a, R, t_d, n)
+        ok = solution_correct(a, R, t_d, n)
+        counts["second_plane"] += ok
+        big = bool(np.linalg.norm(t_d) >= 0.3)
+        counts["big_baseline"] += big
+        counts["big_baseline_ok"] += ok and big
         axis = rng.normal(size=3)
         axis -= (axis @ n) * n
         prior = matrix_from_angle_axis(axis / np.linalg.norm(axis) * math.radians(20)) @ n
@@ -162,6 +166,9 @@ def _decomposition_rates(configs: int, seed: int, noise_px: float, say) -> dict:
         "configurations": configs,
         "second_plane": counts["second_plane"] / configs,
         "second_plane_unrefined": counts["second_plane_unrefined"] / configs,
+        # the plane's normal is barely observable when the baseline is small against its distance
+        "second_plane_where_t_over_d_ge_0.3": counts["big_baseline_ok"] / max(counts["big_baseline"], 1),
+        "share_t_over_d_ge_0.3": counts["big_baseline"] / configs,
         "normal_prior_20deg": counts["normal_prior"] / configs,
         "truth_among_visible": counts["truth_among_visible"] / configs,
         "mean_visible_solutions": float(np.mean(counts["visible_solutions"])),
