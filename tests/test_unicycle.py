@@ -92,11 +92,9 @@ def test_planar_solution_is_preferred():
 @pytest.mark.slow
 def test_robot_servos_to_goal_views_from_40_to_50_cm(gl_backend):
     """Images only, on the MuJoCo robot: from starts 40-50 cm behind a goal
-    view the loop keeps the goal view's features and ends within 100 mm of
-    the goal pose, heading within 20 degrees. (Known gap, see the issue
-    note: the final heading is not yet always within 10 degrees, and from
-    80-100 cm the loop often loses the features at the start;
-    ``visnav eval servo-sim`` reports both rates.)"""
+    view the loop converges within 100 mm and 10 degrees of the goal pose.
+    (From 80-100 cm the loop still loses the goal view's features at the
+    start in about half the runs; ``visnav eval servo-sim`` reports the rate.)"""
     from visnav.experiments.servo_robot import RobotServoConfig, pick_goal_and_starts, servo_robot_to_view
     from visnav.sim import CameraConfig, Oracle, RobotConfig, SimRobot, SimWorld
 
@@ -112,6 +110,6 @@ def test_robot_servos_to_goal_views_from_40_to_50_cm(gl_backend):
         world.reset(start)
         res = servo_robot_to_view(SimRobot(world, 5 + k), goal_image, cfg)
         err = relative(goal_true, oracle.robot_pose())
-        assert res["stop_reason"] != "lost the goal view's features"
-        assert np.linalg.norm(err[:2]) < 0.1 and abs(math.degrees(err[2])) < 20.0, (k, res["stop_reason"], err)
+        assert res["stop_reason"] == "converged"
+        assert np.linalg.norm(err[:2]) < 0.1 and abs(math.degrees(err[2])) < 10.0, (k, res["stop_reason"], err)
     world.close()

@@ -53,7 +53,7 @@ class RobotServoConfig:
 def pick_goal_and_starts(world: SimWorld, oracle: Oracle, rng: np.random.Generator, n_starts: int,
                          feature_cfg: FeatureConfig | None = None, min_features: int = 0,
                          distance_m: tuple[float, float] = (0.8, 1.0)):
-    """A goal pose facing a wall 1.2-3 m away (at least 40 % of the goal view is
+    """A goal pose facing a wall 1.8-3.5 m away (at least 40 % of the goal view is
     wall: the homography needs a dominant plane) and starts ``distance_m`` from it."""
     spec = world.spec
     acc = oracle.accessible_grid(0.35)
@@ -64,7 +64,7 @@ def pick_goal_and_starts(world: SimWorld, oracle: Oracle, rng: np.random.Generat
         goal = (float(X.flat[k]), float(Y.flat[k]), float(rng.uniform(-math.pi, math.pi)))
         world.reset(goal)
         probe = SimRobot(world, 0).sonar()
-        if probe.range_m is None or not (1.2 <= probe.range_m <= 3.0):
+        if probe.range_m is None or not (1.8 <= probe.range_m <= 3.5):
             continue
         # the homography law needs a dominant plane: a view that is mostly wall (posters, doors)
         if (oracle.pixel_labels() == 1).mean() < 0.4:
