@@ -43,8 +43,10 @@ def test_arrays_never_unpickle():
         array_to_bytes(np.array([{"a": 1}], dtype=object))
     import io
 
+    # a .npy file that declares an object array (its payload would be a pickle)
     buf = io.BytesIO()
-    np.save(buf, np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    np.lib.format.write_array_header_1_0(buf, {"descr": "|O", "fortran_order": False, "shape": (1,)})
+    buf.write(b"not a pickle, and never unpickled")
     with pytest.raises(StoreError):
         array_from_bytes(buf.getvalue())
 
