@@ -4,7 +4,8 @@ A goal view is taken at a pose facing a wall (a dominant plane, as the
 thesis's homography servoing assumes); the robot is put
 80-100 cm away (behind the goal within +-40 degrees of its axis, heading
 within +-15 degrees) and servos back from images only: ORB features of the
-current frame matched to the goal view, a robust homography, its
+current frame matched to the goal view (SIFT on frames where ORB finds
+no consistent plane), a robust homography, its
 decomposition (the planar-motion choice at every frame), the goal pose in the base frame, the polar law of
 :mod:`visnav.control.unicycle`. It stops when the estimated pose error is
 below 5 mm and 0.3 degrees, or when the mean displacement of the matched
@@ -47,6 +48,7 @@ class RobotServoConfig:
     width: int = 640
     height: int = 480
     features: FeatureConfig = FeatureConfig(max_features=1000)
+    fallback: FeatureConfig | None = FeatureConfig(detector="sift", max_features=2000)
     min_goal_features: int = 400
 
 
@@ -108,6 +110,7 @@ def servo_robot_to_view(robot: SimRobot, goal_image: np.ndarray, cfg: RobotServo
     K = robot.intrinsics.K
     pan_lim = min(abs(mount.pan_limits_rad[0]), abs(mount.pan_limits_rad[1]), math.radians(100))
     steer = UnicycleServo(cfg.gains, *robot.max_speed)
+    f_goal_fallback = None
     failures = 0
     min_inliers = 10**9
     reason = "max iterations"
@@ -118,6 +121,11 @@ def servo_robot_to_view(robot: SimRobot, goal_image: np.ndarray, cfg: RobotServo
         T_bc = base_from_camera(mount.height_m, mount.forward_m, frame.tilt_rad, frame.pan_rad)
         try:
             a, b, fit = _fit(f_goal, frame.image, feat_cfg)
+            if fit is None and cfg.fallback is not None:
+                # ORB finds no consistent plane on this frame: try SIFT (slower, more robust)
+                if f_goal_fallback is None:
+                    f_goal_fallback = detect(goal_image, cfg.fallback)
+                a, b, fit = _fit(f_goal_fallback, frame.image, cfg.fallback)
             if fit is None:
                 raise DegenerateGeometryError("too few consistent matches with the goal view")
             sols = decompose(fit.H, K=K, points_ref=a[fit.inliers])
