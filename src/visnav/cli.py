@@ -61,6 +61,12 @@ def build_parser() -> argparse.ArgumentParser:
     eh.add_argument("--detector", default="sift", choices=("sift", "orb", "akaze"), help="feature detector (default sift)")
     eh.add_argument("--no-affine", action="store_true", help="skip affine view synthesis (ASIFT): faster, fails on wide baselines")
 
+    ev_vpr = esub.add_parser("vpr", help="place recognition (retrieval) on a reference/query set with a ground-truth CSV")
+    ev_vpr.add_argument("--ref", required=True, help="folder of reference images")
+    ev_vpr.add_argument("--query", required=True, help="folder of query images")
+    ev_vpr.add_argument("--ground-truth", required=True, help="CSV with query_file and matching_ref_files")
+    ev_vpr.add_argument("--json", required=True, help="output JSON file")
+
     es = esub.add_parser("servo-sim", help="the thesis's simulated servo experiments (Figs. 4.9-4.12, App. B Fig. 5)")
     es.add_argument("--out", required=True, help="output folder for figures and result.json")
     es.add_argument("--json", required=True, help="output JSON file")
@@ -115,6 +121,13 @@ def _run(args) -> int:
         res = eval_homography(args.dataset, args.json, detector=args.detector, affine=not args.no_affine, progress=progress)
         print(f"eval homography: {sum(r['success'] for r in res['pairs'])}/{len(res['pairs'])} pairs under "
               f"{res['success_threshold_px']:.0f} px, median corner error {res['median_corner_error_px']:.2f} px -> {args.json}")
+        return 0
+    if args.command == "eval" and args.eval_command == "vpr":
+        from visnav.experiments.eval_vpr import eval_vpr  # noqa: PLC0415
+
+        res = eval_vpr(args.ref, args.query, args.ground_truth, args.json, progress=progress)
+        best = res["methods"][res["default"]]
+        print(f"eval vpr: default {res['default']} recall@1 {best['recall@1']:.3f}, recall@5 {best['recall@5']:.3f} -> {args.json}")
         return 0
     if args.command == "eval" and args.eval_command == "servo-sim":
         from visnav.experiments.servo_sim import eval_servo_sim  # noqa: PLC0415
