@@ -1,7 +1,6 @@
 """Control laws: the interaction matrix against a numeric Jacobian, the
 rotation-error Jacobian, and convergence of every law on the same starts."""
 
-import math
 
 import numpy as np
 import pytest

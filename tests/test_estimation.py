@@ -1,7 +1,6 @@
 """Features, robust homography estimation and the homography evaluation."""
 
 import math
-import os
 from pathlib import Path
 
 import cv2

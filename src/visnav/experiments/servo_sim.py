@@ -45,7 +45,13 @@ import numpy as np
 from visnav.control.laws import law_2half_d, law_3d, law_ibvs, law_visibility, depth_from_homography
 from visnav.errors import DegenerateGeometryError
 from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
-from visnav.geometry.homography import HomographySolution, decompose, normalize_homography
+from visnav.geometry.homography import (
+    HomographySolution,
+    decompose,
+    normalize_homography,
+    select_by_normal_prior,
+    select_by_previous,
+)
 from visnav.geometry.rotation import angle_axis_from_matrix
 from visnav.sim.camera_sim import FreeCamera, contour_points, look_at, plane_points
 
@@ -92,11 +98,10 @@ class ServoTrace:
 
 
 def _choose(sols: list[HomographySolution], previous: HomographySolution | None, n_prior: np.ndarray) -> HomographySolution:
-    if len(sols) == 1:
-        return sols[0]
+    """A normal prior on the first iteration, consistency with the previous one afterwards."""
     if previous is None or previous.n is None:
-        return max(sols, key=lambda s: float(s.n @ n_prior))
-    return min(sols, key=lambda s: float(np.abs(s.R - previous.R).sum() + np.abs(s.n - previous.n).sum()))
+        return select_by_normal_prior(sols, n_prior)
+    return select_by_previous(sols, previous)
 
 
 def run_servo(cfg: ServoConfig) -> dict:
@@ -140,9 +145,7 @@ def run_servo(cfg: ServoConfig) -> dict:
         sols = decompose(G, K=K_bel, points_ref=px_goal[vis])
         sol = _choose(sols, prev, n_prior)
         prev = sol
-        Hn = normalize_homography(Kinv @ G @ K_bel)
-        if np.linalg.det(Hn) < 0:
-            Hn = -Hn
+        Hn = normalize_homography(Kinv @ G @ K_bel, positive_det=True)
         m_cur = np.c_[px, np.ones(len(px))] @ Kinv.T
         if cfg.law == "3d":
             nu, om = law_3d(sol.R, sol.t_over_d, d_hat, lambda_v=cfg.gain, lambda_w=cfg.gain)

@@ -80,9 +80,11 @@ def homography_from_pose(R, t, n, d: float = 1.0) -> np.ndarray:
     return R + np.outer(t, n / nn) / d
 
 
-def normalize_homography(H) -> np.ndarray:
+def normalize_homography(H, *, positive_det: bool = False) -> np.ndarray:
     """Scale a homography so that its middle singular value is 1 (the scale at
-    which ``H = R + t n^T / d`` holds exactly, up to sign).
+    which ``H = R + t n^T / d`` holds exactly, up to sign); with
+    ``positive_det`` also fix that sign (``det H = d_cur / d > 0`` for a plane
+    in front of both cameras).
 
     Raises
     ------
@@ -97,7 +99,9 @@ def normalize_homography(H) -> np.ndarray:
     s = np.linalg.svd(M, compute_uv=False)
     if s[2] <= 1e-9 * s[0]:
         raise DegenerateGeometryError("homography is singular (det near 0): the points do not define a plane mapping")
-    return M / s[1]
+    M = M / s[1]
+    # det(R + t n^T / d) = d_cur / d > 0 for a plane both cameras see
+    return -M if positive_det and np.linalg.det(M) < 0 else M
 
 
 def decompose(H, K=None, points_ref=None) -> list[HomographySolution]:
@@ -127,12 +131,10 @@ def decompose(H, K=None, points_ref=None) -> list[HomographySolution]:
         if K.shape != (3, 3):
             raise InvalidInputError(f"expected K of shape (3, 3), got {K.shape}")
         G = np.linalg.inv(K) @ G @ K
-    Hn = normalize_homography(G)
+    Hn = normalize_homography(G, positive_det=True)
     m_ref = None
     if points_ref is not None:
         m_ref = _as_rays(points_ref, K)
-    if np.linalg.det(Hn) < 0:
-        Hn = -Hn  # det(R + t n^T) = 1 + n^T R^T t > 0 for a plane both cameras see
     U, s, Vt = np.linalg.svd(Hn.T @ Hn)
     s1, s3 = float(s[0]), float(s[2])
     if s1 - s3 < PURE_ROTATION_TOL * s1:

@@ -31,8 +31,9 @@ import numpy as np
 
 from visnav.errors import DegenerateGeometryError, InvalidInputError
 from visnav.geometry.estimation import normalized_reprojection_error
+from visnav.geometry.homography import normalize_homography
 
-__all__ = ["one_sided_normal", "WeightConfig", "PlaneObservation", "normalize_euclidean", "rank4_project",
+__all__ = ["one_sided_normal", "WeightConfig", "PlaneObservation", "rank4_project",
            "plane_weights", "robust_homography"]
 
 
@@ -75,17 +76,6 @@ class PlaneObservation:
     margin_px: float
 
 
-def normalize_euclidean(H: np.ndarray) -> np.ndarray:
-    """Scale ``H`` to middle singular value 1 and positive determinant (the
-    scale and sign at which ``H = R + t n^T / d`` holds)."""
-    M = np.asarray(H, float)
-    s = np.linalg.svd(M, compute_uv=False)
-    if s[2] <= 1e-12 * s[0]:
-        raise DegenerateGeometryError("singular homography")
-    M = M / s[1]
-    return M if np.linalg.det(M) > 0 else -M
-
-
 def rank4_project(Hs: list[np.ndarray]) -> list[np.ndarray]:
     """Project homographies of one view pair onto their best rank-4 subspace.
 
@@ -124,7 +114,7 @@ def plane_weights(planes: list[PlaneObservation], cfg: WeightConfig = WeightConf
 def robust_homography(planes: list[PlaneObservation], cfg: WeightConfig = WeightConfig()) -> tuple[np.ndarray, np.ndarray]:
     """``H_res = sum_i lambda_i H_i`` over the rank-4-projected, Euclidean-scaled
     homographies (App. B eq. 3); returns ``(H_res, lambda)``."""
-    Hs = rank4_project([normalize_euclidean(p.H) for p in planes])
+    Hs = rank4_project([normalize_homography(p.H, positive_det=True) for p in planes])
     lam = plane_weights([PlaneObservation(H, p.m_goal, p.m_cur, p.area_rate, p.margin_px) for H, p in zip(Hs, planes)], cfg)
     H = sum(l * h for l, h in zip(lam, Hs))
     return H, lam
