@@ -57,11 +57,15 @@ def test_bad_ground_truth(tmp_path):
 @pytest.mark.data
 @pytest.mark.skipif(not CORRIDOR.is_dir(), reason=f"corridor_vpr not found at {CORRIDOR} (see shared/data/corridor_vpr/SOURCE.md)")
 def test_corridor_vpr_report(tmp_path):
-    res = eval_vpr(CORRIDOR / "ref", CORRIDOR / "query", CORRIDOR / "ground_truth.csv", tmp_path / "v.json", progress=False)
+    # ``orb`` alone (48 s here) is left to the command; hybrid contains it
+    methods = ("kpca", "pca", "correlation", "global", "hybrid")
+    res = eval_vpr(CORRIDOR / "ref", CORRIDOR / "query", CORRIDOR / "ground_truth.csv", tmp_path / "v.json",
+                   methods=methods, progress=False)
     m = res["methods"]
-    assert set(m) >= {"kpca", "pca", "orb", "correlation"} and res["default"] in m
+    assert set(m) == set(methods) and res["default"] == "hybrid"
     for name, r in m.items():
         assert set(r) == {"recall@1", "recall@5", "pr_auc", "ms_per_query"}
         assert r["recall@1"] > 5 / 111 * 3, name  # well above chance (5 matches among 111)
         assert r["recall@5"] >= r["recall@1"]
-    assert m["orb"]["recall@1"] > m["correlation"]["recall@1"]
+    assert m["global"]["recall@1"] > m["correlation"]["recall@1"]
+    assert m["hybrid"]["recall@1"] >= 0.70  # issue 4's target on real images (measured: 0.811)

@@ -1,5 +1,20 @@
 """Qualitative localization (Sect. 4.2): which stored view is the query most like?
 
+Three retrievers share one contract (``fit(images)``, ``add(images)`` where
+supported, ``rank(image) -> Ranking``):
+
+* :class:`LandmarkVoting` -- the thesis's method, below.
+* :class:`FeatureMatchRetrieval` -- the thesis's SIFT comparison: count ratio-
+  test feature matches against every stored view.
+* :class:`HybridRetrieval` -- visnav's default: a dense-SIFT whole-image
+  descriptor (:mod:`~visnav.appearance.global_descriptor`) shortlists views
+  through an exact or HNSW index, then feature matches re-rank the
+  shortlist (optionally verified by a robust homography).
+
+:class:`SequenceFilter` adds the consistency of a robot's ordered queries.
+
+Landmark voting:
+
 Each stored view contributes its landmark features (an appearance model such
 as :class:`~visnav.appearance.kpca.KernelPCA` applied to its patches). Each
 landmark of the query votes for the views of its ``k`` nearest stored
@@ -18,10 +33,17 @@ from dataclasses import dataclass
 import numpy as np
 from sklearn.neighbors import NearestNeighbors
 
-from visnav.appearance.landmarks import LandmarkConfig, Landmarks, extract_landmarks
-from visnav.errors import InvalidInputError, LocalizationError
+import cv2
 
-__all__ = ["Ranking", "LandmarkVoting"]
+from visnav.appearance.global_descriptor import GlobalDescriptorConfig, global_descriptor, global_descriptors
+from visnav.appearance.index import make_index
+from visnav.appearance.landmarks import LandmarkConfig, Landmarks, extract_landmarks
+from visnav.errors import DegenerateGeometryError, InvalidInputError, LocalizationError
+from visnav.geometry.estimation import estimate_homography
+from visnav.vision.features import FeatureConfig, Features, detect, match, to_grey
+
+__all__ = ["Ranking", "LandmarkVoting", "FeatureMatchRetrieval", "HybridConfig", "HybridRetrieval",
+           "SequenceFilter", "local_features", "verified_inliers"]
 
 
 @dataclass(frozen=True)
@@ -30,6 +52,10 @@ class Ranking:
 
     views: np.ndarray
     similarity: np.ndarray
+    #: feature matches (or verified inliers) per candidate, where the method counts them
+    matches: np.ndarray | None = None
+    #: the score the candidates are ordered by (None: the similarity)
+    score: np.ndarray | None = None
 
     @property
     def best(self) -> int:
@@ -102,3 +128,205 @@ class LandmarkVoting:
         scores /= len(lm)
         order = np.argsort(-scores, kind="stable")
         return Ranking(order, scores[order])
+
+
+# ---------------------------------------------------------------- local features
+def local_features(image: np.ndarray, cfg: FeatureConfig, min_width: int) -> Features:
+    """Features of ``image`` upscaled (bicubic) to at least ``min_width`` pixels.
+
+    Small images leave ORB's 31-pixel patches little room: on 160 x 120
+    corridor images, 1000 ORB features at 640 px found the right place for
+    64 % of queries against 50 % at 320 px. Keypoints are returned in the
+    upscaled image's pixels.
+    """
+    grey = to_grey(image)
+    if grey.shape[1] < min_width:
+        f = min_width / grey.shape[1]
+        grey = cv2.resize(grey, (min_width, round(grey.shape[0] * f)), interpolation=cv2.INTER_CUBIC)
+    return detect(grey, cfg)
+
+
+def verified_inliers(fq: Features, fr: Features, pairs: np.ndarray, threshold_px: float = 6.0) -> int:
+    """Inliers of a robust homography (MAGSAC++) fitted to the matches ``pairs``;
+    0 when no homography is consistent with them."""
+    if len(pairs) < 8:
+        return 0
+    try:
+        fit = estimate_homography(fr.xy[pairs[:, 1]].astype(np.float64), fq.xy[pairs[:, 0]].astype(np.float64),
+                                  threshold_px=threshold_px, max_iters=500, refine=False)
+    except DegenerateGeometryError:
+        return 0
+    return fit.n_inliers
+
+
+def _check_images(images) -> None:
+    if len(images) == 0:
+        raise LocalizationError("the memory is empty: no views to localize against")
+
+
+class FeatureMatchRetrieval:
+    """Rank every stored view by its number of ratio-test feature matches with
+    the query (the thesis compared its KPCA with SIFT matching this way)."""
+
+    def __init__(self, features: FeatureConfig | None = None, min_width: int = 640):
+        self.features = features or FeatureConfig(max_features=1000)
+        self.min_width = min_width
+
+    def fit(self, images) -> "FeatureMatchRetrieval":
+        _check_images(images)
+        self.features_ = [local_features(im, self.features, self.min_width) for im in images]
+        return self
+
+    def add(self, images) -> None:
+        self.features_.extend(local_features(im, self.features, self.min_width) for im in images)
+
+    def rank(self, image: np.ndarray) -> Ranking:
+        if not hasattr(self, "features_"):
+            raise InvalidInputError("the retrieval index is not built; call fit first")
+        fq = local_features(image, self.features, self.min_width)
+        counts = np.array([len(match(fq, f, self.features)) for f in self.features_], float)
+        order = np.argsort(-counts, kind="stable")
+        sim = counts[order] / max(len(fq), 1)
+        return Ranking(order, sim, counts[order], counts[order])
+
+
+@dataclass(frozen=True)
+class HybridConfig:
+    """Settings of :class:`HybridRetrieval`.
+
+    ``shortlist`` views come from the whole-image index; their scores are
+    the global similarity and the match count (or, with ``verify``, the
+    homography inliers), each standardised over the shortlist and mixed
+    with weight ``local_weight`` on the local part (0.5: neither cue is
+    trusted more than the other).
+    """
+
+    shortlist: int = 20
+    local_weight: float = 0.5
+    features: FeatureConfig = FeatureConfig(max_features=1000)
+    min_width: int = 640
+    descriptor: GlobalDescriptorConfig = GlobalDescriptorConfig()
+    index: str = "auto"
+    verify: bool = False
+
+    def validate(self) -> None:
+        if self.shortlist < 1:
+            raise InvalidInputError(f"shortlist must be >= 1, got {self.shortlist}")
+        if not 0.0 <= self.local_weight <= 1.0:
+            raise InvalidInputError(f"local_weight must be in [0, 1], got {self.local_weight}")
+
+
+def _standardise(x: np.ndarray) -> np.ndarray:
+    sd = float(x.std())
+    return (x - x.mean()) / sd if sd > 1e-12 else np.zeros_like(x)
+
+
+class HybridRetrieval:
+    """Coarse-to-fine retrieval: whole-image index, then local re-ranking.
+
+    ``similarity`` in the ranking is the global descriptor similarity
+    (in [0, 1]); ``matches`` the match counts (or inliers) of the shortlist.
+    The order is by the mixed score, so the similarity need not decrease.
+    """
+
+    def __init__(self, config: HybridConfig | None = None):
+        self.config = config or HybridConfig()
+        self.config.validate()
+
+    def fit(self, images) -> "HybridRetrieval":
+        _check_images(images)
+        cfg = self.config
+        D = global_descriptors(images, cfg.descriptor)
+        self.index_ = make_index(cfg.index, D.shape[1], len(D))
+        self.features_: list[Features] = []
+        self.index_.add(D)
+        self.features_ = [local_features(im, cfg.features, cfg.min_width) for im in images]
+        return self
+
+    def add(self, images, descriptors: np.ndarray | None = None, features: list[Features] | None = None) -> None:
+        """Append views (their precomputed descriptors/features may be given)."""
+        cfg = self.config
+        D = descriptors if descriptors is not None else global_descriptors(images, cfg.descriptor)
+        self.index_.add(D)
+        self.features_.extend(features if features is not None else
+                              [local_features(im, cfg.features, cfg.min_width) for im in images])
+
+    @classmethod
+    def from_parts(cls, config: HybridConfig, descriptors: np.ndarray, features: list[Features]) -> "HybridRetrieval":
+        """Rebuild from stored descriptors (N, dim) and features (no images needed)."""
+        if len(descriptors) == 0:
+            raise LocalizationError("the memory is empty: no views to localize against")
+        r = cls(config)
+        r.index_ = make_index(config.index, descriptors.shape[1], len(descriptors))
+        r.index_.add(descriptors)
+        r.features_ = list(features)
+        return r
+
+    def rank(self, image: np.ndarray, *, query_features: Features | None = None) -> Ranking:
+        if not hasattr(self, "index_"):
+            raise InvalidInputError("the retrieval index is not built; call fit first")
+        cfg = self.config
+        sims, idx = self.index_.search(global_descriptor(image, cfg.descriptor), cfg.shortlist)
+        sims, idx = sims[0], idx[0]
+        keep = idx >= 0
+        sims, idx = sims[keep], idx[keep]
+        fq = query_features if query_features is not None else local_features(image, cfg.features, cfg.min_width)
+        counts = np.zeros(len(idx))
+        for n, j in enumerate(idx):
+            pairs = match(fq, self.features_[j], cfg.features)
+            counts[n] = verified_inliers(fq, self.features_[j], pairs) if cfg.verify else len(pairs)
+        score = (1 - cfg.local_weight) * _standardise(sims) + cfg.local_weight * _standardise(counts)
+        order = np.argsort(-score, kind="stable")
+        return Ranking(idx[order].astype(np.int64), sims[order].astype(float), counts[order], score[order])
+
+
+class SequenceFilter:
+    """Consistency over an ordered stream of queries: a discrete Bayes filter
+    (hidden Markov model) over the stored views.
+
+    The belief moves along ``adjacency`` (views the robot can reach from a
+    view between two queries, e.g. graph neighbours, itself included) and,
+    with probability ``jump``, anywhere (a kidnap, or a query set that is not
+    a sequence). The likelihood of a view is ``exp(z / temperature)`` where
+    ``z`` is its standardised retrieval score; views a ranking does not list
+    get the lowest listed score.
+
+    Parameters
+    ----------
+    adjacency : (N, N) array of 0/1
+    """
+
+    def __init__(self, adjacency: np.ndarray, jump: float = 0.1, temperature: float = 1.0):
+        A = np.asarray(adjacency, float)
+        if A.ndim != 2 or A.shape[0] != A.shape[1] or len(A) == 0:
+            raise InvalidInputError(f"adjacency must be a square (N, N) matrix, got {A.shape}")
+        if not 0.0 < jump <= 1.0:
+            raise InvalidInputError(f"jump must be in (0, 1], got {jump}")
+        A = A + np.eye(len(A))
+        self.T = (A > 0) / (A > 0).sum(axis=1, keepdims=True)
+        self.jump = jump
+        self.temperature = temperature
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the past (after a kidnap, or for a new sequence)."""
+        n = len(self.T)
+        self.belief = np.full(n, 1.0 / n)
+
+    def update(self, ranking: Ranking, score: np.ndarray | None = None) -> np.ndarray:
+        """Fold one query's ranking in; returns the posterior over views (N,).
+
+        ``score`` (same order as ``ranking.views``) defaults to the ranking's
+        own score, else its similarities.
+        """
+        n = len(self.T)
+        s = np.asarray(score if score is not None else
+                       (ranking.score if ranking.score is not None else ranking.similarity), float)
+        z = _standardise(s)
+        full = np.full(n, z.min() if len(z) else 0.0)
+        full[ranking.views] = z
+        lik = np.exp((full - full.max()) / self.temperature)
+        prior = (1 - self.jump) * (self.belief @ self.T) + self.jump / n
+        post = prior * lik
+        self.belief = post / post.sum()
+        return self.belief

@@ -8,9 +8,19 @@ the top-1 answers ranked by their score: can the method tell when it is
 right?) and milliseconds per query.
 
 Methods: ``kpca`` and ``pca`` (landmark voting over a kernel / linear PCA
-of the thesis's 15x15 landmark patches, 10 components), ``orb`` (ORB
-ratio-test match counts against every reference) and ``correlation``
-(normalised cross-correlation of 32x24 thumbnails).
+of the thesis's 15x15 landmark patches, 10 components), ``orb`` (1000 ORB
+features at >= 640 px, ratio-test match counts against every reference),
+``correlation`` (normalised cross-correlation of 32x24 thumbnails),
+``global`` (the dense-SIFT whole-image descriptor alone), ``hybrid``
+(global shortlist of 20, re-ranked by ORB matches: visnav's default),
+``hybrid-verified`` (re-ranked by homography inliers) and
+``hybrid-sequence`` (hybrid plus the sequence filter; it assumes that the
+CSV lists queries in the order they were taken and that neighbouring
+references in the CSV are neighbouring places, so it is reported but never
+the default).
+
+The default is fixed in advance (``hybrid``), not picked by this run's
+numbers, so that the set being scored does not choose its own winner.
 """
 
 from __future__ import annotations
@@ -25,14 +35,16 @@ from sklearn.decomposition import PCA
 from sklearn.metrics import average_precision_score
 
 from visnav.appearance.kpca import KernelPCA
-from visnav.appearance.retrieval import LandmarkVoting
+from visnav.appearance.global_descriptor import global_descriptors
+from visnav.appearance.retrieval import (FeatureMatchRetrieval, HybridConfig, HybridRetrieval, LandmarkVoting,
+                                         SequenceFilter)
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, versions, write_json
-from visnav.vision.features import FeatureConfig, detect, match
 
-__all__ = ["load_vpr_set", "eval_vpr", "METHODS"]
+__all__ = ["load_vpr_set", "eval_vpr", "METHODS", "DEFAULT_METHOD"]
 
-METHODS = ("kpca", "pca", "orb", "correlation")
+METHODS = ("kpca", "pca", "orb", "correlation", "global", "hybrid", "hybrid-verified", "hybrid-sequence")
+DEFAULT_METHOD = "hybrid"
 
 
 def _read(p: Path) -> np.ndarray:
@@ -66,22 +78,29 @@ def load_vpr_set(ground_truth_csv: str | Path):
     return ref_paths, queries, truth
 
 
-def _upscale(im: np.ndarray, min_width: int = 320) -> np.ndarray:
-    """ORB's 31-pixel patches leave little of a small image: work at >= 320 px wide."""
-    if im.shape[1] >= min_width:
-        return im
-    f = min_width / im.shape[1]
-    return cv2.resize(im, (min_width, round(im.shape[0] * f)), interpolation=cv2.INTER_CUBIC)
-
-
-def _scores_orb(refs, queries):
-    cfg = FeatureConfig(max_features=500)
-    fr = [detect(_upscale(im), cfg) for im in refs]
+def _scores_ranking(retriever, refs, queries, sequence: bool = False):
+    retriever.fit(refs)
+    n = len(refs)
+    filt = None
+    if sequence:
+        # neighbouring references (in CSV order) are neighbouring places
+        A = (np.abs(np.arange(n)[:, None] - np.arange(n)[None, :]) <= 2).astype(float)
+        filt = SequenceFilter(A)
     out = []
     for q in queries:
-        fq = detect(_upscale(q), cfg)
-        out.append(np.array([len(match(fq, f, cfg)) for f in fr], float))
+        rk = retriever.rank(q)
+        if filt is not None:
+            out.append(filt.update(rk))
+            continue
+        s = np.full(n, -np.inf)
+        s[rk.views] = rk.score if rk.score is not None else rk.similarity
+        out.append(s)
     return out
+
+
+def _scores_global(refs, queries):
+    R = global_descriptors(refs)
+    return list(global_descriptors(queries) @ R.T)
 
 
 def _scores_corr(refs, queries):
@@ -122,7 +141,15 @@ def eval_vpr(ref_dir, query_dir, ground_truth_csv, json_path, *, methods=METHODS
         elif m == "pca":
             scores = _scores_voting(PCA(10, random_state=0), refs, queries)
         elif m == "orb":
-            scores = _scores_orb(refs, queries)
+            scores = _scores_ranking(FeatureMatchRetrieval(), refs, queries)
+        elif m == "global":
+            scores = _scores_global(refs, queries)
+        elif m == "hybrid":
+            scores = _scores_ranking(HybridRetrieval(), refs, queries)
+        elif m == "hybrid-verified":
+            scores = _scores_ranking(HybridRetrieval(HybridConfig(verify=True)), refs, queries)
+        elif m == "hybrid-sequence":
+            scores = _scores_ranking(HybridRetrieval(), refs, queries, sequence=True)
         elif m == "correlation":
             scores = _scores_corr(refs, queries)
         else:
@@ -132,10 +159,11 @@ def eval_vpr(ref_dir, query_dir, ground_truth_csv, json_path, *, methods=METHODS
         r1 = np.array([int(t[0]) in tr for t, tr in zip(top, truth)])
         r5 = np.array([bool(set(map(int, t[:5])) & tr) for t, tr in zip(top, truth)])
         conf = np.array([s[t[0]] for s, t in zip(scores, top)])
+        conf = np.where(np.isfinite(conf), conf, -1e9)
         pr_auc = float(average_precision_score(r1, conf)) if r1.any() and not r1.all() else float(r1.mean())
         results[m] = {"recall@1": float(r1.mean()), "recall@5": float(r5.mean()), "pr_auc": pr_auc, "ms_per_query": ms}
         say(f"{m}: recall@1 {r1.mean():.3f}, recall@5 {r5.mean():.3f}, {ms:.1f} ms/query")
-    default = "orb" if "orb" in results else max(results, key=lambda k: results[k]["recall@1"])
+    default = DEFAULT_METHOD if DEFAULT_METHOD in results else max(results, key=lambda k: results[k]["recall@1"])
     payload = {"methods": results, "default": default, "queries": len(queries), "references": len(refs),
                "dataset": str(Path(ground_truth_csv)), "versions": versions()}
     write_json(json_path, payload)
