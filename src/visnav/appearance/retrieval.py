@@ -84,22 +84,31 @@ class LandmarkVoting:
         self.seed = seed
 
     def fit(self, images: list[np.ndarray]) -> "LandmarkVoting":
-        """Build the memory from the stored views' images."""
+        """Build the memory from the stored views' images (fits the model)."""
         if not images:
             raise LocalizationError("the memory is empty: no views to localize against")
-        lms = [extract_landmarks(im, self.landmarks) for im in images]
-        vecs = [lm.vectors for lm in lms]
-        owner = np.concatenate([np.full(len(v), i) for i, v in enumerate(vecs)])
-        V = np.vstack(vecs)
+        return self.fit_vectors([extract_landmarks(im, self.landmarks).vectors for im in images])
+
+    def fit_vectors(self, vectors: list[np.ndarray], *, fit_model: bool = True) -> "LandmarkVoting":
+        """Build the memory from each view's landmark vectors (n_i, size*size).
+
+        With ``fit_model=False`` the model is used as it is (already fitted,
+        e.g. loaded from a store or updated incrementally).
+        """
+        if not vectors:
+            raise LocalizationError("the memory is empty: no views to localize against")
+        owner = np.concatenate([np.full(len(v), i) for i, v in enumerate(vectors)])
+        V = np.vstack(vectors)
         if len(V) < 2:
             raise LocalizationError("the stored views have no landmarks (no texture)")
-        rng = np.random.default_rng(self.seed)
-        sample = V if len(V) <= self.max_fit_samples else V[rng.choice(len(V), self.max_fit_samples, replace=False)]
-        self.model.fit(sample)
+        if fit_model:
+            rng = np.random.default_rng(self.seed)
+            sample = V if len(V) <= self.max_fit_samples else V[rng.choice(len(V), self.max_fit_samples, replace=False)]
+            self.model.fit(sample)
         F = self.model.transform(V)
         self.features_ = F
         self.owner_ = owner
-        self.n_views_ = len(images)
+        self.n_views_ = len(vectors)
         self.nn_ = NearestNeighbors(n_neighbors=min(self.k, len(F))).fit(F)
         d, _ = self.nn_.kneighbors(F[: min(len(F), 500)], n_neighbors=min(2, len(F)))
         med = float(np.median(d[:, -1])) or 1.0

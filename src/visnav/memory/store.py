@@ -2,9 +2,11 @@
 
 The database holds reference images ``I_k`` with the poses ``P_k = (x, y,
 theta)`` at which they were taken, in the odometry frame F of the robot's
-initial pose, plus the head angles and the camera's intrinsics. Later parts of
-visnav add landmarks, features, the graph and the appearance model to the
-same store under a higher schema version.
+initial pose, plus the head angles and the camera's intrinsics. Schema 2
+adds what the visual experience derives from them: named arrays per view
+(landmark patches, feature points and descriptors, the whole-image
+descriptor), the edges of the topological graph, appearance models as named
+arrays with JSON parameters, and the configuration they were made with.
 
 Safety rules (DESIGN.md): images are PNG bytes, arrays ``.npy`` bytes read
 with ``allow_pickle=False``; every change is one transaction, so a crash in
@@ -15,6 +17,7 @@ visnav store, is corrupt or has another schema version raises
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
@@ -29,9 +32,9 @@ import numpy as np
 from visnav.errors import InvalidInputError, StoreError
 from visnav.geometry.camera import CameraIntrinsics
 
-__all__ = ["SCHEMA_VERSION", "StoredView", "ImageDatabase", "encode_png", "decode_png", "array_to_bytes", "array_from_bytes"]
+__all__ = ["SCHEMA_VERSION", "StoredView", "StoredEdge", "ImageDatabase", "encode_png", "decode_png", "array_to_bytes", "array_from_bytes"]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 APPLICATION = "visnav-memory"
 
 _SCHEMA = """
@@ -46,6 +49,30 @@ CREATE TABLE views (
     facing TEXT NOT NULL
 );
 CREATE INDEX views_place ON views(place);
+CREATE TABLE view_arrays (
+    view_id INTEGER NOT NULL REFERENCES views(id) ON DELETE CASCADE,
+    name TEXT NOT NULL,
+    data BLOB NOT NULL,
+    PRIMARY KEY (view_id, name)
+);
+CREATE TABLE edges (
+    id INTEGER PRIMARY KEY,
+    a INTEGER NOT NULL REFERENCES views(id) ON DELETE CASCADE,
+    b INTEGER NOT NULL REFERENCES views(id) ON DELETE CASCADE,
+    dx REAL NOT NULL, dy REAL NOT NULL, dtheta REAL NOT NULL,
+    length_m REAL NOT NULL, time_s REAL NOT NULL,
+    kind TEXT NOT NULL,
+    info TEXT NOT NULL
+);
+CREATE INDEX edges_a ON edges(a);
+CREATE INDEX edges_b ON edges(b);
+CREATE TABLE models (name TEXT PRIMARY KEY, params TEXT NOT NULL);
+CREATE TABLE model_arrays (
+    model TEXT NOT NULL REFERENCES models(name) ON DELETE CASCADE,
+    key TEXT NOT NULL,
+    data BLOB NOT NULL,
+    PRIMARY KEY (model, key)
+);
 """
 
 
@@ -105,12 +132,63 @@ class StoredView:
     facing: str
 
 
+@dataclass(frozen=True)
+class StoredEdge:
+    """A traversable path from view ``a`` to view ``b``.
+
+    ``rel_pose`` is ``(dx, dy, dtheta)``: the base pose at ``b`` in the base
+    frame at ``a`` (metres, radians); ``length_m`` and ``time_s`` are its
+    costs; ``kind`` says how it was made (``"drive"``, ``"turn"``, ...);
+    ``info`` is free JSON (e.g. the number of homography inliers).
+    """
+
+    id: int
+    a: int
+    b: int
+    rel_pose: np.ndarray
+    length_m: float
+    time_s: float
+    kind: str
+    info: dict
+
+
 class ImageDatabase:
-    """An open image database file. Use :meth:`create` or :meth:`open`."""
+    """An open image database file. Use :meth:`create` or :meth:`open`.
+
+    Every public write is one transaction; :meth:`transaction` groups several
+    writes into one (all of them land, or none).
+    """
 
     def __init__(self, conn: sqlite3.Connection, path: Path):
         self._conn = conn
         self.path = path
+        self._depth = 0
+        conn.execute("PRAGMA foreign_keys=ON")
+
+    @contextlib.contextmanager
+    def transaction(self):
+        """``with db.transaction(): ...`` commits at the end, rolls back on any error."""
+        if self._depth:
+            self._depth += 1
+            try:
+                yield self
+            finally:
+                self._depth -= 1
+            return
+        self._conn.execute("BEGIN IMMEDIATE")
+        self._depth = 1
+        try:
+            yield self
+        except BaseException:
+            self._depth = 0
+            self._conn.execute("ROLLBACK")
+            raise
+        self._depth = 0
+        try:
+            self._conn.execute("COMMIT")
+        except sqlite3.Error as exc:
+            self._conn.execute("ROLLBACK")
+            raise StoreError(f"could not write to {self.path}: {exc}") from exc
 
     # ------------------------------------------------------------ open/create
     @classmethod
@@ -207,38 +285,119 @@ class ImageDatabase:
         ``odom_pose`` (3,), ``pan_rad``, ``tilt_rad``, ``timestamp_s``,
         ``place`` (int) and ``facing`` (``"front"``/``"rear"``).
         """
-        K = self.intrinsics
-        rows = []
-        for v in views:
-            img = np.asarray(v["image"])
-            if img.dtype != np.uint8 or img.shape != (K.height, K.width, 3):
-                raise InvalidInputError(
-                    f"view image must be uint8 ({K.height}, {K.width}, 3) like the store's camera, got {img.dtype} {img.shape}"
-                )
-            pose = np.asarray(v["odom_pose"], float)
-            if pose.shape != (3,) or not np.isfinite(pose).all():
-                raise InvalidInputError(f"odom_pose must be 3 finite numbers, got {pose}")
-            if v["facing"] not in ("front", "rear"):
-                raise InvalidInputError(f"facing must be 'front' or 'rear', got {v['facing']!r}")
-            rows.append((encode_png(img), *map(float, pose), float(v["pan_rad"]), float(v["tilt_rad"]),
-                         float(v["timestamp_s"]), int(v["place"]), v["facing"]))
-        cur = self._conn.cursor()
-        try:
-            cur.execute("BEGIN IMMEDIATE")
-            ids = []
+        rows = [self._view_row(v) for v in views]
+        ids = []
+        with self.transaction():
             for r in rows:
-                cur.execute(
+                cur = self._conn.execute(
                     "INSERT INTO views(image_png, x, y, theta, pan, tilt, timestamp, place, facing) VALUES (?,?,?,?,?,?,?,?,?)", r
                 )
                 ids.append(int(cur.lastrowid))
-            cur.execute("COMMIT")
-        except BaseException:
-            cur.execute("ROLLBACK")
-            raise
         return ids
+
+    def _view_row(self, v: dict) -> tuple:
+        """Validated row of one view dict (see :meth:`add_views`)."""
+        K = self.intrinsics
+        img = np.asarray(v["image"])
+        if img.dtype != np.uint8 or img.shape != (K.height, K.width, 3):
+            raise InvalidInputError(
+                f"view image must be uint8 ({K.height}, {K.width}, 3) like the store's camera, got {img.dtype} {img.shape}"
+            )
+        pose = np.asarray(v["odom_pose"], float)
+        if pose.shape != (3,) or not np.isfinite(pose).all():
+            raise InvalidInputError(f"odom_pose must be 3 finite numbers, got {pose}")
+        if v["facing"] not in ("front", "rear"):
+            raise InvalidInputError(f"facing must be 'front' or 'rear', got {v['facing']!r}")
+        return (encode_png(img), *map(float, pose), float(v["pan_rad"]), float(v["tilt_rad"]),
+                float(v["timestamp_s"]), int(v["place"]), v["facing"])
+
+    def replace_view(self, view_id: int, view: dict) -> None:
+        """Replace a view's image and pose in place (Ch. 5: a better view of the
+        same place); its derived arrays are dropped, to be written anew in the
+        same transaction by the caller."""
+        row = self._view_row(view)
+        with self.transaction():
+            cur = self._conn.execute(
+                "UPDATE views SET image_png=?, x=?, y=?, theta=?, pan=?, tilt=?, timestamp=?, place=?, facing=? WHERE id=?",
+                (*row, int(view_id)))
+            if cur.rowcount != 1:
+                raise InvalidInputError(f"no view {view_id} in {self.path}")
+            self._conn.execute("DELETE FROM view_arrays WHERE view_id=?", (int(view_id),))
+
+    # ------------------------------------------------------------ derived arrays
+    def put_view_arrays(self, view_id: int, arrays: dict[str, np.ndarray]) -> None:
+        """Store (or replace) named arrays of one view."""
+        rows = [(int(view_id), str(k), array_to_bytes(a)) for k, a in arrays.items()]
+        with self.transaction():
+            try:
+                self._conn.executemany("INSERT OR REPLACE INTO view_arrays(view_id, name, data) VALUES (?,?,?)", rows)
+            except sqlite3.IntegrityError as exc:
+                raise InvalidInputError(f"no view {view_id} in {self.path}") from exc
+
+    def view_arrays(self, view_id: int) -> dict[str, np.ndarray]:
+        rows = self._conn.execute("SELECT name, data FROM view_arrays WHERE view_id=?", (int(view_id),)).fetchall()
+        return {n: array_from_bytes(d) for n, d in rows}
+
+    def arrays_named(self, name: str) -> dict[int, np.ndarray]:
+        """``{view_id: array}`` of one named array over all views."""
+        rows = self._conn.execute("SELECT view_id, data FROM view_arrays WHERE name=? ORDER BY view_id", (name,))
+        return {int(v): array_from_bytes(d) for v, d in rows}
+
+    # ------------------------------------------------------------ graph
+    def add_edge(self, a: int, b: int, rel_pose, *, length_m: float, time_s: float, kind: str = "drive",
+                 info: dict | None = None) -> int:
+        """Add one edge a -> b; returns its id."""
+        rp = np.asarray(rel_pose, float)
+        if rp.shape != (3,) or not np.isfinite(rp).all():
+            raise InvalidInputError(f"rel_pose must be 3 finite numbers, got {rel_pose}")
+        if not (np.isfinite(length_m) and np.isfinite(time_s) and length_m >= 0 and time_s >= 0):
+            raise InvalidInputError(f"edge costs must be finite and >= 0, got {length_m} m, {time_s} s")
+        with self.transaction():
+            try:
+                cur = self._conn.execute(
+                    "INSERT INTO edges(a, b, dx, dy, dtheta, length_m, time_s, kind, info) VALUES (?,?,?,?,?,?,?,?,?)",
+                    (int(a), int(b), *map(float, rp), float(length_m), float(time_s), kind, json.dumps(info or {})))
+            except sqlite3.IntegrityError as exc:
+                raise InvalidInputError(f"edge {a} -> {b} names a view that is not stored") from exc
+        return int(cur.lastrowid)
+
+    def edges(self) -> list[StoredEdge]:
+        rows = self._conn.execute("SELECT id, a, b, dx, dy, dtheta, length_m, time_s, kind, info FROM edges ORDER BY id")
+        return [StoredEdge(int(i), int(a), int(b), np.array([dx, dy, dt]), lm, ts, k, json.loads(inf))
+                for i, a, b, dx, dy, dt, lm, ts, k, inf in rows]
+
+    # ------------------------------------------------------------ models and config
+    def put_model(self, name: str, params: dict, arrays: dict[str, np.ndarray]) -> None:
+        """Store (or replace) an appearance model: JSON parameters and named arrays."""
+        blobs = [(name, k, array_to_bytes(a)) for k, a in arrays.items()]
+        with self.transaction():
+            self._conn.execute("DELETE FROM model_arrays WHERE model=?", (name,))
+            self._conn.execute("INSERT OR REPLACE INTO models(name, params) VALUES (?, ?)", (name, json.dumps(params)))
+            self._conn.executemany("INSERT INTO model_arrays(model, key, data) VALUES (?,?,?)", blobs)
+
+    def model(self, name: str) -> tuple[dict, dict[str, np.ndarray]] | None:
+        """``(params, arrays)`` of a stored model, or None."""
+        row = self._conn.execute("SELECT params FROM models WHERE name=?", (name,)).fetchone()
+        if row is None:
+            return None
+        arrays = {k: array_from_bytes(d) for k, d in
+                  self._conn.execute("SELECT key, data FROM model_arrays WHERE model=?", (name,))}
+        return json.loads(row[0]), arrays
+
+    @property
+    def config(self) -> dict:
+        row = self._conn.execute("SELECT value FROM meta WHERE key='config'").fetchone()
+        return json.loads(row[0]) if row else {}
+
+    def set_config(self, config: dict) -> None:
+        with self.transaction():
+            self._conn.execute("INSERT OR REPLACE INTO meta(key, value) VALUES ('config', ?)", (json.dumps(config),))
 
     def __len__(self) -> int:
         return int(self._conn.execute("SELECT COUNT(*) FROM views").fetchone()[0])
+
+    def view_ids(self) -> list[int]:
+        return [int(r[0]) for r in self._conn.execute("SELECT id FROM views ORDER BY id")]
 
     def view(self, view_id: int) -> StoredView:
         row = self._conn.execute(

@@ -1,0 +1,473 @@
+"""The visual experience (Ch. 2): stored views, their appearance, and the
+topological graph that joins them, kept in one persistent store.
+
+A view is an image with the odometry pose of the base (frame F), the head
+angles and the place it was taken at (front and rear view share a place).
+On :meth:`VisualExperience.add_view` visnav derives and stores, in the same
+transaction as the image:
+
+* the thesis's landmarks (20 normalised 15 x 15 patches, Sect. 2.3.2),
+* local features (ORB keypoints and descriptors) for re-ranking and for the
+  relative pose by homography (Sect. 4.3),
+* the dense-SIFT whole-image descriptor of the retrieval index.
+
+The graph (Sect. 2.3.2, 3.3) is a networkx ``MultiGraph``: nodes are view
+ids, edges traversable paths with the relative pose ``b`` in ``a``'s base
+frame and the costs ``length_m`` and ``time_s``; several edges between two
+views are several ways between them. Edge direction is kept in the edge's
+``a``/``b`` attributes, since the graph itself is undirected.
+
+Localization (Sect. 4.2) retrieves the most similar stored view with one of
+:data:`METHODS`: ``hybrid`` (default), ``kpca`` or ``pca`` (the thesis's
+landmark voting over that appearance model), or ``orb`` (match counting).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import networkx as nx
+import numpy as np
+
+from visnav.appearance.global_descriptor import global_descriptor
+from visnav.appearance.landmarks import LandmarkConfig, extract_landmarks
+from visnav.appearance.models import make_model, model_from_state, model_state
+from visnav.appearance.retrieval import HybridConfig, HybridRetrieval, LandmarkVoting, Ranking, local_features
+from visnav.errors import DegenerateGeometryError, InvalidInputError, LocalizationError, NoPathError
+from visnav.geometry.camera import CameraIntrinsics
+from visnav.geometry.estimation import HomographyFit, estimate_homography
+from visnav.geometry.homography import HomographySolution, decompose
+from visnav.geometry.pose import compose, inverse
+from visnav.memory.store import ImageDatabase, StoredView
+from visnav.vision.features import FeatureConfig, Features, match
+
+__all__ = ["METHODS", "ExperienceConfig", "Localization", "RelativeView", "VisualExperience"]
+
+METHODS = ("hybrid", "kpca", "pca", "orb")
+
+
+@dataclass(frozen=True)
+class ExperienceConfig:
+    """What a visual experience derives from its views, and how it localizes.
+
+    ``n_components`` is the number of eigenvalues of the appearance model
+    (the thesis: 9-11 best, Fig. 4.6); ``method`` is the default retrieval.
+    """
+
+    method: str = "hybrid"
+    n_components: int = 10
+    landmarks: LandmarkConfig = field(default_factory=LandmarkConfig)
+    retrieval: HybridConfig = field(default_factory=HybridConfig)
+    voting_k: int = 5
+    max_fit_samples: int = 2000
+
+    def validate(self) -> None:
+        if self.method not in METHODS:
+            raise InvalidInputError(f"unknown localization method {self.method!r}; choose one of {', '.join(METHODS)}")
+        if self.n_components < 1:
+            raise InvalidInputError(f"n_components must be >= 1, got {self.n_components}")
+        self.landmarks.validate()
+        self.retrieval.validate()
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ExperienceConfig":
+        try:
+            r = dict(d["retrieval"])
+            r["features"] = FeatureConfig(**r["features"])
+            from visnav.appearance.global_descriptor import GlobalDescriptorConfig  # noqa: PLC0415
+
+            r["descriptor"] = GlobalDescriptorConfig(**{**r["descriptor"], "size": tuple(r["descriptor"]["size"])})
+            return cls(method=d["method"], n_components=int(d["n_components"]),
+                       landmarks=LandmarkConfig(**d["landmarks"]), retrieval=HybridConfig(**r),
+                       voting_k=int(d["voting_k"]), max_fit_samples=int(d["max_fit_samples"]))
+        except (KeyError, TypeError) as exc:
+            raise InvalidInputError(f"stored experience configuration is incomplete: {exc}") from exc
+
+
+@dataclass(frozen=True)
+class Localization:
+    """Result of :meth:`VisualExperience.localize`.
+
+    ``view_id`` is the retrieved view, ``similarity`` its degree in [0, 1]
+    (landmark voting: eq. 4.1's sum per query landmark; hybrid: whole-image
+    descriptor similarity), ``candidates`` the view ids best first,
+    ``matches`` the feature matches of each candidate where the method counts
+    them.
+    """
+
+    view_id: int
+    similarity: float
+    candidates: np.ndarray
+    similarities: np.ndarray
+    matches: np.ndarray | None
+    method: str
+
+
+@dataclass(frozen=True)
+class RelativeView:
+    """Relative pose of a query image to a stored view by homography (Sect. 4.3).
+
+    ``fit.H`` is ``H_query_from_view`` (pixels); ``solutions`` its Euclidean
+    decompositions ``(R, t/d, n)`` that keep the matched points in front of
+    both cameras (at most two remain; choosing one needs a prior, e.g. the
+    floor-free wall normal, see :mod:`visnav.control.unicycle`).
+    """
+
+    view_id: int
+    fit: HomographyFit
+    n_matches: int
+    solutions: list[HomographySolution]
+    pts_view: np.ndarray
+    pts_query: np.ndarray
+
+
+class VisualExperience:
+    """Views, appearance model, retrieval index and graph over one store.
+
+    Create with :meth:`create` (new store) or :meth:`open`; both write through:
+    every change lands in the store in one transaction before the call
+    returns. Use as a context manager or call :meth:`close`.
+    """
+
+    def __init__(self, db: ImageDatabase, config: ExperienceConfig):
+        config.validate()
+        self.db = db
+        self.config = config
+        self.intrinsics: CameraIntrinsics = db.intrinsics
+        self._ids: list[int] = []
+        self._views: dict[int, dict] = {}
+        self._features: dict[int, Features] = {}
+        self._landmarks: dict[int, np.ndarray] = {}
+        self._landmark_xy: dict[int, np.ndarray] = {}
+        self._descriptors: dict[int, np.ndarray] = {}
+        self.graph = nx.MultiGraph()
+        self._hybrid: HybridRetrieval | None = None
+        self._voting: dict[str, LandmarkVoting] = {}
+        self._models: dict[str, object] = {}
+
+    # ------------------------------------------------------------ open / create
+    @classmethod
+    def create(cls, path: str | os.PathLike, intrinsics: CameraIntrinsics, config: ExperienceConfig | None = None, *,
+               metadata: dict | None = None, overwrite: bool = False) -> "VisualExperience":
+        config = config or ExperienceConfig()
+        config.validate()
+        db = ImageDatabase.create(path, intrinsics=intrinsics, metadata=metadata, overwrite=overwrite)
+        db.set_config({"experience": config.to_dict()})
+        return cls(db, config)
+
+    @classmethod
+    def open(cls, path: str | os.PathLike) -> "VisualExperience":
+        """Open a store and load views, derived arrays, graph and models.
+
+        Views stored without derived arrays (a plain image database) get them
+        computed and written on opening.
+        """
+        db = ImageDatabase.open(path)
+        try:
+            stored = db.config.get("experience")
+            exp = cls(db, ExperienceConfig.from_dict(stored) if stored else ExperienceConfig())
+            exp._load()
+        except BaseException:
+            db.close()
+            raise
+        return exp
+
+    def _load(self) -> None:
+        arrays = {name: self.db.arrays_named(name) for name in
+                  ("landmarks", "landmark_xy", "kp_xy", "kp_desc", "global")}
+        missing = []
+        for v in self.db.views():
+            if v.id not in arrays["global"]:
+                missing.append(v)
+                continue
+            self._remember(v, arrays["landmarks"][v.id], arrays["landmark_xy"][v.id],
+                           Features(arrays["kp_xy"][v.id], arrays["kp_desc"][v.id], self._norm()),
+                           arrays["global"][v.id])
+        with self.db.transaction():
+            for v in missing:
+                derived = self._derive(v.image)
+                self.db.put_view_arrays(v.id, derived)
+                self._remember_derived(v, derived)
+        for e in self.db.edges():
+            self._add_graph_edge(e.id, e.a, e.b, e.rel_pose, e.length_m, e.time_s, e.kind, e.info)
+        for name in ("kpca", "pca"):
+            st = self.db.model(name)
+            if st is not None:
+                self._models[name] = model_from_state(*st)
+
+    def close(self) -> None:
+        self.db.close()
+
+    def __enter__(self) -> "VisualExperience":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------ views
+    def _norm(self) -> int:
+        import cv2  # noqa: PLC0415
+
+        return cv2.NORM_HAMMING if self.config.retrieval.features.detector in ("orb", "akaze") else cv2.NORM_L2
+
+    def _check_image(self, image: np.ndarray) -> np.ndarray:
+        img = np.asarray(image)
+        K = self.intrinsics
+        if img.dtype != np.uint8:
+            raise InvalidInputError(f"expected a uint8 image, got dtype {img.dtype}")
+        if img.shape[:2] != (K.height, K.width) or img.ndim not in (2, 3):
+            raise InvalidInputError(f"expected a {K.width}x{K.height} image like the memory's camera, got shape {img.shape}")
+        return img
+
+    def _derive(self, image: np.ndarray) -> dict[str, np.ndarray]:
+        cfg = self.config
+        lm = extract_landmarks(image, cfg.landmarks)
+        f = local_features(image, cfg.retrieval.features, cfg.retrieval.min_width)
+        return {"landmarks": lm.vectors, "landmark_xy": lm.xy, "kp_xy": f.xy, "kp_desc": f.descriptors,
+                "global": global_descriptor(image, cfg.retrieval.descriptor)}
+
+    def _remember_derived(self, v: StoredView, d: dict[str, np.ndarray]) -> None:
+        self._remember(v, d["landmarks"], d["landmark_xy"], Features(d["kp_xy"], d["kp_desc"], self._norm()), d["global"])
+
+    def _remember(self, v: StoredView, landmarks, landmark_xy, feats: Features, desc) -> None:
+        if v.id not in self._views:
+            self._ids.append(v.id)
+        self._views[v.id] = {"odom_pose": v.odom_pose, "pan_rad": v.pan_rad, "tilt_rad": v.tilt_rad,
+                             "place": v.place, "facing": v.facing, "timestamp_s": v.timestamp_s}
+        self._landmarks[v.id] = landmarks
+        self._landmark_xy[v.id] = landmark_xy
+        self._features[v.id] = feats
+        self._descriptors[v.id] = desc
+        self.graph.add_node(v.id, place=v.place, facing=v.facing, odom_pose=tuple(map(float, v.odom_pose)))
+        self._hybrid = None
+        self._voting.clear()
+
+    def add_view(self, image: np.ndarray, odom_pose, *, pan_rad: float = 0.0, tilt_rad: float = 0.0,
+                 timestamp_s: float = 0.0, place: int = 0, facing: str = "front") -> int:
+        """Store one view and what is derived from it (one transaction); returns its id.
+
+        ``image``: uint8 ``(H, W, 3)`` RGB of the memory's camera size;
+        ``odom_pose``: ``(x, y, theta)`` of the base in frame F (m, rad).
+        """
+        img = self._check_image(image)
+        derived = self._derive(img)
+        view = {"image": img, "odom_pose": odom_pose, "pan_rad": pan_rad, "tilt_rad": tilt_rad,
+                "timestamp_s": timestamp_s, "place": place, "facing": facing}
+        with self.db.transaction():
+            (vid,) = self.db.add_views([view])
+            self.db.put_view_arrays(vid, derived)
+        sv = StoredView(vid, img, np.asarray(odom_pose, float), pan_rad, tilt_rad, timestamp_s, place, facing)
+        self._remember_derived(sv, derived)
+        return vid
+
+    def replace_view(self, view_id: int, image: np.ndarray, odom_pose=None, **kw) -> None:
+        """Replace a view's image (and optionally pose) keeping its id and edges (Ch. 5)."""
+        if view_id not in self._views:
+            raise InvalidInputError(f"no view {view_id} in this memory")
+        img = self._check_image(image)
+        old = self._views[view_id]
+        view = {"image": img, "odom_pose": old["odom_pose"] if odom_pose is None else odom_pose,
+                **{k: kw.get(k, old[k]) for k in ("pan_rad", "tilt_rad", "timestamp_s", "place", "facing")}}
+        derived = self._derive(img)
+        with self.db.transaction():
+            self.db.replace_view(view_id, view)
+            self.db.put_view_arrays(view_id, derived)
+        sv = StoredView(view_id, img, np.asarray(view["odom_pose"], float), view["pan_rad"], view["tilt_rad"],
+                        view["timestamp_s"], view["place"], view["facing"])
+        self._remember_derived(sv, derived)
+
+    def __len__(self) -> int:
+        return len(self._ids)
+
+    @property
+    def view_ids(self) -> list[int]:
+        return list(self._ids)
+
+    def view(self, view_id: int) -> StoredView:
+        """The stored view with its image (read from the store)."""
+        return self.db.view(view_id)
+
+    def info(self, view_id: int) -> dict:
+        """Pose, head angles, place and facing of a view (no image)."""
+        if view_id not in self._views:
+            raise InvalidInputError(f"no view {view_id} in this memory")
+        return dict(self._views[view_id])
+
+    def features(self, view_id: int) -> Features:
+        """The view's stored local features (pixels of the image upscaled to
+        ``retrieval.min_width``, see :func:`~visnav.appearance.retrieval.local_features`)."""
+        return self._features[view_id]
+
+    # ------------------------------------------------------------ graph
+    def _add_graph_edge(self, eid, a, b, rel, length, time_s, kind, info) -> None:
+        self.graph.add_edge(a, b, key=eid, a=a, b=b, rel_pose=np.asarray(rel, float), length_m=float(length),
+                            time_s=float(time_s), kind=kind, info=info)
+
+    def add_edge(self, a: int, b: int, rel_pose=None, *, length_m: float | None = None, time_s: float | None = None,
+                 kind: str = "drive", info: dict | None = None, speed_m_s: float = 0.2,
+                 turn_rate_rad_s: float = 0.8) -> int:
+        """Join views ``a`` and ``b`` by a traversable path; returns the edge id.
+
+        ``rel_pose`` (dx, dy, dtheta) is ``b``'s base pose in ``a``'s base
+        frame; by default it comes from their odometry poses. ``length_m``
+        defaults to the straight distance and ``time_s`` to driving it at
+        ``speed_m_s`` plus turning ``|dtheta|`` at ``turn_rate_rad_s``.
+        """
+        for v in (a, b):
+            if v not in self._views:
+                raise InvalidInputError(f"no view {v} in this memory")
+        if rel_pose is None:
+            rel_pose = compose(inverse(self._views[a]["odom_pose"]), self._views[b]["odom_pose"])
+        rel = np.asarray(rel_pose, float)
+        if length_m is None:
+            length_m = float(math.hypot(rel[0], rel[1]))
+        if time_s is None:
+            time_s = length_m / speed_m_s + abs(float(rel[2])) / turn_rate_rad_s
+        eid = self.db.add_edge(a, b, rel, length_m=length_m, time_s=time_s, kind=kind, info=info)
+        self._add_graph_edge(eid, a, b, rel, length_m, time_s, kind, info or {})
+        return eid
+
+    def neighbours(self, view_id: int) -> list[int]:
+        if view_id not in self.graph:
+            raise InvalidInputError(f"no view {view_id} in this memory")
+        return sorted(self.graph.neighbors(view_id))
+
+    def path(self, start: int, goal: int, weight: str = "length_m") -> list[int]:
+        """Cheapest sequence of views from ``start`` to ``goal`` (Dijkstra, networkx).
+
+        ``weight`` is ``"length_m"`` or ``"time_s"``. Raises NoPathError when
+        the graph does not join them.
+        """
+        if weight not in ("length_m", "time_s"):
+            raise InvalidInputError(f"weight must be 'length_m' or 'time_s', got {weight!r}")
+        for v in (start, goal):
+            if v not in self.graph:
+                raise InvalidInputError(f"no view {v} in this memory")
+        try:
+            return [int(v) for v in nx.dijkstra_path(self.graph, start, goal, weight=weight)]
+        except nx.NetworkXNoPath:
+            comp = nx.node_connected_component(self.graph, start)
+            raise NoPathError(f"no path from view {start} to view {goal}: the graph joins view {start} "
+                              f"to {len(comp) - 1} other views, none of them {goal}") from None
+
+    def edge_between(self, a: int, b: int, weight: str = "length_m") -> dict:
+        """The cheapest edge joining a and b, with ``rel_pose`` turned to read a -> b."""
+        data = self.graph.get_edge_data(a, b)
+        if not data:
+            raise NoPathError(f"views {a} and {b} are not joined by an edge")
+        e = dict(min(data.values(), key=lambda d: d[weight]))
+        if e["a"] != a:
+            e["rel_pose"] = inverse(e["rel_pose"])
+            e["a"], e["b"] = a, b
+        return e
+
+    # ------------------------------------------------------------ appearance and retrieval
+    def fit_appearance(self, names=("kpca", "pca")) -> None:
+        """Fit the landmark appearance models on the stored landmarks and store them."""
+        if not self._ids:
+            raise LocalizationError("the memory is empty: no views to learn an appearance model from")
+        V = np.vstack([self._landmarks[i] for i in self._ids])
+        if len(V) < max(2, self.config.n_components):
+            raise LocalizationError(f"only {len(V)} landmarks in the memory; need >= {self.config.n_components}")
+        rng = np.random.default_rng(0)
+        sample = V if len(V) <= self.config.max_fit_samples else V[rng.choice(len(V), self.config.max_fit_samples,
+                                                                              replace=False)]
+        with self.db.transaction():
+            for name in names:
+                m = make_model(name, self.config.n_components).fit(sample)
+                self.db.put_model(name, *model_state(m))
+                self._models[name] = m
+        self._voting.clear()
+
+    def model(self, name: str):
+        """A fitted appearance model (``"kpca"`` or ``"pca"``)."""
+        if name not in self._models:
+            self.fit_appearance((name,))
+        return self._models[name]
+
+    def set_model(self, name: str, model) -> None:
+        """Replace a model (e.g. after an incremental update) and store it."""
+        self.db.put_model(name, *model_state(model))
+        self._models[name] = model
+        self._voting.pop(name, None)
+
+    def _retriever(self, method: str):
+        if not self._ids:
+            raise LocalizationError("the memory is empty: no views to localize against")
+        if method in ("hybrid", "orb"):
+            if self._hybrid is None:
+                D = np.stack([self._descriptors[i] for i in self._ids])
+                self._hybrid = HybridRetrieval.from_parts(self.config.retrieval, D,
+                                                          [self._features[i] for i in self._ids])
+            return self._hybrid
+        if method in ("kpca", "pca"):
+            if method not in self._voting:
+                v = LandmarkVoting(self.model(method), k=self.config.voting_k, landmarks=self.config.landmarks)
+                self._voting[method] = v.fit_vectors([self._landmarks[i] for i in self._ids], fit_model=False)
+            return self._voting[method]
+        raise InvalidInputError(f"unknown localization method {method!r}; choose one of {', '.join(METHODS)}")
+
+    def rank(self, image: np.ndarray, method: str | None = None) -> Ranking:
+        """Ranking over internal view indices (``view_ids`` order)."""
+        method = method or self.config.method
+        img = self._check_image(image)
+        r = self._retriever(method)
+        if method == "orb":
+            fq = local_features(img, self.config.retrieval.features, self.config.retrieval.min_width)
+            counts = np.array([len(match(fq, self._features[i], self.config.retrieval.features)) for i in self._ids],
+                              float)
+            order = np.argsort(-counts, kind="stable")
+            return Ranking(order, counts[order] / max(len(fq), 1), counts[order], counts[order])
+        return r.rank(img)
+
+    def localize(self, image: np.ndarray, method: str | None = None) -> Localization:
+        """Retrieve the stored view most like ``image`` (Sect. 4.2).
+
+        Raises LocalizationError for an empty memory, InvalidInputError for
+        an image of the wrong size or dtype.
+        """
+        method = method or self.config.method
+        rk = self.rank(image, method)
+        ids = np.array(self._ids, dtype=np.int64)[rk.views]
+        return Localization(int(ids[0]), float(rk.similarity[0]), ids, rk.similarity, rk.matches, method)
+
+    def relative_pose(self, view_id: int, image: np.ndarray, *, threshold_px: float = 3.0) -> RelativeView:
+        """Homography from stored view ``view_id`` to ``image`` and its decompositions.
+
+        Raises DegenerateGeometryError when the two share too few consistent
+        matches (fewer than 8 inliers).
+        """
+        if view_id not in self._features:
+            raise InvalidInputError(f"no view {view_id} in this memory")
+        img = self._check_image(image)
+        cfg = self.config.retrieval
+        fq = local_features(img, cfg.features, cfg.min_width)
+        fv = self._features[view_id]
+        pairs = match(fv, fq, cfg.features)
+        scale = self.intrinsics.width / max(cfg.min_width, self.intrinsics.width)
+        a = fv.xy[pairs[:, 0]].astype(np.float64) * scale
+        b = fq.xy[pairs[:, 1]].astype(np.float64) * scale
+        fit = estimate_homography(a, b, threshold_px=threshold_px)
+        sols = decompose(fit.H, self.intrinsics.K, a[fit.inliers])
+        if not sols:
+            raise DegenerateGeometryError(f"the homography to view {view_id} has no physically valid decomposition")
+        return RelativeView(view_id, fit, len(pairs), sols, a[fit.inliers], b[fit.inliers])
+
+    def stats(self) -> dict:
+        """Counts for reports."""
+        return {"views": len(self), "places": len({v["place"] for v in self._views.values()}),
+                "edges": self.graph.number_of_edges(),
+                "components": nx.number_connected_components(self.graph) if len(self.graph) else 0,
+                "models": sorted(self._models)}
+
+
+def experience_path(folder: str | os.PathLike) -> Path:
+    """The store file inside a memory folder (``memory.sqlite``)."""
+    p = Path(folder)
+    return p / "memory.sqlite" if p.is_dir() or not p.suffix else p

@@ -1,0 +1,137 @@
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import cv2
+import numpy as np
+import pytest
+from skimage import data
+
+from visnav.errors import InvalidInputError, LocalizationError, NoPathError, StoreError
+from visnav.geometry.camera import intrinsics_from_hfov
+from visnav.memory.experience import VisualExperience
+from visnav.memory.store import ImageDatabase
+
+K = intrinsics_from_hfov(320, 240, np.radians(60))
+SOURCES = ("astronaut", "coffee", "chelsea", "rocket", "immunohistochemistry")
+
+
+def _scene(name, dx=0, dy=0):
+    img = getattr(data, name)()
+    img = cv2.resize(img, (400, 300))
+    return np.ascontiguousarray(img[30 + dy: 270 + dy, 40 + dx: 360 + dx])
+
+
+def _build(path):
+    exp = VisualExperience.create(path, K)
+    ids = []
+    for i, name in enumerate(SOURCES):
+        for j, dx in enumerate((-25, 25)):
+            ids.append(exp.add_view(_scene(name, dx), [i * 1.0, j * 0.3, 0.0], place=2 * i + j))
+    for a, b in zip(ids[:-1], ids[1:]):
+        exp.add_edge(a, b)
+    return exp, ids
+
+
+def test_localize_persist_and_reload(tmp_path):
+    exp, ids = _build(tmp_path / "m.sqlite")
+    exp.fit_appearance()
+    for method in ("hybrid", "kpca", "pca", "orb"):
+        for i, name in enumerate(SOURCES):
+            loc = exp.localize(_scene(name, 20, 8), method)
+            assert loc.view_id in ids[2 * i: 2 * i + 2], (method, name)
+            assert 0.0 <= loc.similarity <= 1.0 or method == "orb"
+    before = [exp.localize(_scene(n, -20, 5)).view_id for n in SOURCES]
+    kp_before = exp.model("kpca").transform(np.eye(225)[:3])
+    exp.close()
+    with VisualExperience.open(tmp_path / "m.sqlite") as again:
+        assert again.view_ids == ids and again.graph.number_of_edges() == len(ids) - 1
+        assert [again.localize(_scene(n, -20, 5)).view_id for n in SOURCES] == before
+        assert np.allclose(again.model("kpca").transform(np.eye(225)[:3]), kp_before)
+        assert again.path(ids[0], ids[-1]) == ids
+        e = again.edge_between(ids[3], ids[2])
+        assert np.allclose(e["rel_pose"], [0.0, -0.3, 0.0], atol=1e-9)
+
+
+def test_graph_paths_and_unreachable_goal(tmp_path):
+    exp, ids = _build(tmp_path / "m.sqlite")
+    exp.add_edge(ids[0], ids[4], length_m=0.5)  # a shortcut
+    assert exp.path(ids[0], ids[5]) == [ids[0], ids[4], ids[5]]
+    lone = exp.add_view(_scene("coffee", 0, 10), [9.0, 9.0, 0.0], place=99)
+    with pytest.raises(NoPathError, match=f"no path from view {ids[0]} to view {lone}"):
+        exp.path(ids[0], lone)
+    assert exp.neighbours(ids[0]) == [ids[1], ids[4]]
+    exp.close()
+
+
+def test_bad_input(tmp_path):
+    exp = VisualExperience.create(tmp_path / "e.sqlite", K)
+    with pytest.raises(LocalizationError, match="empty"):
+        exp.localize(_scene("coffee"))
+    with pytest.raises(InvalidInputError, match="320x240"):
+        exp.add_view(_scene("coffee")[:100], [0, 0, 0])
+    with pytest.raises(InvalidInputError, match="uint8"):
+        exp.add_view(_scene("coffee").astype(np.float32), [0, 0, 0])
+    with pytest.raises(InvalidInputError, match="unknown localization method"):
+        exp.add_view(_scene("coffee"), [0, 0, 0]) and exp.localize(_scene("coffee"), "sift-magic")
+    assert len(exp) == 1
+    exp.close()
+    f = tmp_path / "notes.txt"
+    f.write_text("not a store")
+    with pytest.raises(StoreError, match="not a visnav memory store"):
+        VisualExperience.open(f)
+    assert f.read_text() == "not a store"
+
+
+def test_other_schema_version_is_refused_untouched(tmp_path):
+    exp, _ = _build(tmp_path / "m.sqlite")
+    exp.close()
+    import sqlite3
+
+    c = sqlite3.connect(tmp_path / "m.sqlite")
+    c.execute("UPDATE meta SET value='1' WHERE key='schema_version'")
+    c.commit()
+    c.close()
+    raw = (tmp_path / "m.sqlite").read_bytes()
+    with pytest.raises(StoreError, match="schema version 1"):
+        VisualExperience.open(tmp_path / "m.sqlite")
+    assert (tmp_path / "m.sqlite").read_bytes() == raw
+
+
+def test_killed_during_updates_keeps_the_previous_content(tmp_path):
+    path = tmp_path / "m.sqlite"
+    exp, ids = _build(path)
+    exp.close()
+    script = textwrap.dedent(f"""
+        import sys, numpy as np
+        sys.path.insert(0, {str(__import__('pathlib').Path(__file__).parent)!r})
+        from test_experience import _scene, SOURCES
+        from visnav.memory.experience import VisualExperience
+        exp = VisualExperience.open({str(path)!r})
+        print("open", flush=True)
+        i = 0
+        while True:  # replace views and add views and edges until killed
+            vid = exp.view_ids[i % len(exp.view_ids)]
+            exp.replace_view(vid, _scene(SOURCES[i % 5], 10, i % 7))
+            new = exp.add_view(_scene(SOURCES[(i + 1) % 5], -10, i % 5), [0.0, 0.0, 0.0], place=100 + i)
+            exp.add_edge(vid, new)
+            i += 1
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "open"
+    time.sleep(1.5)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    with VisualExperience.open(path) as again:
+        n = len(again)
+        assert n >= len(ids)
+        # every stored view has all its derived arrays, every edge joins stored views
+        for vid in again.view_ids:
+            assert set(again.db.view_arrays(vid)) == {"landmarks", "landmark_xy", "kp_xy", "kp_desc", "global"}
+        for e in again.db.edges():
+            assert e.a in again.view_ids and e.b in again.view_ids
+        assert again.localize(_scene("rocket", 0, 0)).view_id in again.view_ids
+    with ImageDatabase.open(path) as db:
+        assert len(db) == n
