@@ -67,6 +67,14 @@ def build_parser() -> argparse.ArgumentParser:
     ev_vpr.add_argument("--ground-truth", required=True, help="CSV with query_file and matching_ref_files")
     ev_vpr.add_argument("--json", required=True, help="output JSON file")
 
+    el = esub.add_parser("localization", help="qualitative localization in a sim world: route, offset, viewpoint and lighting queries")
+    el.add_argument("--layout", required=True, help="world layout")
+    el.add_argument("--seed", type=int, required=True, help="world seed")
+    el.add_argument("--json", required=True, help="output JSON file")
+    el.add_argument("--out", help="folder for the memory and figures")
+    el.add_argument("--memory", help="memory folder (memory.sqlite + truth.json) to use instead of a teach route")
+    el.add_argument("--queries", type=int, default=60, help="queries per set (default 60)")
+
     es = esub.add_parser("servo-sim", help="the thesis's simulated servo experiments (Figs. 4.9-4.12, App. B Fig. 5)")
     es.add_argument("--out", required=True, help="output folder for figures and result.json")
     es.add_argument("--json", required=True, help="output JSON file")
@@ -79,6 +87,10 @@ def build_parser() -> argparse.ArgumentParser:
     bgeo = bsub.add_parser("geometry", help="homography decomposition accuracy and servo-iteration time")
     bgeo.add_argument("--json", required=True, help="output JSON file")
     bgeo.add_argument("--configs", type=int, default=1000, help="random configurations (default 1000)")
+    bmem = bsub.add_parser("memory", help="retrieval latency, recall and bytes per view at 100, 1000, 10000 views")
+    bmem.add_argument("--json", required=True, help="output JSON file")
+    bmem.add_argument("--sizes", default="100,1000,10000", help="comma-separated memory sizes (default 100,1000,10000)")
+    bmem.add_argument("--queries", type=int, default=200, help="queries per size (default 200)")
     return parser
 
 
@@ -129,12 +141,41 @@ def _run(args) -> int:
         best = res["methods"][res["default"]]
         print(f"eval vpr: default {res['default']} recall@1 {best['recall@1']:.3f}, recall@5 {best['recall@5']:.3f} -> {args.json}")
         return 0
+    if args.command == "eval" and args.eval_command == "localization":
+        from visnav.experiments.eval_localization import LocalizationEvalConfig, eval_localization  # noqa: PLC0415
+        from visnav.sim.layouts import LAYOUTS  # noqa: PLC0415
+
+        if args.layout not in LAYOUTS:
+            raise InvalidInputError(f"unknown layout {args.layout!r}; choose one of {', '.join(LAYOUTS)}")
+        if args.seed < 0 or args.queries < 2:
+            raise InvalidInputError("seed must be >= 0 and --queries >= 2")
+        cfg = LocalizationEvalConfig(layout=args.layout, seed=args.seed, queries_per_set=args.queries)
+        res = eval_localization(cfg, args.json, args.out, memory_dir=args.memory, progress=progress)
+        d = res["default"]
+        print("eval localization: " + ", ".join(f"{k} {v[d]:.3f}" for k, v in res["query_sets"].items())
+              + f" ({d}) -> {args.json}")
+        return 0
     if args.command == "eval" and args.eval_command == "servo-sim":
         from visnav.experiments.servo_sim import eval_servo_sim  # noqa: PLC0415
 
         res = eval_servo_sim(args.out, args.json, progress=progress)
         ok = sum(e["converged"] for e in res["experiments"].values())
         print(f"eval servo-sim: {ok}/{len(res['experiments'])} runs converged; figures in {args.out} -> {args.json}")
+        return 0
+    if args.command == "bench" and args.bench_command == "memory":
+        from visnav.experiments.bench_memory import bench_memory  # noqa: PLC0415
+
+        try:
+            sizes = tuple(int(x) for x in args.sizes.split(","))
+        except ValueError:
+            raise InvalidInputError(f"--sizes must be comma-separated integers, got {args.sizes!r}") from None
+        if args.queries < 1:
+            raise InvalidInputError(f"--queries must be >= 1, got {args.queries}")
+        res = bench_memory(args.json, sizes=sizes, queries=args.queries, progress=progress)
+        big = res["sizes"][str(max(sizes))]
+        print(f"bench memory: {max(sizes)} views, hnsw {big['hnsw']['ms_per_query_median']:.2f} ms "
+              f"(exact {big['exact']['ms_per_query_median']:.2f} ms), recall difference "
+              f"{big['recall_difference']:+.3f} -> {args.json}")
         return 0
     if args.command == "bench" and args.bench_command == "geometry":
         from visnav.experiments.bench_geometry import bench_geometry  # noqa: PLC0415

@@ -11,7 +11,9 @@ odometry pose ``P_k = (x, y, theta)`` in the frame F of its initial pose
 
 Outputs in the report folder: ``memory.sqlite`` (the image database),
 ``map.png`` (floor map, true route, odometry route, camera poses),
-``views.png`` (mosaic of the views) and ``summary.json``.
+``views.png`` (mosaic of the views), ``summary.json`` and ``truth.json``
+(ground truth for scoring: the true planar camera pose of every view and the
+driven trajectory; no algorithm reads it).
 """
 
 from __future__ import annotations
@@ -167,13 +169,18 @@ def _shortcut(xy: np.ndarray, ok, spec) -> np.ndarray:
     return np.array(out)
 
 
-def _capture_place(robot: SimRobot, place: int) -> list[dict]:
-    """Front and rear views at the current stop (pan 0 and pan pi)."""
+def _capture_place(robot: SimRobot, place: int, on_capture=None) -> list[dict]:
+    """Front and rear views at the current stop (pan 0 and pan pi).
+
+    ``on_capture()`` is called right after each capture (the experiment
+    records the true camera pose there)."""
     out = []
     tilt = robot.camera_mount.tilt_rad
     for facing, pan in (("front", 0.0), ("rear", math.pi)):
         robot.set_pan_tilt(pan, tilt)
         f = robot.capture()
+        if on_capture is not None:
+            on_capture()
         out.append({"image": f.image, "odom_pose": f.odom_pose, "pan_rad": f.pan_rad, "tilt_rad": f.tilt_rad,
                     "timestamp_s": f.timestamp_s, "place": place, "facing": facing})
     robot.set_pan_tilt(0.0, tilt)
@@ -205,10 +212,12 @@ def run_teach(cfg: TeachConfig, out_dir: str | Path, *, progress: bool = True) -
                   "camera_tilt_rad": robot.camera_mount.tilt_rad, "source": "teach route"},
         overwrite=True,
     )
-    truth_track, odom_track, view_truth = [oracle.robot_pose()], [robot.odometry()], []
-    views = _capture_place(robot, 0)
-    db.add_views(views)
-    view_truth += [oracle.robot_pose()] * 2
+    truth_track, odom_track, camera_truth = [oracle.robot_pose()], [robot.odometry()], []
+
+    def record():
+        camera_truth.append(oracle.camera_pose_2d().tolist())
+
+    db.add_views(_capture_place(robot, 0, record))
     place = 1
     last_view_odom = robot.odometry()
     bumps = 0
@@ -242,14 +251,12 @@ def run_teach(cfg: TeachConfig, out_dir: str | Path, *, progress: bool = True) -
         moved = float(np.linalg.norm(od[:2] - last_view_odom[:2]))
         turned = abs(float(wrap_angle(od[2] - last_view_odom[2])))
         if moved >= cfg.view_spacing_m or turned >= math.radians(cfg.view_turn_deg):
-            db.add_views(_capture_place(robot, place))
-            view_truth += [oracle.robot_pose()] * 2
+            db.add_views(_capture_place(robot, place, record))
             last_view_odom = robot.odometry()
             place += 1
             if place % 5 == 0:
                 say(f"{place} places, {2 * place} views, sim time {world.time:.0f} s")
-    db.add_views(_capture_place(robot, place))
-    view_truth += [oracle.robot_pose()] * 2
+    db.add_views(_capture_place(robot, place, record))
     place += 1
 
     truth = np.array(truth_track)
@@ -288,6 +295,10 @@ def run_teach(cfg: TeachConfig, out_dir: str | Path, *, progress: bool = True) -
         "versions": versions(),
     }
     write_json(out / "summary.json", summary)
+    # ground truth for scoring only (never read by an algorithm): planar camera pose of every view, in id order
+    write_json(out / "truth.json", {"frame": "world", "world_from_F": world_from_F.tolist(),
+                                    "view_camera_pose": camera_truth,
+                                    "trajectory": truth.tolist()})
     world.close()
     say(f"{len(stored)} views in {out / 'memory.sqlite'}; odometry drift {drift[-1]:.3f} m over {driven:.1f} m")
     return summary

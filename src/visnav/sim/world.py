@@ -95,6 +95,22 @@ class SimWorld:
             self.mj.mj_step(self.model, self.data)
         self.data.time = 0.0
 
+    def place_robot(self, base_pose, pan_rad: float = 0.0, tilt_rad: float | None = None) -> None:
+        """Put the robot at ``base_pose`` (x, y, theta) with the head at
+        (pan, tilt) kinematically -- no physics step, time unchanged -- for
+        rendering views at chosen poses (experiments only; a mission moves
+        the robot with ``SimRobot.drive``)."""
+        x, y, th = map(float, base_pose)
+        adr = self.joint_qpos_adr("robot_root")
+        self.data.qpos[adr : adr + 3] = (x, y, self.robot_config.wheel_radius_m)
+        self.data.qpos[adr + 3 : adr + 7] = (math.cos(th / 2), 0.0, 0.0, math.sin(th / 2))
+        self.data.qvel[:] = 0.0
+        tilt = math.radians(self.robot_config.camera.tilt_deg) if tilt_rad is None else float(tilt_rad)
+        for joint, value in (("pan", float(pan_rad)), ("tilt", tilt)):
+            self.data.qpos[self.joint_qpos_adr(joint)] = value
+            self.data.ctrl[self.actuator_id(joint)] = value
+        self.mj.mj_forward(self.model, self.data)
+
     def _update_person(self) -> None:
         path = self.spec.person_path
         if path is None:

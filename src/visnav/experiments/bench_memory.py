@@ -1,0 +1,152 @@
+"""``visnav bench memory``: retrieval latency and storage against memory size.
+
+Views are rendered at random free poses of several sim worlds (kinematic
+placement, so 10 000 views take minutes, not hours); queries are rendered
+0.05-0.2 m and 3-10 deg away from randomly chosen stored views. For each
+memory size (default 100, 1 000 and 10 000 views) it measures, per query:
+
+* ``exact`` / ``hnsw``: the whole-image descriptor plus the index search
+  (ms), and recall@1 against the rule of ``eval localization`` (the
+  retrieved view is the one nearest the query's true camera pose, 5 cm
+  ties), with ``recall_difference`` = exact - hnsw;
+* ``hybrid_ms``: the full default localization (index shortlist of 20 plus
+  ORB re-ranking) with the HNSW index;
+* bytes per view: the PNG and each derived array as stored, and the HNSW
+  index's resident size.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from visnav.appearance.global_descriptor import global_descriptor
+from visnav.appearance.index import ExactIndex, HNSWIndex
+from visnav.appearance.landmarks import extract_landmarks
+from visnav.appearance.retrieval import HybridConfig, HybridRetrieval, local_features
+from visnav.errors import InvalidInputError
+from visnav.experiments.common import Progress, versions, write_json
+from visnav.experiments.eval_localization import correct_views
+from visnav.memory.store import array_to_bytes, encode_png
+from visnav.sim.oracle import Oracle
+from visnav.sim.world import SimWorld
+
+__all__ = ["bench_memory"]
+
+WORLDS = (("lab-cluttered", 101), ("lab-open", 102), ("corridor", 103), ("lab-cluttered", 104), ("lab-open", 105))
+
+
+def _sample_poses(oracle: Oracle, n: int, rng) -> np.ndarray:
+    grid = oracle.accessible_grid(0.3)
+    cells = np.argwhere(grid)
+    X, Y = oracle.spec.cell_centers()
+    pick = cells[rng.integers(0, len(cells), n)]
+    return np.column_stack([X[pick[:, 0], pick[:, 1]], Y[pick[:, 0], pick[:, 1]], rng.uniform(-math.pi, math.pi, n)])
+
+
+def bench_memory(json_path, *, sizes=(100, 1000, 10000), queries: int = 200, seed: int = 0,
+                 progress: bool = True) -> dict:
+    """Run the benchmark and write the JSON report."""
+    if not sizes or min(sizes) < 10:
+        raise InvalidInputError(f"memory sizes must be >= 10, got {sizes}")
+    say = Progress("bench memory", progress)
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    n_max = max(sizes)
+    per_world = math.ceil(n_max / len(WORLDS))
+    descs, cams, owner = [], [], []
+    q_images, q_cams, q_world = [], [], []
+    sample_png = sample_arrays = None
+    cfg = HybridConfig()
+    feats_all = []
+    for w_i, (layout, wseed) in enumerate(WORLDS):
+        world = SimWorld(layout, wseed)
+        oracle = Oracle(world)
+        poses = _sample_poses(oracle, per_world, rng)
+        for k, pose in enumerate(poses):
+            world.place_robot(pose, 0.0)
+            img = world.render("head")
+            descs.append(global_descriptor(img, cfg.descriptor))
+            cams.append(oracle.camera_pose_2d())
+            owner.append(w_i)
+            feats_all.append(local_features(img, cfg.features, cfg.min_width))
+            if sample_png is None:
+                lm = extract_landmarks(img)
+                f = local_features(img, cfg.features, cfg.min_width)
+                sample_png = len(encode_png(img))
+                sample_arrays = {"global": len(array_to_bytes(descs[-1])), "landmarks": len(array_to_bytes(lm.vectors)),
+                                 "landmark_xy": len(array_to_bytes(lm.xy)), "kp_xy": len(array_to_bytes(f.xy)),
+                                 "kp_desc": len(array_to_bytes(f.descriptors))}
+            if (len(descs)) % 1000 == 0:
+                say(f"{len(descs)} views rendered ({time.perf_counter() - t0:.0f} s)")
+        world.close()
+    D = np.stack(descs)[:n_max]
+    C = np.array(cams)[:n_max]
+    owner = np.array(owner)[:n_max]
+
+    results = {}
+    for n in sorted(sizes):
+        # queries near random views of this memory
+        qi = rng.choice(n, size=min(queries, n), replace=False)
+        q_images, q_cams = [], []
+        by_world: dict[int, list[int]] = {}
+        for i in qi:
+            by_world.setdefault(int(owner[i]), []).append(int(i))
+        for w_i, idx in by_world.items():
+            world = SimWorld(*WORLDS[w_i])
+            oracle = Oracle(world)
+            for i in idx:
+                # the stored view's base pose is not kept; perturb its camera pose and place the base behind it
+                x, y, psi = C[i]
+                r, a = rng.uniform(0.05, 0.2), rng.uniform(-math.pi, math.pi)
+                th = psi + math.radians(rng.uniform(3, 10)) * rng.choice([-1, 1])
+                fwd = world.robot_config.camera.forward_m
+                world.place_robot((x + r * math.cos(a) - fwd * math.cos(th), y + r * math.sin(a) - fwd * math.sin(th), th))
+                q_images.append(world.render("head"))
+                q_cams.append(oracle.camera_pose_2d() + np.array([w_i * 1000.0, 0.0, 0.0]))
+            world.close()
+        Cw = C[:n] + np.column_stack([owner[:n] * 1000.0, np.zeros(n), np.zeros(n)])  # worlds far apart
+        qd = np.stack([global_descriptor(im, cfg.descriptor) for im in q_images])
+        row = {}
+        for kind, index in (("exact", ExactIndex(D.shape[1])), ("hnsw", HNSWIndex(D.shape[1]))):
+            tb = time.perf_counter()
+            index.add(D[:n])
+            build = time.perf_counter() - tb
+            hits, times = 0, []
+            for im, qc in zip(q_images, q_cams):
+                ts = time.perf_counter()
+                _, idx = index.search(global_descriptor(im, cfg.descriptor), 1)
+                times.append((time.perf_counter() - ts) * 1000)
+                hits += int(idx[0, 0]) in correct_views(qc, Cw)
+            row[kind] = {"ms_per_query_median": float(np.median(times)), "ms_per_query_p95": float(np.percentile(times, 95)),
+                         "recall@1": hits / len(q_images), "build_s": build}
+            if kind == "hnsw":
+                hnsw = index
+        row["recall_difference"] = row["exact"]["recall@1"] - row["hnsw"]["recall@1"]
+        # the full default localization with the HNSW index
+        sub = HybridRetrieval(HybridConfig(index="hnsw"))
+        sub.index_, sub.features_ = hnsw, feats_all[:n]
+        th = []
+        for im in q_images[:50]:
+            ts = time.perf_counter()
+            sub.rank(im)
+            th.append((time.perf_counter() - ts) * 1000)
+        row["hybrid_ms_per_query_median"] = float(np.median(th))
+        # HNSW keeps the float32 vector and about 2 M neighbour ids (int32) per node at level 0
+        row["hnsw_index_bytes_per_view"] = int(D.shape[1] * 4 + 2 * 32 * 4)
+        results[str(n)] = row
+        say(f"{n} views: exact {row['exact']['ms_per_query_median']:.2f} ms recall {row['exact']['recall@1']:.3f}; "
+            f"hnsw {row['hnsw']['ms_per_query_median']:.2f} ms recall {row['hnsw']['recall@1']:.3f}; "
+            f"hybrid {row['hybrid_ms_per_query_median']:.1f} ms")
+    payload = {
+        "sizes": results,
+        "bytes_per_view": {"png": sample_png, **sample_arrays, "total": sample_png + sum(sample_arrays.values())},
+        "queries_per_size": queries,
+        "worlds": [list(w) for w in WORLDS],
+        "wall_time_s": time.perf_counter() - t0,
+        "versions": versions(),
+    }
+    write_json(json_path, payload)
+    return payload

@@ -1,0 +1,301 @@
+"""``visnav eval localization``: qualitative localization in the sim (Sect. 4.5).
+
+Protocol
+--------
+1. Memory: the teach route of :mod:`visnav.experiments.teach` (or a memory
+   folder given with ``memory_dir``, e.g. one built by exploration, with its
+   ``truth.json``) becomes a :class:`~visnav.memory.experience.VisualExperience`;
+   consecutive places are joined by edges, and the appearance models are fitted.
+2. Query sets, rendered by putting the robot at poses it never stored:
+
+   * ``route``: on the driven trajectory between stored places (random
+     fraction 0.25-0.75 of the way), front and rear camera;
+   * ``offset``: the same poses moved 0.5 m sideways (left or right, where the
+     floor is free with 0.25 m clearance; poses with neither are dropped);
+   * ``viewpoint``: route positions with the heading turned by +-30 deg;
+   * ``lighting``: the route poses under the other lighting presets.
+
+3. The correctness rule. With a view's and a query's true planar camera
+   pose (optical centre on the floor, heading of the optical axis), the
+   distance is ``d = ||p_q - p_v|| + 0.5 m/rad * |wrap(psi_q - psi_v)|``.
+   A query is localized correctly when the retrieved view is the view of
+   smallest ``d``, or within ``TIE_M`` = 5 cm of that smallest ``d`` (two
+   views equally near).
+
+Methods: ``hybrid`` (visnav's default), ``kpca`` and ``pca`` (landmark
+voting, Sect. 4.2), ``orb`` (match counting against every view, the
+thesis's SIFT comparison), ``hybrid-sequence`` (hybrid with the sequence
+filter over the graph, on the ordered route set only). The eigenvalue sweep
+(Fig. 4.6) refits KPCA and PCA with 7-14 components and scores them on all
+query sets together.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from visnav.appearance.models import make_model
+from visnav.appearance.retrieval import LandmarkVoting, SequenceFilter
+from visnav.errors import InvalidInputError
+from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
+from visnav.experiments.teach import TeachConfig, run_teach
+from visnav.geometry.pose import wrap_angle
+from visnav.memory.experience import VisualExperience
+from visnav.sim.config import LIGHTING_PRESETS, WorldOptions
+from visnav.sim.oracle import Oracle
+from visnav.sim.world import SimWorld
+
+__all__ = ["LocalizationEvalConfig", "eval_localization", "correct_views", "join_route_graph"]
+
+HEADING_WEIGHT_M_PER_RAD = 0.5
+TIE_M = 0.05
+METHODS = ("hybrid", "kpca", "pca", "orb")
+
+
+@dataclass(frozen=True)
+class LocalizationEvalConfig:
+    layout: str = "lab-cluttered"
+    seed: int = 1
+    queries_per_set: int = 60
+    offset_m: float = 0.5
+    viewpoint_deg: float = 30.0
+    eigen_sweep: tuple[int, ...] = tuple(range(7, 15))
+    lighting: tuple[str, ...] = tuple(p for p in LIGHTING_PRESETS if p != "normal")
+    teach: TeachConfig = field(default_factory=TeachConfig)
+
+
+def correct_views(query_cam: np.ndarray, view_cams: np.ndarray) -> np.ndarray:
+    """Indices of the views that count as correct for one query (the rule above).
+
+    query_cam (3,), view_cams (N, 3): planar camera poses (x, y, psi), world frame.
+    """
+    d = np.linalg.norm(view_cams[:, :2] - query_cam[:2], axis=1) + \
+        HEADING_WEIGHT_M_PER_RAD * np.abs(wrap_angle(view_cams[:, 2] - query_cam[2]))
+    return np.flatnonzero(d <= d.min() + TIE_M)
+
+
+def join_route_graph(exp: VisualExperience) -> None:
+    """Edges of a teach route: front-front and rear-rear between consecutive
+    places, and front-rear at each place (a turn on the spot)."""
+    by_place: dict[int, dict[str, int]] = {}
+    for vid in exp.view_ids:
+        inf = exp.info(vid)
+        by_place.setdefault(inf["place"], {})[inf["facing"]] = vid
+    places = sorted(by_place)
+    for p in places:
+        v = by_place[p]
+        if "front" in v and "rear" in v:
+            exp.add_edge(v["front"], v["rear"], [0.0, 0.0, 0.0], length_m=0.0, time_s=math.pi / 0.8, kind="turn")
+    for p, q in zip(places[:-1], places[1:]):
+        for facing in ("front", "rear"):
+            if facing in by_place[p] and facing in by_place[q]:
+                exp.add_edge(by_place[p][facing], by_place[q][facing])
+
+
+def _free(oracle: Oracle, xy: np.ndarray, clearance: float) -> bool:
+    grid = oracle.accessible_grid(clearance)
+    r, c = oracle.spec.world_to_cell(xy[0], xy[1])
+    return bool(0 <= r < grid.shape[0] and 0 <= c < grid.shape[1] and grid[r, c])
+
+
+def _query_poses(traj: np.ndarray, view_cams: np.ndarray, n: int, rng) -> np.ndarray:
+    """Base poses on the trajectory between stored places (N, 3), in trajectory order."""
+    # trajectory samples nearest to each place's camera (front views are even ids)
+    place_idx = sorted({int(np.argmin(np.linalg.norm(traj[:, :2] - c[:2], axis=1))) for c in view_cams[::2]})
+    out = []
+    pairs = list(zip(place_idx[:-1], place_idx[1:]))
+    pairs = [p for p in pairs if p[1] - p[0] >= 2]
+    if not pairs:
+        raise InvalidInputError("the route is too short to place queries between its views")
+    pick = np.sort(rng.choice(len(pairs), size=min(n, len(pairs)), replace=len(pairs) < n)) if len(pairs) < n else \
+        np.sort(rng.choice(len(pairs), size=n, replace=False))
+    for k in pick:
+        a, b = pairs[k]
+        i = int(round(a + rng.uniform(0.25, 0.75) * (b - a)))
+        out.append(traj[i])
+    return np.array(out)
+
+
+def _render_queries(world: SimWorld, poses: np.ndarray, pans) -> tuple[list[np.ndarray], np.ndarray]:
+    oracle = Oracle(world)
+    images, cams = [], []
+    for pose, pan in zip(poses, pans):
+        world.place_robot(pose, float(pan))
+        images.append(world.render("head"))
+        cams.append(oracle.camera_pose_2d())
+    return images, np.array(cams)
+
+
+def _score(exp: VisualExperience, method, images, cams, view_cams, ids_index) -> float:
+    ok = 0
+    for im, c in zip(images, cams):
+        got = exp.localize(im, method).view_id
+        ok += ids_index[got] in correct_views(c, view_cams)
+    return ok / max(len(images), 1)
+
+
+def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, memory_dir=None,
+                      methods=METHODS, progress: bool = True) -> dict:
+    """Run the protocol of the module docstring and write the JSON report."""
+    t0 = time.perf_counter()
+    say = Progress("localization", progress)
+    out = prepare_out_dir(out_dir) if out_dir is not None else None
+    if memory_dir is None:
+        mem = prepare_out_dir(out / "memory" if out else Path(json_path).with_suffix("").parent / "memory-teach")
+        teach_cfg = TeachConfig(**{**cfg.teach.__dict__, "layout": cfg.layout, "seed": cfg.seed})
+        say(f"teach route on {cfg.layout} seed {cfg.seed}")
+        run_teach(teach_cfg, mem, progress=False)
+    else:
+        mem = Path(memory_dir)
+    truth_file = mem / "truth.json"
+    if not truth_file.is_file():
+        raise InvalidInputError(f"{mem} has no truth.json (the ground truth needed to score localization)")
+    import json  # noqa: PLC0415
+
+    truth = json.loads(truth_file.read_text())
+    view_cams = np.array(truth["view_camera_pose"])
+    traj = np.array(truth["trajectory"])
+    exp = VisualExperience.open(mem / "memory.sqlite")
+    if exp.graph.number_of_edges() == 0:
+        join_route_graph(exp)
+    exp.fit_appearance()
+    ids_index = {vid: i for i, vid in enumerate(exp.view_ids)}
+    if len(view_cams) != len(exp):
+        raise InvalidInputError(f"truth.json lists {len(view_cams)} views but the memory has {len(exp)}")
+    say(f"memory: {len(exp)} views, {exp.graph.number_of_edges()} edges")
+
+    rng = np.random.default_rng([cfg.seed, 77])
+    n_pos = max(1, cfg.queries_per_set // 2)
+    base = _query_poses(traj, view_cams, n_pos, rng)
+    front_rear = np.repeat(base, 2, axis=0)
+    pans = np.tile([0.0, math.pi], len(base))
+
+    world = SimWorld(cfg.layout, cfg.seed)
+    oracle = Oracle(world)
+    sets: dict[str, tuple[list, np.ndarray]] = {}
+    sets["route"] = _render_queries(world, front_rear, pans)
+    # offset: 0.5 m to the left, else to the right
+    off, off_pans = [], []
+    for p, pan in zip(front_rear, pans):
+        for side in (1.0, -1.0):
+            q = p + side * cfg.offset_m * np.array([-math.sin(p[2]), math.cos(p[2]), 0.0])
+            if _free(oracle, q[:2], 0.25):
+                off.append(q)
+                off_pans.append(pan)
+                break
+    sets["offset"] = _render_queries(world, np.array(off).reshape(-1, 3), off_pans)
+    turned = front_rear.copy()
+    turned[:, 2] += np.radians(cfg.viewpoint_deg) * np.where(np.arange(len(turned)) % 4 < 2, 1.0, -1.0)
+    sets["viewpoint"] = _render_queries(world, turned, pans)
+    world.close()
+    light_imgs, light_cams = [], []
+    for preset in cfg.lighting:
+        w = SimWorld(cfg.layout, cfg.seed, WorldOptions(lighting=preset))
+        ims, cams = _render_queries(w, front_rear, pans)
+        w.close()
+        light_imgs += ims
+        light_cams.append(cams)
+    sets["lighting"] = (light_imgs, np.vstack(light_cams) if light_cams else np.zeros((0, 3)))
+    say("queries: " + ", ".join(f"{k} {len(v[0])}" for k, v in sets.items()))
+
+    results: dict[str, dict[str, float]] = {}
+    timing = {}
+    for name, (ims, cams) in sets.items():
+        results[name] = {}
+        for m in methods:
+            t = time.perf_counter()
+            results[name][m] = _score(exp, m, ims, cams, view_cams, ids_index)
+            timing.setdefault(m, []).append((time.perf_counter() - t) * 1000 / max(len(ims), 1))
+        say(f"{name}: " + ", ".join(f"{m} {r:.3f}" for m, r in results[name].items()))
+    # sequence consistency on the ordered route queries (front and rear streams separately)
+    A = np.zeros((len(exp), len(exp)))
+    for a, b in exp.graph.edges():
+        A[ids_index[a], ids_index[b]] = A[ids_index[b], ids_index[a]] = 1.0
+    ok = 0
+    ims, cams = sets["route"]
+    for stream in (0, 1):
+        filt = SequenceFilter(A)
+        for im, c in zip(ims[stream::2], cams[stream::2]):
+            post = filt.update(exp.rank(im, "hybrid"))
+            ok += int(np.argmax(post)) in correct_views(c, view_cams)
+    results["route"]["hybrid-sequence"] = ok / max(len(ims), 1)
+
+    # eigenvalue sweep (Fig. 4.6) over all query sets together
+    all_ims = [im for ims, _ in sets.values() for im in ims]
+    all_cams = np.vstack([c for _, c in sets.values() if len(c)])
+    sweep: dict[str, dict[str, float]] = {"kpca": {}, "pca": {}}
+    vectors = [exp._landmarks[i] for i in exp.view_ids]
+    V = np.vstack(vectors)
+    n_fit = exp.config.max_fit_samples
+    sample = V if len(V) <= n_fit else V[np.random.default_rng(0).choice(len(V), n_fit, replace=False)]
+    for kind in ("kpca", "pca"):
+        for k in cfg.eigen_sweep:
+            vote = LandmarkVoting(make_model(kind, k), landmarks=exp.config.landmarks)
+            vote.model.fit(sample)
+            vote.fit_vectors(vectors, fit_model=False)
+            hits = sum(int(vote.rank(im).best) in correct_views(c, view_cams) for im, c in zip(all_ims, all_cams))
+            sweep[kind][str(k)] = hits / len(all_ims)
+        say(f"eigen sweep {kind}: " + " ".join(f"{k}:{r:.2f}" for k, r in sweep[kind].items()))
+    orb_all = float(np.mean([results[s]["orb"] for s in sets])) if "orb" in methods else None
+
+    if out is not None:
+        _figures(exp, sets, view_cams, sweep, orb_all, out, ids_index)
+    payload = {
+        "query_sets": results,
+        "default": exp.config.method,
+        "eigen_sweep": sweep,
+        "orb_all_sets": orb_all,
+        "queries": {k: len(v[0]) for k, v in sets.items()},
+        "ms_per_query": {m: float(np.mean(v)) for m, v in timing.items()},
+        "memory": {**exp.stats(), "folder": str(mem)},
+        "world": {"layout": cfg.layout, "seed": cfg.seed},
+        "rule": {"distance": "||dp|| + 0.5 m/rad * |dpsi| between true planar camera poses",
+                 "tie_m": TIE_M, "heading_weight_m_per_rad": HEADING_WEIGHT_M_PER_RAD},
+        "wall_time_s": time.perf_counter() - t0,
+        "versions": versions(),
+    }
+    exp.close()
+    write_json(json_path, payload)
+    return payload
+
+
+def _figures(exp, sets, view_cams, sweep, orb_all, out: Path, ids_index) -> None:
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for kind, style in (("kpca", "o-"), ("pca", "s--")):
+        ks = [int(k) for k in sweep[kind]]
+        ax.plot(ks, [100 * sweep[kind][str(k)] for k in ks], style, label=kind.upper())
+    if orb_all is not None:
+        ax.axhline(100 * orb_all, color="grey", ls=":", label="ORB matching")
+    ax.set_xlabel("eigenvalues (components)")
+    ax.set_ylabel("localized correctly (%)")
+    ax.set_title("Localization rate against eigenvalues (cf. thesis Fig. 4.6)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "eigen_sweep.png", dpi=120)
+    plt.close(fig)
+
+    ims, cams = sets["route"]
+    pick = np.linspace(0, len(ims) - 1, min(4, len(ims))).astype(int)
+    fig, axes = plt.subplots(len(pick), 2, figsize=(6, 2.2 * len(pick)), squeeze=False)
+    for row, i in zip(axes, pick):
+        loc = exp.localize(ims[i])
+        ok = ids_index[loc.view_id] in correct_views(cams[i], view_cams)
+        row[0].imshow(ims[i])
+        row[0].set_title("query", fontsize=8)
+        row[1].imshow(exp.view(loc.view_id).image)
+        row[1].set_title(f"retrieved #{loc.view_id}, similarity {loc.similarity:.2f} ({'correct' if ok else 'wrong'})",
+                         fontsize=8)
+        for a in row:
+            a.axis("off")
+    fig.suptitle("Query and retrieved view (cf. thesis Fig. 4.7)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / "retrieval_examples.png", dpi=110)
+    plt.close(fig)
+
