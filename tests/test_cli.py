@@ -72,3 +72,17 @@ def test_bench_sim_writes_the_keys(tmp_path, gl_backend):
     res = json.loads(out.read_text())
     for key in ("render_fps_320x240", "render_fps_640x480", "physics_steps_per_s"):
         assert res[key] > 0
+
+
+def test_new_commands_refuse_bad_input(tmp_path):
+    assert "unknown layout" in _one_error_line(_run("explore", "--layout", "moon", "--out", str(tmp_path)))
+    _one_error_line(_run("explore", "--layout", "corridor", "--out", str(tmp_path), "--strategy", "random"))
+    assert "unknown layout" in _one_error_line(_run("eval", "localization", "--layout", "moon", "--seed", "1",
+                                                     "--json", str(tmp_path / "l.json")))
+    assert "sizes" in _one_error_line(_run("bench", "memory", "--json", str(tmp_path / "m.json"), "--sizes", "a,b"))
+    assert ">= 10" in _one_error_line(_run("bench", "memory", "--json", str(tmp_path / "m.json"), "--sizes", "5"))
+    notes = tmp_path / "notes.txt"
+    notes.write_text("keep me")
+    line = _one_error_line(_run("eval", "localization", "--layout", "corridor", "--seed", "1", "--memory", str(tmp_path),
+                                "--json", str(tmp_path / "l.json")))
+    assert "truth.json" in line and notes.read_text() == "keep me"

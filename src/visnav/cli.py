@@ -43,9 +43,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--quiet", action="store_true", help="no progress messages")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    demo = sub.add_parser("demo", help="the main job: teach route through the default world, image database, report")
+    demo = sub.add_parser("demo", help="the main job: explore the default world from images, build the memory, report")
     _world_args(demo, required=False)
     demo.add_argument("--out", default="out/demo", help="report folder (default out/demo)")
+
+    teach = sub.add_parser("teach", help="a scripted teach route (the classical alternative to exploration)")
+    _world_args(teach, required=True)
+    teach.add_argument("--out", required=True, help="report folder")
+
+    ex = sub.add_parser("explore", help="explore a sim world from images and build the visual memory")
+    _world_args(ex, required=True)
+    ex.add_argument("--out", required=True, help="output folder (memory.sqlite, figures, exploration.json)")
+    ex.add_argument("--strategy", default="nearest", choices=("nearest", "information-gain"),
+                    help="which horizon to visit next (default nearest, the thesis's)")
+    ex.add_argument("--floor", default="geometric-context", choices=("geometric-context", "template"),
+                    help="floor segmentation (default geometric-context)")
 
     world = sub.add_parser("world", help="inspect simulated worlds")
     wsub = world.add_subparsers(dest="world_command", required=True, parser_class=_Parser)
@@ -111,14 +123,36 @@ def _configs(args):
 def _run(args) -> int:
     progress = not args.quiet
     if args.command == "demo":
+        from visnav.experiments.explore import ExploreConfig, run_explore  # noqa: PLC0415
+
+        options, robot = _configs(args)
+        s = run_explore(ExploreConfig(layout=args.layout, seed=args.seed, options=options, robot=robot), args.out,
+                        progress=progress)
+        out = Path(args.out)
+        print(f"demo: explored {args.layout} seed {args.seed}: coverage {s['coverage']:.3f}, {s['collisions']} "
+              f"collisions, {s['views']} views at {s['places']} places, {s['path_length_m']:.1f} m in "
+              f"{s['sim_time_s']:.0f} s simulated ({s['reason']}); memory {out / 'memory.sqlite'}, report "
+              f"{out / 'map.png'}, {out / 'horizons.png'}, {out / 'exploration.json'}")
+        return 0
+    if args.command == "teach":
         from visnav.experiments.teach import TeachConfig, run_teach  # noqa: PLC0415
 
         options, robot = _configs(args)
-        cfg = TeachConfig(layout=args.layout, seed=args.seed, options=options, robot=robot)
-        summary = run_teach(cfg, args.out, progress=progress)
-        out = Path(args.out)
-        print(f"demo: {summary['views']} views stored in {out / 'memory.sqlite'}; report: {out / 'map.png'}, "
-              f"{out / 'views.png'}, {out / 'summary.json'}")
+        summary = run_teach(TeachConfig(layout=args.layout, seed=args.seed, options=options, robot=robot), args.out,
+                            progress=progress)
+        print(f"teach: {summary['views']} views stored in {Path(args.out) / 'memory.sqlite'}")
+        return 0
+    if args.command == "explore":
+        from visnav.experiments.explore import ExploreConfig, run_explore  # noqa: PLC0415
+        from visnav.exploration.explorer import ExplorerConfig  # noqa: PLC0415
+
+        options, robot = _configs(args)
+        cfg = ExploreConfig(layout=args.layout, seed=args.seed, method=args.floor, options=options, robot=robot,
+                            explorer=ExplorerConfig(strategy=args.strategy))
+        s = run_explore(cfg, args.out, progress=progress)
+        print(f"explore: coverage {s['coverage']:.3f}, {s['collisions']} collisions, {s['views']} views, "
+              f"{s['path_length_m']:.1f} m, {s['sim_time_s']:.0f} s simulated ({s['reason']}) -> "
+              f"{Path(args.out) / 'exploration.json'}")
         return 0
     if args.command == "world":
         from visnav.experiments.world_show import show_world  # noqa: PLC0415

@@ -105,8 +105,8 @@ def _free(oracle: Oracle, xy: np.ndarray, clearance: float) -> bool:
 
 def _query_poses(traj: np.ndarray, view_cams: np.ndarray, n: int, rng) -> np.ndarray:
     """Base poses on the trajectory between stored places (N, 3), in trajectory order."""
-    # trajectory samples nearest to each place's camera (front views are even ids)
-    place_idx = sorted({int(np.argmin(np.linalg.norm(traj[:, :2] - c[:2], axis=1))) for c in view_cams[::2]})
+    # trajectory samples nearest to each stored camera
+    place_idx = sorted({int(np.argmin(np.linalg.norm(traj[:, :2] - c[:2], axis=1))) for c in view_cams})
     out = []
     pairs = list(zip(place_idx[:-1], place_idx[1:]))
     pairs = [p for p in pairs if p[1] - p[0] >= 2]

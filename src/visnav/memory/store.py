@@ -119,7 +119,8 @@ class StoredView:
 
     ``odom_pose`` is ``(x, y, theta)`` of the base in frame F (metres,
     radians); ``place`` groups the views taken at one stop (front and rear);
-    ``facing`` is ``"front"`` or ``"rear"``.
+    ``facing`` is ``"front"`` (pan 0), ``"rear"`` (pan pi) or ``"side"``
+    (another pan of a look-around).
     """
 
     id: int
@@ -283,7 +284,7 @@ class ImageDatabase:
 
         Each dict has ``image`` (uint8 RGB ``(H, W, 3)`` of the store's size),
         ``odom_pose`` (3,), ``pan_rad``, ``tilt_rad``, ``timestamp_s``,
-        ``place`` (int) and ``facing`` (``"front"``/``"rear"``).
+        ``place`` (int) and ``facing`` (``"front"``/``"rear"``/``"side"``).
         """
         rows = [self._view_row(v) for v in views]
         ids = []
@@ -306,8 +307,8 @@ class ImageDatabase:
         pose = np.asarray(v["odom_pose"], float)
         if pose.shape != (3,) or not np.isfinite(pose).all():
             raise InvalidInputError(f"odom_pose must be 3 finite numbers, got {pose}")
-        if v["facing"] not in ("front", "rear"):
-            raise InvalidInputError(f"facing must be 'front' or 'rear', got {v['facing']!r}")
+        if v["facing"] not in ("front", "rear", "side"):
+            raise InvalidInputError(f"facing must be 'front', 'rear' or 'side', got {v['facing']!r}")
         return (encode_png(img), *map(float, pose), float(v["pan_rad"]), float(v["tilt_rad"]),
                 float(v["timestamp_s"]), int(v["place"]), v["facing"])
 

@@ -6,8 +6,8 @@ window (eq. 3.1), graph-based segmentation of that "correlated image"
 (Felzenszwalb & Huttenlocher 2004, ``skimage.segmentation.felzenszwalb``),
 and a threshold on each segment's mean. Two changes make it usable on
 textured floors and under other lighting: the SSD is taken on a smoothed
-CIE-Lab image whose lightness is divided by its image median (a global
-gain leaves it unchanged), and the template is refreshed from floor the
+CIE-Lab image divided by its median lightness (a global gain of the
+light leaves it nearly unchanged), and the template is refreshed from floor the
 robot has just classified with confidence (``refresh``).
 
 :class:`GeometricContext` -- after Hoiem, Efros & Hebert's photo pop-up:
@@ -84,9 +84,13 @@ class TemplateConfig:
 def _lab_normalised(img: np.ndarray, cfg: TemplateConfig) -> np.ndarray:
     lab = cv2.cvtColor(img, cv2.COLOR_RGB2LAB).astype(np.float32)
     lab = cv2.GaussianBlur(lab, (0, 0), cfg.blur_sigma)
-    L = lab[..., 0]
-    lab[..., 0] = cfg.lightness_weight * 128.0 * L / max(float(np.median(L)), 1.0)
-    lab[..., 1:] -= 128.0
+    # 8-bit Lab: L* = 255/100 L, a*, b* offset by 128. A gain g on the sRGB values scales (L* + 16), a*
+    # and b* alike (by about g^(2.2/3), the cube root of the linear gain), so dividing all three by the
+    # image's median (L* + 16) removes a global change of light.
+    L = lab[..., 0] * (100.0 / 255.0) + 16.0
+    scale = 100.0 / max(float(np.median(L)), 1.0)
+    lab[..., 0] = cfg.lightness_weight * L * scale
+    lab[..., 1:] = (lab[..., 1:] - 128.0) * scale
     return lab
 
 

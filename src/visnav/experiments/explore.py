@@ -1,0 +1,296 @@
+"""``visnav explore``: exploration of a sim world, scored against ground truth.
+
+The explorer (:mod:`visnav.exploration.explorer`) gets a ``SimRobot`` and
+a new memory; nothing else. This experiment wraps the robot to record the
+true pose at every capture (for scoring only), then reports:
+
+* ``coverage``: the fraction of the oracle's accessible floor (cells the
+  robot's base fits on, reachable from its start) that the stored views saw
+  -- a cell is seen when a floor pixel of a stored view, labelled floor by
+  the oracle, falls in it;
+* ``collisions``: bumper contacts; ``stalled``: the run ended other than by
+  running out of horizons while more than 5 % of the reachable floor was
+  unseen;
+* ``floor_iou``: the IoU of both floor methods (geometric context and the
+  thesis's template) against the oracle's floor on the stored views;
+* path length, simulated and wall time, views, the stop reason.
+
+The geometric-context classifier is trained on labelled views of training
+worlds (:data:`TRAINING_WORLDS`, seeds 1000+) that no evaluation uses.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from visnav.errors import InvalidInputError
+from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
+from visnav.exploration.explorer import ExplorerConfig, explore
+from visnav.geometry.ground import floor_points, horizon_row
+from visnav.memory.experience import VisualExperience
+from visnav.sim.config import RobotConfig, WorldOptions, config_to_dict
+from visnav.sim.oracle import Oracle
+from visnav.sim.robot import SimRobot
+from visnav.sim.world import SimWorld
+from visnav.vision.floor import TemplateFloor, connected_to_bottom, floor_iou, train_geometric_context
+
+__all__ = ["ExploreConfig", "run_explore", "TRAINING_WORLDS", "train_floor_classifier"]
+
+TRAINING_WORLDS = tuple((layout, seed) for layout in ("lab-cluttered", "lab-open", "corridor") for seed in (1000, 1001))
+_GC_CACHE: dict = {}
+
+
+@dataclass(frozen=True)
+class ExploreConfig:
+    layout: str = "lab-cluttered"
+    seed: int = 0
+    robot_seed: int = 1
+    method: str = "geometric-context"
+    explorer: ExplorerConfig = field(default_factory=ExplorerConfig)
+    options: WorldOptions = field(default_factory=WorldOptions)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    training_views_per_world: int = 30
+
+
+def _label_views(world: SimWorld, oracle: Oracle, n: int, rng, pans=(0.0,)):
+    g = oracle.accessible_grid(0.3)
+    cells = np.argwhere(g)
+    X, Y = world.spec.cell_centers()
+    imgs, labs = [], []
+    for _ in range(n):
+        r, c = cells[rng.integers(len(cells))]
+        world.place_robot((X[r, c], Y[r, c], rng.uniform(-math.pi, math.pi)), float(rng.choice(pans)))
+        imgs.append(world.render("head"))
+        lab = oracle.pixel_labels()
+        gl = np.full(lab.shape, 255, np.uint8)
+        gl[lab == 0] = 0
+        gl[(lab == 1) | (lab == 2)] = 1
+        gl[lab == 3] = 2
+        labs.append(gl)
+    return imgs, labs
+
+
+def train_floor_classifier(robot_cfg: RobotConfig, views_per_world: int = 30, progress=None):
+    """Geometric context trained on :data:`TRAINING_WORLDS` under three lighting presets."""
+    key = (robot_cfg.camera, views_per_world)
+    if key in _GC_CACHE:
+        return _GC_CACHE[key]
+    rng = np.random.default_rng(12345)
+    imgs, labs = [], []
+    for layout, seed in TRAINING_WORLDS:
+        for light in ("normal", "dim", "warm"):
+            w = SimWorld(layout, seed, WorldOptions(lighting=light), robot_config=robot_cfg)
+            a, b = _label_views(w, Oracle(w), max(1, views_per_world // 3), rng)
+            w.close()
+            imgs += a
+            labs += b
+    if progress:
+        progress(f"training geometric context on {len(imgs)} labelled views of {len(TRAINING_WORLDS)} training worlds")
+    from visnav.geometry.camera import intrinsics_from_hfov  # noqa: PLC0415
+
+    cam = robot_cfg.camera
+    Kc = intrinsics_from_hfov(cam.width, cam.height, math.radians(cam.hfov_deg)).K
+    gc = train_geometric_context(imgs, labs, horizon_row(Kc, math.radians(cam.tilt_deg)))
+    _GC_CACHE[key] = gc
+    return gc
+
+
+class _Recorder:
+    """A Robot that passes everything through and notes the true pose of
+    each capture (scoring only; the explorer never sees it)."""
+
+    def __init__(self, robot: SimRobot, oracle: Oracle):
+        self._r, self._o = robot, oracle
+        self.captures: dict[tuple[float, float], dict] = {}
+        self.track = [oracle.robot_pose().tolist()]
+        self.bumps: list[dict] = []
+
+    def __getattr__(self, name):
+        return getattr(self._r, name)
+
+    def capture(self):
+        f = self._r.capture()
+        self.captures[(round(f.timestamp_s, 6), round(f.pan_rad, 3))] = {
+            "base": self._o.robot_pose().tolist(), "camera": self._o.camera_pose_2d().tolist()}
+        return f
+
+    def drive(self, *a, **kw):
+        rep = self._r.drive(*a, **kw)
+        self.track.append(self._o.robot_pose().tolist())
+        if rep.bumped:
+            self.bumps.append({"pose": self.track[-1], "v": rep.v_mps, "omega": rep.omega_radps, "t": self._r.time()})
+        return rep
+
+
+def _coverage(world: SimWorld, oracle: Oracle, truth_views: list[dict], K, h, tilt, start_xy) -> tuple[float, np.ndarray]:
+    acc = oracle.accessible_grid()
+    lab, _ = ndimage.label(acc)
+    r0, c0 = world.spec.world_to_cell(*start_xy)
+    if lab[r0, c0] == 0:
+        _, (ri, ci) = ndimage.distance_transform_edt(lab == 0, return_indices=True)
+        r0, c0 = ri[r0, c0], ci[r0, c0]
+    reach = lab == lab[r0, c0]
+    seen = np.zeros_like(reach)
+    H, W = world.robot_config.camera.height, world.robot_config.camera.width
+    vv, uu = np.mgrid[0:H:2, 0:W:2]
+    px = np.column_stack([uu.ravel(), vv.ravel()]).astype(float)
+    for tv in truth_views:
+        world.place_robot(tv["base"], tv["pan"])
+        labels = oracle.pixel_labels()[::2, ::2].ravel()
+        pts, ok = floor_points(px, K, h, tilt)
+        ok &= labels == 0
+        cam = np.asarray(tv["camera"])
+        c, s = math.cos(cam[2]), math.sin(cam[2])
+        wx = cam[0] + c * pts[ok, 0] - s * pts[ok, 1]
+        wy = cam[1] + s * pts[ok, 0] + c * pts[ok, 1]
+        r, cc = world.spec.world_to_cell(wx, wy)
+        inside = (r >= 0) & (r < seen.shape[0]) & (cc >= 0) & (cc < seen.shape[1])
+        seen[r[inside], cc[inside]] = True
+    return float((seen & reach).sum() / max(reach.sum(), 1)), seen & reach
+
+
+def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: bool = True) -> dict:
+    """Explore one world and write the memory, figures and ``exploration.json``."""
+    t_wall = time.perf_counter()
+    if cfg.method not in ("geometric-context", "template"):
+        raise InvalidInputError(f"unknown floor method {cfg.method!r}; choose geometric-context or template")
+    out = prepare_out_dir(out_dir)
+    say = Progress("explore", progress)
+    gc = train_floor_classifier(cfg.robot, cfg.training_views_per_world, say)
+    say(f"exploring {cfg.layout} seed {cfg.seed} ({cfg.explorer.strategy}, {cfg.method})")
+    world = SimWorld(cfg.layout, cfg.seed, cfg.options, robot_config=cfg.robot)
+    oracle = Oracle(world)
+    sim_robot = SimRobot(world, cfg.robot_seed)
+    robot = _Recorder(sim_robot, oracle)
+    mount = sim_robot.camera_mount
+    K = sim_robot.intrinsics.K
+    world_from_F = oracle.robot_pose()
+    template = TemplateFloor()
+    template.set_template(sim_robot.capture().image)  # the thesis's offline step: the floor in front at start
+    segment = gc.segment if cfg.method == "geometric-context" else template.segment
+    exp = VisualExperience.create(out / "memory.sqlite", sim_robot.intrinsics, camera_height_m=mount.height_m,
+                                  camera_tilt_rad=mount.tilt_rad,
+                                  metadata={"layout": cfg.layout, "seed": cfg.seed, "source": "exploration"},
+                                  overwrite=True)
+    res, emap = explore(robot, exp, segment, cfg.explorer, say)
+    say(f"stopped: {res.reason}; {res.places} places, {res.views} views, {res.path_length_m:.1f} m, "
+        f"{res.sim_time_s:.0f} s simulated")
+
+    # ---- scoring with ground truth
+    truth_views, iou_gc, iou_tp = [], [], []
+    for vid in exp.view_ids:
+        inf = exp.info(vid)
+        rec = robot.captures.get((round(inf["timestamp_s"], 6), round(inf["pan_rad"], 3)))
+        if rec is None:
+            raise InvalidInputError(f"internal: no ground truth recorded for view {vid}")
+        truth_views.append({"id": vid, "pan": inf["pan_rad"], **rec})
+    cov, seen = _coverage(world, oracle, truth_views, K, mount.height_m, mount.tilt_rad, world_from_F[:2])
+    for tv in truth_views[:: max(1, len(truth_views) // 40)]:
+        world.place_robot(tv["base"], tv["pan"])
+        img = world.render("head")
+        truth = connected_to_bottom(oracle.pixel_labels() == 0)
+        iou_gc.append(floor_iou(gc.segment(img), truth))
+        iou_tp.append(floor_iou(template.segment(img, refresh=False), truth))
+    stalled = res.reason != "no horizons left" and cov < 0.95
+    summary = {
+        "coverage": cov,
+        "collisions": len(robot.bumps),
+        "collision_poses": robot.bumps,
+        "stalled": bool(stalled),
+        "reason": res.reason,
+        "path_length_m": res.path_length_m,
+        "sim_time_s": res.sim_time_s,
+        "wall_time_s": time.perf_counter() - t_wall,
+        "views": res.views,
+        "places": res.places,
+        "legs": res.legs,
+        "failed_legs": res.failed_legs,
+        "sonar_stops": res.sonar_stops,
+        "blacklisted_horizons": res.blacklisted,
+        "coverage_per_m": cov / max(res.path_length_m, 1e-9),
+        "floor_iou": {"geometric-context": float(np.mean(iou_gc)), "template": float(np.mean(iou_tp))},
+        "segment_ms": res.segment_ms,
+        "relative_pose_floor_vs_odometry_m_median": float(np.median(res.edge_checks)) if res.edge_checks else None,
+        "graph": exp.stats(),
+        "world": {"layout": cfg.layout, "seed": cfg.seed, "floor_area_m2": world.spec.floor_area_m2,
+                  "options": config_to_dict(cfg.options)},
+        "strategy": cfg.explorer.strategy,
+        "floor_method": cfg.method,
+        "config": config_to_dict(cfg),
+        "versions": versions(),
+    }
+    write_json(out / "exploration.json", summary)
+    write_json(out / "truth.json", {"frame": "world", "world_from_F": world_from_F.tolist(),
+                                    "view_camera_pose": [tv["camera"] for tv in truth_views],
+                                    "view_base_pose": [tv["base"] for tv in truth_views],
+                                    "trajectory": robot.track})
+    if figures:
+        _figures(world, oracle, exp, emap, res, robot, truth_views, seen, world_from_F, gc, template, out)
+    exp.close()
+    world.close()
+    say(f"coverage {cov:.3f}, {res.bumps} collisions -> {out / 'exploration.json'}")
+    return summary
+
+
+def _figures(world, oracle, exp, emap, res, robot, truth_views, seen, world_from_F, gc, template, out: Path) -> None:
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    from visnav.experiments.figures import draw_floor_map  # noqa: PLC0415
+
+    # Fig. 3.5-like: original, correlated, segmented, floor (template) and geometric context
+    world.place_robot(truth_views[0]["base"], truth_views[0]["pan"])
+    img = world.render("head")
+    mask_t, corr, seg = template.segment(img, refresh=False, return_steps=True)
+    cls = gc.classify(img)
+    fig, axes = plt.subplots(1, 5, figsize=(15, 2.6))
+    for a, (im, title) in zip(axes, [(img, "original"), (corr, "correlated (eq. 3.1)"), (seg % 20, "segmented"),
+                                     (mask_t, "floor: template"), (cls, "geometric context")]):
+        a.imshow(im, cmap="gray" if im.ndim == 2 and title != "segmented" else None)
+        a.set_title(title, fontsize=9)
+        a.axis("off")
+    fig.tight_layout()
+    fig.savefig(out / "horizons.png", dpi=110)
+    plt.close(fig)
+
+    # the explored map: oracle floor, seen floor, true trajectory, places and graph
+    fig, ax = plt.subplots(figsize=(8, 7))
+    draw_floor_map(oracle.spec, ax)
+    X, Y = oracle.spec.cell_centers()
+    ax.scatter(X[seen], Y[seen], s=1, color="#9ecae1", label="floor seen by stored views")
+    tr = np.array(robot.track)
+    ax.plot(tr[:, 0], tr[:, 1], "-", color="#1f77b4", lw=1.2, label="driven (ground truth)")
+    fronts = [tv for tv in truth_views if abs(tv["pan"]) < 1e-3]
+    pts = {tv["id"]: tv["base"][:2] for tv in truth_views}
+    for a, b in exp.graph.edges():
+        if a in pts and b in pts and exp.info(a)["facing"] == "front" and exp.info(b)["facing"] == "front":
+            ax.plot([pts[a][0], pts[b][0]], [pts[a][1], pts[b][1]], "-", color="#2ca02c", lw=0.8)
+    for tv in fronts:
+        x, y, th = tv["base"]
+        ax.plot(x, y, "^", color="#d62728", ms=5)
+    ax.plot([], [], "^", color="#d62728", label="places (front view)")
+    ax.plot([], [], "-", color="#2ca02c", label="graph edges")
+    ax.legend(loc="upper left", fontsize=7, framealpha=0.85)
+    ax.set_title(f"exploration: {oracle.spec.layout} seed {oracle.spec.seed}, {len(fronts)} places, {res.reason}")
+    fig.tight_layout()
+    fig.savefig(out / "map.png", dpi=120)
+    plt.close(fig)
+
+    # the explorer's own map (frame F)
+    st = emap.state()
+    rows, cols = np.nonzero(st)
+    if len(rows):
+        sl = (slice(rows.min(), rows.max() + 1), slice(cols.min(), cols.max() + 1))
+        fig, ax = plt.subplots(figsize=(6, 6))
+        ax.imshow(st[sl], origin="lower", cmap="viridis")
+        ax.set_title("explorer's map (0 unknown, 1 free, 2 obstacle), frame F")
+        ax.axis("off")
+        fig.tight_layout()
+        fig.savefig(out / "frontier_map.png", dpi=110)
+        plt.close(fig)
+

@@ -1,0 +1,394 @@
+"""Image-based exploration (Ch. 3): go to the horizons the camera infers.
+
+The loop (Sect. 3.3) as :func:`explore` runs it on any :class:`~visnav.robot.Robot`:
+
+1. Look around: the head turns to ``pans_deg``; each image is segmented
+   into floor (geometric context or template), and its free-space boundary
+   enters the :class:`~visnav.exploration.grid.ExplorationMap` through the
+   camera's height and tilt (eqs. 3.2-3.3).
+2. Store the views of this place in the visual experience (front, rear and
+   side views with the odometry pose), join them to the previous place's
+   views with edges whose relative pose is measured from matched floor
+   features (metric, from the camera height) and checked against odometry.
+3. Horizons are the clusters of map cells that are seen free and touch
+   unseen ones. Each gets a goal cell that the robot can reach with
+   ``clearance_m``; the next goal is the nearest by path length
+   (``nearest``, the thesis) or the one with the most unseen floor around it
+   per metre of path (``information-gain``, its Sect. 3.5 future work).
+4. Drive there along the planned path (minimum-cost path on the map,
+   ``skimage.graph.MCP_Geometric``), watching the sonar and the bumper: an
+   echo closer than ``sonar_stop_m`` or a bump ends the leg, the robot backs
+   up ``backoff_m``, marks the obstacle and looks again.
+5. A horizon that cannot be reached (no path, a leg that makes no progress,
+   repeated obstacles) is blacklisted around its goal; the run ends when no
+   horizon remains, or at ``max_sim_time_s`` -- it never spins in place.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from visnav.errors import InvalidInputError
+from visnav.exploration.grid import FREE, UNKNOWN, ExplorationMap, MapConfig
+from visnav.geometry.pose import compose, inverse, wrap_angle
+from visnav.memory.experience import VisualExperience
+from visnav.robot import Robot
+
+__all__ = ["ExplorerConfig", "ExplorationResult", "explore", "STRATEGIES"]
+
+STRATEGIES = ("nearest", "information-gain")
+
+
+@dataclass(frozen=True)
+class ExplorerConfig:
+    """Parameters of the exploration loop (speeds within the thesis's 0.3 m/s)."""
+
+    strategy: str = "nearest"
+    pans_deg: tuple[float, ...] = (0.0, 60.0, 120.0, 180.0, -120.0, -60.0)
+    clearance_m: float = 0.33
+    cruise_speed_m_s: float = 0.25
+    turn_speed_rad_s: float = 0.8
+    lookahead_m: float = 0.3
+    goal_tolerance_m: float = 0.12
+    sonar_stop_m: float = 0.32
+    backoff_m: float = 0.25
+    max_leg_m: float = 2.0
+    leg_timeout_s: float = 60.0
+    blacklist_radius_m: float = 0.35
+    min_frontier_cells: int = 6
+    gain_radius_m: float = 1.5
+    max_sim_time_s: float = 900.0
+    max_failures_in_row: int = 12
+    recheck_every_s: float = 1.0
+    map: MapConfig = field(default_factory=MapConfig)
+
+    def validate(self) -> None:
+        if self.strategy not in STRATEGIES:
+            raise InvalidInputError(f"unknown strategy {self.strategy!r}; choose one of {', '.join(STRATEGIES)}")
+        if not 0 < self.cruise_speed_m_s <= 0.3:
+            raise InvalidInputError(f"cruise speed must be in (0, 0.3] m/s, got {self.cruise_speed_m_s}")
+
+
+@dataclass
+class ExplorationResult:
+    """What the explorer did, in its own frame F (no ground truth here)."""
+
+    reason: str
+    places: int = 0
+    views: int = 0
+    path_length_m: float = 0.0
+    bumps: int = 0
+    sonar_stops: int = 0
+    blacklisted: int = 0
+    legs: int = 0
+    failed_legs: int = 0
+    sim_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    odometry_track: list = field(default_factory=list)
+    place_poses: list = field(default_factory=list)
+    horizons_at_places: list = field(default_factory=list)
+    edge_checks: list = field(default_factory=list)
+    segment_ms: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in ("odometry_track",)}
+
+
+def _facing(pan_deg: float) -> str:
+    a = abs(((pan_deg + 180.0) % 360.0) - 180.0)
+    return "front" if a < 1.0 else "rear" if a > 179.0 else "side"
+
+
+class _Explorer:
+    def __init__(self, robot: Robot, experience: VisualExperience, segment, cfg: ExplorerConfig, say):
+        self.robot, self.exp, self.segment, self.cfg, self.say = robot, experience, segment, cfg, say
+        self.map = ExplorationMap(cfg.map)
+        self.mount = robot.camera_mount
+        self.K = robot.intrinsics.K
+        self.blacklist: list[np.ndarray] = []
+        self.res = ExplorationResult(reason="running")
+        self.place = 0
+        self.prev_views: dict[float, int] = {}
+        self.seg_time = 0.0
+        self.seg_count = 0
+        self.t_start = robot.time()
+
+    # ------------------------------------------------------------ sensing
+    def look_around(self, store: bool) -> None:
+        pose = self.robot.odometry()
+        self.map.mark_free_disc(pose[:2], 0.2)
+        tilt = self.mount.tilt_rad
+        views: dict[float, tuple] = {}
+        for pan in self.cfg.pans_deg:
+            self.robot.set_pan_tilt(math.radians(pan), tilt)
+            f = self.robot.capture()
+            t = time.perf_counter()
+            mask = self.segment(f.image)
+            self.seg_time += time.perf_counter() - t
+            self.seg_count += 1
+            self.map.integrate_view(f.odom_pose, f.pan_rad, mask, self.K, self.mount.height_m, f.tilt_rad,
+                                    self.mount.forward_m)
+            views[pan] = f
+        self.robot.set_pan_tilt(0.0, tilt)
+        if store:
+            self._store(views)
+
+    def _store(self, frames: dict) -> None:
+        ids = {}
+        for pan, f in frames.items():
+            ids[pan] = self.exp.add_view(f.image, f.odom_pose, pan_rad=f.pan_rad, tilt_rad=f.tilt_rad,
+                                         timestamp_s=f.timestamp_s, place=self.place, facing=_facing(pan))
+        pans = list(frames)
+        for a, b in zip(pans, pans[1:] + pans[:1]):  # turning on the spot joins neighbouring pans
+            turn = abs(math.radians(((b - a + 180) % 360) - 180))
+            self.exp.add_edge(ids[a], ids[b], [0.0, 0.0, 0.0], length_m=0.0, time_s=turn / self.cfg.turn_speed_rad_s,
+                              kind="turn")
+        if self.prev_views:
+            for pan, vid in ids.items():
+                prev = self.prev_views.get(pan)
+                if prev is None:
+                    continue
+                odo = compose(inverse(self.exp.info(prev)["odom_pose"]), self.exp.info(vid)["odom_pose"])
+                info = {"source": "odometry"}
+                if pan == 0.0:
+                    # relative pose of the new front view from the floor it shares with the previous one
+                    ground, n_in = self.exp.floor_relative_pose(prev, frames[pan].image)
+                    if ground is not None:
+                        # ground frame of the camera = base frame shifted by the camera's forward offset
+                        cam_b = np.array([self.mount.forward_m, 0.0, 0.0])
+                        meas = compose(compose(cam_b, inverse(ground)), inverse(cam_b))
+                        info = {"source": "odometry", "floor_inliers": n_in, "floor_pose": meas.tolist(),
+                                "floor_minus_odometry_m": float(np.hypot(*(meas[:2] - odo[:2])))}
+                        self.res.edge_checks.append(info["floor_minus_odometry_m"])
+                self.exp.add_edge(prev, vid, odo, kind="drive", info=info)
+        self.prev_views = ids
+        self.res.place_poses.append(self.robot.odometry().tolist())
+        self.place += 1
+        self.res.places = self.place
+        self.res.views = len(self.exp)
+
+    # ------------------------------------------------------------ planning
+    def _costs(self) -> np.ndarray:
+        trav = self.map.traversable(self.cfg.clearance_m)
+        # cells near obstacles cost more: paths keep to the middle of free space
+        clear = self.map.clearance()
+        costs = np.where(trav, 1.0 + 2.0 * np.exp(-(clear - self.cfg.clearance_m) / 0.15), np.inf)
+        return costs
+
+    def _targets(self, costs: np.ndarray, start_rc):
+        from skimage.graph import MCP_Geometric  # noqa: PLC0415
+
+        clusters = self.map.frontier_clusters(self.cfg.min_frontier_cells)
+        if not clusters:
+            return [], None
+        trav = np.isfinite(costs)
+        if not trav[start_rc]:
+            # the robot stands in a tight spot: let it leave through its own free neighbourhood
+            r0, c0 = start_rc
+            k = int(round(0.35 / self.map.config.resolution_m))
+            costs = costs.copy()
+            patch = (slice(max(r0 - k, 0), r0 + k + 1), slice(max(c0 - k, 0), c0 + k + 1))
+            st = self.map.state()[patch]
+            costs[patch] = np.where(np.isfinite(costs[patch]), costs[patch], np.where(st == FREE, 20.0, np.inf))
+            costs[start_rc] = 20.0
+            trav = np.isfinite(costs)
+        mcp = MCP_Geometric(costs, fully_connected=True)
+        cum, _ = mcp.find_costs([start_rc])
+        res = self.map.config.resolution_m
+        dist_to_trav, (ri, ci) = ndimage.distance_transform_edt(~trav, return_indices=True)
+        unknown = self.map.state() == UNKNOWN
+        kern = int(self.cfg.gain_radius_m / res)
+        gain_map = None
+        if self.cfg.strategy == "information-gain":
+            yy, xx = np.mgrid[-kern:kern + 1, -kern:kern + 1]
+            disc = (yy**2 + xx**2 <= kern * kern).astype(float)
+            from scipy.signal import fftconvolve  # noqa: PLC0415
+
+            gain_map = fftconvolve(unknown.astype(float), disc, mode="same")
+        targets = []
+        for cells in clusters:
+            # goal: the traversable cell nearest to the cluster cell closest to its centroid
+            cen = cells.mean(axis=0)
+            anchor = cells[np.argmin(np.linalg.norm(cells - cen, axis=1))]
+            if dist_to_trav[anchor[0], anchor[1]] * res > 0.6:
+                continue
+            g = (int(ri[anchor[0], anchor[1]]), int(ci[anchor[0], anchor[1]]))
+            if not np.isfinite(cum[g]) or cum[g] > 1e8:
+                continue
+            gxy = self.map.center([g[0]], [g[1]])[0]
+            if any(np.linalg.norm(gxy - b) < self.cfg.blacklist_radius_m for b in self.blacklist):
+                continue
+            path_m = float(cum[g]) * res
+            gain = float(gain_map[g]) * res * res if gain_map is not None else float(len(cells)) * res * res
+            targets.append({"goal": g, "xy": gxy, "path_m": path_m, "gain_m2": gain, "cells": len(cells)})
+        return targets, mcp
+
+    def _choose(self, targets):
+        if self.cfg.strategy == "nearest":
+            return min(targets, key=lambda t: t["path_m"])
+        return max(targets, key=lambda t: t["gain_m2"] / (t["path_m"] + 1.0))
+
+    # ------------------------------------------------------------ motion
+    def _waypoints(self, mcp, goal) -> np.ndarray:
+        path = np.array(mcp.traceback(goal))
+        xy = self.map.center(path[:, 0], path[:, 1])
+        # keep a point every 0.25 m (and the goal)
+        keep = [0]
+        acc = 0.0
+        for i in range(1, len(xy)):
+            acc += float(np.linalg.norm(xy[i] - xy[i - 1]))
+            if acc >= 0.25:
+                keep.append(i)
+                acc = 0.0
+        if keep[-1] != len(xy) - 1:
+            keep.append(len(xy) - 1)
+        return xy[keep]
+
+    def _drive_path(self, wps: np.ndarray) -> str:
+        """Follow waypoints by odometry; returns 'reached', 'leg-length', 'obstacle' or 'timeout'."""
+        cfg = self.cfg
+        vmax, wmax = self.robot.max_speed
+        t0 = self.robot.time()
+        k = 1 if len(wps) > 1 else 0
+        driven = 0.0
+        last = self.robot.odometry()
+        next_check = self.robot.time() + cfg.recheck_every_s
+        while True:
+            pose = self.robot.odometry()
+            if self.robot.time() - t0 > cfg.leg_timeout_s:
+                return "timeout"
+            if self.robot.time() >= next_check:
+                # keep looking ahead while driving: a new obstacle on the rest of the path ends the leg
+                next_check = self.robot.time() + cfg.recheck_every_s
+                f = self.robot.capture()
+                t = time.perf_counter()
+                mask = self.segment(f.image)
+                self.seg_time += time.perf_counter() - t
+                self.seg_count += 1
+                self.map.integrate_view(f.odom_pose, f.pan_rad, mask, self.K, self.mount.height_m, f.tilt_rad,
+                                        self.mount.forward_m)
+                if not self._path_clear(wps[k:]):
+                    return "blocked"
+            while k < len(wps) - 1 and np.linalg.norm(wps[k] - pose[:2]) < cfg.lookahead_m:
+                k += 1
+            goal = wps[k]
+            dist_goal = float(np.linalg.norm(wps[-1] - pose[:2]))
+            if dist_goal < cfg.goal_tolerance_m:
+                return "reached"
+            if driven >= cfg.max_leg_m:
+                return "leg-length"
+            err = float(wrap_angle(math.atan2(goal[1] - pose[1], goal[0] - pose[0]) - pose[2]))
+            if abs(err) > math.radians(30):
+                rep = self.robot.drive(0.0, float(np.clip(1.5 * err, -wmax, wmax)), 0.2)
+            else:
+                son = self.robot.sonar()
+                if son.range_m is not None and son.range_m < cfg.sonar_stop_m:
+                    self.res.sonar_stops += 1
+                    self._obstacle_ahead(son.range_m)
+                    return "obstacle"
+                v = min(cfg.cruise_speed_m_s, vmax, 0.8 * float(np.linalg.norm(goal - pose[:2])) + 0.05)
+                if son.range_m is not None:
+                    v = min(v, max(0.05, 0.6 * (son.range_m - cfg.sonar_stop_m + 0.05)))
+                rep = self.robot.drive(v, float(np.clip(2.0 * err, -wmax, wmax)), 0.2)
+            now = self.robot.odometry()
+            step = float(np.linalg.norm(now[:2] - last[:2]))
+            driven += step
+            self.res.path_length_m += step
+            last = now
+            self.res.odometry_track.append(now.tolist())
+            if rep.bumped:
+                self.res.bumps += 1
+                self._obstacle_ahead(0.2)
+                return "obstacle"
+
+    def _path_clear(self, wps: np.ndarray) -> bool:
+        """No cell of the remaining path lies too close to an obstacle (half the clearance)."""
+        if len(wps) == 0:
+            return True
+        pts = [wps[0]]
+        for a, b in zip(wps[:-1], wps[1:]):
+            n = max(int(np.linalg.norm(b - a) / 0.05), 1)
+            pts += [a + (b - a) * s for s in np.linspace(0, 1, n + 1)[1:]]
+        r, c = self.map.cell(np.array(pts))
+        return bool((self.map.clearance()[r, c] >= 0.5 * self.cfg.clearance_m + 0.05).all())
+
+    def _obstacle_ahead(self, range_m: float) -> None:
+        pose = self.robot.odometry()
+        hit = pose[:2] + (range_m + 0.05 + 0.17) * np.array([math.cos(pose[2]), math.sin(pose[2])])
+        side = np.array([-math.sin(pose[2]), math.cos(pose[2])])
+        self.map.mark_obstacle(np.array([hit + s * side for s in np.linspace(-0.15, 0.15, 7)]), 10.0)
+        self.robot.drive(-0.15, 0.0, self.cfg.backoff_m / 0.15, stop_on_bump=False)
+        self.res.path_length_m += self.cfg.backoff_m
+
+    # ------------------------------------------------------------ loop
+    def run(self) -> ExplorationResult:
+        cfg = self.cfg
+        self.look_around(store=True)
+        failures = 0
+        while True:
+            if self.robot.time() - self.t_start > cfg.max_sim_time_s:
+                self.res.reason = "time limit"
+                break
+            pose = self.robot.odometry()
+            costs = self._costs()
+            start = tuple(int(v[0]) for v in self.map.cell(pose[:2]))
+            targets, mcp = self._targets(costs, start)
+            self.res.horizons_at_places.append(len(targets))
+            if not targets:
+                self.res.reason = "no horizons left"
+                break
+            t = self._choose(targets)
+            wps = self._waypoints(mcp, t["goal"])
+            self.res.legs += 1
+            outcome = self._drive_path(wps)
+            moved = float(np.linalg.norm(self.robot.odometry()[:2] - pose[:2]))
+            if outcome == "blocked" and moved > 0.1:
+                # the camera found the path blocked on the way: plan again from here, nothing is blacklisted
+                if moved > 0.5:
+                    self.look_around(store=True)
+                continue
+            if outcome in ("reached", "leg-length") and moved > 0.1:
+                failures = 0
+                self.look_around(store=True)
+                if outcome == "reached":
+                    # the horizon's goal is visited: if it stays a horizon it is one the camera cannot resolve
+                    self.blacklist.append(t["xy"])
+                    self.res.blacklisted += 1
+                continue
+            self.res.failed_legs += 1
+            failures += 1
+            self.blacklist.append(t["xy"])
+            self.res.blacklisted += 1
+            if outcome == "obstacle":
+                self.look_around(store=moved > 0.3)
+            if failures >= cfg.max_failures_in_row:
+                self.res.reason = f"{failures} failed legs in a row"
+                break
+            if self.place > 0 and self.say is not None and self.res.legs % 10 == 0:
+                self.say(f"{self.res.legs} legs, {self.place} places, {self.map.free_area_m2():.1f} m2 free seen")
+        self.res.sim_time_s = self.robot.time() - self.t_start
+        self.res.segment_ms = 1000.0 * self.seg_time / max(self.seg_count, 1)
+        return self.res
+
+
+def explore(robot: Robot, experience: VisualExperience, segment, config: ExplorerConfig | None = None,
+            progress=None) -> tuple[ExplorationResult, ExplorationMap]:
+    """Explore with ``robot`` until no horizon is left; views go into ``experience``.
+
+    ``segment`` maps an RGB image to a boolean floor mask (H, W), e.g.
+    ``GeometricContext.segment`` or ``TemplateFloor.segment``. ``progress``
+    is an optional callable taking a message.
+    """
+    cfg = config or ExplorerConfig()
+    cfg.validate()
+    t0 = time.perf_counter()
+    ex = _Explorer(robot, experience, segment, cfg, progress)
+    res = ex.run()
+    res.wall_time_s = time.perf_counter() - t0
+    return res, ex.map
+

@@ -1,0 +1,167 @@
+"""The explorer's map of what its camera has seen (Sect. 3.3).
+
+A grid over the floor in the odometry frame F (x, y in metres; cell (row,
+col) = (y, x) from the grid's origin), with evidence counts: a cell is
+*free* once the camera has seen it as floor more often than as obstacle,
+*obstacle* once the free-space boundary or the sonar / bumper put an
+obstacle there, and *unknown* otherwise. Horizons (the thesis's frontiers)
+are the free cells next to unknown ones.
+
+Views enter through :meth:`ExplorationMap.integrate_view`: each image
+column's free-space boundary (from a floor mask) becomes a floor point by
+eqs. 3.2-3.3 (:func:`~visnav.geometry.ground.floor_points`), the cells on
+the ray from the camera to it are free, and the boundary cell is an
+obstacle unless the floor ran on to the horizon or out of range (an open
+boundary: floor continues, unknown).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from visnav.errors import InvalidInputError
+from visnav.geometry.ground import floor_points, horizon_row
+from visnav.geometry.pose import compose
+
+__all__ = ["MapConfig", "ExplorationMap", "UNKNOWN", "FREE", "OBSTACLE"]
+
+UNKNOWN, FREE, OBSTACLE = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class MapConfig:
+    resolution_m: float = 0.05
+    size_m: float = 40.0
+    max_range_m: float = 3.0
+    horizon_margin_px: float = 6.0
+    obstacle_weight: float = 3.0
+    column_step: int = 4
+
+
+class ExplorationMap:
+    """Evidence grid centred on frame F's origin."""
+
+    def __init__(self, config: MapConfig | None = None):
+        self.config = config or MapConfig()
+        n = int(round(self.config.size_m / self.config.resolution_m))
+        self.shape = (n, n)
+        self.free_ev = np.zeros(self.shape, np.float32)
+        self.occ_ev = np.zeros(self.shape, np.float32)
+        self.origin = -self.config.size_m / 2.0  # world coordinate of cell edge 0 (both axes)
+
+    # ------------------------------------------------------------ coordinates
+    def cell(self, xy) -> tuple[np.ndarray, np.ndarray]:
+        """(rows, cols) of points (N, 2) in frame F; raises if any lies off the map."""
+        p = np.asarray(xy, float).reshape(-1, 2)
+        c = np.floor((p[:, 0] - self.origin) / self.config.resolution_m).astype(int)
+        r = np.floor((p[:, 1] - self.origin) / self.config.resolution_m).astype(int)
+        if (r < 0).any() or (c < 0).any() or (r >= self.shape[0]).any() or (c >= self.shape[1]).any():
+            raise InvalidInputError(f"a point lies outside the {self.config.size_m} m map")
+        return r, c
+
+    def center(self, r, c) -> np.ndarray:
+        """Frame-F (x, y) of cell centres, shape (N, 2)."""
+        res = self.config.resolution_m
+        return np.column_stack([self.origin + (np.asarray(c) + 0.5) * res, self.origin + (np.asarray(r) + 0.5) * res])
+
+    # ------------------------------------------------------------ state
+    def state(self) -> np.ndarray:
+        """UNKNOWN / FREE / OBSTACLE per cell, uint8 (rows, cols)."""
+        s = np.zeros(self.shape, np.uint8)
+        w = self.config.obstacle_weight
+        s[(self.free_ev > 0) & (self.free_ev >= w * self.occ_ev)] = FREE
+        s[(self.occ_ev > 0) & (w * self.occ_ev > self.free_ev)] = OBSTACLE
+        return s
+
+    def mark_free_disc(self, xy, radius_m: float) -> None:
+        """Free evidence in a disc (the floor under the robot, which it stands on)."""
+        r0, c0 = self.cell(xy)
+        k = int(math.ceil(radius_m / self.config.resolution_m))
+        rr, cc = np.mgrid[-k : k + 1, -k : k + 1]
+        sel = rr**2 + cc**2 <= k * k
+        self.free_ev[np.clip(r0[0] + rr[sel], 0, self.shape[0] - 1), np.clip(c0[0] + cc[sel], 0, self.shape[1] - 1)] += 1.0
+
+    def mark_obstacle(self, xy, weight: float = 5.0) -> None:
+        """Obstacle evidence at points (N, 2), e.g. a sonar echo or the bumper."""
+        r, c = self.cell(xy)
+        np.add.at(self.occ_ev, (r, c), weight)
+
+    def integrate_view(self, base_pose, pan_rad: float, mask: np.ndarray, K: np.ndarray, height_m: float,
+                       tilt_rad: float, forward_m: float = 0.0) -> int:
+        """Add one floor mask seen from ``base_pose`` (frame F) with the head at ``pan_rad``.
+
+        Returns the number of image columns that gave a floor ray.
+        """
+        from visnav.vision.floor import floor_boundary  # noqa: PLC0415 - perception helper
+
+        cfg = self.config
+        cols, rows = floor_boundary(mask, cfg.column_step)
+        cam = compose(np.asarray(base_pose, float), [forward_m, 0.0, pan_rad])
+        res = cfg.resolution_m
+        hr = horizon_row(K, tilt_rad)
+        bottom = np.column_stack([cols, np.full(len(cols), mask.shape[0] - 1)]).astype(float)
+        near, _ = floor_points(bottom, K, height_m, tilt_rad)
+        ok = rows >= 0
+        # columns whose bottom pixel is not floor: something stands closer than the nearest visible floor
+        for (x, y), blocked in zip(near, ~ok):
+            if blocked:
+                b = math.atan2(y, x)
+                d = math.hypot(x, y)
+                self.mark_obstacle([[cam[0] + d * math.cos(cam[2] + b), cam[1] + d * math.sin(cam[2] + b)]], 1.0)
+        if not ok.any():
+            return 0
+        px = np.column_stack([cols[ok], np.maximum(rows[ok], math.ceil(hr + 1))]).astype(float)
+        pts, valid = floor_points(px, K, height_m, tilt_rad)
+        dist = np.where(valid, np.hypot(pts[:, 0], pts[:, 1]), np.inf)
+        bearing = np.where(valid, np.arctan2(pts[:, 1], pts[:, 0]), -np.arctan((px[:, 0] - K[0, 2]) / K[0, 0]))
+        # the boundary is open (floor goes on, nothing to mark) at the horizon or past the trusted range
+        open_end = (px[:, 1] <= hr + cfg.horizon_margin_px) | (dist > cfg.max_range_m)
+        dist = np.minimum(dist, cfg.max_range_m)
+        n_cols = self.shape[1]
+        for d1, b, is_open in zip(dist, bearing, open_end):
+            # from the camera's foot: the floor between it and the bottom image row is taken as free when
+            # the bottom row itself is floor (an obstacle there would hide the bottom of the column)
+            s = np.arange(0.0, d1, res / 2)
+            ang = cam[2] + b
+            r, c = self.cell(np.column_stack([cam[0] + s * math.cos(ang), cam[1] + s * math.sin(ang)]))
+            flat = np.unique(r * n_cols + c)
+            self.free_ev[flat // n_cols, flat % n_cols] += 1.0
+            if not is_open:
+                end = [[cam[0] + (d1 + res / 2) * math.cos(ang), cam[1] + (d1 + res / 2) * math.sin(ang)]]
+                self.mark_obstacle(end, 1.0)
+        return int(ok.sum())
+
+    # ------------------------------------------------------------ queries
+    def frontier_clusters(self, min_cells: int = 6) -> list[np.ndarray]:
+        """Groups of frontier cells (free, 4-adjacent to unknown), each (M, 2) of (row, col)."""
+        s = self.state()
+        unknown = s == UNKNOWN
+        near_unknown = ndimage.binary_dilation(unknown, structure=ndimage.generate_binary_structure(2, 1))
+        frontier = (s == FREE) & near_unknown
+        lab, n = ndimage.label(frontier, structure=np.ones((3, 3)))
+        out = []
+        for k in range(1, n + 1):
+            cells = np.argwhere(lab == k)
+            if len(cells) >= min_cells:
+                out.append(cells)
+        return out
+
+    def traversable(self, clearance_m: float, unknown_clearance_m: float = 0.1) -> np.ndarray:
+        """Free cells at least ``clearance_m`` from every obstacle cell and
+        ``unknown_clearance_m`` from every unknown one."""
+        s = self.state()
+        res = self.config.resolution_m
+        d_obs = ndimage.distance_transform_edt(s != OBSTACLE) * res
+        d_unk = ndimage.distance_transform_edt(s != UNKNOWN) * res
+        return (s == FREE) & (d_obs >= clearance_m) & (d_unk >= unknown_clearance_m)
+
+    def clearance(self) -> np.ndarray:
+        """Distance (m) of each cell to the nearest obstacle cell (unknown cells ignored)."""
+        return ndimage.distance_transform_edt(self.state() != OBSTACLE) * self.config.resolution_m
+
+    def free_area_m2(self) -> float:
+        return float((self.state() == FREE).sum() * self.config.resolution_m**2)

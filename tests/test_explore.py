@@ -1,0 +1,42 @@
+"""Exploration end to end on a world not used while developing (lab-open seed 9)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from visnav.experiments.explore import ExploreConfig, run_explore
+from visnav.exploration.explorer import ExplorerConfig
+from visnav.memory.experience import VisualExperience
+from visnav.sim.config import WorldOptions
+
+
+@pytest.mark.slow
+def test_explores_a_lab_without_collisions(tmp_path, gl_backend):
+    s = run_explore(ExploreConfig(layout="lab-open", seed=9, training_views_per_world=9), tmp_path, progress=False)
+    assert s["collisions"] == 0
+    assert s["reason"] == "no horizons left" and not s["stalled"]
+    assert s["coverage"] >= 0.9
+    assert s["sim_time_s"] <= 900
+    assert 0.0 <= s["floor_iou"]["template"] <= 1.0 and s["floor_iou"]["geometric-context"] > 0.7
+    on_disk = json.loads((tmp_path / "exploration.json").read_text())
+    assert set(on_disk) >= {"coverage", "collisions", "stalled", "path_length_m", "sim_time_s", "wall_time_s", "views"}
+    for name in ("map.png", "horizons.png", "frontier_map.png", "truth.json"):
+        assert (tmp_path / name).stat().st_size > 500
+    with VisualExperience.open(tmp_path / "memory.sqlite") as exp:
+        assert len(exp) == s["views"] and exp.stats()["components"] == 1
+        first, last = exp.view_ids[0], exp.view_ids[-1]
+        assert len(exp.path(first, last)) >= 2  # the graph joins the first and the last place
+        facings = {exp.info(v)["facing"] for v in exp.view_ids}
+        assert facings == {"front", "rear", "side"}
+
+
+@pytest.mark.slow
+def test_a_dim_world_ends_cleanly(tmp_path, gl_backend):
+    cfg = ExploreConfig(layout="lab-cluttered", seed=8, options=WorldOptions(lighting="dim"),
+                        training_views_per_world=9, explorer=ExplorerConfig(max_sim_time_s=240.0))
+    s = run_explore(cfg, tmp_path, progress=False, figures=False)
+    assert s["collisions"] == 0
+    assert s["reason"] in ("no horizons left", "time limit") or s["reason"].endswith("failed legs in a row")
+    assert s["sim_time_s"] <= 240 + 60  # the last leg may finish past the limit
+    assert np.isfinite(s["coverage"])

@@ -1,0 +1,39 @@
+"""The localization experiment and the memory benchmark, small."""
+
+import numpy as np
+import pytest
+
+from visnav.experiments.bench_memory import bench_memory
+from visnav.experiments.eval_localization import LocalizationEvalConfig, correct_views, eval_localization
+from visnav.experiments.teach import TeachConfig
+
+
+def test_correctness_rule():
+    views = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, np.pi], [0.52, 0.0, 0.0]])
+    assert list(correct_views(np.array([0.1, 0.0, 0.0]), views)) == [0]
+    assert list(correct_views(np.array([0.0, 0.0, 3.0]), views)) == [2]  # heading counts (0.5 m/rad)
+    assert list(correct_views(np.array([0.26, 0.0, 0.0]), views)) == [0, 3]  # a tie within 5 cm
+
+
+@pytest.mark.slow
+def test_localization_report(tmp_path, gl_backend):
+    cfg = LocalizationEvalConfig(layout="lab-open", seed=6, queries_per_set=12, eigen_sweep=(8, 10),
+                                 lighting=("dim",), teach=TeachConfig(waypoints=3))
+    res = eval_localization(cfg, tmp_path / "loc.json", tmp_path / "out", progress=False)
+    assert set(res["query_sets"]) >= {"route", "offset", "lighting"}
+    assert res["default"] == "hybrid"
+    for name, rates in res["query_sets"].items():
+        assert all(0.0 <= r <= 1.0 for r in rates.values()), name
+    assert res["query_sets"]["route"]["hybrid"] >= 0.6  # far above chance (1 of ~40 views)
+    assert set(res["eigen_sweep"]) == {"kpca", "pca"} and set(res["eigen_sweep"]["kpca"]) == {"8", "10"}
+    assert (tmp_path / "out" / "eigen_sweep.png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_bench_memory_small(tmp_path, gl_backend):
+    res = bench_memory(tmp_path / "m.json", sizes=(20, 60), queries=10, progress=False)
+    for n in ("20", "60"):
+        row = res["sizes"][n]
+        assert row["exact"]["recall@1"] >= row["hnsw"]["recall@1"] - 0.2
+        assert row["exact"]["ms_per_query_median"] > 0 and row["hybrid_ms_per_query_median"] > 0
+    assert res["bytes_per_view"]["total"] > res["bytes_per_view"]["png"] > 1000
