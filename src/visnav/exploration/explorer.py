@@ -50,7 +50,7 @@ class ExplorerConfig:
 
     strategy: str = "nearest"
     pans_deg: tuple[float, ...] = (0.0, 60.0, 120.0, 180.0, -120.0, -60.0)
-    clearance_m: float = 0.33
+    clearance_m: float = 0.40
     cruise_speed_m_s: float = 0.25
     turn_speed_rad_s: float = 0.8
     lookahead_m: float = 0.3
@@ -64,7 +64,10 @@ class ExplorerConfig:
     gain_radius_m: float = 1.5
     max_sim_time_s: float = 900.0
     max_failures_in_row: int = 12
-    recheck_every_s: float = 1.0
+    recheck_every_s: float = 0.5
+    guard_ahead_m: tuple[float, float] = (0.55, 0.95)
+    guard_half_width_m: float = 0.25
+    guard_max_blocked: float = 0.08
     map: MapConfig = field(default_factory=MapConfig)
 
     def validate(self) -> None:
@@ -84,6 +87,7 @@ class ExplorationResult:
     path_length_m: float = 0.0
     bumps: int = 0
     sonar_stops: int = 0
+    guard_stops: int = 0
     blacklisted: int = 0
     legs: int = 0
     failed_legs: int = 0
@@ -117,6 +121,21 @@ class _Explorer:
         self.seg_time = 0.0
         self.seg_count = 0
         self.t_start = robot.time()
+        self.guard = self._guard_region()
+
+    def _guard_region(self) -> np.ndarray:
+        """Pixels of the floor strip ahead of the robot (its width, ``guard_ahead_m`` from the camera)."""
+        from visnav.geometry.ground import floor_points  # noqa: PLC0415
+
+        w, h = self.robot.intrinsics.width, self.robot.intrinsics.height
+        vv, uu = np.mgrid[0:h, 0:w]
+        pts, ok = floor_points(np.column_stack([uu.ravel(), vv.ravel()]).astype(float), self.K, self.mount.height_m,
+                               self.mount.tilt_rad)
+        a, b = self.cfg.guard_ahead_m
+        x = np.nan_to_num(pts[:, 0], nan=-1.0)
+        y = np.nan_to_num(pts[:, 1], nan=99.0)
+        g = ok & (x >= a) & (x <= b) & (np.abs(y) <= self.cfg.guard_half_width_m)
+        return g.reshape(h, w)
 
     # ------------------------------------------------------------ sensing
     def look_around(self, store: bool) -> None:
@@ -272,6 +291,12 @@ class _Explorer:
                 self.seg_count += 1
                 self.map.integrate_view(f.odom_pose, f.pan_rad, mask, self.K, self.mount.height_m, f.tilt_rad,
                                         self.mount.forward_m)
+                if self.guard.any() and (~mask[self.guard]).mean() > cfg.guard_max_blocked:
+                    # something that is not floor stands in the strip the robot is about to drive over
+                    # (it is at least guard_ahead_m away: stop, the map has it now, plan again)
+                    self.res.guard_stops += 1
+                    self.robot.drive(0.0, 0.0, 0.1)
+                    return "blocked"
                 if not self._path_clear(wps[k:]):
                     return "blocked"
             while k < len(wps) - 1 and np.linalg.norm(wps[k] - pose[:2]) < cfg.lookahead_m:
@@ -315,7 +340,7 @@ class _Explorer:
             n = max(int(np.linalg.norm(b - a) / 0.05), 1)
             pts += [a + (b - a) * s for s in np.linspace(0, 1, n + 1)[1:]]
         r, c = self.map.cell(np.array(pts))
-        return bool((self.map.clearance()[r, c] >= 0.5 * self.cfg.clearance_m + 0.05).all())
+        return bool((self.map.clearance()[r, c] >= self.cfg.clearance_m - 0.05).all())
 
     def _obstacle_ahead(self, range_m: float) -> None:
         pose = self.robot.odometry()

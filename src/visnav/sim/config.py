@@ -138,12 +138,18 @@ class WorldOptions:
     lighting: str = "normal"
     scene_change: bool = False
     moving_obstacle: bool = False
+    #: fault: the floor gets the walls' plaster texture (the floor looks like the walls)
+    floor_like_walls: bool = False
+    #: fault: width of the corridor layout's doorways (m); None for the usual 0.95-1.1 m
+    door_width_m: float | None = None
 
     def validate(self) -> None:
         if self.lighting not in LIGHTING_PRESETS:
             raise InvalidInputError(
                 f"unknown lighting preset {self.lighting!r}; choose one of {', '.join(LIGHTING_PRESETS)}"
             )
+        if self.door_width_m is not None and not 0.1 <= self.door_width_m <= 1.5:
+            raise InvalidInputError(f"door width must be in [0.1, 1.5] m, got {self.door_width_m}")
 
 
 def config_to_dict(cfg) -> dict:

@@ -675,6 +675,8 @@ def _corridor(b: _Builder, rng) -> tuple[str, tuple]:
     t = WALL_HALF_THICKNESS
     mid = room_a[2]
     door_w = float(rng.uniform(0.95, 1.1))
+    if b.options.door_width_m is not None:
+        door_w = float(b.options.door_width_m)
     da = float(rng.uniform(0.6, mid - hx0 - door_w - 0.6))
     db = float(rng.uniform(0.6, hx1 - mid - door_w - 0.6))
     # walls: hallway south, east, west; the shared hallway/room wall with two doors; rooms' outer walls
@@ -892,9 +894,11 @@ def make_world(layout: str, seed: int = 0, options: WorldOptions | None = None) 
         rooms = _rooms_for(layout, rng)
         b = _Builder(layout, int(seed), options, rooms, rng)
         floor_material, _ = _LAYOUT_FN[layout](b, rng)
+        if options.floor_like_walls:
+            floor_material = "floor_plaster"
         spec = b.finish(floor_material, (0.0, 0.0, 0.0), None)
         ok, reachable = _connected(spec)
-        if ok:
+        if ok or options.door_width_m is not None:  # a forced narrow door may cut the rooms off
             break
     else:  # pragma: no cover - every layout succeeds within a few attempts
         raise RuntimeError(f"could not build a connected {layout} world for seed {seed}")

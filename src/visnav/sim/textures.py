@@ -63,6 +63,8 @@ SURFACES: dict[str, TextureRecipe] = {
     "floor_carpet": TextureRecipe("grass", (88, 96, 112), 1.1, size=2048, mosaic=8),
     "floor_vinyl": TextureRecipe("gravel", (182, 170, 150), 0.55, blur=1.0, size=2048, mosaic=8),
     "wall_plaster": TextureRecipe("moon", (210, 206, 194), 0.6),
+    # the fault "floor looks like the walls": the plaster, at floor size
+    "floor_plaster": TextureRecipe("moon", (210, 206, 194), 0.6, size=2048, mosaic=8),
     "wall_plaster_blue": TextureRecipe("moon", (168, 186, 203), 0.6),
     "wall_brick": TextureRecipe("brick", (170, 110, 86), 0.8),
     "desk_laminate": TextureRecipe("gravel", (196, 176, 140), 0.25, blur=2.0),
