@@ -8,9 +8,8 @@ true pose at every capture (for scoring only), then reports:
   robot's base fits on, reachable from its start) that the stored views saw
   -- a cell is seen when a floor pixel of a stored view, labelled floor by
   the oracle, falls in it;
-* ``collisions``: bumper contacts; ``stalled``: the run ended other than by
-  running out of horizons while more than 5 % of the reachable floor was
-  unseen;
+* ``collisions``: bumper contacts; ``stalled``: the run ended (for any
+  reason) with more than 5 % of the reachable floor unseen;
 * ``floor_iou``: the IoU of both floor methods (geometric context and the
   thesis's template) against the oracle's floor on the stored views;
 * path length, simulated and wall time, views, the stop reason.
@@ -197,7 +196,7 @@ def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: 
         truth = connected_to_bottom(oracle.pixel_labels() == 0)
         iou_gc.append(floor_iou(gc.segment(img), truth))
         iou_tp.append(floor_iou(template.segment(img, refresh=False), truth))
-    stalled = res.reason != "no horizons left" and cov < 0.95
+    stalled = cov < 0.95  # it stopped with more than 5 % of the reachable floor unseen
     summary = {
         "coverage": cov,
         "collisions": len(robot.bumps),

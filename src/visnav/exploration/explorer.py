@@ -50,7 +50,7 @@ class ExplorerConfig:
 
     strategy: str = "nearest"
     pans_deg: tuple[float, ...] = (0.0, 60.0, 120.0, 180.0, -120.0, -60.0)
-    clearance_m: float = 0.40
+    clearance_m: float = 0.36
     cruise_speed_m_s: float = 0.25
     turn_speed_rad_s: float = 0.8
     lookahead_m: float = 0.3
@@ -67,7 +67,7 @@ class ExplorerConfig:
     recheck_every_s: float = 0.5
     guard_ahead_m: tuple[float, float] = (0.55, 0.95)
     guard_half_width_m: float = 0.25
-    guard_max_blocked: float = 0.08
+    guard_max_blocked: float = 0.25
     map: MapConfig = field(default_factory=MapConfig)
 
     def validate(self) -> None:
@@ -138,6 +138,17 @@ class _Explorer:
         return g.reshape(h, w)
 
     # ------------------------------------------------------------ sensing
+    def _sense(self):
+        """Capture, segment the floor and add the view to the map; returns (frame, floor mask)."""
+        f = self.robot.capture()
+        t = time.perf_counter()
+        mask = self.segment(f.image)
+        self.seg_time += time.perf_counter() - t
+        self.seg_count += 1
+        self.map.integrate_view(f.odom_pose, f.pan_rad, mask, self.K, self.mount.height_m, f.tilt_rad,
+                                self.mount.forward_m)
+        return f, mask
+
     def look_around(self, store: bool) -> None:
         pose = self.robot.odometry()
         self.map.mark_free_disc(pose[:2], 0.2)
@@ -145,14 +156,7 @@ class _Explorer:
         views: dict[float, tuple] = {}
         for pan in self.cfg.pans_deg:
             self.robot.set_pan_tilt(math.radians(pan), tilt)
-            f = self.robot.capture()
-            t = time.perf_counter()
-            mask = self.segment(f.image)
-            self.seg_time += time.perf_counter() - t
-            self.seg_count += 1
-            self.map.integrate_view(f.odom_pose, f.pan_rad, mask, self.K, self.mount.height_m, f.tilt_rad,
-                                    self.mount.forward_m)
-            views[pan] = f
+            views[pan], _ = self._sense()
         self.robot.set_pan_tilt(0.0, tilt)
         if store:
             self._store(views)
@@ -194,7 +198,8 @@ class _Explorer:
     # ------------------------------------------------------------ planning
     def _costs(self) -> np.ndarray:
         trav = self.map.traversable(self.cfg.clearance_m)
-        # cells near obstacles cost more: paths keep to the middle of free space
+        # cells near obstacles cost more: paths keep to the middle of free space, away from overhangs
+        # that the floor boundary cannot show (chair seats)
         clear = self.map.clearance()
         costs = np.where(trav, 1.0 + 2.0 * np.exp(-(clear - self.cfg.clearance_m) / 0.15), np.inf)
         return costs
@@ -231,9 +236,10 @@ class _Explorer:
             gain_map = fftconvolve(unknown.astype(float), disc, mode="same")
         targets = []
         for cells in clusters:
-            # goal: the traversable cell nearest to the cluster cell closest to its centroid
+            # goal: the traversable cell nearest to the cluster, preferring cluster cells near its centroid
             cen = cells.mean(axis=0)
-            anchor = cells[np.argmin(np.linalg.norm(cells - cen, axis=1))]
+            score = dist_to_trav[cells[:, 0], cells[:, 1]] + 0.25 * np.linalg.norm(cells - cen, axis=1)
+            anchor = cells[np.argmin(score)]
             if dist_to_trav[anchor[0], anchor[1]] * res > 0.6:
                 continue
             g = (int(ri[anchor[0], anchor[1]]), int(ci[anchor[0], anchor[1]]))
@@ -284,13 +290,7 @@ class _Explorer:
             if self.robot.time() >= next_check:
                 # keep looking ahead while driving: a new obstacle on the rest of the path ends the leg
                 next_check = self.robot.time() + cfg.recheck_every_s
-                f = self.robot.capture()
-                t = time.perf_counter()
-                mask = self.segment(f.image)
-                self.seg_time += time.perf_counter() - t
-                self.seg_count += 1
-                self.map.integrate_view(f.odom_pose, f.pan_rad, mask, self.K, self.mount.height_m, f.tilt_rad,
-                                        self.mount.forward_m)
+                _, mask = self._sense()
                 if self.guard.any() and (~mask[self.guard]).mean() > cfg.guard_max_blocked:
                     # something that is not floor stands in the strip the robot is about to drive over
                     # (it is at least guard_ahead_m away: stop, the map has it now, plan again)
