@@ -203,14 +203,16 @@ class FeatureMatchRetrieval:
 class HybridConfig:
     """Settings of :class:`HybridRetrieval`.
 
-    ``shortlist`` views come from the whole-image index; their scores are
+    ``shortlist`` views come from the whole-image index (50: on the
+    development world 20 lost views seen from a turned heading, while the
+    corridor set gave 0.811 with 20 and with 50, 0.748 with all 111); their scores are
     the global similarity and the match count (or, with ``verify``, the
     homography inliers), each standardised over the shortlist and mixed
     with weight ``local_weight`` on the local part (0.5: neither cue is
     trusted more than the other).
     """
 
-    shortlist: int = 20
+    shortlist: int = 50
     local_weight: float = 0.5
     features: FeatureConfig = FeatureConfig(max_features=1000)
     min_width: int = 640

@@ -9,7 +9,7 @@ memory size (default 100, 1 000 and 10 000 views) it measures, per query:
   (ms), and recall@1 against the rule of ``eval localization`` (the
   retrieved view is the one nearest the query's true camera pose, 5 cm
   ties), with ``recall_difference`` = exact - hnsw;
-* ``hybrid_ms``: the full default localization (index shortlist of 20 plus
+* ``hybrid_ms``: the full default localization (index shortlist of 50 plus
   ORB re-ranking) with the HNSW index;
 * bytes per view: the PNG and each derived array as stored, and the HNSW
   index's resident size.

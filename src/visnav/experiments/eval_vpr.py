@@ -12,7 +12,7 @@ of the thesis's 15x15 landmark patches, 10 components), ``orb`` (1000 ORB
 features at >= 640 px, ratio-test match counts against every reference),
 ``correlation`` (normalised cross-correlation of 32x24 thumbnails),
 ``global`` (the dense-SIFT whole-image descriptor alone), ``hybrid``
-(global shortlist of 20, re-ranked by ORB matches: visnav's default),
+(global shortlist of 50, re-ranked by ORB matches: visnav's default),
 ``hybrid-verified`` (re-ranked by homography inliers) and
 ``hybrid-sequence`` (hybrid plus the sequence filter; it assumes that the
 CSV lists queries in the order they were taken and that neighbouring
