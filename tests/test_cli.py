@@ -86,3 +86,8 @@ def test_new_commands_refuse_bad_input(tmp_path):
     line = _one_error_line(_run("eval", "localization", "--layout", "corridor", "--seed", "1", "--memory", str(tmp_path),
                                 "--json", str(tmp_path / "l.json")))
     assert "truth.json" in line and notes.read_text() == "keep me"
+
+
+def test_fault_options_are_checked(tmp_path):
+    assert "door width" in _one_error_line(_run("world", "show", "--layout", "corridor", "--door-width", "5",
+                                                 "--out", str(tmp_path)))

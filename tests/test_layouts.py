@@ -53,3 +53,14 @@ def test_bad_layout_and_options():
         make_world("kitchen", 0)
     with pytest.raises(InvalidInputError, match="lighting"):
         make_world("corridor", 0, WorldOptions(lighting="disco"))
+
+
+def test_fault_worlds_build():
+    from visnav.sim.config import WorldOptions
+    from visnav.sim.layouts import make_world
+
+    narrow = make_world("corridor", 3, WorldOptions(door_width_m=0.3))
+    usual = make_world("corridor", 3)
+    # a 0.3 m door (narrower than the robot) leaves more wall and less free floor
+    assert narrow.free_mask().sum() < usual.free_mask().sum()
+    assert make_world("lab-open", 1, WorldOptions(floor_like_walls=True)).floor_material == "floor_plaster"

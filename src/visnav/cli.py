@@ -34,6 +34,8 @@ def _world_args(p: argparse.ArgumentParser, *, required: bool) -> None:
     p.add_argument("--lighting", default="normal", choices=LIGHTING_PRESETS, help="lighting preset")
     p.add_argument("--scene-change", action="store_true", help="move part of the furniture")
     p.add_argument("--moving-obstacle", action="store_true", help="add a person walking back and forth")
+    p.add_argument("--floor-like-walls", action="store_true", help="fault: the floor gets the walls' texture")
+    p.add_argument("--door-width", type=float, default=None, help="fault: corridor doorway width in metres")
     p.add_argument("--width", type=int, default=320, help="camera width in pixels (default 320)")
     p.add_argument("--height", type=int, default=240, help="camera height in pixels (default 240)")
 
@@ -116,7 +118,9 @@ def _configs(args):
         raise InvalidInputError(f"seed must be >= 0, got {args.seed}")
     camera = CameraConfig(width=args.width, height=args.height)
     camera.validate()
-    options = WorldOptions(lighting=args.lighting, scene_change=args.scene_change, moving_obstacle=args.moving_obstacle)
+    options = WorldOptions(lighting=args.lighting, scene_change=args.scene_change, moving_obstacle=args.moving_obstacle,
+                           floor_like_walls=args.floor_like_walls, door_width_m=args.door_width)
+    options.validate()
     return options, RobotConfig(camera=camera)
 
 
