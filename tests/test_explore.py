@@ -40,6 +40,7 @@ def test_a_dim_world_ends_cleanly(tmp_path, gl_backend):
                         training_views_per_world=9, explorer=ExplorerConfig(max_sim_time_s=240.0))
     s = run_explore(cfg, tmp_path, progress=False, figures=False)
     assert s["collisions"] == 0
-    assert s["reason"] in ("no horizons left", "time limit") or s["reason"].endswith("failed legs in a row")
+    assert s["reason"] in ("no horizons left", "time limit") or s["reason"].endswith("failed legs in a row") \
+        or s["reason"].startswith("no free floor recognised")
     assert s["sim_time_s"] <= 240 + 60  # the last leg may finish past the limit
     assert np.isfinite(s["coverage"])

@@ -65,6 +65,7 @@ class ExplorerConfig:
     max_sim_time_s: float = 900.0
     max_failures_in_row: int = 12
     recheck_every_s: float = 0.5
+    min_floor_m2: float = 2.0
     guard_ahead_m: tuple[float, float] = (0.55, 0.95)
     guard_half_width_m: float = 0.25
     guard_max_blocked: float = 0.25
@@ -365,7 +366,10 @@ class _Explorer:
             targets, mcp = self._targets(costs, start)
             self.res.horizons_at_places.append(len(targets))
             if not targets:
-                self.res.reason = "no horizons left"
+                # say why when the camera never recognised enough floor to go anywhere
+                seen = self.map.free_area_m2()
+                self.res.reason = ("no horizons left" if seen >= self.cfg.min_floor_m2 else
+                                   f"no free floor recognised in the images ({seen:.2f} m2 seen)")
                 break
             t = self._choose(targets)
             wps = self._waypoints(mcp, t["goal"])
