@@ -247,10 +247,10 @@ def _figures(world, oracle, exp, emap, res, robot, truth_views, seen, world_from
     world.place_robot(truth_views[0]["base"], truth_views[0]["pan"])
     img = world.render("head")
     mask_t, corr, seg = template.segment(img, refresh=False, return_steps=True)
-    cls = gc.classify(img)
+    mask_gc = gc.segment(img)
     fig, axes = plt.subplots(1, 5, figsize=(15, 2.6))
     for a, (im, title) in zip(axes, [(img, "original"), (corr, "correlated (eq. 3.1)"), (seg % 20, "segmented"),
-                                     (mask_t, "floor: template"), (cls, "geometric context")]):
+                                     (mask_t, "floor (white): template"), (mask_gc, "floor (white): geometric context")]):
         a.imshow(im, cmap="gray" if im.ndim == 2 and title != "segmented" else None)
         a.set_title(title, fontsize=9)
         a.axis("off")
