@@ -189,6 +189,15 @@ class FeatureMatchRetrieval:
     def add(self, images) -> None:
         self.features_.extend(local_features(im, self.features, self.min_width) for im in images)
 
+    @classmethod
+    def from_features(cls, features: list[Features], config: FeatureConfig, min_width: int) -> "FeatureMatchRetrieval":
+        """Rebuild from stored features (no images needed)."""
+        if not features:
+            raise LocalizationError("the memory is empty: no views to localize against")
+        r = cls(config, min_width)
+        r.features_ = list(features)
+        return r
+
     def rank(self, image: np.ndarray) -> Ranking:
         if not hasattr(self, "features_"):
             raise InvalidInputError("the retrieval index is not built; call fit first")

@@ -57,7 +57,6 @@ def bench_memory(json_path, *, sizes=(100, 1000, 10000), queries: int = 200, see
     n_max = max(sizes)
     per_world = math.ceil(n_max / len(WORLDS))
     descs, cams, owner = [], [], []
-    q_images, q_cams, q_world = [], [], []
     sample_png = sample_arrays = None
     cfg = HybridConfig()
     feats_all = []
@@ -108,7 +107,6 @@ def bench_memory(json_path, *, sizes=(100, 1000, 10000), queries: int = 200, see
                 q_cams.append(oracle.camera_pose_2d() + np.array([w_i * 1000.0, 0.0, 0.0]))
             world.close()
         Cw = C[:n] + np.column_stack([owner[:n] * 1000.0, np.zeros(n), np.zeros(n)])  # worlds far apart
-        qd = np.stack([global_descriptor(im, cfg.descriptor) for im in q_images])
         row = {}
         for kind, index in (("exact", ExactIndex(D.shape[1])), ("hnsw", HNSWIndex(D.shape[1]))):
             tb = time.perf_counter()

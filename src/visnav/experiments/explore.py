@@ -139,11 +139,11 @@ def _coverage(world: SimWorld, oracle: Oracle, truth_views: list[dict], K, h, ti
     H, W = world.robot_config.camera.height, world.robot_config.camera.width
     vv, uu = np.mgrid[0:H:2, 0:W:2]
     px = np.column_stack([uu.ravel(), vv.ravel()]).astype(float)
+    pts, on_floor = floor_points(px, K, h, tilt)  # the same pixels, camera height and tilt for every view
     for tv in truth_views:
         world.place_robot(tv["base"], tv["pan"])
         labels = oracle.pixel_labels()[::2, ::2].ravel()
-        pts, ok = floor_points(px, K, h, tilt)
-        ok &= labels == 0
+        ok = on_floor & (labels == 0)
         cam = np.asarray(tv["camera"])
         c, s = math.cos(cam[2]), math.sin(cam[2])
         wx = cam[0] + c * pts[ok, 0] - s * pts[ok, 1]

@@ -37,7 +37,6 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 
 import networkx as nx
 import numpy as np
@@ -45,7 +44,8 @@ import numpy as np
 from visnav.appearance.global_descriptor import global_descriptor
 from visnav.appearance.landmarks import LandmarkConfig, extract_landmarks
 from visnav.appearance.models import make_model, model_from_state, model_state
-from visnav.appearance.retrieval import HybridConfig, HybridRetrieval, LandmarkVoting, Ranking, local_features
+from visnav.appearance.retrieval import (FeatureMatchRetrieval, HybridConfig, HybridRetrieval, LandmarkVoting, Ranking,
+                                         local_features)
 from visnav.errors import DegenerateGeometryError, InvalidInputError, LocalizationError, NoPathError
 from visnav.geometry.camera import CameraIntrinsics
 from visnav.geometry.estimation import HomographyFit, estimate_homography
@@ -431,12 +431,16 @@ class VisualExperience:
     def _retriever(self, method: str):
         if not self._ids:
             raise LocalizationError("the memory is empty: no views to localize against")
-        if method in ("hybrid", "orb"):
+        if method == "hybrid":
             if self._hybrid is None:
                 D = np.stack([self._descriptors[i] for i in self._ids])
                 self._hybrid = HybridRetrieval.from_parts(self.config.retrieval, D,
                                                           [self._features[i] for i in self._ids])
             return self._hybrid
+        if method == "orb":
+            rc = self.config.retrieval
+            return FeatureMatchRetrieval.from_features([self._features[i] for i in self._ids], rc.features,
+                                                       rc.min_width)
         if method in ("kpca", "pca"):
             if method not in self._voting:
                 v = LandmarkVoting(self.model(method), k=self.config.voting_k, landmarks=self.config.landmarks)
@@ -448,14 +452,7 @@ class VisualExperience:
         """Ranking over internal view indices (``view_ids`` order)."""
         method = method or self.config.method
         img = self._check_image(image)
-        r = self._retriever(method)
-        if method == "orb":
-            fq = local_features(img, self.config.retrieval.features, self.config.retrieval.min_width)
-            counts = np.array([len(match(fq, self._features[i], self.config.retrieval.features)) for i in self._ids],
-                              float)
-            order = np.argsort(-counts, kind="stable")
-            return Ranking(order, counts[order] / max(len(fq), 1), counts[order], counts[order])
-        return r.rank(img)
+        return self._retriever(method).rank(img)
 
     def localize(self, image: np.ndarray, method: str | None = None) -> Localization:
         """Retrieve the stored view most like ``image`` (Sect. 4.2).
@@ -471,6 +468,20 @@ class VisualExperience:
             return self._floor_check(image, loc)
         return loc
 
+    def _matched_pixels(self, view_id: int, image: np.ndarray, query_features: Features | None = None):
+        """Putative matches between stored view ``view_id`` and ``image``, as
+        (view pixels (M, 2), query pixels (M, 2)) in the camera's own pixels
+        (features are detected on the upscaled image, see ``local_features``)."""
+        if view_id not in self._features:
+            raise InvalidInputError(f"no view {view_id} in this memory")
+        rc = self.config.retrieval
+        fq = query_features if query_features is not None else local_features(self._check_image(image), rc.features,
+                                                                                rc.min_width)
+        fv = self._features[view_id]
+        pairs = match(fv, fq, rc.features)
+        scale = self.intrinsics.width / max(rc.min_width, self.intrinsics.width)
+        return (fv.xy[pairs[:, 0]].astype(np.float64) * scale, fq.xy[pairs[:, 1]].astype(np.float64) * scale)
+
     def floor_relative_pose(self, view_id: int, image: np.ndarray, query_features: Features | None = None):
         """Planar pose (x, y, theta) of view ``view_id``'s camera in the ground
         frame of the camera that took ``image``, from matched floor features,
@@ -484,18 +495,14 @@ class VisualExperience:
 
         if self.camera_height_m is None:
             raise InvalidInputError("this memory does not know its camera's height and tilt")
-        cfg, rc = self.config, self.config.retrieval
-        fq = query_features if query_features is not None else local_features(self._check_image(image), rc.features,
-                                                                                rc.min_width)
-        fv = self._features[view_id]
-        pairs = match(fv, fq, rc.features)
-        if len(pairs) < cfg.floor_min_inliers:
+        cfg = self.config
+        pv, pq = self._matched_pixels(view_id, image, query_features)
+        if len(pv) < cfg.floor_min_inliers:
             return None, 0
-        scale = self.intrinsics.width / max(rc.min_width, self.intrinsics.width)
         K = self.intrinsics.K
         h, tilt = self.camera_height_m, self.camera_tilt_rad
-        gv, okv = floor_points(fv.xy[pairs[:, 0]] * scale, K, h, tilt, cfg.floor_max_range_m)
-        gq, okq = floor_points(fq.xy[pairs[:, 1]] * scale, K, h, tilt, cfg.floor_max_range_m)
+        gv, okv = floor_points(pv, K, h, tilt, cfg.floor_max_range_m)
+        gq, okq = floor_points(pq, K, h, tilt, cfg.floor_max_range_m)
         ok = okv & okq
         if ok.sum() < cfg.floor_min_inliers:
             return None, int(ok.sum())
@@ -534,21 +541,12 @@ class VisualExperience:
         Raises DegenerateGeometryError when the two share too few consistent
         matches (fewer than 8 inliers).
         """
-        if view_id not in self._features:
-            raise InvalidInputError(f"no view {view_id} in this memory")
-        img = self._check_image(image)
-        cfg = self.config.retrieval
-        fq = local_features(img, cfg.features, cfg.min_width)
-        fv = self._features[view_id]
-        pairs = match(fv, fq, cfg.features)
-        scale = self.intrinsics.width / max(cfg.min_width, self.intrinsics.width)
-        a = fv.xy[pairs[:, 0]].astype(np.float64) * scale
-        b = fq.xy[pairs[:, 1]].astype(np.float64) * scale
+        a, b = self._matched_pixels(view_id, image)
         fit = estimate_homography(a, b, threshold_px=threshold_px)
         sols = decompose(fit.H, self.intrinsics.K, a[fit.inliers])
         if not sols:
             raise DegenerateGeometryError(f"the homography to view {view_id} has no physically valid decomposition")
-        return RelativeView(view_id, fit, len(pairs), sols, a[fit.inliers], b[fit.inliers])
+        return RelativeView(view_id, fit, len(a), sols, a[fit.inliers], b[fit.inliers])
 
     def stats(self) -> dict:
         """Counts for reports."""
@@ -557,8 +555,3 @@ class VisualExperience:
                 "components": nx.number_connected_components(self.graph) if len(self.graph) else 0,
                 "models": sorted(self._models)}
 
-
-def experience_path(folder: str | os.PathLike) -> Path:
-    """The store file inside a memory folder (``memory.sqlite``)."""
-    p = Path(folder)
-    return p / "memory.sqlite" if p.is_dir() or not p.suffix else p
