@@ -61,6 +61,13 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--floor", default="geometric-context", choices=("geometric-context", "template"),
                     help="floor segmentation (default geometric-context)")
 
+    nv = sub.add_parser("navigate", help="drive to a goal view of a memory, from images only")
+    _world_args(nv, required=True)
+    nv.add_argument("--memory", required=True, help="memory folder (memory.sqlite, from visnav explore)")
+    nv.add_argument("--goal", required=True, help="goal: a view id of the memory, or an image file to localize")
+    nv.add_argument("--out", required=True, help="output folder (navigation.json, navigation.png)")
+    nv.add_argument("--start", default=None, help="start pose 'x,y,theta' (m, m, rad; default: the memory's first place)")
+
     world = sub.add_parser("world", help="inspect simulated worlds")
     wsub = world.add_subparsers(dest="world_command", required=True, parser_class=_Parser)
     show = wsub.add_parser("show", help="PNGs of the map and of camera views of one world")
@@ -88,6 +95,15 @@ def build_parser() -> argparse.ArgumentParser:
     el.add_argument("--out", help="folder for the memory and figures")
     el.add_argument("--memory", help="memory folder (memory.sqlite + truth.json) to use instead of a teach route")
     el.add_argument("--queries", type=int, default=60, help="queries per set (default 60)")
+
+    en = esub.add_parser("navigation", help="the Table 4.1 protocol (destinations x starts 80-100 cm away) and long missions")
+    _world_args(en, required=True)
+    en.add_argument("--json", required=True, help="output JSON file")
+    en.add_argument("--out", help="folder for figures (and the memory when exploring)")
+    en.add_argument("--memory", help="memory folder (memory.sqlite + truth.json) instead of exploring first")
+    en.add_argument("--destinations", type=int, default=8, help="destination views (default 8, as Table 4.1)")
+    en.add_argument("--starts", type=int, default=10, help="starts per destination (default 10, as Table 4.1)")
+    en.add_argument("--missions", type=int, default=4, help="long missions between places (default 4)")
 
     es = esub.add_parser("servo-sim", help="the thesis's simulated servo experiments (Figs. 4.9-4.12, App. B Fig. 5)")
     es.add_argument("--out", required=True, help="output folder for figures and result.json")
@@ -157,6 +173,38 @@ def _run(args) -> int:
         print(f"explore: coverage {s['coverage']:.3f}, {s['collisions']} collisions, {s['views']} views, "
               f"{s['path_length_m']:.1f} m, {s['sim_time_s']:.0f} s simulated ({s['reason']}) -> "
               f"{Path(args.out) / 'exploration.json'}")
+        return 0
+    if args.command == "navigate":
+        from visnav.experiments.navigate import run_navigate  # noqa: PLC0415
+
+        options, robot = _configs(args)
+        start = None
+        if args.start is not None:
+            try:
+                start = tuple(float(x) for x in args.start.split(","))
+            except ValueError:
+                start = ()
+            if len(start) != 3:
+                raise InvalidInputError(f"--start must be 'x,y,theta', got {args.start!r}")
+        s = run_navigate(args.memory, args.layout, args.seed, args.goal, args.out, start=start, options=options,
+                         robot=robot, progress=progress)
+        sc = s.get("score")
+        print(f"navigate: {s['result']['reason']}" + (f", {sc['translational_error_mm']:.1f} mm and "
+                                                        f"{sc['rotational_error_deg']:.2f} deg from the goal" if sc else "")
+              + f", {s['collisions']} collisions -> {Path(args.out) / 'navigation.json'}")
+        return 0
+    if args.command == "eval" and args.eval_command == "navigation":
+        from visnav.experiments.eval_navigation import NavigationEvalConfig, eval_navigation  # noqa: PLC0415
+
+        options, robot = _configs(args)
+        if min(args.destinations, args.starts) < 1 or args.missions < 0:
+            raise InvalidInputError("--destinations and --starts must be >= 1, --missions >= 0")
+        cfg = NavigationEvalConfig(layout=args.layout, seed=args.seed, destinations=args.destinations,
+                                   starts_per_destination=args.starts, missions=args.missions, options=options,
+                                   robot=robot)
+        res = eval_navigation(cfg, args.json, args.out, memory_dir=args.memory, progress=progress)
+        print(f"eval navigation: success {res['success_rate']:.3f}, median {res['translational_error_mm_median']:.1f} mm "
+              f"and {res['rotational_error_deg_median']:.2f} deg, {res['collisions']} collisions -> {args.json}")
         return 0
     if args.command == "world":
         from visnav.experiments.world_show import show_world  # noqa: PLC0415

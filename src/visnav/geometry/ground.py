@@ -21,7 +21,7 @@ import numpy as np
 
 from visnav.errors import InvalidInputError
 
-__all__ = ["floor_points", "horizon_row", "floor_distance_bearing"]
+__all__ = ["floor_points", "horizon_row", "floor_distance_bearing", "camera_motion_from_ground_pose"]
 
 
 def _check(K, height_m) -> np.ndarray:
@@ -87,3 +87,26 @@ def floor_distance_bearing(pixels, K, height_m: float, tilt_rad: float):
     d = np.where(ang > 1e-9, height_m / np.tan(np.where(ang > 1e-9, ang, 1.0)), np.nan)
     beta = np.arctan((p[:, 0] - K[0, 2]) / K[0, 0])
     return d, beta
+
+
+def camera_motion_from_ground_pose(pose, height_m: float, tilt_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """The 3-D motion between two cameras at the same height and tilt whose
+    ground frames differ by the planar ``pose`` = ``(x, y, theta)`` of camera
+    b's ground frame in camera a's (m, rad).
+
+    Returns ``(R (3, 3), t (3,))`` with ``X_a = R X_b + t`` in OpenCV camera
+    coordinates (x right, y down, z forward), metres; the essential matrix
+    of the pair is ``[t]x R`` (``x_a^T E x_b = 0``).
+    """
+    c, s = np.cos(tilt_rad), np.sin(tilt_rad)
+    # camera axes in its ground frame (X forward, Y left, Z up): x right, y down, z along the tilted axis
+    R_gc = np.column_stack([[0.0, -1.0, 0.0], [-s, 0.0, -c], [c, 0.0, -s]])
+    o_gc = np.array([0.0, 0.0, height_m])
+    x, y, th = (float(v) for v in pose)
+    ct, st = np.cos(th), np.sin(th)
+    R_ab = np.array([[ct, -st, 0.0], [st, ct, 0.0], [0.0, 0.0, 1.0]])  # ground b -> ground a
+    t_ab = np.array([x, y, 0.0])
+    # X_a = R_gc^T (R_ab (R_gc X_b + o) + t_ab - o)
+    R = R_gc.T @ R_ab @ R_gc
+    t = R_gc.T @ (R_ab @ o_gc + t_ab - o_gc)
+    return R, t

@@ -468,15 +468,20 @@ class VisualExperience:
             return self._floor_check(image, loc)
         return loc
 
-    def _matched_pixels(self, view_id: int, image: np.ndarray, query_features: Features | None = None):
+    def query_features(self, image: np.ndarray) -> Features:
+        """The local features of a query image, as the stored views' were made
+        (pass them to :meth:`matched_pixels` to match one query against several views)."""
+        rc = self.config.retrieval
+        return local_features(self._check_image(image), rc.features, rc.min_width)
+
+    def matched_pixels(self, view_id: int, image: np.ndarray, query_features: Features | None = None):
         """Putative matches between stored view ``view_id`` and ``image``, as
         (view pixels (M, 2), query pixels (M, 2)) in the camera's own pixels
         (features are detected on the upscaled image, see ``local_features``)."""
         if view_id not in self._features:
             raise InvalidInputError(f"no view {view_id} in this memory")
         rc = self.config.retrieval
-        fq = query_features if query_features is not None else local_features(self._check_image(image), rc.features,
-                                                                                rc.min_width)
+        fq = query_features if query_features is not None else self.query_features(image)
         fv = self._features[view_id]
         pairs = match(fv, fq, rc.features)
         scale = self.intrinsics.width / max(rc.min_width, self.intrinsics.width)
@@ -496,7 +501,7 @@ class VisualExperience:
         if self.camera_height_m is None:
             raise InvalidInputError("this memory does not know its camera's height and tilt")
         cfg = self.config
-        pv, pq = self._matched_pixels(view_id, image, query_features)
+        pv, pq = self.matched_pixels(view_id, image, query_features)
         if len(pv) < cfg.floor_min_inliers:
             return None, 0
         K = self.intrinsics.K
@@ -541,7 +546,7 @@ class VisualExperience:
         Raises DegenerateGeometryError when the two share too few consistent
         matches (fewer than 8 inliers).
         """
-        a, b = self._matched_pixels(view_id, image)
+        a, b = self.matched_pixels(view_id, image)
         fit = estimate_homography(a, b, threshold_px=threshold_px)
         sols = decompose(fit.H, self.intrinsics.K, a[fit.inliers])
         if not sols:

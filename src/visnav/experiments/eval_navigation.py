@@ -1,0 +1,295 @@
+"""``visnav eval navigation``: the thesis's Table 4.1 protocol, and long missions.
+
+Protocol
+--------
+1. Memory: a folder with ``memory.sqlite`` and ``truth.json`` from
+   ``visnav explore`` (``memory_dir``), or a fresh exploration of the world
+   into ``<out>/memory``.
+2. Destinations (Table 4.1: 8): stored views with enough floor texture to
+   servo on (at least ``min_floor_features`` top-view features,
+   :mod:`visnav.vision.birdseye`), spread over the memory's places.
+3. Starts (Table 4.1: 10 per destination, 80-100 cm away): the base is put
+   ``start_distance_m`` from the destination's base position, behind its
+   camera within +-60 degrees of the camera's axis, heading along that axis
+   within +-30 degrees, on floor with 0.35 m clearance and a free straight
+   line to the destination. Nothing else is given to the robot: it
+   localizes from its images (:mod:`visnav.navigation`).
+4. Scoring (oracle): the translational error of the base position and the
+   rotational error of its heading against the pose where the destination
+   view was taken; success = within 100 mm and 10 degrees, with no
+   bumper contact.
+5. Long missions: ``missions`` goals at other places, each from a start at
+   a random stored place, scored the same way; ``path_ratio`` is the driven
+   length over the length of the shortest collision-free path on the
+   oracle's occupancy grid (0.35 m clearance).
+
+The world under test can differ from the explored one by
+``WorldOptions.scene_change`` (moved furniture) and ``moving_obstacle`` (a
+walking person): the faults of the issue's robustness test.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from visnav.errors import InvalidInputError
+from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
+from visnav.geometry.pose import relative
+from visnav.memory.experience import VisualExperience
+from visnav.navigation import NavigationConfig, Navigator
+from visnav.sim.config import RobotConfig, WorldOptions, config_to_dict
+from visnav.sim.oracle import Oracle
+from visnav.sim.robot import SimRobot
+from visnav.sim.world import SimWorld
+
+__all__ = ["NavigationEvalConfig", "eval_navigation", "pick_destinations", "pick_starts", "score_run"]
+
+SUCCESS_MM, SUCCESS_DEG = 100.0, 10.0
+
+
+@dataclass(frozen=True)
+class NavigationEvalConfig:
+    layout: str = "lab-cluttered"
+    seed: int = 3
+    destinations: int = 8
+    starts_per_destination: int = 10
+    start_distance_m: tuple[float, float] = (0.8, 1.0)
+    missions: int = 4
+    min_floor_features: int = 250
+    min_floor_fraction: float = 0.35
+    clearance_m: float = 0.35
+    options: WorldOptions = field(default_factory=WorldOptions)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    navigation: NavigationConfig = field(default_factory=NavigationConfig)
+
+
+class _Tracker:
+    """A Robot that passes everything through and records the true path and
+    bumper contacts (scoring only; the navigator never sees it)."""
+
+    def __init__(self, robot: SimRobot, oracle: Oracle):
+        self._r, self._o = robot, oracle
+        self.path = [oracle.robot_pose()[:2].tolist()]
+        self.bumps = 0
+
+    def __getattr__(self, name):
+        return getattr(self._r, name)
+
+    def drive(self, *a, **kw):
+        rep = self._r.drive(*a, **kw)
+        self.path.append(self._o.robot_pose()[:2].tolist())
+        self.bumps += int(rep.bumped)
+        return rep
+
+
+def score_run(goal_true: np.ndarray, final_true: np.ndarray) -> dict:
+    """Errors of the final base pose against the goal's (both (3,) world frame)."""
+    err = relative(goal_true, final_true)
+    t_mm = float(np.hypot(err[0], err[1]) * 1000)
+    r_deg = float(abs(math.degrees(err[2])))
+    return {"translational_error_mm": t_mm, "rotational_error_deg": r_deg}
+
+
+def pick_destinations(exp: VisualExperience, navigator: Navigator, world: SimWorld, oracle: Oracle,
+                      base_truth: dict, min_features: int, min_floor_fraction: float) -> list[int]:
+    """Registrable views that show floor (at least ``min_floor_fraction`` of
+    the image by the oracle's labels, and ``min_features`` top-view
+    features), in farthest-point order of their stored positions (the first
+    few are spread over the places)."""
+    ok = []
+    for vid in exp.view_ids:
+        if not navigator._registrable(vid):
+            continue
+        world.place_robot(base_truth[vid], exp.info(vid)["pan_rad"])
+        if (oracle.pixel_labels() == 0).mean() < min_floor_fraction:
+            continue
+        f = navigator.matcher.reference(vid, lambda v=vid: exp.view(v).image)
+        if len(f) >= min_features:
+            ok.append(vid)
+    if not ok:
+        raise InvalidInputError("no stored view shows enough floor texture to servo on")
+    P = np.array([exp.info(v)["odom_pose"][:2] for v in ok])
+    chosen = [0]
+    d = np.linalg.norm(P - P[0], axis=1)
+    while len(chosen) < len(ok):
+        d[chosen] = -1.0
+        k = int(np.argmax(d))  # the view farthest from those chosen (views of one place tie: the first)
+        chosen.append(k)
+        d = np.minimum(d, np.linalg.norm(P - P[k], axis=1))
+    return [ok[k] for k in chosen]
+
+
+def pick_starts(world: SimWorld, oracle: Oracle, goal_base: np.ndarray, goal_cam_heading: float, n: int,
+                rng: np.random.Generator, distance_m=(0.8, 1.0), clearance_m: float = 0.35) -> list[tuple]:
+    """Start base poses for one destination (the protocol's item 3)."""
+    acc = oracle.accessible_grid(clearance_m)
+    spec = world.spec
+    starts = []
+    for _ in range(2000):
+        r, beta, delta = rng.uniform(*distance_m), rng.uniform(-1.05, 1.05), rng.uniform(-0.52, 0.52)
+        a = goal_cam_heading + math.pi + beta
+        sx, sy = goal_base[0] + r * math.cos(a), goal_base[1] + r * math.sin(a)
+        rr, cc = spec.world_to_cell(np.linspace(sx, goal_base[0], 25), np.linspace(sy, goal_base[1], 25))
+        inside = (rr >= 0) & (rr < acc.shape[0]) & (cc >= 0) & (cc < acc.shape[1])
+        if inside.all() and acc[rr, cc].all():
+            starts.append((float(sx), float(sy), float(goal_cam_heading + delta)))
+            if len(starts) == n:
+                break
+    return starts
+
+
+def _shortest_free_path_m(oracle: Oracle, spec, a_xy, b_xy, clearance_m: float) -> float | None:
+    """Length of the shortest 8-connected path on the oracle's grid with clearance (m)."""
+    import networkx as nx  # noqa: PLC0415
+
+    acc = oracle.accessible_grid(clearance_m)
+    step = 2  # a coarser grid keeps the graph small
+    sub = acc[::step, ::step]
+    from visnav.sim.layouts import GRID_RESOLUTION  # noqa: PLC0415
+
+    res = GRID_RESOLUTION * step
+    G = nx.grid_2d_graph(*sub.shape)
+    G.remove_nodes_from([tuple(p) for p in np.argwhere(~sub)])
+    for (r, c) in list(G.nodes):
+        for dr, dc in ((1, 1), (1, -1)):
+            if (r + dr, c + dc) in G:
+                G.add_edge((r, c), (r + dr, c + dc), weight=math.sqrt(2))
+    nx.set_edge_attributes(G, {e: G.edges[e].get("weight", 1.0) for e in G.edges}, "weight")
+
+    def node(xy):
+        r, c = spec.world_to_cell(*xy)
+        nodes = np.array(list(G.nodes))
+        k = int(np.argmin(np.hypot(nodes[:, 0] - r / step, nodes[:, 1] - c / step)))
+        return tuple(nodes[k])
+
+    try:
+        return float(nx.astar_path_length(G, node(a_xy), node(b_xy), weight="weight") * res)
+    except nx.NetworkXNoPath:
+        return None
+
+
+def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_dir=None, progress: bool = True) -> dict:
+    """Run the protocol; writes the JSON (and figures into ``out_dir``)."""
+    t_wall = time.perf_counter()
+    say = Progress("eval navigation", progress)
+    out = prepare_out_dir(out_dir) if out_dir is not None else None
+    if memory_dir is None:
+        from visnav.experiments.explore import ExploreConfig, run_explore  # noqa: PLC0415
+
+        memory_dir = (out or Path(json_path).parent) / "memory"
+        say(f"no memory given: exploring {cfg.layout} seed {cfg.seed} first")
+        run_explore(ExploreConfig(layout=cfg.layout, seed=cfg.seed, robot=cfg.robot), memory_dir, progress=progress,
+                    figures=out is not None)
+    memory_dir = Path(memory_dir)
+    if not (memory_dir / "memory.sqlite").is_file() or not (memory_dir / "truth.json").is_file():
+        raise InvalidInputError(f"{memory_dir} needs memory.sqlite and truth.json (from visnav explore)")
+    truth = json.loads((memory_dir / "truth.json").read_text())
+    exp = VisualExperience.open(memory_dir / "memory.sqlite")
+    meta = exp.db.metadata
+    if meta.get("layout") not in (None, cfg.layout) or meta.get("seed") not in (None, cfg.seed):
+        raise InvalidInputError(f"the memory in {memory_dir} was built in {meta.get('layout')} seed {meta.get('seed')}, "
+                                f"not {cfg.layout} seed {cfg.seed}")
+    base_truth = {vid: np.asarray(p, float) for vid, p in zip(exp.view_ids, truth["view_base_pose"])}
+    cam_truth = {vid: np.asarray(p, float) for vid, p in zip(exp.view_ids, truth["view_camera_pose"])}
+
+    world = SimWorld(cfg.layout, cfg.seed, cfg.options, robot_config=cfg.robot)
+    oracle = Oracle(world)
+    rng = np.random.default_rng([cfg.seed, 41])
+    probe = Navigator(SimRobot(world, 0), exp, cfg.navigation)
+    candidates = pick_destinations(exp, probe, world, oracle, base_truth, cfg.min_floor_features,
+                                   cfg.min_floor_fraction)
+    dests, dest_starts = [], []
+    for vid in candidates:  # the first that have room for the starts behind them
+        starts = pick_starts(world, oracle, base_truth[vid], float(cam_truth[vid][2]), cfg.starts_per_destination, rng,
+                             cfg.start_distance_m, cfg.clearance_m)
+        if len(starts) == cfg.starts_per_destination:
+            dests.append(vid)
+            dest_starts.append(starts)
+        if len(dests) == cfg.destinations:
+            break
+    say(f"{len(dests)} destinations among {len(exp)} views ({len(candidates)} with floor texture): {dests}")
+
+    def run(start, goal_vid, label):
+        world.reset(start)
+        sim_robot = SimRobot(world, int(rng.integers(1 << 30)))
+        robot = _Tracker(sim_robot, oracle)
+        nav = Navigator(robot, exp, cfg.navigation)
+        res = nav.navigate(goal_vid)
+        sc = score_run(base_truth[goal_vid], oracle.robot_pose())
+        ok = sc["translational_error_mm"] <= SUCCESS_MM and sc["rotational_error_deg"] <= SUCCESS_DEG and robot.bumps == 0
+        rec = {"label": label, "goal_view": goal_vid, "start_pose": list(start), **sc, "success": bool(ok),
+               "collisions": robot.bumps, "reason": res.reason, "believed_reached": res.reached,
+               "relocalizations": res.relocalizations, "corrections": res.corrections,
+               "rejected_corrections": res.rejected_corrections, "avoidances": res.avoidances,
+               "feedback_iterations": res.feedback_iterations, "plan": res.plan, "checkpoints": res.checkpoints,
+               "path_length_m": res.path_length_m, "sim_time_s": res.time_s, "wall_time_s": res.wall_time_s,
+               "true_path": robot.path}
+        say(f"{label}: {sc['translational_error_mm']:.1f} mm, {sc['rotational_error_deg']:.2f} deg, "
+            f"{robot.bumps} bumps ({res.reason}; {res.time_s:.0f} s sim, {res.wall_time_s:.0f} s wall)")
+        return rec
+
+    cases, runs = [], []
+    for i, (vid, starts) in enumerate(zip(dests, dest_starts)):
+        rs = [run(s, vid, f"destination {i} (view {vid}) start {k}") for k, s in enumerate(starts)]
+        runs += rs
+        cases.append({"destination": vid, "runs": len(rs), "successes": int(sum(r["success"] for r in rs)),
+                      "translational_error_mm_mean": float(np.mean([r["translational_error_mm"] for r in rs])) if rs else None,
+                      "rotational_error_deg_mean": float(np.mean([r["rotational_error_deg"] for r in rs])) if rs else None,
+                      "goal_pose": base_truth[vid].tolist()})
+
+    # long missions: from one stored place to a far one
+    missions = []
+    places = {}
+    for vid in exp.view_ids:
+        places.setdefault(exp.info(vid)["place"], vid)
+    place_ids = sorted(places)
+    for m in range(cfg.missions if len(place_ids) > 1 else 0):
+        a, b = rng.choice(place_ids, 2, replace=False)
+        goal_vid = dests[m % len(dests)] if exp.info(dests[m % len(dests)])["place"] != a else places[b]
+        start = base_truth[places[a]]
+        rec = run(tuple(start), goal_vid, f"mission {m}: place {a} -> view {goal_vid}")
+        shortest = _shortest_free_path_m(oracle, world.spec, start[:2], base_truth[goal_vid][:2], cfg.clearance_m)
+        rec["shortest_path_m"] = shortest
+        rec["true_path_length_m"] = float(np.sum(np.linalg.norm(np.diff(np.array(rec["true_path"]), axis=0), axis=1)))
+        rec["path_ratio"] = rec["true_path_length_m"] / shortest if shortest else None
+        missions.append(rec)
+
+    t_err = [r["translational_error_mm"] for r in runs]
+    r_err = [r["rotational_error_deg"] for r in runs]
+    result = {
+        "cases": cases,
+        "success_rate": float(np.mean([r["success"] for r in runs])) if runs else 0.0,
+        "translational_error_mm_median": float(np.median(t_err)) if runs else None,
+        "rotational_error_deg_median": float(np.median(r_err)) if runs else None,
+        "collisions": int(sum(r["collisions"] for r in runs + missions)),
+        "missions": {"runs": missions,
+                     "success_rate": float(np.mean([r["success"] for r in missions])) if missions else None,
+                     "path_ratio_median": float(np.median([r["path_ratio"] for r in missions if r["path_ratio"]]))
+                     if any(r["path_ratio"] for r in missions) else None},
+        "success_rule": f"within {SUCCESS_MM:.0f} mm and {SUCCESS_DEG:.0f} degrees of the goal pose, no collision",
+        "protocol": "Table 4.1: destinations x starts 80-100 cm away (see visnav.experiments.eval_navigation)",
+        "thesis": {"translational_error_mm": [74, 102], "rotational_error_deg": [4, 7]},
+        "memory": str(memory_dir), "memory_stats": exp.stats(),
+        "world": {"layout": cfg.layout, "seed": cfg.seed, "options": config_to_dict(cfg.options)},
+        "config": config_to_dict(cfg.navigation),
+        "runs": runs,
+        "wall_time_s": time.perf_counter() - t_wall,
+        "versions": versions(),
+    }
+    write_json(json_path, result)
+    if out is not None:
+        from visnav.experiments.figures_navigation import plot_navigation  # noqa: PLC0415
+
+        plot_navigation(world, exp, result, base_truth, out)
+    exp.close()
+    world.close()
+    say(f"success {result['success_rate']:.3f}, median {result['translational_error_mm_median']:.1f} mm / "
+        f"{result['rotational_error_deg_median']:.2f} deg -> {json_path}")
+    return result

@@ -1,0 +1,119 @@
+"""``visnav navigate``: one mission in a sim world from a stored memory.
+
+The goal is a view id of the memory or an image file (PNG/JPEG of the
+memory's camera size), which is localized in the memory first. The robot
+starts at ``start`` (x, y, theta in the world, metres and radians) or, by
+default, where the memory's first place was stored (from ``truth.json``),
+and navigates with :mod:`visnav.navigation` only. With the memory's
+``truth.json`` the final pose is scored against the goal view's true pose.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from visnav.errors import InvalidInputError
+from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
+from visnav.memory.experience import VisualExperience
+from visnav.navigation import NavigationConfig, Navigator
+from visnav.sim.config import RobotConfig, WorldOptions, config_to_dict
+from visnav.sim.oracle import Oracle
+from visnav.sim.robot import SimRobot
+from visnav.sim.world import SimWorld
+
+__all__ = ["resolve_goal", "run_navigate"]
+
+
+def resolve_goal(exp: VisualExperience, goal: str) -> tuple[int, dict]:
+    """A goal given as a view id or an image path -> (view id, how it was found)."""
+    if goal.strip().lstrip("-").isdigit():
+        vid = int(goal)
+        if vid not in exp.view_ids:
+            raise InvalidInputError(f"no view {vid} in this memory (its views are {exp.view_ids[0]}..{exp.view_ids[-1]})")
+        return vid, {"goal": "view", "view_id": vid}
+    p = Path(goal)
+    if not p.is_file():
+        raise InvalidInputError(f"goal {goal!r} is neither a view id of the memory nor an image file")
+    import cv2  # noqa: PLC0415
+
+    img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+    if img is None:
+        raise InvalidInputError(f"cannot read {p} as an image")
+    img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    loc = exp.localize(img)
+    return loc.view_id, {"goal": "image", "image": str(p), "view_id": loc.view_id, "similarity": loc.similarity}
+
+
+def run_navigate(memory_dir, layout: str, seed: int, goal: str, out_dir, *, start=None,
+                 options: WorldOptions | None = None, robot: RobotConfig | None = None,
+                 config: NavigationConfig | None = None, progress: bool = True) -> dict:
+    """Run one mission; writes ``navigation.json`` and ``navigation.png`` into ``out_dir``."""
+    say = Progress("navigate", progress)
+    memory_dir = Path(memory_dir)
+    if not (memory_dir / "memory.sqlite").is_file():
+        raise InvalidInputError(f"no memory.sqlite in {memory_dir} (make one with visnav explore)")
+    out = prepare_out_dir(out_dir)
+    exp = VisualExperience.open(memory_dir / "memory.sqlite")
+    meta = exp.db.metadata
+    if meta.get("layout") not in (None, layout) or meta.get("seed") not in (None, seed):
+        raise InvalidInputError(f"the memory in {memory_dir} was built in {meta.get('layout')} seed {meta.get('seed')}, "
+                                f"not {layout} seed {seed}")
+    goal_vid, how = resolve_goal(exp, goal)
+    truth = json.loads((memory_dir / "truth.json").read_text()) if (memory_dir / "truth.json").is_file() else None
+    base_truth = {v: np.asarray(p, float) for v, p in zip(exp.view_ids, truth["view_base_pose"])} if truth else {}
+    if start is None:
+        start = tuple(base_truth[exp.view_ids[0]]) if truth else None
+    world = SimWorld(layout, seed, options or WorldOptions(), robot_config=robot or RobotConfig())
+    oracle = Oracle(world)
+    world.reset(start)
+    from visnav.experiments.eval_navigation import _Tracker, score_run  # noqa: PLC0415
+
+    tracked = _Tracker(SimRobot(world, seed), oracle)
+    say(f"goal: view {goal_vid} ({how['goal']}); start {np.round(oracle.robot_pose(), 2).tolist()}")
+    nav = Navigator(tracked, exp, config, progress=say)
+    res = nav.navigate(goal_vid)
+    summary = {"goal": how, "result": res.to_dict(), "collisions": tracked.bumps, "true_path": tracked.path,
+               "world": {"layout": layout, "seed": seed, "options": config_to_dict(options or WorldOptions())},
+               "versions": versions()}
+    if truth:
+        summary["score"] = score_run(base_truth[goal_vid], oracle.robot_pose())
+    write_json(out / "navigation.json", summary)
+    _figure(world, exp, summary, base_truth, goal_vid, out / "navigation.png")
+    exp.close()
+    world.close()
+    sc = summary.get("score")
+    say(f"{res.reason}" + (f": {sc['translational_error_mm']:.1f} mm, {sc['rotational_error_deg']:.2f} deg from the goal"
+                           if sc else "") + f" -> {out / 'navigation.json'}")
+    return summary
+
+
+def _figure(world, exp, summary, base_truth, goal_vid, path) -> None:
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    from visnav.experiments.figures import draw_floor_map  # noqa: PLC0415
+
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 5.5), gridspec_kw={"width_ratios": [2, 1]})
+    draw_floor_map(world.spec, ax)
+    P = np.array(summary["true_path"])
+    ax.plot(P[:, 0], P[:, 1], "-", color="#1f77b4", lw=1.5, label="executed (ground truth)")
+    cps = summary["result"]["checkpoints"]
+    if base_truth:
+        C = np.array([base_truth[v][:2] for v in cps])
+        ax.plot(C[:, 0], C[:, 1], "s--", color="#ff7f0e", ms=5, lw=0.8, label="planned checkpoints")
+        gx, gy, gth = base_truth[goal_vid]
+        ax.arrow(gx, gy, 0.3 * math.cos(gth), 0.3 * math.sin(gth), width=0.03, color="k", length_includes_head=True)
+    ax.plot(*P[0], "o", color="#1f77b4")
+    ax.legend(loc="upper left", fontsize=7)
+    sc = summary.get("score")
+    ax.set_title(f"navigate to view {goal_vid}: {summary['result']['reason']}"
+                 + (f", {sc['translational_error_mm']:.0f} mm / {sc['rotational_error_deg']:.1f} deg" if sc else ""))
+    ax2.imshow(exp.view(goal_vid).image)
+    ax2.set_title(f"goal view {goal_vid}")
+    ax2.axis("off")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

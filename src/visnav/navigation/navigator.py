@@ -1,0 +1,602 @@
+"""Navigation from the visual memory (Ch. 4): localize, plan, feed forward, servo.
+
+Given a goal view of the memory, :func:`navigate` drives a :class:`Robot`
+there with its camera, its encoders and its sonar only:
+
+1. **Localize** (Sect. 4.2). The current image retrieves candidate views
+   (:meth:`VisualExperience.localize`); each of the first candidates is
+   registered metrically on the floor (:mod:`visnav.vision.birdseye`), and
+   the best registration places the robot in the memory's frame ``M`` (the
+   odometry frame the memory's poses were stored in). If nothing registers,
+   the head looks around and tries again.
+2. **Plan** (Sect. 4.3). Dijkstra over the view graph from the localized
+   view to the goal view (:meth:`VisualExperience.path`, edge cost
+   ``length_m`` or ``time_s``); the places along the path become
+   checkpoints.
+3. **Feed forward** (Sect. 4.4). The robot drives through the checkpoints
+   without stopping on any: it heads for the next one and takes the one
+   after as soon as it is within ``pass_radius_m``. Odometry carries the
+   estimate; every ``correct_every_s`` a frame is registered against the
+   next checkpoint's view facing the robot's way, and a registration that
+   agrees with the prediction re-anchors the odometry frame to the memory.
+4. **Feedback** on the goal view (Sect. 4.4, the differential-drive law of
+   :mod:`visnav.control.unicycle`). Within ``approach_m`` of the goal every
+   frame is registered against the goal view; the metric goal pose in the
+   base frame drives the Aicardi et al. polar law, and the head turns the
+   camera to the goal view's heading so the same floor stays in sight. It
+   stops when the estimate is within ``stop_translation_m`` and
+   ``stop_rotation_deg``.
+5. **Safety and recovery** (Sect. 3.4). A sonar echo closer than
+   ``sonar_stop_m`` stops the robot; it waits for a moving obstacle to go,
+   then turns toward the freer side and drives past. When registrations
+   keep failing or keep disagreeing with the prediction (the robot is
+   lost, or was carried away) it stops, localizes again from scratch and
+   replans.
+
+Frames: ``M`` the memory's odometry frame, ``F`` the robot's odometry frame
+now (:meth:`Robot.reset_odometry`), base x forward, y left. A camera's
+ground frame (:mod:`visnav.geometry.ground`) sits at ``(forward_m, 0)`` in
+the base frame, turned by the head's pan.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from visnav.control.unicycle import UnicycleGains, UnicycleServo
+from visnav.errors import InvalidInputError, LocalizationError, NoPathError
+from visnav.geometry.pose import compose, inverse, relative, wrap_angle
+from visnav.memory.experience import VisualExperience
+from visnav.robot import Frame, Robot
+from visnav.vision.birdseye import BirdsEye, BirdsEyeConfig, FloorMatcher, FloorRegistration
+
+__all__ = ["NavigationConfig", "NavigationResult", "Navigator", "navigate", "PoseFix"]
+
+
+@dataclass(frozen=True)
+class NavigationConfig:
+    """Parameters of a mission (speeds within the thesis's 0.3 m/s).
+
+    Distances in metres, angles in degrees where the name says so, times in
+    seconds of the robot's clock.
+    """
+
+    weight: str = "length_m"
+    period_s: float = 0.1
+    cruise_speed_m_s: float = 0.25
+    turn_gain: float = 1.5
+    pass_radius_m: float = 0.3
+    approach_m: float = 1.2
+    correct_every_s: float = 0.5
+    #: a registration this far from the odometry prediction is not believed (m, deg)
+    gate_m: float = 0.35
+    gate_deg: float = 20.0
+    #: no accepted fix while driving this far (odometry) or for this long: lost -> relocalize
+    lost_after_m: float = 0.6
+    lost_after_s: float = 20.0
+    max_relocalizations: int = 3
+    candidates: int = 6
+    #: a global fix needs this epipolar support (Sampson distance under epipolar_px), or agreement
+    #: with another head angle's fix within confirm_m and confirm_deg (see Navigator.localize)
+    min_support: int = 8
+    epipolar_px: float = 1.5
+    confirm_m: float = 0.15
+    confirm_deg: float = 8.0
+    look_around_deg: tuple[float, ...] = (0.0, 60.0, -60.0, 120.0, -120.0, 180.0)
+    stop_translation_m: float = 0.004
+    stop_rotation_deg: float = 0.3
+    gains: UnicycleGains = UnicycleGains(e_final_m=0.008)
+    aligned_deg: float = 0.25
+    #: a goal heading farther off than this: drive to the goal's position first, then turn
+    point_first_deg: float = 60.0
+    point_first_radius_m: float = 0.08
+    turn_done_deg: float = 15.0
+    sonar_stop_m: float = 0.3
+    obstacle_wait_s: float = 4.0
+    avoid_drive_m: float = 0.4
+    max_avoidances: int = 6
+    max_time_s: float = 300.0
+    birdseye: BirdsEyeConfig = field(default_factory=BirdsEyeConfig)
+
+    def validate(self) -> None:
+        if self.weight not in ("length_m", "time_s"):
+            raise InvalidInputError(f"weight must be 'length_m' or 'time_s', got {self.weight!r}")
+        if not (self.period_s > 0 and self.max_time_s > 0 and self.pass_radius_m > 0 and self.approach_m > 0):
+            raise InvalidInputError("periods, times and radii must be positive")
+
+
+@dataclass(frozen=True)
+class PoseFix:
+    """A metric pose of the robot in the memory frame from one registration.
+
+    ``pose_M`` (3,) base pose in ``M``; ``view_id`` the view registered
+    against; ``registration`` its details; ``odom`` the odometry pose in
+    ``F`` at the frame's capture.
+    """
+
+    pose_M: np.ndarray
+    view_id: int
+    registration: FloorRegistration
+    odom: np.ndarray
+
+
+@dataclass
+class NavigationResult:
+    """What a mission did. ``reached`` is the navigator's own belief (it
+    never sees ground truth); experiments score the final pose separately."""
+
+    reached: bool = False
+    reason: str = ""
+    goal_view: int = -1
+    start_view: int = -1
+    plan: list = field(default_factory=list)
+    checkpoints: list = field(default_factory=list)
+    relocalizations: int = 0
+    corrections: int = 0
+    rejected_corrections: int = 0
+    avoidances: int = 0
+    bumps: int = 0
+    feedback_iterations: int = 0
+    path_length_m: float = 0.0
+    time_s: float = 0.0
+    wall_time_s: float = 0.0
+    final_goal_in_base: list = field(default_factory=list)
+    #: (t, x_M, y_M, theta_M, phase) along the way
+    trace: list = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+def _ground_in_base(forward_m: float, pan_rad: float) -> np.ndarray:
+    """The camera's ground frame in the base frame: ``(forward_m, 0, pan)``."""
+    return np.array([forward_m, 0.0, pan_rad])
+
+
+class Navigator:
+    """Runs missions for one robot over one memory (see the module docs)."""
+
+    def __init__(self, robot: Robot, experience: VisualExperience, config: NavigationConfig | None = None,
+                 progress=None):
+        self.cfg = cfg = config or NavigationConfig()
+        cfg.validate()
+        self.robot, self.exp, self.say = robot, experience, progress
+        m = robot.camera_mount
+        K = robot.intrinsics
+        if (K.width, K.height) != (experience.intrinsics.width, experience.intrinsics.height):
+            raise InvalidInputError(f"the robot's camera is {K.width}x{K.height} but the memory's views are "
+                                    f"{experience.intrinsics.width}x{experience.intrinsics.height}")
+        self.mount = m
+        self.matcher = FloorMatcher(BirdsEye(K.K, K.width, K.height, m.height_m, m.tilt_rad, cfg.birdseye))
+        self.T_M_F: np.ndarray | None = None  # memory frame from the robot's odometry frame
+        self._last_odom = None
+        self._turning = False
+        self._path_m = 0.0  # odometry path driven (m)
+        self._fix_time, self._fix_path = 0.0, 0.0
+
+    # ------------------------------------------------------------ estimates
+    def pose_M(self, odom=None) -> np.ndarray:
+        """Estimated base pose in the memory frame (needs a fix first)."""
+        if self.T_M_F is None:
+            raise LocalizationError("the robot has not localized in the memory yet")
+        return compose(self.T_M_F, self.robot.odometry() if odom is None else odom)
+
+    def _view_pose(self, vid: int) -> np.ndarray:
+        return np.asarray(self.exp.info(vid)["odom_pose"], float)
+
+    def _registrable(self, vid: int) -> bool:
+        return abs(self.exp.info(vid)["tilt_rad"] - self.mount.tilt_rad) < 1e-3
+
+    def register(self, vid: int, frame: Frame) -> PoseFix | None:
+        """Metric fix of the base from ``frame`` registered on view ``vid``'s floor, or None."""
+        if not self._registrable(vid):
+            return None
+        reg = self.matcher.register(vid, lambda: self.exp.view(vid).image, frame.image)
+        if not reg.ok:
+            return None
+        info = self.exp.info(vid)
+        # view base in current base: T_b,cg(now) . reg . T_b,cg(view)^-1
+        view_in_base = compose(compose(_ground_in_base(self.mount.forward_m, frame.pan_rad), reg.pose),
+                               inverse(_ground_in_base(self.mount.forward_m, info["pan_rad"])))
+        pose_M = compose(self._view_pose(vid), inverse(view_in_base))
+        return PoseFix(pose_M, vid, reg, np.asarray(frame.odom_pose, float))
+
+    def _anchor(self, fix: PoseFix) -> None:
+        self.T_M_F = compose(fix.pose_M, inverse(fix.odom))
+
+    def _agrees(self, fix: PoseFix) -> bool:
+        pred = self.pose_M(fix.odom)
+        d = relative(pred, fix.pose_M)
+        return math.hypot(d[0], d[1]) <= self.cfg.gate_m and abs(math.degrees(d[2])) <= self.cfg.gate_deg
+
+    def localize(self) -> PoseFix:
+        """Global localization: retrieval, then floor registration of the
+        first candidates, at several head angles.
+
+        Floors repeat (tiles, carpets, the sim's texture mosaics), so a floor
+        registration alone can be a consistent but false match; on sim views
+        about half of the registrations against views of other places were
+        such. Two checks that look beyond the floor confirm a fix:
+
+        * *epipolar support*: the whole image's feature matches with the view
+          (walls, furniture) that agree with the epipolar geometry the fix
+          implies (:func:`~visnav.geometry.ground.camera_motion_from_ground_pose`,
+          Sampson distance under ``epipolar_px``); true fixes had a median of
+          12, false ones far off 0-2;
+        * *agreement* of fixes from different head angles (different stretches
+          of floor) within ``confirm_m`` and ``confirm_deg``.
+
+        A fix counts when it has ``min_support`` or agrees with another head
+        angle; the head stops looking around when one has both. The fix with
+        most agreeing head angles, then most support, wins. Raises
+        LocalizationError when no fix counts.
+        """
+        cfg = self.cfg
+        tilt = self.mount.tilt_rad
+        fixes: list[tuple[float, PoseFix, int]] = []  # (pan, fix, epipolar support)
+        best = None
+        for pan_deg in cfg.look_around_deg:
+            self.robot.set_pan_tilt(math.radians(pan_deg), tilt)
+            frame = self.robot.capture()
+            loc = self.exp.localize(frame.image)
+            qf = None
+            for vid in loc.candidates[: cfg.candidates]:
+                fix = self.register(int(vid), frame)
+                if fix is not None:
+                    qf = qf if qf is not None else self.exp.query_features(frame.image)
+                    fixes.append((pan_deg, fix, self.epipolar_support(fix, frame.image, qf)))
+            best, sure = self._best_fix(fixes)
+            if sure:
+                break
+        self.robot.set_pan_tilt(0.0, tilt)
+        if best is None:
+            raise LocalizationError(f"no place in the memory is confirmed by the floor and the whole image "
+                                    f"({len(fixes)} unconfirmed floor registrations)")
+        self._anchor(best)
+        self._mark_fix()
+        return best
+
+    def epipolar_support(self, fix: PoseFix, image: np.ndarray, query_features=None) -> int:
+        """How many of the whole image's matches with the fix's view agree
+        with the camera motion the fix implies: Sampson distance under
+        ``epipolar_px`` and, triangulated with the fix's metric motion, in
+        front of both cameras at 0.1-20 m (a chance epipolar agreement
+        usually triangulates behind a camera)."""
+        import cv2  # noqa: PLC0415
+
+        from visnav.geometry.epipolar import sampson_distance  # noqa: PLC0415
+        from visnav.geometry.ground import camera_motion_from_ground_pose  # noqa: PLC0415
+        from visnav.geometry.rotation import skew  # noqa: PLC0415
+
+        pv, pq = self.exp.matched_pixels(fix.view_id, image, query_features)
+        if len(pv) < 8:
+            return 0
+        K = self.exp.intrinsics.K
+        R, t = camera_motion_from_ground_pose(fix.registration.pose, self.mount.height_m, self.mount.tilt_rad)
+        n = float(np.linalg.norm(t))
+        if n < 0.02:  # (almost) no baseline: the matches must map by the rotation alone
+            p = np.column_stack([pv, np.ones(len(pv))]) @ (K @ R @ np.linalg.inv(K)).T
+            return int((np.linalg.norm(p[:, :2] / p[:, 2:] - pq, axis=1) < 2 * self.cfg.epipolar_px).sum())
+        Kinv = np.linalg.inv(K)
+        ok = sampson_distance(Kinv.T @ skew(t / n) @ R @ Kinv, pv, pq) < self.cfg.epipolar_px
+        if not ok.any():
+            return 0
+        # view camera b = reference (identity), query camera a: X_a = R X_b + t
+        Xh = cv2.triangulatePoints(K @ np.eye(3, 4), K @ np.column_stack([R, t]), pv[ok].T, pq[ok].T)
+        Xb = (Xh[:3] / np.where(np.abs(Xh[3]) < 1e-12, 1e-12, Xh[3])).T
+        za, zb = (Xb @ R.T + t)[:, 2], Xb[:, 2]
+        return int(((za > 0.1) & (za < 20) & (zb > 0.1) & (zb < 20)).sum())
+
+    def _best_fix(self, fixes: list[tuple[float, PoseFix, int]]) -> tuple[PoseFix | None, bool]:
+        """(best fix that counts or None, whether it is sure: support and agreement both)."""
+        cfg = self.cfg
+        best, best_key = None, None
+        for _, f, sup in fixes:
+            pans = {p for p, g, _ in fixes
+                    if math.hypot(*relative(f.pose_M, g.pose_M)[:2]) <= cfg.confirm_m
+                    and abs(math.degrees(relative(f.pose_M, g.pose_M)[2])) <= cfg.confirm_deg}
+            if sup < cfg.min_support and len(pans) < 2:
+                continue
+            key = (min(len(pans), 2), sup, f.registration.inliers)
+            if best_key is None or key > best_key:
+                best, best_key = f, key
+        return best, best_key is not None and best_key[0] >= 2 and best_key[1] >= cfg.min_support
+
+    # ------------------------------------------------------------ planning
+    def plan(self, start_view: int, goal_view: int) -> tuple[list[int], list[int]]:
+        """Dijkstra path of views and its checkpoints (one view per place,
+        the goal view last). Raises NoPathError when the graph does not join them."""
+        views = self.exp.path(start_view, goal_view, self.cfg.weight)
+        places = [self.exp.info(v)["place"] for v in views]
+        checkpoints = []
+        for v, p in zip(views[:-1], places[:-1]):
+            if p != places[0] and (not checkpoints or self.exp.info(checkpoints[-1])["place"] != p):
+                checkpoints.append(v)
+        # drop a checkpoint at the goal's own place: the goal view comes last anyway
+        goal_place = places[-1]
+        checkpoints = [v for v in checkpoints if self.exp.info(v)["place"] != goal_place] + [goal_view]
+        return views, checkpoints
+
+    def _view_facing(self, place_view: int, heading_M: float) -> int:
+        """The view at ``place_view``'s place whose camera looks most nearly along ``heading_M``."""
+        place = self.exp.info(place_view)["place"]
+        best, best_d = place_view, math.inf
+        for v in self.exp.view_ids:
+            inf = self.exp.info(v)
+            if inf["place"] != place or not self._registrable(v):
+                continue
+            d = abs(wrap_angle(inf["odom_pose"][2] + inf["pan_rad"] - heading_M))
+            if d < best_d:
+                best, best_d = v, d
+        return best
+
+    # ------------------------------------------------------------ motion
+    def _drive(self, v: float, w: float, res: NavigationResult) -> bool:
+        rep = self.robot.drive(v, w, self.cfg.period_s, stop_on_bump=True)
+        if rep.bumped:  # touched something the sonar missed: back away from it
+            res.bumps += 1
+            self.robot.drive(-0.1 if v >= 0 else 0.1, 0.0, 1.0, stop_on_bump=False)
+        odom = self.robot.odometry()
+        if self._last_odom is not None:
+            step = float(np.hypot(*(odom[:2] - self._last_odom[:2])))
+            res.path_length_m += step
+            self._path_m += step
+        self._last_odom = odom
+        return rep.bumped
+
+    def _obstacle(self, res: NavigationResult) -> bool:
+        """Sonar safety (Sect. 3.4): wait for a moving obstacle, else go around it.
+        Returns False when it had to give up."""
+        cfg = self.cfg
+        r = self.robot.sonar()
+        if r.range_m is None or r.range_m > cfg.sonar_stop_m:
+            return True
+        t0 = self.robot.time()
+        while self.robot.time() - t0 < cfg.obstacle_wait_s:  # a person may walk on
+            self.robot.drive(0.0, 0.0, 0.2)
+            r = self.robot.sonar()
+            if r.range_m is None or r.range_m > cfg.sonar_stop_m + 0.1:
+                return True
+        res.avoidances += 1
+        if res.avoidances > cfg.max_avoidances:
+            return False
+        # back off, look both ways with the body (the sonar looks forward), go the freer way
+        self.robot.drive(-0.15, 0.0, 0.2 / 0.15)
+        ranges = {}
+        for sign in (1.0, -1.0):
+            self.robot.drive(0.0, sign * 0.8, math.radians(70) / 0.8)
+            s = self.robot.sonar()
+            ranges[sign] = s.max_range_m if s.range_m is None else s.range_m
+            self.robot.drive(0.0, -sign * 0.8, math.radians(70) / 0.8)
+        sign = max(ranges, key=ranges.get)
+        self.robot.drive(0.0, sign * 0.8, math.radians(70) / 0.8)
+        if ranges[sign] > cfg.sonar_stop_m + cfg.avoid_drive_m:
+            self.robot.drive(0.2, 0.0, cfg.avoid_drive_m / 0.2)
+        return True
+
+    def _steer_through(self, target_M: np.ndarray) -> tuple[float, float, float]:
+        """Feed-forward steering toward a checkpoint's position (no heading goal):
+        returns (v, omega, distance)."""
+        rel = relative(self.pose_M(), target_M)
+        return (*self._steer_through_rel(rel), math.hypot(rel[0], rel[1]))
+
+    def _steer_through_rel(self, rel: np.ndarray) -> tuple[float, float]:
+        """(v, omega) heading for the point ``rel[:2]`` of the base frame:
+        turn toward it, moving forward only when it is nearly ahead."""
+        alpha = math.atan2(rel[1], rel[0])
+        v_max, w_max = self.robot.max_speed
+        v = min(self.cfg.cruise_speed_m_s, v_max) * max(0.0, math.cos(alpha)) ** 2
+        return v, float(np.clip(self.cfg.turn_gain * alpha, -w_max, w_max))
+
+    def _correct(self, vid: int, res: NavigationResult, frame: Frame | None = None) -> PoseFix | None:
+        """Register ``frame`` (default: a new capture) on view ``vid``; a fix
+        that agrees with the prediction re-anchors the estimate. Returns it, or None."""
+        frame = frame or self.robot.capture()
+        fix = self.register(vid, frame)
+        if fix is None:
+            return None
+        if self._agrees(fix):
+            self._anchor(fix)
+            self._mark_fix()
+            res.corrections += 1
+            return fix
+        res.rejected_corrections += 1
+        return None
+
+    # ------------------------------------------------------------ mission
+    def navigate(self, goal_view: int) -> NavigationResult:
+        """Drive to the pose where ``goal_view`` was taken; see the module docs."""
+        cfg = self.cfg
+        if goal_view not in self.exp.view_ids:
+            raise InvalidInputError(f"no view {goal_view} in this memory")
+        if not self._registrable(goal_view):
+            raise InvalidInputError(f"goal view {goal_view} was taken at another tilt; it cannot be servoed to")
+        res = NavigationResult(goal_view=goal_view)
+        t_wall = time.perf_counter()
+        t_end = self.robot.time() + cfg.max_time_s
+        self._last_odom = self.robot.odometry()
+        try:
+            while True:
+                fix = self.localize()
+                res.start_view = res.start_view if res.start_view >= 0 else fix.view_id
+                self._say(f"localized at view {fix.view_id} ({fix.registration.inliers} floor inliers)")
+                views, checkpoints = self.plan(self.nearest_view(fix.pose_M), goal_view)
+                res.plan, res.checkpoints = views, checkpoints
+                outcome = self._run_plan(checkpoints, res, t_end)
+                if outcome != "lost":
+                    res.reason = outcome
+                    break
+                res.relocalizations += 1
+                if res.relocalizations > cfg.max_relocalizations:
+                    res.reason = "lost, and relocalization did not help"
+                    break
+                self._say("lost: relocalizing")
+        except LocalizationError as exc:
+            res.reason = str(exc)
+        except NoPathError as exc:
+            res.reason = str(exc)
+            raise
+        finally:
+            res.time_s = self.robot.time() - (t_end - cfg.max_time_s)
+            res.wall_time_s = time.perf_counter() - t_wall
+            self.robot.drive(0.0, 0.0, cfg.period_s)
+        res.reached = res.reason == "reached"
+        return res
+
+    def _mark_fix(self) -> None:
+        self._fix_time, self._fix_path = self.robot.time(), self._path_m
+
+    def _lost(self) -> bool:
+        """No fix accepted for ``lost_after_m`` of driving or ``lost_after_s``."""
+        return (self._path_m - self._fix_path > self.cfg.lost_after_m
+                or self.robot.time() - self._fix_time > self.cfg.lost_after_s)
+
+    def nearest_view(self, pose_M: np.ndarray, pan_rad: float = 0.0) -> int:
+        """The stored view whose camera is nearest the camera of a base pose
+        in ``M`` with the head at ``pan_rad`` (distance plus 0.5 m per radian
+        of camera heading): where a plan starts, and the view most likely
+        to register."""
+        best, best_d = None, math.inf
+        fwd = self.mount.forward_m
+        cam = compose(pose_M, _ground_in_base(fwd, pan_rad))
+        for v in self.exp.view_ids:
+            if not self._registrable(v):
+                continue
+            inf = self.exp.info(v)
+            vc = compose(np.asarray(inf["odom_pose"], float), _ground_in_base(fwd, inf["pan_rad"]))
+            d = math.hypot(vc[0] - cam[0], vc[1] - cam[1]) + 0.5 * abs(float(wrap_angle(vc[2] - cam[2])))
+            if d < best_d:
+                best, best_d = v, d
+        return best
+
+    def _say(self, msg: str) -> None:
+        if self.say is not None:
+            self.say(msg)
+
+    def _trace(self, res: NavigationResult, phase: str) -> None:
+        p = self.pose_M()
+        res.trace.append([self.robot.time(), float(p[0]), float(p[1]), float(p[2]), phase])
+
+    def _run_plan(self, checkpoints: list[int], res: NavigationResult, t_end: float) -> str:
+        cfg = self.cfg
+        goal = checkpoints[-1]
+        goal_M = self._view_pose(goal)
+        last_corr = self.robot.time()
+        self._mark_fix()
+        # ---- feed forward through the intermediate places
+        i = 0
+        while i < len(checkpoints) - 1:
+            if self.robot.time() > t_end:
+                return "time limit"
+            here = self.pose_M()
+            dists = [math.hypot(*relative(here, self._view_pose(c))[:2]) for c in checkpoints]
+            if dists[-1] < cfg.approach_m:
+                break  # the goal is in reach: feedback on it from here
+            # a later checkpoint nearer than the current one (the graph's path doubles back): take it
+            later = [j for j in range(i + 1, len(checkpoints) - 1) if dists[j] < min(dists[i], cfg.approach_m)]
+            if later:
+                i = max(later)
+            cp = checkpoints[i]
+            v, w, dist = self._steer_through(self._view_pose(cp))
+            if dist < cfg.pass_radius_m:
+                i += 1
+                continue
+            if self.robot.time() - last_corr >= cfg.correct_every_s:
+                last_corr = self.robot.time()
+                view = self._view_facing(cp, here[2])
+                frame = self.robot.capture()
+                if self._correct(view, res, frame) is None:
+                    near = self.nearest_view(self.pose_M(frame.odom_pose), frame.pan_rad)
+                    if near != view:
+                        self._correct(near, res, frame)
+                if self._lost():
+                    return "lost"
+            if v > 0 and not self._obstacle(res):
+                return "blocked by an obstacle"
+            self._drive(v, w, res)
+            self._trace(res, "feed-forward")
+        # ---- to within reach of the goal, then feedback on it
+        return self._feedback(goal, goal_M, res, t_end)
+
+    def _feedback(self, goal: int, goal_M: np.ndarray, res: NavigationResult, t_end: float) -> str:
+        cfg = self.cfg
+        info = self.exp.info(goal)
+        goal_pan, tilt = float(info["pan_rad"]), self.mount.tilt_rad
+        steer = UnicycleServo(cfg.gains, *self.robot.max_speed, aligned_rad=math.radians(cfg.aligned_deg))
+        self._turning = False
+        last_other = -math.inf
+        while True:
+            if self.robot.time() > t_end:
+                return "time limit"
+            frame = self.robot.capture()
+            fresh = self._correct(goal, res, frame) is not None
+            if not fresh and self.robot.time() - last_other >= cfg.correct_every_s:
+                # the goal view does not register (yet): the stored view nearest the camera keeps the estimate
+                last_other = self.robot.time()
+                near = self.nearest_view(self.pose_M(frame.odom_pose), frame.pan_rad)
+                if near != goal:
+                    self._correct(near, res, frame)
+            if self._lost():
+                return "lost"
+            res.feedback_iterations += 1
+            g = relative(self.pose_M(frame.odom_pose), goal_M)  # goal in the base frame
+            res.final_goal_in_base = g.tolist()
+            e, th = math.hypot(g[0], g[1]), float(wrap_angle(g[2]))
+            if fresh and e < cfg.stop_translation_m and abs(math.degrees(th)) < cfg.stop_rotation_deg:
+                return "reached"
+            v, w = self._feedback_command(g, steer)
+            if steer.done:
+                if fresh:
+                    return "reached"
+                v, w = 0.0, 0.0  # wait for a registration to confirm
+            # keep the camera looking along the goal view's heading: the same floor stays in view
+            self.robot.set_pan_tilt(self._pan_toward(th + goal_pan, frame.pan_rad), tilt, wait=False)
+            if v > 0 and not self._obstacle(res):
+                return "blocked by an obstacle"
+            self._drive(v, w, res)
+            self._trace(res, "feedback")
+
+    def _feedback_command(self, g: np.ndarray, steer: UnicycleServo) -> tuple[float, float]:
+        """(v, omega) toward the goal pose ``g`` (3,) in the base frame.
+
+        Beyond ``approach_m``: as in feed-forward. A goal heading more than
+        ``point_first_deg`` away is reached in two moves (drive to the goal's
+        position, then turn in place): the polar law would swing a wide loop
+        for it. Otherwise the Aicardi et al. law of :class:`UnicycleServo`.
+        """
+        cfg = self.cfg
+        e, th = math.hypot(g[0], g[1]), float(wrap_angle(g[2]))
+        v_max, w_max = self.robot.max_speed
+        if e > cfg.approach_m:
+            return self._steer_through_rel(g)
+        if self._turning:  # latched until the heading is nearly right (no chattering at the radius)
+            if abs(th) > math.radians(cfg.turn_done_deg) and e < 4 * cfg.point_first_radius_m:
+                return 0.0, float(np.clip(cfg.gains.k_turn * th, -w_max, w_max))
+            self._turning = False
+        elif abs(th) > math.radians(cfg.point_first_deg) and not steer.aligning:
+            if e > cfg.point_first_radius_m:
+                v, w = self._steer_through_rel(g)
+                return min(v, cfg.gains.gamma * e), w
+            self._turning = True
+            return 0.0, float(np.clip(cfg.gains.k_turn * th, -w_max, w_max))
+        return steer(g)
+
+    def _pan_toward(self, direction_rad: float, current_pan: float) -> float:
+        """The head angle within its limits that points the camera along
+        ``direction_rad`` (base frame), nearest the current pan."""
+        lo, hi = self.mount.pan_limits_rad
+        options = [direction_rad + k * 2 * math.pi for k in (-1, 0, 1)]
+        inside = [p for p in options if lo + 0.02 <= p <= hi - 0.02]
+        if not inside:
+            return float(np.clip(direction_rad, lo + 0.02, hi - 0.02))
+        return float(min(inside, key=lambda p: abs(p - current_pan)))
+
+
+def navigate(robot: Robot, experience: VisualExperience, goal_view: int, config: NavigationConfig | None = None,
+             progress=None) -> NavigationResult:
+    """One mission: :meth:`Navigator.navigate` with a fresh navigator."""
+    return Navigator(robot, experience, config, progress).navigate(goal_view)

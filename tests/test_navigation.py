@@ -1,0 +1,160 @@
+"""Navigation missions in the sim: planning, feed-forward chaining, kidnap recovery."""
+
+import math
+
+import numpy as np
+import pytest
+
+from visnav.errors import InvalidInputError, NoPathError
+from visnav.geometry.pose import relative
+from visnav.memory.experience import VisualExperience
+from visnav.navigation import NavigationConfig, Navigator
+
+#: places of the line memory: along +x from START, this far apart (m)
+START = (1.1, 0.7, 0.0)  # a free straight line of lab-open seed 0 (0.45 m clearance)
+SPACING_M = 1.4
+PLACES = 3
+
+
+def _line_memory(world, path):
+    """A memory of three places on a straight line of lab-open seed 0, built
+    the way a robot would: drive, stop, store the front and rear view with
+    the odometry pose, join consecutive places (odometry relative poses).
+    Returns the memory and the true base pose of each view (for scoring)."""
+    from visnav.sim.oracle import Oracle
+    from visnav.sim.robot import SimRobot
+
+    world.reset(START)
+    robot, oracle = SimRobot(world, 7), Oracle(world)
+    acc = oracle.accessible_grid(0.4)
+    r, c = world.spec.world_to_cell(START[0] + np.linspace(0, SPACING_M * (PLACES - 1), 30), np.full(30, START[1]))
+    assert acc[r, c].all(), "the test's line is not free floor any more"
+    m = robot.camera_mount
+    exp = VisualExperience.create(path, robot.intrinsics, camera_height_m=m.height_m, camera_tilt_rad=m.tilt_rad,
+                                  metadata={"layout": "lab-open", "seed": 0})
+    truth, fronts = {}, []
+    for place in range(PLACES):
+        ids = {}
+        for facing, pan in (("front", 0.0), ("rear", math.pi)):
+            robot.set_pan_tilt(pan, m.tilt_rad)
+            f = robot.capture()
+            ids[facing] = exp.add_view(f.image, f.odom_pose, pan_rad=f.pan_rad, tilt_rad=f.tilt_rad,
+                                       timestamp_s=f.timestamp_s, place=place, facing=facing)
+            truth[ids[facing]] = oracle.robot_pose()
+        exp.add_edge(ids["front"], ids["rear"], [0.0, 0.0, 0.0], length_m=0.0, kind="turn")
+        if fronts:
+            exp.add_edge(fronts[-1], ids["front"])
+        fronts.append(ids["front"])
+        robot.set_pan_tilt(0.0, m.tilt_rad)
+        if place < PLACES - 1:
+            assert not robot.drive(0.2, 0.0, SPACING_M / 0.2).bumped
+    return exp, truth, fronts
+
+
+@pytest.fixture(scope="module")
+def line_world(gl_backend, tmp_path_factory):
+    from visnav.sim.world import SimWorld
+
+    world = SimWorld("lab-open", 0)
+    exp, truth, fronts = _line_memory(world, tmp_path_factory.mktemp("nav") / "memory.sqlite")
+    yield world, exp, truth, fronts
+    exp.close()
+    world.close()
+
+
+class _Kidnapper:
+    """Passes a robot through; after ``after`` drive calls carries it away once."""
+
+    def __init__(self, robot, world, after, offset):
+        self._r, self._w, self.after, self.offset, self.calls, self.done = robot, world, after, offset, 0, False
+
+    def __getattr__(self, name):
+        return getattr(self._r, name)
+
+    def drive(self, *a, **kw):
+        self.calls += 1
+        if self.calls == self.after and not self.done:
+            from visnav.sim.oracle import Oracle
+
+            p = Oracle(self._w).robot_pose()
+            c, s = math.cos(p[2]), math.sin(p[2])
+            dx, dy, dth = self.offset
+            self._w.place_robot((p[0] + c * dx - s * dy, p[1] + s * dx + c * dy, p[2] + dth))
+            self.done = True
+        return self._r.drive(*a, **kw)
+
+
+def _score(oracle, truth, vid):
+    e = relative(truth[vid], oracle.robot_pose())
+    return math.hypot(e[0], e[1]), abs(math.degrees(e[2]))
+
+
+def test_plan_refuses_an_unjoined_goal_with_a_clear_message(line_world, tmp_path):
+    from visnav.sim.robot import SimRobot
+
+    world, exp, truth, fronts = line_world
+    nav = Navigator(SimRobot(world, 0), exp)
+    views, cps = nav.plan(fronts[0], fronts[-1])
+    assert views[0] == fronts[0] and views[-1] == fronts[-1]
+    assert cps == [fronts[1], fronts[2]]  # one checkpoint per intermediate place, then the goal
+    # a view nobody joined to the graph
+    img = exp.view(fronts[0]).image
+    lone = exp.add_view(img, [5.0, 5.0, 0.0], tilt_rad=exp.info(fronts[0])["tilt_rad"], place=99)
+    try:
+        with pytest.raises(NoPathError, match=rf"no path from view {fronts[0]} to view {lone}"):
+            nav.plan(fronts[0], lone)
+        with pytest.raises(InvalidInputError, match="no view 12345"):
+            nav.navigate(12345)
+    finally:
+        exp.graph.remove_node(lone)  # keep the module's memory as the other tests expect it
+
+
+@pytest.mark.slow
+def test_feed_forward_chains_through_places_to_the_goal(line_world):
+    """From the first place to the last: it passes the middle place without
+    stopping (feed-forward) and ends on the goal view's pose."""
+    from visnav.sim.oracle import Oracle
+    from visnav.sim.robot import SimRobot
+
+    world, exp, truth, fronts = line_world
+    world.reset(START)
+    robot = SimRobot(world, 3)
+    oracle = Oracle(world)
+    speeds_near_middle = []
+    mid = truth[fronts[1]]
+
+    class Watch:
+        def __getattr__(self, name):
+            return getattr(robot, name)
+
+        def drive(self, v, w, *a, **kw):
+            if np.hypot(*(oracle.robot_pose()[:2] - mid[:2])) < 0.3:
+                speeds_near_middle.append(v)
+            return robot.drive(v, w, *a, **kw)
+
+    res = Navigator(Watch(), exp).navigate(fronts[-1])
+    assert res.reached, res.reason
+    assert res.checkpoints == [fronts[1], fronts[2]]
+    assert speeds_near_middle and min(speeds_near_middle) > 0.05  # no stop at the checkpoint
+    t, r = _score(oracle, truth, fronts[-1])
+    assert t < 0.03 and r < 1.0, (t, r)
+
+
+@pytest.mark.slow
+def test_relocalizes_after_a_kidnap(line_world):
+    """Carried 0.4 m sideways and 0.2 m back and turned by 17 degrees on the
+    way, unknown to its odometry, it notices that the floor no longer agrees,
+    localizes again and still arrives."""
+    from visnav.sim.oracle import Oracle
+    from visnav.sim.robot import SimRobot
+
+    world, exp, truth, fronts = line_world
+    world.reset(START)
+    robot = _Kidnapper(SimRobot(world, 5), world, after=25, offset=(-0.2, 0.4, 0.3))
+    oracle = Oracle(world)
+    res = Navigator(robot, exp).navigate(fronts[-1])
+    assert robot.done
+    assert res.relocalizations >= 1
+    assert res.reached, res.reason
+    t, r = _score(oracle, truth, fronts[-1])
+    assert t < 0.05 and r < 1.0, (t, r)
