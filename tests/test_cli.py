@@ -91,3 +91,33 @@ def test_new_commands_refuse_bad_input(tmp_path):
 def test_fault_options_are_checked(tmp_path):
     assert "door width" in _one_error_line(_run("world", "show", "--layout", "corridor", "--door-width", "5",
                                                  "--out", str(tmp_path)))
+
+
+def test_navigation_commands_refuse_bad_input(tmp_path):
+    import numpy as np
+
+    from visnav.geometry.camera import intrinsics_from_hfov
+    from visnav.memory.experience import VisualExperience
+
+    mem = tmp_path / "mem"
+    mem.mkdir()
+    img = np.random.default_rng(0).integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    with VisualExperience.create(mem / "memory.sqlite", intrinsics_from_hfov(320, 240, np.radians(60)),
+                                 metadata={"layout": "lab-open", "seed": 0}) as exp:
+        exp.add_view(img, [0.0, 0.0, 0.0])
+    before = (mem / "memory.sqlite").read_bytes()
+    nav = ("navigate", "--layout", "lab-open", "--seed", "0", "--out", str(tmp_path / "o"))
+    assert "no view 99" in _one_error_line(_run(*nav, "--memory", str(mem), "--goal", "99"))
+    notes = tmp_path / "notes.txt"
+    notes.write_text("not an image")
+    assert "cannot read" in _one_error_line(_run(*nav, "--memory", str(mem), "--goal", str(notes)))
+    assert "neither a view id" in _one_error_line(_run(*nav, "--memory", str(mem), "--goal", "nowhere.png"))
+    assert "--start" in _one_error_line(_run(*nav, "--memory", str(mem), "--goal", "1", "--start", "1,2"))
+    assert "no memory.sqlite" in _one_error_line(_run(*nav, "--memory", str(tmp_path / "o"), "--goal", "1"))
+    line = _one_error_line(_run("navigate", "--layout", "corridor", "--seed", "2", "--out", str(tmp_path / "o"),
+                                "--memory", str(mem), "--goal", "1"))
+    assert "was built in lab-open seed 0" in line
+    ev = ("eval", "navigation", "--layout", "lab-open", "--seed", "0", "--json", str(tmp_path / "n.json"))
+    assert "truth.json" in _one_error_line(_run(*ev, "--memory", str(mem)))
+    assert ">= 1" in _one_error_line(_run(*ev, "--memory", str(mem), "--starts", "0"))
+    assert (mem / "memory.sqlite").read_bytes() == before and notes.read_text() == "not an image"

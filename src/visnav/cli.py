@@ -45,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--quiet", action="store_true", help="no progress messages")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    demo = sub.add_parser("demo", help="the main job: explore the default world from images, build the memory, report")
+    demo = sub.add_parser("demo", help="the main job: explore the default world from images, then navigate to goal views, report")
     _world_args(demo, required=False)
     demo.add_argument("--out", default="out/demo", help="report folder (default out/demo)")
 
@@ -143,16 +143,17 @@ def _configs(args):
 def _run(args) -> int:
     progress = not args.quiet
     if args.command == "demo":
-        from visnav.experiments.explore import ExploreConfig, run_explore  # noqa: PLC0415
+        from visnav.experiments.demo import run_demo  # noqa: PLC0415
 
         options, robot = _configs(args)
-        s = run_explore(ExploreConfig(layout=args.layout, seed=args.seed, options=options, robot=robot), args.out,
-                        progress=progress)
-        out = Path(args.out)
-        print(f"demo: explored {args.layout} seed {args.seed}: coverage {s['coverage']:.3f}, {s['collisions']} "
-              f"collisions, {s['views']} views at {s['places']} places, {s['path_length_m']:.1f} m in "
-              f"{s['sim_time_s']:.0f} s simulated ({s['reason']}); memory {out / 'memory.sqlite'}, report "
-              f"{out / 'map.png'}, {out / 'horizons.png'}, {out / 'exploration.json'}")
+        s = run_demo(args.layout, args.seed, args.out, options=options, robot=robot, progress=progress)
+        out, e = Path(args.out), s["exploration"]
+        legs = "; ".join(f"view {g['goal_view']} {g['translational_error_mm']:.0f} mm/{g['rotational_error_deg']:.1f} deg"
+                         for g in s["tour"])
+        print(f"demo: explored {args.layout} seed {args.seed}: coverage {e['coverage']:.3f}, {e['collisions']} "
+              f"collisions, {e['views']} views at {e['places']} places ({e['reason']}); then navigated to "
+              f"{s['reached']}/{len(s['tour'])} goal views within 100 mm and 10 deg ({legs}), {s['collisions']} "
+              f"collisions; report {out / 'tour.png'}, {out / 'map.png'}, {out / 'tour.json'}")
         return 0
     if args.command == "teach":
         from visnav.experiments.teach import TeachConfig, run_teach  # noqa: PLC0415

@@ -119,6 +119,7 @@ class _Explorer:
         self.res = ExplorationResult(reason="running")
         self.place = 0
         self.prev_views: dict[float, int] = {}
+        self._track_mark = 0  # where the odometry track of the current leg between places starts
         self.seg_time = 0.0
         self.seg_count = 0
         self.t_start = robot.time()
@@ -172,13 +173,15 @@ class _Explorer:
             turn = abs(math.radians(((b - a + 180) % 360) - 180))
             self.exp.add_edge(ids[a], ids[b], [0.0, 0.0, 0.0], length_m=0.0, time_s=turn / self.cfg.turn_speed_rad_s,
                               kind="turn")
+        via, driven = self._route_since_last_place()
         if self.prev_views:
             for pan, vid in ids.items():
                 prev = self.prev_views.get(pan)
                 if prev is None:
                     continue
                 odo = compose(inverse(self.exp.info(prev)["odom_pose"]), self.exp.info(vid)["odom_pose"])
-                info = {"source": "odometry"}
+                # the route actually driven (frame F), so that navigation can follow it around obstacles
+                info = {"source": "odometry", "via": via}
                 if pan == 0.0:
                     # relative pose of the new front view from the floor it shares with the previous one
                     ground, n_in = self.exp.floor_relative_pose(prev, frames[pan].image)
@@ -186,15 +189,32 @@ class _Explorer:
                         # ground frame of the camera = base frame shifted by the camera's forward offset
                         cam_b = np.array([self.mount.forward_m, 0.0, 0.0])
                         meas = compose(compose(cam_b, inverse(ground)), inverse(cam_b))
-                        info = {"source": "odometry", "floor_inliers": n_in, "floor_pose": meas.tolist(),
-                                "floor_minus_odometry_m": float(np.hypot(*(meas[:2] - odo[:2])))}
+                        info |= {"floor_inliers": n_in, "floor_pose": meas.tolist(),
+                                 "floor_minus_odometry_m": float(np.hypot(*(meas[:2] - odo[:2])))}
                         self.res.edge_checks.append(info["floor_minus_odometry_m"])
-                self.exp.add_edge(prev, vid, odo, kind="drive", info=info)
+                self.exp.add_edge(prev, vid, odo, kind="drive", info=info,
+                                  length_m=max(driven, float(np.hypot(odo[0], odo[1]))))
         self.prev_views = ids
         self.res.place_poses.append(self.robot.odometry().tolist())
         self.place += 1
         self.res.places = self.place
         self.res.views = len(self.exp)
+
+    def _route_since_last_place(self, spacing_m: float = 0.3) -> tuple[list, float]:
+        """The odometry track driven since the previous place, thinned to a
+        point every ``spacing_m`` (frame F, [[x, y], ...] without the ends),
+        and its length (m)."""
+        track = [p[:2] for p in self.res.odometry_track[self._track_mark:]]
+        self._track_mark = len(self.res.odometry_track)
+        via, driven, since = [], 0.0, 0.0
+        for a, b in zip(track, track[1:]):
+            step = float(math.hypot(b[0] - a[0], b[1] - a[1]))
+            driven += step
+            since += step
+            if since >= spacing_m:
+                via.append([float(b[0]), float(b[1])])
+                since = 0.0
+        return via[:-1] if via else via, driven
 
     # ------------------------------------------------------------ planning
     def _costs(self) -> np.ndarray:

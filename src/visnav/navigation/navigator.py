@@ -70,6 +70,7 @@ class NavigationConfig:
     cruise_speed_m_s: float = 0.25
     turn_gain: float = 1.5
     pass_radius_m: float = 0.3
+    via_radius_m: float = 0.2
     approach_m: float = 1.2
     correct_every_s: float = 0.5
     #: a registration this far from the odometry prediction is not believed (m, deg)
@@ -86,6 +87,8 @@ class NavigationConfig:
     epipolar_px: float = 1.5
     confirm_m: float = 0.15
     confirm_deg: float = 8.0
+    #: with no confirmed fix, go on the strongest one on trial (tracking confirms or refutes it)
+    provisional: bool = True
     look_around_deg: tuple[float, ...] = (0.0, 60.0, -60.0, 120.0, -120.0, 180.0)
     stop_translation_m: float = 0.004
     stop_rotation_deg: float = 0.3
@@ -135,6 +138,8 @@ class NavigationResult:
     start_view: int = -1
     plan: list = field(default_factory=list)
     checkpoints: list = field(default_factory=list)
+    #: positions (frame M) driven through: recorded routes and checkpoints, the goal last
+    waypoints: list = field(default_factory=list)
     relocalizations: int = 0
     corrections: int = 0
     rejected_corrections: int = 0
@@ -232,8 +237,11 @@ class Navigator:
 
         A fix counts when it has ``min_support`` or agrees with another head
         angle; the head stops looking around when one has both. The fix with
-        most agreeing head angles, then most support, wins. Raises
-        LocalizationError when no fix counts.
+        most agreeing head angles, then most support, wins. When none counts
+        and ``provisional`` is set, the fix with most floor inliers is used on
+        trial: the tracking gate then confirms it as new stretches of floor
+        come into view, or the robot finds itself lost and localizes again.
+        Raises LocalizationError when nothing registers at all.
         """
         cfg = self.cfg
         tilt = self.mount.tilt_rad
@@ -253,6 +261,11 @@ class Navigator:
             if sure:
                 break
         self.robot.set_pan_tilt(0.0, tilt)
+        if best is None and fixes and cfg.provisional:
+            # nothing confirmed: take the strongest fix on trial; tracking confirms it as the robot moves
+            # (fixes on new stretches of floor agree with it) or refutes it (lost -> localize again)
+            best = max((f for _, f, _ in fixes), key=lambda f: f.registration.inliers)
+            self._say(f"no confirmed fix: trying view {best.view_id} ({best.registration.inliers} floor inliers)")
         if best is None:
             raise LocalizationError(f"no place in the memory is confirmed by the floor and the whole image "
                                     f"({len(fixes)} unconfirmed floor registrations)")
@@ -321,6 +334,26 @@ class Navigator:
         checkpoints = [v for v in checkpoints if self.exp.info(v)["place"] != goal_place] + [goal_view]
         return views, checkpoints
 
+    def waypoints(self, views: list[int], checkpoints: list[int]) -> list[tuple[np.ndarray, int | None]]:
+        """The positions (frame ``M``) to drive through: each checkpoint's
+        base position, preceded by the route the memory recorded on the edge
+        that leads there (``info["via"]``, the path actually driven while
+        exploring, so the robot goes around what it went around then).
+        Each item is ``(xy (2,), view id or None)``; the goal view is last."""
+        out: list[tuple[np.ndarray, int | None]] = []
+        cps = set(checkpoints)
+        for u, v in zip(views[:-1], views[1:]):
+            if self.exp.info(u)["place"] != self.exp.info(v)["place"]:
+                data = self.exp.graph.get_edge_data(u, v)
+                e = min(data.values(), key=lambda d: d[self.cfg.weight])
+                via = [np.asarray(p, float) for p in (e.get("info") or {}).get("via", [])]
+                out += [(p, None) for p in (via if e["a"] == u else via[::-1])]
+            if v in cps:
+                out.append((self._view_pose(v)[:2], v))
+        if not out or out[-1][1] != views[-1]:
+            out.append((self._view_pose(views[-1])[:2], views[-1]))
+        return out
+
     def _view_facing(self, place_view: int, heading_M: float) -> int:
         """The view at ``place_view``'s place whose camera looks most nearly along ``heading_M``."""
         place = self.exp.info(place_view)["place"]
@@ -336,17 +369,19 @@ class Navigator:
 
     # ------------------------------------------------------------ motion
     def _drive(self, v: float, w: float, res: NavigationResult) -> bool:
+        """One control period; False when a bump could not be got around."""
         rep = self.robot.drive(v, w, self.cfg.period_s, stop_on_bump=True)
-        if rep.bumped:  # touched something the sonar missed: back away from it
+        ok = True
+        if rep.bumped:  # touched something the sonar missed (a table top, a chair seat): go around it
             res.bumps += 1
-            self.robot.drive(-0.1 if v >= 0 else 0.1, 0.0, 1.0, stop_on_bump=False)
+            ok = self._avoid(res, reverse_m=0.25)
         odom = self.robot.odometry()
         if self._last_odom is not None:
             step = float(np.hypot(*(odom[:2] - self._last_odom[:2])))
             res.path_length_m += step
             self._path_m += step
         self._last_odom = odom
-        return rep.bumped
+        return ok
 
     def _obstacle(self, res: NavigationResult) -> bool:
         """Sonar safety (Sect. 3.4): wait for a moving obstacle, else go around it.
@@ -361,21 +396,28 @@ class Navigator:
             r = self.robot.sonar()
             if r.range_m is None or r.range_m > cfg.sonar_stop_m + 0.1:
                 return True
+        return self._avoid(res, reverse_m=0.2)
+
+    def _avoid(self, res: NavigationResult, reverse_m: float) -> bool:
+        """Back off ``reverse_m``, look both ways with the body (the sonar
+        looks forward) and drive a little toward the freer side; the steering
+        then takes the robot on. False after ``max_avoidances``."""
+        cfg = self.cfg
         res.avoidances += 1
         if res.avoidances > cfg.max_avoidances:
             return False
-        # back off, look both ways with the body (the sonar looks forward), go the freer way
-        self.robot.drive(-0.15, 0.0, 0.2 / 0.15)
+        self.robot.drive(-0.15, 0.0, reverse_m / 0.15, stop_on_bump=True)
+        turn = math.radians(70)
         ranges = {}
         for sign in (1.0, -1.0):
-            self.robot.drive(0.0, sign * 0.8, math.radians(70) / 0.8)
-            s = self.robot.sonar()
-            ranges[sign] = s.max_range_m if s.range_m is None else s.range_m
-            self.robot.drive(0.0, -sign * 0.8, math.radians(70) / 0.8)
+            self.robot.drive(0.0, sign * 0.8, turn / 0.8)
+            son = self.robot.sonar()
+            ranges[sign] = son.max_range_m if son.range_m is None else son.range_m
+            self.robot.drive(0.0, -sign * 0.8, turn / 0.8)
         sign = max(ranges, key=ranges.get)
-        self.robot.drive(0.0, sign * 0.8, math.radians(70) / 0.8)
+        self.robot.drive(0.0, sign * 0.8, turn / 0.8)
         if ranges[sign] > cfg.sonar_stop_m + cfg.avoid_drive_m:
-            self.robot.drive(0.2, 0.0, cfg.avoid_drive_m / 0.2)
+            self.robot.drive(0.2, 0.0, cfg.avoid_drive_m / 0.2, stop_on_bump=True)
         return True
 
     def _steer_through(self, target_M: np.ndarray) -> tuple[float, float, float]:
@@ -487,37 +529,44 @@ class Navigator:
         goal_M = self._view_pose(goal)
         last_corr = self.robot.time()
         self._mark_fix()
-        # ---- feed forward through the intermediate places
+        # ---- feed forward through the intermediate places and the recorded routes between them
+        wps = self.waypoints(res.plan, checkpoints)
+        res.waypoints = [p.tolist() for p, _ in wps]
         i = 0
-        while i < len(checkpoints) - 1:
+        while i < len(wps) - 1:
             if self.robot.time() > t_end:
                 return "time limit"
             here = self.pose_M()
-            dists = [math.hypot(*relative(here, self._view_pose(c))[:2]) for c in checkpoints]
-            if dists[-1] < cfg.approach_m:
-                break  # the goal is in reach: feedback on it from here
-            # a later checkpoint nearer than the current one (the graph's path doubles back): take it
-            later = [j for j in range(i + 1, len(checkpoints) - 1) if dists[j] < min(dists[i], cfg.approach_m)]
+            straight = math.hypot(*relative(here, goal_M)[:2])
+            if straight < cfg.approach_m:
+                ahead = [here[:2]] + [p for p, _ in wps[i:]]
+                along = sum(math.hypot(*(b - a)) for a, b in zip(ahead, ahead[1:]))
+                if along < 1.3 * straight + 0.2:
+                    break  # the goal is in reach with no detour left: feedback on it from here
+            # a waypoint a little further along that is nearer than the current one: take it (smooths corners)
+            d_i = math.hypot(*(wps[i][0] - here[:2]))
+            later = [j for j in range(i + 1, min(i + 3, len(wps) - 1)) if math.hypot(*(wps[j][0] - here[:2])) < d_i]
             if later:
                 i = max(later)
-            cp = checkpoints[i]
-            v, w, dist = self._steer_through(self._view_pose(cp))
-            if dist < cfg.pass_radius_m:
+            target, view = wps[i]
+            v, w, dist = self._steer_through(np.array([target[0], target[1], 0.0]))
+            if dist < (cfg.pass_radius_m if view is not None else cfg.via_radius_m):
                 i += 1
                 continue
             if self.robot.time() - last_corr >= cfg.correct_every_s:
                 last_corr = self.robot.time()
-                view = self._view_facing(cp, here[2])
                 frame = self.robot.capture()
-                if self._correct(view, res, frame) is None:
-                    near = self.nearest_view(self.pose_M(frame.odom_pose), frame.pan_rad)
-                    if near != view:
-                        self._correct(near, res, frame)
+                fixed = False
+                if view is not None:
+                    fixed = self._correct(self._view_facing(view, here[2]), res, frame) is not None
+                if not fixed:
+                    self._correct(self.nearest_view(self.pose_M(frame.odom_pose), frame.pan_rad), res, frame)
                 if self._lost():
                     return "lost"
             if v > 0 and not self._obstacle(res):
                 return "blocked by an obstacle"
-            self._drive(v, w, res)
+            if not self._drive(v, w, res):
+                return "blocked by an obstacle"
             self._trace(res, "feed-forward")
         # ---- to within reach of the goal, then feedback on it
         return self._feedback(goal, goal_M, res, t_end)
@@ -557,7 +606,8 @@ class Navigator:
             self.robot.set_pan_tilt(self._pan_toward(th + goal_pan, frame.pan_rad), tilt, wait=False)
             if v > 0 and not self._obstacle(res):
                 return "blocked by an obstacle"
-            self._drive(v, w, res)
+            if not self._drive(v, w, res):
+                return "blocked by an obstacle"
             self._trace(res, "feedback")
 
     def _feedback_command(self, g: np.ndarray, steer: UnicycleServo) -> tuple[float, float]:
