@@ -1,4 +1,4 @@
-"""The main job end to end: teach route, image database, report."""
+"""The main job end to end: exploration, the navigation tour, the report; and the teach route."""
 
 import json
 import math
@@ -29,3 +29,19 @@ def test_demo_builds_the_image_database(tmp_path, gl_backend):
         assert [v.facing for v in views[:4]] == ["front", "rear", "front", "rear"]
         assert abs(abs(views[1].pan_rad) - math.pi) < 0.01
         assert db.intrinsics.width == 320 and views[0].image.shape == (240, 320, 3)
+
+
+@pytest.mark.slow
+def test_demo_explores_then_navigates_to_a_goal_view(tmp_path, gl_backend):
+    """`visnav demo` end to end: exploration, then a tour leg scored by the oracle."""
+    from visnav.experiments.demo import run_demo
+
+    s = run_demo("lab-cluttered", 0, tmp_path, goals=1, progress=False)
+    assert s["exploration"]["collisions"] == 0 and s["exploration"]["coverage"] > 0.8
+    (leg,) = s["tour"]
+    assert leg["reason"] == "reached", leg
+    assert leg["translational_error_mm"] < 100 and leg["rotational_error_deg"] < 10
+    assert s["collisions"] == 0 and s["reached"] == 1
+    for name in ("tour.png", "tour.json", "map.png", "memory.sqlite", "exploration.json"):
+        assert (tmp_path / name).stat().st_size > 1000
+    assert json.loads((tmp_path / "tour.json").read_text())["tour"][0]["goal_view"] == leg["goal_view"]

@@ -47,3 +47,20 @@ def test_centre_column_matches_eq_3_2_and_horizon():
     assert not floor_points(above, K.K, h, A)[1][0] and np.isnan(floor_distance_bearing(above, K.K, h, A)[0][0])
     with pytest.raises(InvalidInputError):
         floor_points(px, K.K, 0.0, A)
+
+
+def test_camera_motion_from_ground_pose_matches_the_mount_chain():
+    """Against the pan-tilt mount's transforms of the unicycle law (an independent construction)."""
+    from visnav.control.unicycle import base_from_camera
+    from visnav.geometry.ground import camera_motion_from_ground_pose
+
+    h, tilt = 0.5, math.radians(15)
+    T_gc = base_from_camera(h, 0.0, tilt)  # camera in its own ground frame
+    for x, y, th in [(0.7, -0.3, 0.4), (-1.2, 0.5, -2.0), (0.0, 0.0, 0.0)]:
+        G = np.eye(4)
+        G[:2, :2] = [[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]]
+        G[:2, 3] = [x, y]
+        T = np.linalg.inv(T_gc) @ G @ T_gc
+        R, t = camera_motion_from_ground_pose((x, y, th), h, tilt)
+        assert np.allclose(R, T[:3, :3]) and np.allclose(t, T[:3, 3])
+        assert np.isclose(np.linalg.det(R), 1.0)

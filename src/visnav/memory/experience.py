@@ -74,6 +74,9 @@ class ExperienceConfig:
     voting_k: int = 5
     max_fit_samples: int = 2000
     floor_rerank: bool = True
+    #: "birdseye": top views of the floor registered rigidly (visnav.vision.birdseye); "perspective":
+    #: matched perspective features put on the floor (floor_relative_pose)
+    floor_method: str = "birdseye"
     floor_candidates: int = 10
     floor_min_inliers: int = 12
     floor_threshold_m: float = 0.04
@@ -86,6 +89,8 @@ class ExperienceConfig:
             raise InvalidInputError(f"unknown localization method {self.method!r}; choose one of {', '.join(METHODS)}")
         if self.n_components < 1:
             raise InvalidInputError(f"n_components must be >= 1, got {self.n_components}")
+        if self.floor_method not in ("birdseye", "perspective"):
+            raise InvalidInputError(f"floor_method must be 'birdseye' or 'perspective', got {self.floor_method!r}")
         self.landmarks.validate()
         self.retrieval.validate()
 
@@ -174,6 +179,7 @@ class VisualExperience:
         self._hybrid: HybridRetrieval | None = None
         self._voting: dict[str, LandmarkVoting] = {}
         self._models: dict[str, object] = {}
+        self._floor_matcher = None
 
     # ------------------------------------------------------------ open / create
     @classmethod
@@ -312,6 +318,8 @@ class VisualExperience:
         sv = StoredView(view_id, img, np.asarray(view["odom_pose"], float), view["pan_rad"], view["tilt_rad"],
                         view["timestamp_s"], view["place"], view["facing"])
         self._remember_derived(sv, derived)
+        if self._floor_matcher is not None:
+            self._floor_matcher.forget(view_id)
 
     def __len__(self) -> int:
         return len(self._ids)
@@ -521,12 +529,32 @@ class VisualExperience:
             return None, n_in
         return np.array([M[0, 2], M[1, 2], math.atan2(M[1, 0], M[0, 0])]), n_in
 
+    def floor_matcher(self):
+        """The bird's-eye floor registration of this memory's camera
+        (:class:`~visnav.vision.birdseye.FloorMatcher`, views' top views cached);
+        needs the camera height and tilt."""
+        if self.camera_height_m is None:
+            raise InvalidInputError("this memory does not know its camera's height and tilt")
+        if self._floor_matcher is None:
+            from visnav.vision.birdseye import BirdsEye, FloorMatcher  # noqa: PLC0415
+
+            K = self.intrinsics
+            self._floor_matcher = FloorMatcher(BirdsEye(K.K, K.width, K.height, self.camera_height_m,
+                                                        self.camera_tilt_rad))
+        return self._floor_matcher
+
+    def _floor_pose(self, vid: int, image: np.ndarray, fq: Features | None):
+        if self.config.floor_method == "perspective":
+            return self.floor_relative_pose(vid, image, fq)
+        reg = self.floor_matcher().register(vid, lambda: self.view(vid).image, image)
+        return reg.pose, reg.inliers
+
     def _floor_check(self, image: np.ndarray, loc: Localization) -> Localization:
         rc = self.config.retrieval
-        fq = local_features(image, rc.features, rc.min_width)
+        fq = local_features(image, rc.features, rc.min_width) if self.config.floor_method == "perspective" else None
         best = None
         for vid in loc.candidates[: self.config.floor_candidates]:
-            pose, n_in = self.floor_relative_pose(int(vid), image, fq)
+            pose, n_in = self._floor_pose(int(vid), image, fq)
             if pose is None:
                 continue
             d = math.hypot(pose[0], pose[1]) + self.config.heading_weight_m_per_rad * abs(pose[2])

@@ -91,6 +91,8 @@ class NavigationConfig:
     provisional: bool = True
     look_around_deg: tuple[float, ...] = (0.0, 60.0, -60.0, 120.0, -120.0, 180.0)
     stop_translation_m: float = 0.004
+    #: at the goal, a fix on another view this recent (s) confirms the arrival too
+    confirm_within_s: float = 1.0
     stop_rotation_deg: float = 0.3
     gains: UnicycleGains = UnicycleGains(e_final_m=0.008)
     aligned_deg: float = 0.25
@@ -497,7 +499,7 @@ class Navigator:
         return (self._path_m - self._fix_path > self.cfg.lost_after_m
                 or self.robot.time() - self._fix_time > self.cfg.lost_after_s)
 
-    def nearest_view(self, pose_M: np.ndarray, pan_rad: float = 0.0) -> int:
+    def nearest_view(self, pose_M: np.ndarray, pan_rad: float = 0.0, exclude: int | None = None) -> int:
         """The stored view whose camera is nearest the camera of a base pose
         in ``M`` with the head at ``pan_rad`` (distance plus 0.5 m per radian
         of camera heading): where a plan starts, and the view most likely
@@ -506,7 +508,7 @@ class Navigator:
         fwd = self.mount.forward_m
         cam = compose(pose_M, _ground_in_base(fwd, pan_rad))
         for v in self.exp.view_ids:
-            if not self._registrable(v):
+            if v == exclude or not self._registrable(v):
                 continue
             inf = self.exp.info(v)
             vc = compose(np.asarray(inf["odom_pose"], float), _ground_in_base(fwd, inf["pan_rad"]))
@@ -586,8 +588,8 @@ class Navigator:
             if not fresh and self.robot.time() - last_other >= cfg.correct_every_s:
                 # the goal view does not register (yet): the stored view nearest the camera keeps the estimate
                 last_other = self.robot.time()
-                near = self.nearest_view(self.pose_M(frame.odom_pose), frame.pan_rad)
-                if near != goal:
+                near = self.nearest_view(self.pose_M(frame.odom_pose), frame.pan_rad, exclude=goal)
+                if near is not None:
                     self._correct(near, res, frame)
             if self._lost():
                 return "lost"
@@ -595,11 +597,14 @@ class Navigator:
             g = relative(self.pose_M(frame.odom_pose), goal_M)  # goal in the base frame
             res.final_goal_in_base = g.tolist()
             e, th = math.hypot(g[0], g[1]), float(wrap_angle(g[2]))
-            if fresh and e < cfg.stop_translation_m and abs(math.degrees(th)) < cfg.stop_rotation_deg:
+            # the estimate is confirmed by a fix on the goal view now, or on another view a moment ago
+            # (the goal's floor may have changed: moved furniture, a person standing on it)
+            confirmed = fresh or self.robot.time() - self._fix_time <= cfg.confirm_within_s
+            if confirmed and e < cfg.stop_translation_m and abs(math.degrees(th)) < cfg.stop_rotation_deg:
                 return "reached"
             v, w = self._feedback_command(g, steer)
             if steer.done:
-                if fresh:
+                if confirmed:
                     return "reached"
                 v, w = 0.0, 0.0  # wait for a registration to confirm
             # keep the camera looking along the goal view's heading: the same floor stays in view

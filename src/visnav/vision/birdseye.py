@@ -244,6 +244,12 @@ class FloorMatcher:
         self._tops: dict[object, np.ndarray] = {}
         self._cache: dict[tuple[object, bool], Features] = {}
 
+    def forget(self, key) -> None:
+        """Drop what is cached for reference ``key`` (its image changed)."""
+        self._tops.pop(key, None)
+        for fb in (False, True):
+            self._cache.pop((key, fb), None)
+
     def _top(self, key, image) -> np.ndarray:
         if key not in self._tops:
             self._tops[key] = self.be.warp(image() if callable(image) else image)
