@@ -22,14 +22,19 @@ Localization (Sect. 4.2) retrieves the most similar stored view with one of
 landmark voting over that appearance model), or ``orb`` (match counting).
 
 When the camera's height and tilt are known (they are for the thesis's
-robot), ``hybrid`` adds a metric check (``floor_rerank``): the matched
-features of each of the first candidates are put on the floor plane
-(:func:`~visnav.geometry.ground.floor_points`, eqs. 3.2-3.3), a rigid 2-D
-motion is fitted to them robustly (``cv2.estimateAffinePartial2D``, RANSAC,
-scale within 15 % of 1), and among the candidates whose floor agrees the
-one whose camera is nearest (``|t| + 0.5 m/rad |dtheta|``) wins. Its planar
-relative pose is returned with the result. On the development world this
-raised route queries from 0.82 to 0.93 correct.
+robot), ``hybrid`` adds a metric check (``floor_rerank``): each of the first
+candidates is registered with the query on the floor, and among the
+candidates whose floor agrees the one whose camera is nearest
+(``|t| + 0.5 m/rad |dtheta|``) wins; its planar relative pose is returned
+with the result. ``floor_method="birdseye"`` (default) registers metric top
+views of the floor (:mod:`visnav.vision.birdseye`); ``"perspective"`` puts
+the perspective images' matched features on the floor
+(:func:`~visnav.geometry.ground.floor_points`, eqs. 3.2-3.3) and fits a
+rigid 2-D motion to them (``cv2.estimateAffinePartial2D``, RANSAC, scale
+within 15 % of 1). On the development world the perspective check raised
+route queries from 0.82 to 0.93 correct; on unseen lab-cluttered s1 the
+top views raised queries 0.5 m beside the route from 0.11 to 0.44
+(route 0.90 -> 0.87, 30 against 60 queries per set).
 """
 
 from __future__ import annotations
