@@ -8,7 +8,7 @@ import pytest
 from visnav.errors import InvalidInputError, NoPathError
 from visnav.geometry.pose import relative
 from visnav.memory.experience import VisualExperience
-from visnav.navigation import NavigationConfig, Navigator
+from visnav.navigation import Navigator
 
 #: places of the line memory: along +x from START, this far apart (m)
 START = (1.1, 0.7, 0.0)  # a free straight line of lab-open seed 0 (0.45 m clearance)

@@ -14,7 +14,7 @@ import numpy as np
 
 from visnav.errors import InvalidInputError
 
-__all__ = ["prepare_out_dir", "write_json", "versions", "Progress", "jsonable"]
+__all__ = ["prepare_out_dir", "write_json", "versions", "Progress", "jsonable", "TruthRecorder"]
 
 
 def prepare_out_dir(path: str | Path) -> Path:
@@ -78,3 +78,38 @@ class Progress:
     def __call__(self, message: str) -> None:
         if self.enabled:
             print(f"[{self.stage} {time.perf_counter() - self.t0:6.1f}s] {message}", file=sys.stderr, flush=True)
+
+
+class TruthRecorder:
+    """A Robot that passes everything through to a sim robot and notes, from
+    the oracle, the true pose of each capture (``captures``, keyed by
+    timestamp and pan), the true base pose after each drive (``track``) and
+    the bumper contacts (``bumps``). For scoring only: the mission it is
+    handed to never sees these."""
+
+    def __init__(self, robot, oracle):
+        self._r, self._o = robot, oracle
+        self.captures: dict[tuple[float, float], dict] = {}
+        self.track = [oracle.robot_pose().tolist()]
+        self.bumps: list[dict] = []
+
+    def __getattr__(self, name):
+        return getattr(self._r, name)
+
+    @property
+    def path(self) -> list[list[float]]:
+        """The true (x, y) of the base after each drive, metres."""
+        return [p[:2] for p in self.track]
+
+    def capture(self):
+        f = self._r.capture()
+        self.captures[(round(f.timestamp_s, 6), round(f.pan_rad, 3))] = {
+            "base": self._o.robot_pose().tolist(), "camera": self._o.camera_pose_2d().tolist()}
+        return f
+
+    def drive(self, *a, **kw):
+        rep = self._r.drive(*a, **kw)
+        self.track.append(self._o.robot_pose().tolist())
+        if rep.bumped:
+            self.bumps.append({"pose": self.track[-1], "v": rep.v_mps, "omega": rep.omega_radps, "t": self._r.time()})
+        return rep

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from visnav.experiments.common import Progress, versions, write_json
-from visnav.experiments.eval_navigation import _Tracker, pick_destinations, score_run
+from visnav.experiments.common import Progress, TruthRecorder, versions, write_json
+from visnav.experiments.eval_navigation import pick_destinations, score_run
 from visnav.experiments.explore import ExploreConfig, run_explore
 from visnav.memory.experience import VisualExperience
 from visnav.navigation import NavigationConfig, Navigator
@@ -47,27 +47,25 @@ def run_demo(layout: str, seed: int, out_dir, *, options: WorldOptions | None = 
     base_truth = {v: np.asarray(p, float) for v, p in zip(exp.view_ids, truth["view_base_pose"])}
     world = SimWorld(layout, seed, options, robot_config=robot)
     oracle = Oracle(world)
-    sim_robot = SimRobot(world, seed + 1)
-    navigator = Navigator(sim_robot, exp, NavigationConfig(), progress=say)
-    candidates = pick_destinations(exp, navigator, world, oracle, base_truth, 250, 0.35)
+    candidates = pick_destinations(exp, world, oracle, base_truth, 250, 0.35)
     tour = candidates[1: goals + 1] if len(candidates) > goals else candidates[:goals]
     world.reset(tuple(truth["trajectory"][0]))
-    tracked = _Tracker(SimRobot(world, seed + 1), oracle)
+    tracked = TruthRecorder(SimRobot(world, seed + 1), oracle)
     navigator = Navigator(tracked, exp, NavigationConfig(), progress=say)
     legs = []
     for k, vid in enumerate(tour):
         say(f"goal {k + 1}/{len(tour)}: view {vid}")
-        start = len(tracked.path)
+        start = len(tracked.track)
         res = navigator.navigate(vid)
         sc = score_run(base_truth[vid], oracle.robot_pose())
-        legs.append({"goal_view": vid, "reason": res.reason, **sc, "collisions_so_far": tracked.bumps,
+        legs.append({"goal_view": vid, "reason": res.reason, **sc, "collisions_so_far": len(tracked.bumps),
                      "path_length_m": res.path_length_m, "sim_time_s": res.time_s, "relocalizations": res.relocalizations,
-                     "checkpoints": res.checkpoints, "path_index": [start, len(tracked.path)]})
+                     "checkpoints": res.checkpoints, "path_index": [start, len(tracked.track)]})
         say(f"view {vid}: {res.reason}, {sc['translational_error_mm']:.1f} mm and {sc['rotational_error_deg']:.2f} deg "
             f"from the goal ({res.time_s:.0f} s simulated)")
     summary = {"exploration": {k: explored[k] for k in ("coverage", "collisions", "views", "places", "path_length_m",
                                                          "sim_time_s", "reason")},
-               "tour": legs, "collisions": tracked.bumps,
+               "tour": legs, "collisions": len(tracked.bumps),
                "reached": int(sum(leg["translational_error_mm"] <= 100 and leg["rotational_error_deg"] <= 10 for leg in legs)),
                "wall_time_s": time.perf_counter() - t0, "versions": versions()}
     write_json(out / "tour.json", summary)

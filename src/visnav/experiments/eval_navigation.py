@@ -36,15 +36,17 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import networkx as nx
 import numpy as np
-from scipy import ndimage
 
 from visnav.errors import InvalidInputError
-from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
+from visnav.experiments.common import Progress, TruthRecorder, prepare_out_dir, versions, write_json
+from visnav.experiments.teach import grid_graph
 from visnav.geometry.pose import relative
 from visnav.memory.experience import VisualExperience
 from visnav.navigation import NavigationConfig, Navigator
 from visnav.sim.config import RobotConfig, WorldOptions, config_to_dict
+from visnav.sim.layouts import GRID_RESOLUTION
 from visnav.sim.oracle import Oracle
 from visnav.sim.robot import SimRobot
 from visnav.sim.world import SimWorld
@@ -70,25 +72,6 @@ class NavigationEvalConfig:
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
 
 
-class _Tracker:
-    """A Robot that passes everything through and records the true path and
-    bumper contacts (scoring only; the navigator never sees it)."""
-
-    def __init__(self, robot: SimRobot, oracle: Oracle):
-        self._r, self._o = robot, oracle
-        self.path = [oracle.robot_pose()[:2].tolist()]
-        self.bumps = 0
-
-    def __getattr__(self, name):
-        return getattr(self._r, name)
-
-    def drive(self, *a, **kw):
-        rep = self._r.drive(*a, **kw)
-        self.path.append(self._o.robot_pose()[:2].tolist())
-        self.bumps += int(rep.bumped)
-        return rep
-
-
 def score_run(goal_true: np.ndarray, final_true: np.ndarray) -> dict:
     """Errors of the final base pose against the goal's (both (3,) world frame)."""
     err = relative(goal_true, final_true)
@@ -97,20 +80,22 @@ def score_run(goal_true: np.ndarray, final_true: np.ndarray) -> dict:
     return {"translational_error_mm": t_mm, "rotational_error_deg": r_deg}
 
 
-def pick_destinations(exp: VisualExperience, navigator: Navigator, world: SimWorld, oracle: Oracle,
-                      base_truth: dict, min_features: int, min_floor_fraction: float) -> list[int]:
-    """Registrable views that show floor (at least ``min_floor_fraction`` of
-    the image by the oracle's labels, and ``min_features`` top-view
-    features), in farthest-point order of their stored positions (the first
-    few are spread over the places)."""
+def pick_destinations(exp: VisualExperience, world: SimWorld, oracle: Oracle, base_truth: dict, min_features: int,
+                      min_floor_fraction: float, birdseye=None) -> list[int]:
+    """Views taken at the memory's camera tilt that show floor (at least
+    ``min_floor_fraction`` of the image by the oracle's labels, and
+    ``min_features`` top-view features with the ``birdseye`` settings), in
+    farthest-point order of their stored positions (the first few are
+    spread over the places)."""
+    matcher = exp.floor_matcher(birdseye)
     ok = []
     for vid in exp.view_ids:
-        if not navigator._registrable(vid):
+        if abs(exp.info(vid)["tilt_rad"] - exp.camera_tilt_rad) >= 1e-3:
             continue
         world.place_robot(base_truth[vid], exp.info(vid)["pan_rad"])
         if (oracle.pixel_labels() == 0).mean() < min_floor_fraction:
             continue
-        f = navigator.matcher.reference(vid, lambda v=vid: exp.view(v).image)
+        f = matcher.reference(vid, lambda v=vid: exp.view(v).image)
         if len(f) >= min_features:
             ok.append(vid)
     if not ok:
@@ -147,30 +132,16 @@ def pick_starts(world: SimWorld, oracle: Oracle, goal_base: np.ndarray, goal_cam
 
 def _shortest_free_path_m(oracle: Oracle, spec, a_xy, b_xy, clearance_m: float) -> float | None:
     """Length of the shortest 8-connected path on the oracle's grid with clearance (m)."""
-    import networkx as nx  # noqa: PLC0415
-
-    acc = oracle.accessible_grid(clearance_m)
     step = 2  # a coarser grid keeps the graph small
-    sub = acc[::step, ::step]
-    from visnav.sim.layouts import GRID_RESOLUTION  # noqa: PLC0415
-
-    res = GRID_RESOLUTION * step
-    G = nx.grid_2d_graph(*sub.shape)
-    G.remove_nodes_from([tuple(p) for p in np.argwhere(~sub)])
-    for (r, c) in list(G.nodes):
-        for dr, dc in ((1, 1), (1, -1)):
-            if (r + dr, c + dc) in G:
-                G.add_edge((r, c), (r + dr, c + dc), weight=math.sqrt(2))
-    nx.set_edge_attributes(G, {e: G.edges[e].get("weight", 1.0) for e in G.edges}, "weight")
+    G = grid_graph(oracle.accessible_grid(clearance_m)[::step, ::step])
+    nodes = np.array(list(G.nodes))
 
     def node(xy):
         r, c = spec.world_to_cell(*xy)
-        nodes = np.array(list(G.nodes))
-        k = int(np.argmin(np.hypot(nodes[:, 0] - r / step, nodes[:, 1] - c / step)))
-        return tuple(nodes[k])
+        return tuple(nodes[int(np.argmin(np.hypot(nodes[:, 0] - r / step, nodes[:, 1] - c / step)))])
 
     try:
-        return float(nx.astar_path_length(G, node(a_xy), node(b_xy), weight="weight") * res)
+        return float(nx.astar_path_length(G, node(a_xy), node(b_xy), weight="weight") * GRID_RESOLUTION * step)
     except nx.NetworkXNoPath:
         return None
 
@@ -202,9 +173,8 @@ def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_d
     world = SimWorld(cfg.layout, cfg.seed, cfg.options, robot_config=cfg.robot)
     oracle = Oracle(world)
     rng = np.random.default_rng([cfg.seed, 41])
-    probe = Navigator(SimRobot(world, 0), exp, cfg.navigation)
-    candidates = pick_destinations(exp, probe, world, oracle, base_truth, cfg.min_floor_features,
-                                   cfg.min_floor_fraction)
+    candidates = pick_destinations(exp, world, oracle, base_truth, cfg.min_floor_features, cfg.min_floor_fraction,
+                                   cfg.navigation.birdseye)
     dests, dest_starts = [], []
     for vid in candidates:  # the first that have room for the starts behind them
         starts = pick_starts(world, oracle, base_truth[vid], float(cam_truth[vid][2]), cfg.starts_per_destination, rng,
@@ -219,20 +189,21 @@ def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_d
     def run(start, goal_vid, label):
         world.reset(start)
         sim_robot = SimRobot(world, int(rng.integers(1 << 30)))
-        robot = _Tracker(sim_robot, oracle)
+        robot = TruthRecorder(sim_robot, oracle)
         nav = Navigator(robot, exp, cfg.navigation)
         res = nav.navigate(goal_vid)
         sc = score_run(base_truth[goal_vid], oracle.robot_pose())
-        ok = sc["translational_error_mm"] <= SUCCESS_MM and sc["rotational_error_deg"] <= SUCCESS_DEG and robot.bumps == 0
+        bumps = len(robot.bumps)
+        ok = sc["translational_error_mm"] <= SUCCESS_MM and sc["rotational_error_deg"] <= SUCCESS_DEG and bumps == 0
         rec = {"label": label, "goal_view": goal_vid, "start_pose": list(start), **sc, "success": bool(ok),
-               "collisions": robot.bumps, "reason": res.reason, "believed_reached": res.reached,
+               "collisions": bumps, "reason": res.reason, "believed_reached": res.reached,
                "relocalizations": res.relocalizations, "corrections": res.corrections,
                "rejected_corrections": res.rejected_corrections, "avoidances": res.avoidances,
                "feedback_iterations": res.feedback_iterations, "plan": res.plan, "checkpoints": res.checkpoints,
                "path_length_m": res.path_length_m, "sim_time_s": res.time_s, "wall_time_s": res.wall_time_s,
                "true_path": robot.path}
         say(f"{label}: {sc['translational_error_mm']:.1f} mm, {sc['rotational_error_deg']:.2f} deg, "
-            f"{robot.bumps} bumps ({res.reason}; {res.time_s:.0f} s sim, {res.wall_time_s:.0f} s wall)")
+            f"{bumps} bumps ({res.reason}; {res.time_s:.0f} s sim, {res.wall_time_s:.0f} s wall)")
         return rec
 
     cases, runs = [], []

@@ -29,7 +29,7 @@ import numpy as np
 from scipy import ndimage
 
 from visnav.errors import InvalidInputError
-from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
+from visnav.experiments.common import Progress, TruthRecorder, prepare_out_dir, versions, write_json
 from visnav.exploration.explorer import ExplorerConfig, explore
 from visnav.geometry.ground import floor_points, horizon_row
 from visnav.memory.experience import VisualExperience
@@ -100,33 +100,6 @@ def train_floor_classifier(robot_cfg: RobotConfig, views_per_world: int = 30, pr
     return gc
 
 
-class _Recorder:
-    """A Robot that passes everything through and notes the true pose of
-    each capture (scoring only; the explorer never sees it)."""
-
-    def __init__(self, robot: SimRobot, oracle: Oracle):
-        self._r, self._o = robot, oracle
-        self.captures: dict[tuple[float, float], dict] = {}
-        self.track = [oracle.robot_pose().tolist()]
-        self.bumps: list[dict] = []
-
-    def __getattr__(self, name):
-        return getattr(self._r, name)
-
-    def capture(self):
-        f = self._r.capture()
-        self.captures[(round(f.timestamp_s, 6), round(f.pan_rad, 3))] = {
-            "base": self._o.robot_pose().tolist(), "camera": self._o.camera_pose_2d().tolist()}
-        return f
-
-    def drive(self, *a, **kw):
-        rep = self._r.drive(*a, **kw)
-        self.track.append(self._o.robot_pose().tolist())
-        if rep.bumped:
-            self.bumps.append({"pose": self.track[-1], "v": rep.v_mps, "omega": rep.omega_radps, "t": self._r.time()})
-        return rep
-
-
 def _coverage(world: SimWorld, oracle: Oracle, truth_views: list[dict], K, h, tilt, start_xy) -> tuple[float, np.ndarray]:
     acc = oracle.accessible_grid()
     lab, _ = ndimage.label(acc)
@@ -166,7 +139,7 @@ def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: 
     world = SimWorld(cfg.layout, cfg.seed, cfg.options, robot_config=cfg.robot)
     oracle = Oracle(world)
     sim_robot = SimRobot(world, cfg.robot_seed)
-    robot = _Recorder(sim_robot, oracle)
+    robot = TruthRecorder(sim_robot, oracle)
     mount = sim_robot.camera_mount
     K = sim_robot.intrinsics.K
     world_from_F = oracle.robot_pose()

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from visnav.errors import InvalidInputError
-from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
+from visnav.experiments.common import Progress, TruthRecorder, prepare_out_dir, versions, write_json
 from visnav.memory.experience import VisualExperience
 from visnav.navigation import NavigationConfig, Navigator
 from visnav.sim.config import RobotConfig, WorldOptions, config_to_dict
@@ -70,13 +70,13 @@ def run_navigate(memory_dir, layout: str, seed: int, goal: str, out_dir, *, star
     world = SimWorld(layout, seed, options or WorldOptions(), robot_config=robot or RobotConfig())
     oracle = Oracle(world)
     world.reset(start)
-    from visnav.experiments.eval_navigation import _Tracker, score_run  # noqa: PLC0415
+    from visnav.experiments.eval_navigation import score_run  # noqa: PLC0415
 
-    tracked = _Tracker(SimRobot(world, seed), oracle)
+    tracked = TruthRecorder(SimRobot(world, seed), oracle)
     say(f"goal: view {goal_vid} ({how['goal']}); start {np.round(oracle.robot_pose(), 2).tolist()}")
     nav = Navigator(tracked, exp, config, progress=say)
     res = nav.navigate(goal_vid)
-    summary = {"goal": how, "result": res.to_dict(), "collisions": tracked.bumps, "true_path": tracked.path,
+    summary = {"goal": how, "result": res.to_dict(), "collisions": len(tracked.bumps), "true_path": tracked.path,
                "world": {"layout": layout, "seed": seed, "options": config_to_dict(options or WorldOptions())},
                "versions": versions()}
     if truth:

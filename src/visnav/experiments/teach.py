@@ -38,7 +38,7 @@ from visnav.sim.oracle import Oracle
 from visnav.sim.robot import SimRobot
 from visnav.sim.world import SimWorld
 
-__all__ = ["TeachConfig", "plan_teach_route", "run_teach"]
+__all__ = ["grid_graph", "TeachConfig", "plan_teach_route", "run_teach"]
 
 
 @dataclass(frozen=True)
@@ -69,6 +69,20 @@ def _planning_grid(oracle: Oracle, clearance: float) -> np.ndarray:
         _, (ri, ci) = ndimage.distance_transform_edt(lab == 0, return_indices=True)
         r, c = ri[r, c], ci[r, c]
     return lab == lab[r, c]
+
+
+def grid_graph(ok: np.ndarray) -> nx.Graph:
+    """The 8-connected graph of the True cells of a (rows, cols) grid, edge
+    ``weight`` in cells (1 or sqrt 2); a diagonal step only where both cells
+    beside it are free too (no corner cutting)."""
+    G = nx.grid_2d_graph(*ok.shape)
+    G.remove_nodes_from([tuple(n) for n in np.argwhere(~ok)])
+    for (r, c) in list(G.nodes):
+        for dr, dc in ((1, 1), (1, -1)):
+            if (r + dr, c + dc) in G and (r + dr, c) in G and (r, c + dc) in G:
+                G.add_edge((r, c), (r + dr, c + dc), weight=math.sqrt(2))
+    nx.set_edge_attributes(G, {e: 1.0 for e in G.edges if "weight" not in G.edges[e]}, "weight")
+    return G
 
 
 def plan_teach_route(oracle: Oracle, n_waypoints: int, clearance_m: float, rng: np.random.Generator) -> np.ndarray:
@@ -112,13 +126,7 @@ def plan_teach_route(oracle: Oracle, n_waypoints: int, clearance_m: float, rng: 
         nxt = min(left, key=lambda i: float(np.linalg.norm(chosen[i] - last)))
         order.append(nxt)
         left.remove(nxt)
-    G = nx.grid_2d_graph(*ok.shape)
-    G.remove_nodes_from([tuple(n) for n in np.argwhere(~ok)])
-    for (r, c) in list(G.nodes):
-        for dr, dc in ((1, 1), (1, -1)):
-            if (r + dr, c + dc) in G and (r + dr, c) in G and (r, c + dc) in G:
-                G.add_edge((r, c), (r + dr, c + dc), weight=math.sqrt(2))
-    nx.set_edge_attributes(G, {e: 1.0 for e in G.edges if "weight" not in G.edges[e]}, "weight")
+    G = grid_graph(ok)
 
     def cell_of(p):
         r, c = spec.world_to_cell(p[0], p[1])

@@ -184,7 +184,7 @@ class VisualExperience:
         self._hybrid: HybridRetrieval | None = None
         self._voting: dict[str, LandmarkVoting] = {}
         self._models: dict[str, object] = {}
-        self._floor_matcher = None
+        self._floor_matchers: dict = {}  # BirdsEyeConfig -> FloorMatcher
 
     # ------------------------------------------------------------ open / create
     @classmethod
@@ -323,8 +323,8 @@ class VisualExperience:
         sv = StoredView(view_id, img, np.asarray(view["odom_pose"], float), view["pan_rad"], view["tilt_rad"],
                         view["timestamp_s"], view["place"], view["facing"])
         self._remember_derived(sv, derived)
-        if self._floor_matcher is not None:
-            self._floor_matcher.forget(view_id)
+        for matcher in self._floor_matchers.values():
+            matcher.forget(view_id)
 
     def __len__(self) -> int:
         return len(self._ids)
@@ -534,19 +534,22 @@ class VisualExperience:
             return None, n_in
         return np.array([M[0, 2], M[1, 2], math.atan2(M[1, 0], M[0, 0])]), n_in
 
-    def floor_matcher(self):
+    def floor_matcher(self, config=None):
         """The bird's-eye floor registration of this memory's camera
-        (:class:`~visnav.vision.birdseye.FloorMatcher`, views' top views cached);
+        (:class:`~visnav.vision.birdseye.FloorMatcher` with ``config``, a
+        :class:`~visnav.vision.birdseye.BirdsEyeConfig`, default settings if
+        None), one per configuration, the views' top views cached in it;
         needs the camera height and tilt."""
         if self.camera_height_m is None:
             raise InvalidInputError("this memory does not know its camera's height and tilt")
-        if self._floor_matcher is None:
-            from visnav.vision.birdseye import BirdsEye, FloorMatcher  # noqa: PLC0415
+        from visnav.vision.birdseye import BirdsEye, BirdsEyeConfig, FloorMatcher  # noqa: PLC0415
 
+        config = config or BirdsEyeConfig()
+        if config not in self._floor_matchers:
             K = self.intrinsics
-            self._floor_matcher = FloorMatcher(BirdsEye(K.K, K.width, K.height, self.camera_height_m,
-                                                        self.camera_tilt_rad))
-        return self._floor_matcher
+            self._floor_matchers[config] = FloorMatcher(BirdsEye(K.K, K.width, K.height, self.camera_height_m,
+                                                                 self.camera_tilt_rad, config))
+        return self._floor_matchers[config]
 
     def _floor_pose(self, vid: int, image: np.ndarray, fq: Features | None):
         if self.config.floor_method == "perspective":

@@ -45,11 +45,15 @@ import math
 import time
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from visnav.control.unicycle import UnicycleGains, UnicycleServo
 from visnav.errors import InvalidInputError, LocalizationError, NoPathError
+from visnav.geometry.epipolar import sampson_distance
+from visnav.geometry.ground import camera_motion_from_ground_pose
 from visnav.geometry.pose import compose, inverse, relative, wrap_angle
+from visnav.geometry.rotation import skew
 from visnav.memory.experience import VisualExperience
 from visnav.robot import Frame, Robot
 from visnav.vision.birdseye import BirdsEye, BirdsEyeConfig, FloorMatcher, FloorRegistration
@@ -159,6 +163,12 @@ class NavigationResult:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
+def _within(a: np.ndarray, b: np.ndarray, metres: float, degrees: float) -> bool:
+    """Planar poses ``a`` and ``b`` (3,) differ by at most ``metres`` and ``degrees``."""
+    d = relative(a, b)
+    return math.hypot(d[0], d[1]) <= metres and abs(math.degrees(d[2])) <= degrees
+
+
 def _ground_in_base(forward_m: float, pan_rad: float) -> np.ndarray:
     """The camera's ground frame in the base frame: ``(forward_m, 0, pan)``."""
     return np.array([forward_m, 0.0, pan_rad])
@@ -178,7 +188,12 @@ class Navigator:
             raise InvalidInputError(f"the robot's camera is {K.width}x{K.height} but the memory's views are "
                                     f"{experience.intrinsics.width}x{experience.intrinsics.height}")
         self.mount = m
-        self.matcher = FloorMatcher(BirdsEye(K.K, K.width, K.height, m.height_m, m.tilt_rad, cfg.birdseye))
+        same_camera = (experience.camera_height_m is not None
+                       and abs(experience.camera_height_m - m.height_m) < 1e-6
+                       and abs(experience.camera_tilt_rad - m.tilt_rad) < 1e-6)
+        # the memory's matcher when it is this camera: its views' top views are then shared with localize()
+        self.matcher = (experience.floor_matcher(cfg.birdseye) if same_camera else
+                        FloorMatcher(BirdsEye(K.K, K.width, K.height, m.height_m, m.tilt_rad, cfg.birdseye)))
         self.T_M_F: np.ndarray | None = None  # memory frame from the robot's odometry frame
         self._last_odom = None
         self._turning = False
@@ -195,12 +210,13 @@ class Navigator:
     def _view_pose(self, vid: int) -> np.ndarray:
         return np.asarray(self.exp.info(vid)["odom_pose"], float)
 
-    def _registrable(self, vid: int) -> bool:
+    def registrable(self, vid: int) -> bool:
+        """View ``vid`` was taken at this camera's tilt (its floor top view compares)."""
         return abs(self.exp.info(vid)["tilt_rad"] - self.mount.tilt_rad) < 1e-3
 
     def register(self, vid: int, frame: Frame) -> PoseFix | None:
         """Metric fix of the base from ``frame`` registered on view ``vid``'s floor, or None."""
-        if not self._registrable(vid):
+        if not self.registrable(vid):
             return None
         reg = self.matcher.register(vid, lambda: self.exp.view(vid).image, frame.image)
         if not reg.ok:
@@ -216,9 +232,8 @@ class Navigator:
         self.T_M_F = compose(fix.pose_M, inverse(fix.odom))
 
     def _agrees(self, fix: PoseFix) -> bool:
-        pred = self.pose_M(fix.odom)
-        d = relative(pred, fix.pose_M)
-        return math.hypot(d[0], d[1]) <= self.cfg.gate_m and abs(math.degrees(d[2])) <= self.cfg.gate_deg
+        """The fix is within the gate of the odometry prediction."""
+        return _within(self.pose_M(fix.odom), fix.pose_M, self.cfg.gate_m, self.cfg.gate_deg)
 
     def localize(self) -> PoseFix:
         """Global localization: retrieval, then floor registration of the
@@ -226,14 +241,17 @@ class Navigator:
 
         Floors repeat (tiles, carpets, the sim's texture mosaics), so a floor
         registration alone can be a consistent but false match; on sim views
-        about half of the registrations against views of other places were
-        such. Two checks that look beyond the floor confirm a fix:
+        about a fifth of the registrations against the retrieved candidates
+        were such (off by over 10 cm, some with more than 100 inliers). Two
+        checks that look beyond the floor confirm a fix:
 
         * *epipolar support*: the whole image's feature matches with the view
           (walls, furniture) that agree with the epipolar geometry the fix
           implies (:func:`~visnav.geometry.ground.camera_motion_from_ground_pose`,
-          Sampson distance under ``epipolar_px``); true fixes had a median of
-          12, false ones far off 0-2;
+          Sampson distance under ``epipolar_px``, in front of both cameras);
+          8 or more kept 86 % of the true fixes and 32 % of the false ones
+          (a false fix displaced along the viewing direction keeps its
+          epipolar lines);
         * *agreement* of fixes from different head angles (different stretches
           of floor) within ``confirm_m`` and ``confirm_deg``.
 
@@ -281,12 +299,6 @@ class Navigator:
         ``epipolar_px`` and, triangulated with the fix's metric motion, in
         front of both cameras at 0.1-20 m (a chance epipolar agreement
         usually triangulates behind a camera)."""
-        import cv2  # noqa: PLC0415
-
-        from visnav.geometry.epipolar import sampson_distance  # noqa: PLC0415
-        from visnav.geometry.ground import camera_motion_from_ground_pose  # noqa: PLC0415
-        from visnav.geometry.rotation import skew  # noqa: PLC0415
-
         pv, pq = self.exp.matched_pixels(fix.view_id, image, query_features)
         if len(pv) < 8:
             return 0
@@ -311,9 +323,7 @@ class Navigator:
         cfg = self.cfg
         best, best_key = None, None
         for _, f, sup in fixes:
-            pans = {p for p, g, _ in fixes
-                    if math.hypot(*relative(f.pose_M, g.pose_M)[:2]) <= cfg.confirm_m
-                    and abs(math.degrees(relative(f.pose_M, g.pose_M)[2])) <= cfg.confirm_deg}
+            pans = {p for p, g, _ in fixes if _within(f.pose_M, g.pose_M, cfg.confirm_m, cfg.confirm_deg)}
             if sup < cfg.min_support and len(pans) < 2:
                 continue
             key = (min(len(pans), 2), sup, f.registration.inliers)
@@ -362,7 +372,7 @@ class Navigator:
         best, best_d = place_view, math.inf
         for v in self.exp.view_ids:
             inf = self.exp.info(v)
-            if inf["place"] != place or not self._registrable(v):
+            if inf["place"] != place or not self.registrable(v):
                 continue
             d = abs(wrap_angle(inf["odom_pose"][2] + inf["pan_rad"] - heading_M))
             if d < best_d:
@@ -457,7 +467,7 @@ class Navigator:
         cfg = self.cfg
         if goal_view not in self.exp.view_ids:
             raise InvalidInputError(f"no view {goal_view} in this memory")
-        if not self._registrable(goal_view):
+        if not self.registrable(goal_view):
             raise InvalidInputError(f"goal view {goal_view} was taken at another tilt; it cannot be servoed to")
         res = NavigationResult(goal_view=goal_view)
         t_wall = time.perf_counter()
@@ -508,7 +518,7 @@ class Navigator:
         fwd = self.mount.forward_m
         cam = compose(pose_M, _ground_in_base(fwd, pan_rad))
         for v in self.exp.view_ids:
-            if v == exclude or not self._registrable(v):
+            if v == exclude or not self.registrable(v):
                 continue
             inf = self.exp.info(v)
             vc = compose(np.asarray(inf["odom_pose"], float), _ground_in_base(fwd, inf["pan_rad"]))

@@ -237,18 +237,21 @@ class FloorMatcher:
     """Registers query images against reference images, with each
     reference's top view and features computed once (ORB, then the fallback
     detector for a query ORB cannot register), every fit checked by
-    :meth:`BirdsEye.ncc`."""
+    :meth:`BirdsEye.ncc`. The last query image's top view and features are
+    kept too: registering one frame against several references warps and
+    detects it once."""
 
     def __init__(self, birdseye: BirdsEye):
         self.be = birdseye
         self._tops: dict[object, np.ndarray] = {}
-        self._cache: dict[tuple[object, bool], Features] = {}
+        self._features: dict[tuple[object, bool], Features] = {}
+        self._query: tuple[np.ndarray | None, np.ndarray | None, dict[bool, Features]] = (None, None, {})
 
     def forget(self, key) -> None:
         """Drop what is cached for reference ``key`` (its image changed)."""
         self._tops.pop(key, None)
         for fb in (False, True):
-            self._cache.pop((key, fb), None)
+            self._features.pop((key, fb), None)
 
     def _top(self, key, image) -> np.ndarray:
         if key not in self._tops:
@@ -259,20 +262,28 @@ class FloorMatcher:
         """The reference ``key``'s top-view features; ``image`` is its image
         or a function returning it (called the first time only)."""
         k = (key, fallback)
-        if k not in self._cache:
-            self._cache[k] = self.be.features(None, fallback, top=self._top(key, image))
-        return self._cache[k]
+        if k not in self._features:
+            self._features[k] = self.be.features(None, fallback, top=self._top(key, image))
+        return self._features[k]
+
+    def _query_top_and_features(self, image: np.ndarray, fallback: bool) -> tuple[np.ndarray, Features]:
+        last, top, feats = self._query
+        if last is None or last.shape != image.shape or not np.array_equal(last, image):  # a new query
+            top, feats = self.be.warp(image), {}
+            self._query = (np.array(image, copy=True), top, feats)
+        if fallback not in feats:
+            feats[fallback] = self.be.features(None, fallback, top=top)
+        return top, feats[fallback]
 
     def register(self, key, ref_image, query_image: np.ndarray) -> FloorRegistration:
         """:meth:`BirdsEye.register` of ``query_image`` against the reference
         ``key`` (``ref_image`` as in :meth:`reference`)."""
         cfg = self.be.config
-        q_top = self.be.warp(query_image)
+        q_top, q_feats = self._query_top_and_features(query_image, False)
         tops = (self._top(key, ref_image), q_top)
-        reg = self.be.register(self.reference(key, ref_image), self.be.features(None, top=q_top), cfg.features.detector,
-                               tops)
+        reg = self.be.register(self.reference(key, ref_image), q_feats, cfg.features.detector, tops)
         if reg.ok or cfg.fallback is None:
             return reg
-        reg2 = self.be.register(self.reference(key, ref_image, True), self.be.features(None, True, top=q_top),
-                                cfg.fallback.detector, tops)
+        _, q_fallback = self._query_top_and_features(query_image, True)
+        reg2 = self.be.register(self.reference(key, ref_image, True), q_fallback, cfg.fallback.detector, tops)
         return reg2 if reg2.ok else reg
