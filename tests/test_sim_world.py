@@ -118,3 +118,25 @@ def test_occupancy_grid_matches_the_world(world):
             if b.zmin < 0.1 and min(b.half[:2]) > 0.05:
                 r, c = world.spec.world_to_cell(b.center[0], b.center[1])
                 assert not free[r, c], b.name
+
+
+@pytest.mark.parametrize("yields", [True, False])
+def test_walking_person_yields_to_a_robot_on_its_way(gl_backend, yields):
+    """A pedestrian stops in front of a robot standing on its path (no
+    contact); a blind one walks into it."""
+    opts = WorldOptions(moving_obstacle=True, person_yields=yields)
+    w = SimWorld("lab-open", 2, opts, rendering=False)
+    (x0, y0), (x1, y1) = w.spec.person_path
+    heading = math.atan2(y1 - y0, x1 - x0)
+    w.reset((x0 + 0.45 * (x1 - x0), y0 + 0.45 * (y1 - y0), heading + math.pi / 2))
+    oracle = Oracle(w)
+    closest = np.inf
+    for _ in range(int(8.0 / w.timestep / 10)):
+        w.step(10)
+        closest = min(closest, float(np.hypot(*(oracle.person_position() - oracle.robot_pose()[:2]))))
+    reach = 0.2 + w.robot_config.base_radius_m
+    if yields:
+        assert closest > reach + 0.3
+    else:
+        assert closest < reach
+    w.close()

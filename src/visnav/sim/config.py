@@ -99,8 +99,13 @@ class OdometryNoise:
 
 @dataclass(frozen=True)
 class SonarConfig:
-    """Forward ultrasonic range finder, modelled as a fan of MuJoCo
-    rangefinder rays over the cone; the reading is the nearest echo."""
+    """The front sonar array (a ring of ultrasonic range finders on the
+    chassis rim, as on the thesis's lab robot). Each sonar is modelled as a
+    fan of ``rays`` MuJoCo rangefinder rays over its cone; its reading is the
+    nearest echo. ``bearings_deg`` are the sonars' axes in the base frame
+    (0 = forward, counter-clockwise positive); the first is the forward sonar
+    that :attr:`SonarReading.range_m` reports. With 25 degree cones 25
+    degrees apart the array sees from -87.5 to 87.5 degrees without gaps."""
 
     max_range_m: float = 4.0
     min_range_m: float = 0.02
@@ -108,6 +113,7 @@ class SonarConfig:
     rays: int = 9
     height_m: float = 0.15
     noise_sigma_m: float = 0.01
+    bearings_deg: tuple[float, ...] = (0.0, 25.0, -25.0, 50.0, -50.0, 75.0, -75.0)
 
 
 @dataclass(frozen=True)
@@ -133,11 +139,20 @@ class WorldOptions:
     ``lighting`` is one of :data:`LIGHTING_PRESETS`; ``scene_change`` moves a
     part of the movable furniture (chairs, boxes, tables) the same way for the
     same seed; ``moving_obstacle`` adds a person walking back and forth.
+
+    The person walks at 0.5 m/s, faster than the robot, and passes through
+    furniture (it is a kinematic body). With ``person_yields`` it behaves as
+    a pedestrian does: it stops while the robot stands on its way less than
+    ``person_yield_distance_m`` (surface to surface) ahead of it, walks on
+    when the way is clear, and turns back after waiting 3 s. Without it the person walks blindly into the robot
+    from any side, which a forward sonar cannot prevent.
     """
 
     lighting: str = "normal"
     scene_change: bool = False
     moving_obstacle: bool = False
+    person_yields: bool = True
+    person_yield_distance_m: float = 0.4
     #: fault: the floor gets the walls' plaster texture (the floor looks like the walls)
     floor_like_walls: bool = False
     #: fault: width of the corridor layout's doorways (m); None for the usual 0.95-1.1 m

@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
@@ -20,6 +21,8 @@ from visnav.sim.mjcf import CEILING_GEOM_GROUP, ROBOT_GEOM_GROUP, assets, world_
 __all__ = ["SimWorld"]
 
 PERSON_SPEED = 0.5  # m/s
+PERSON_RADIUS = 0.2  # m, the body capsule's (see visnav.sim.mjcf)
+PERSON_PATIENCE_S = 3.0  # a yielding person waits this long for the robot, then turns back
 
 
 class SimWorld:
@@ -54,6 +57,8 @@ class SimWorld:
         cam = self.robot_config.camera
         xml = world_xml(self.spec, self.robot_config, width=cam.width, height=cam.height)
         self.model = self.mj.MjModel.from_xml_string(xml, assets(self.spec))
+        # sensors (the sonar rays) are computed on demand only: see sensors_enabled()
+        self.model.opt.disableflags |= int(self.mj.mjtDisableBit.mjDSBL_SENSOR)
         self.data = self.mj.MjData(self.model)
         self._renderers: dict[tuple[int, int, bool], object] = {}
         self._geom_labels: np.ndarray | None = None
@@ -73,6 +78,18 @@ class SimWorld:
         """A sensor's reading by name (a view into ``data.sensordata``)."""
         return self.data.sensor(name).data
 
+    @contextlib.contextmanager
+    def sensors_enabled(self):
+        """Within this block MuJoCo computes sensors (call ``mj_forward`` to
+        fill ``data.sensordata``). The world steps without its sensor stage:
+        the sonar array's 60-odd rays would cost 0.04 ms on every 2 ms step."""
+        bit = int(self.mj.mjtDisableBit.mjDSBL_SENSOR)
+        self.model.opt.disableflags &= ~bit
+        try:
+            yield
+        finally:
+            self.model.opt.disableflags |= bit
+
     def body_id(self, name: str) -> int:
         return int(self.mj.mj_name2id(self.model, self.mj.mjtObj.mjOBJ_BODY, name))
 
@@ -87,7 +104,9 @@ class SimWorld:
         tilt = math.radians(self.robot_config.camera.tilt_deg)
         self.data.qpos[self.joint_qpos_adr("tilt")] = tilt
         self.data.ctrl[self.actuator_id("tilt")] = tilt
-        self._person_phase = 0.0
+        self._person_s = 0.0  # arc length walked along the back-and-forth path (m)
+        self._person_t = 0.0
+        self._person_waited = 0.0
         self._update_person()
         self.mj.mj_forward(self.model, self.data)
         # let the base settle on its wheels and casters
@@ -112,15 +131,46 @@ class SimWorld:
         self.mj.mj_forward(self.model, self.data)
 
     def _update_person(self) -> None:
+        """Move the person along its back-and-forth path to the current time.
+
+        A yielding person (``WorldOptions.person_yields``) does not advance
+        while the robot's base is ahead of it on its way: within the sum of
+        both radii plus 0.1 m across its line of walking, and less than the
+        yield distance ahead, surface to surface. After waiting
+        ``PERSON_PATIENCE_S`` it turns back and walks the other way.
+        """
         path = self.spec.person_path
         if path is None:
             return
         (x0, y0), (x1, y1) = path
         length = math.hypot(x1 - x0, y1 - y0)
-        s = (self.data.time * PERSON_SPEED) % (2 * length)
-        f = s / length if s <= length else 2 - s / length
+        dt, self._person_t = self.data.time - self._person_t, self.data.time
+        s = self._person_s % (2 * length)
+        forward = s <= length
+        f = s / length if forward else 2 - s / length
+        px, py = x0 + f * (x1 - x0), y0 + f * (y1 - y0)
+        opts = self.spec.options
+        blocked = opts.person_yields and self._robot_in_the_way(px, py, (x1 - x0, y1 - y0), forward)
+        self._person_waited = self._person_waited + dt if blocked else 0.0
+        if blocked and self._person_waited > PERSON_PATIENCE_S:  # give up and walk back the other way
+            s, self._person_waited, blocked = 2 * length - s, 0.0, False
+        if dt > 0 and not blocked:
+            self._person_s = s + PERSON_SPEED * dt
+            s = self._person_s % (2 * length)
+            f = s / length if s <= length else 2 - s / length
+            px, py = x0 + f * (x1 - x0), y0 + f * (y1 - y0)
         mocap = int(self.model.body_mocapid[self.body_id("person")])
-        self.data.mocap_pos[mocap] = (x0 + f * (x1 - x0), y0 + f * (y1 - y0), 0.0)
+        self.data.mocap_pos[mocap] = (px, py, 0.0)
+
+    def _robot_in_the_way(self, px: float, py: float, direction, forward: bool) -> bool:
+        adr = self.joint_qpos_adr("robot_root")
+        rx, ry = self.data.qpos[adr], self.data.qpos[adr + 1]
+        n = math.hypot(*direction)
+        dx, dy = (direction[0] / n, direction[1] / n) if forward else (-direction[0] / n, -direction[1] / n)
+        ahead = (rx - px) * dx + (ry - py) * dy
+        across = abs((rx - px) * dy - (ry - py) * dx)
+        reach = PERSON_RADIUS + self.robot_config.base_radius_m
+        return across < reach + 0.1 and 0.0 < ahead < reach + self.spec.options.person_yield_distance_m
 
     def step(self, n: int = 1) -> None:
         """Advance the physics by ``n`` steps of the model's timestep."""
