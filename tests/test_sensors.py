@@ -1,13 +1,14 @@
 """Sonar against an independent ray cast; odometry error within the stated noise; bumper."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from visnav.geometry.pose import relative
 from visnav.sim import OdometryNoise, Oracle, RobotConfig, SimRobot, SimWorld, SonarConfig
-from visnav.sim.layouts import BLOCKING_HEIGHT
+from visnav.sim.layouts import BLOCKING_HEIGHT, Box, Item, make_world
 
 
 def _ray_box_2d(ox, oy, dx, dy, b):
@@ -30,8 +31,9 @@ def _ray_box_2d(ox, oy, dx, dy, b):
     return tmin if tmin >= 0 else math.inf
 
 
-def _analytic_sonar(spec, pose, cfg: RobotConfig):
+def _analytic_sonar(spec, pose, cfg: RobotConfig, bearing_deg: float = 0.0):
     x, y, th = pose
+    th = th + math.radians(bearing_deg)
     z = cfg.sonar.height_m
     boxes = [b for b in spec.all_boxes() if b.label != "ceiling" and b.zmin <= z <= b.center[2] + b.half[2]]
     n, half = cfg.sonar.rays, math.radians(cfg.sonar.cone_half_angle_deg)
@@ -58,14 +60,37 @@ def test_sonar_matches_ray_cast_ground_truth(gl_backend, layout):
         world.reset((float(X.flat[k]), float(Y.flat[k]), float(rng.uniform(-math.pi, math.pi))))
         bot = SimRobot(world, 0)
         reading = bot.sonar()
-        truth = _analytic_sonar(world.spec, oracle.robot_pose(), cfg)
-        if truth > cfg.sonar.max_range_m:
-            assert reading.range_m is None
-        else:
-            assert reading.range_m is not None
-            assert abs(reading.range_m - truth) < 0.02, (reading.range_m, truth)
-            checked += 1
-    assert checked >= 6
+        assert reading.ranges_m[0] == reading.range_m and len(reading.ranges_m) == len(cfg.sonar.bearings_deg)
+        for j, bearing in enumerate(cfg.sonar.bearings_deg):  # every sonar of the front array
+            truth = _analytic_sonar(world.spec, oracle.robot_pose(), cfg, bearing)
+            if truth > cfg.sonar.max_range_m:
+                assert reading.ranges_m[j] is None
+            else:
+                assert reading.ranges_m[j] is not None
+                assert abs(reading.ranges_m[j] - truth) < 0.02, (bearing, reading.ranges_m[j], truth)
+                checked += 1
+    assert checked >= 40
+    world.close()
+
+
+def test_side_sonar_sees_what_the_forward_sonar_misses(gl_backend):
+    """A box 50 degrees to the left, just off the chassis: only the sonar
+    at 50 degrees has the echo, and its echo point is where the box is."""
+    cfg = RobotConfig(sonar=SonarConfig(noise_sigma_m=0.0))
+    spec = make_world("lab-open", 0)
+    x, y, th = spec.start_pose
+    a = th + math.radians(50.0)
+    c = (x + 0.35 * math.cos(a), y + 0.35 * math.sin(a), 0.3)
+    box = Box("item/test-box", c, (0.05, 0.05, 0.3), 0.0, "rgba:1,0,0,1", "object")
+    spec = replace(spec, items=spec.items + (Item("test-box", "box", (c[0], c[1], 0.0), (box,), False),), _cache={})
+    world = SimWorld(spec=spec, robot_config=cfg, rendering=False)
+    reading = SimRobot(world, 0).sonar()
+    j = cfg.sonar.bearings_deg.index(50.0)
+    assert reading.range_m is None or reading.range_m > 1.0
+    assert reading.ranges_m[j] is not None and reading.ranges_m[j] < 0.2
+    pts = reading.echoes_base()
+    near = pts[np.argmin(np.hypot(*pts.T))]
+    assert np.hypot(*(near - 0.35 * np.array([math.cos(math.radians(50)), math.sin(math.radians(50))]))) < 0.08
     world.close()
 
 

@@ -14,6 +14,8 @@ The base frame has x forward, y left, z up.
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -74,18 +76,32 @@ class Frame:
 
 @dataclass(frozen=True)
 class SonarReading:
-    """Forward ultrasonic range.
+    """Ultrasonic ranges of the front sonar array.
 
-    ``range_m`` is the distance to the nearest echo inside the sonar cone, or
-    ``None`` when there is no echo within ``max_range_m`` (never reported as 0).
+    ``range_m`` is the forward sonar's distance to the nearest echo inside
+    its cone, or ``None`` when there is no echo within ``max_range_m`` (never
+    reported as 0). A robot with more sonars also gives, for each of them
+    (the forward one first), ``ranges_m`` (m, or None), ``bearings_rad``
+    (its axis in the base frame, counter-clockwise from forward) and
+    ``origins_m`` (its position (x, y) in the base frame, m). A robot with
+    one sonar leaves the three empty.
     """
 
     range_m: float | None
     max_range_m: float
+    ranges_m: tuple = ()
+    bearings_rad: tuple = ()
+    origins_m: tuple = ()
 
     @property
     def has_echo(self) -> bool:
         return self.range_m is not None
+
+    def echoes_base(self) -> np.ndarray:
+        """Echo points of all sonars with an echo, in the base frame, shape (N, 2), m."""
+        pts = [(ox + r * math.cos(b), oy + r * math.sin(b))
+               for r, b, (ox, oy) in zip(self.ranges_m, self.bearings_rad, self.origins_m) if r is not None]
+        return np.array(pts, float).reshape(-1, 2)
 
 
 @dataclass(frozen=True)
@@ -136,7 +152,7 @@ class Robot(Protocol):
         ...
 
     def sonar(self) -> SonarReading:
-        """Read the forward sonar."""
+        """Read the front sonar array (:class:`SonarReading`)."""
         ...
 
     def bumper(self) -> bool:

@@ -16,7 +16,7 @@ from visnav.sim.config import MAX_RESOLUTION, RobotConfig
 from visnav.sim.layouts import WorldSpec
 from visnav.sim.textures import POSTERS, SURFACES, texture_png
 
-__all__ = ["world_xml", "assets", "used_textures", "ROBOT_GEOM_GROUP", "CEILING_GEOM_GROUP"]
+__all__ = ["world_xml", "assets", "used_textures", "sonar_ray_name", "ROBOT_GEOM_GROUP", "CEILING_GEOM_GROUP"]
 
 #: Geom groups: the robot's own geoms and the ceiling can be hidden per view.
 ROBOT_GEOM_GROUP = 2
@@ -85,6 +85,11 @@ def _box_xml(b, group: int = 0) -> str:
     )
 
 
+def sonar_ray_name(sonar: int, ray: int) -> str:
+    """MJCF name of ray ``ray`` of sonar ``sonar`` (site and rangefinder); sonar 0 is the forward one."""
+    return f"sonar{sonar}_{ray}"
+
+
 def _robot_xml(spec: WorldSpec, cfg: RobotConfig) -> tuple[str, str, str]:
     """(body, actuators, sensors) MJCF of the differential-drive robot."""
     x, y, th = spec.start_pose
@@ -103,14 +108,15 @@ def _robot_xml(spec: WorldSpec, cfg: RobotConfig) -> tuple[str, str, str]:
     sonar_sites = []
     n = max(1, cfg.sonar.rays)
     half = math.radians(cfg.sonar.cone_half_angle_deg)
-    for k in range(n):
-        a = 0.0 if n == 1 else -half + 2 * half * k / (n - 1)
-        # sites on the chassis rim, each ray along its own +z axis
-        sx, sy = (base_r + 0.002) * math.cos(a), (base_r + 0.002) * math.sin(a)
-        sonar_sites.append(
-            f'<site name="sonar{k}" pos="{_f(sx, sy, cfg.sonar.height_m - r)}" '
-            f'zaxis="{_f(math.cos(a), math.sin(a), 0.0)}" size="0.005" {grp}/>'
-        )
+    for j, bearing in enumerate(cfg.sonar.bearings_deg):
+        for k in range(n):
+            a = math.radians(bearing) + (0.0 if n == 1 else -half + 2 * half * k / (n - 1))
+            # sites on the chassis rim, each ray along its own +z axis
+            sx, sy = (base_r + 0.002) * math.cos(a), (base_r + 0.002) * math.sin(a)
+            sonar_sites.append(
+                f'<site name="{sonar_ray_name(j, k)}" pos="{_f(sx, sy, cfg.sonar.height_m - r)}" '
+                f'zaxis="{_f(math.cos(a), math.sin(a), 0.0)}" size="0.005" {grp}/>'
+            )
     # The MuJoCo camera looks along its -z with +y up; in the tilt body it
     # looks along +x (forward) with z up: camera x = -y_body, camera y = z_body.
     pan_lim = math.radians(cam.pan_limit_deg)
@@ -148,7 +154,9 @@ def _robot_xml(spec: WorldSpec, cfg: RobotConfig) -> tuple[str, str, str]:
     <position name="pan" joint="pan" kp="12" ctrlrange="{-pan_lim:.4f} {pan_lim:.4f}"/>
     <position name="tilt" joint="tilt" kp="12" ctrlrange="{t_lo:.4f} {t_hi:.4f}"/>"""
     sensors = "".join(
-        f'<rangefinder name="sonar{k}" site="sonar{k}" cutoff="{cfg.sonar.max_range_m + 1.0}"/>' for k in range(n)
+        f'<rangefinder name="{sonar_ray_name(j, k)}" site="{sonar_ray_name(j, k)}" '
+        f'cutoff="{cfg.sonar.max_range_m + 1.0}"/>'
+        for j in range(len(cfg.sonar.bearings_deg)) for k in range(n)
     )
     sensors += '<jointpos name="enc_left" joint="wheel_left"/><jointpos name="enc_right" joint="wheel_right"/>'
     return body, actuators, sensors

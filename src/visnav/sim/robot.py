@@ -15,6 +15,7 @@ from visnav.errors import InvalidInputError
 from visnav.geometry.camera import CameraIntrinsics, intrinsics_from_hfov
 from visnav.geometry.pose import wrap_angle
 from visnav.robot import CameraMount, DriveReport, Frame, SonarReading
+from visnav.sim.mjcf import sonar_ray_name
 from visnav.sim.world import SimWorld
 
 __all__ = ["SimRobot"]
@@ -37,6 +38,7 @@ class SimRobot:
         self.world = world
         self.config = world.robot_config
         self._rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        self._side_rng = self._rng.spawn(1)[0]  # side sonars' noise: the forward sonar's stream stays as it was
         cam = self.config.camera
         self._intrinsics = intrinsics_from_hfov(cam.width, cam.height, math.radians(cam.hfov_deg))
         self._mount = CameraMount(
@@ -83,18 +85,29 @@ class SimRobot:
         )
 
     def sonar(self) -> SonarReading:
+        """The front sonar array: each sonar's nearest echo over its rays,
+        with Gaussian range noise. Sensors are computed here only (the
+        world steps with MuJoCo's sensor stage disabled)."""
         cfg = self.config.sonar
         mj, m, d = self.world.mj, self.world.model, self.world.data
-        mj.mj_forward(m, d)
-        ranges = np.array([self.world.sensor(f"sonar{k}")[0] for k in range(cfg.rays)])
-        hit = (ranges >= 0.0) & (ranges <= cfg.max_range_m)
-        if not hit.any():
-            return SonarReading(None, cfg.max_range_m)
-        r = float(ranges[hit].min())
-        if cfg.noise_sigma_m > 0:
-            r += float(self._rng.normal(0.0, cfg.noise_sigma_m))
-        r = min(max(r, cfg.min_range_m), cfg.max_range_m)
-        return SonarReading(r, cfg.max_range_m)
+        with self.world.sensors_enabled():
+            mj.mj_forward(m, d)
+            rays = np.array([[self.world.sensor(sonar_ray_name(j, k))[0] for k in range(max(1, cfg.rays))]
+                             for j in range(len(cfg.bearings_deg))])
+        ranges = []
+        for j, rr in enumerate(rays):
+            hit = (rr >= 0.0) & (rr <= cfg.max_range_m)
+            if not hit.any():
+                ranges.append(None)
+                continue
+            r = float(rr[hit].min())
+            if cfg.noise_sigma_m > 0:  # the forward sonar keeps its own noise stream
+                r += float((self._rng if j == 0 else self._side_rng).normal(0.0, cfg.noise_sigma_m))
+            ranges.append(min(max(r, cfg.min_range_m), cfg.max_range_m))
+        rim = self.config.base_radius_m + 0.002
+        bearings = tuple(math.radians(b) for b in cfg.bearings_deg)
+        return SonarReading(ranges[0], cfg.max_range_m, tuple(ranges), bearings,
+                            tuple((rim * math.cos(b), rim * math.sin(b)) for b in bearings))
 
     def bumper(self) -> bool:
         d = self.world.data
@@ -193,7 +206,7 @@ class SimRobot:
 
     def _ticks(self) -> np.ndarray:
         tpr = self.config.odometry.ticks_per_rev
-        ang = np.array([self.world.sensor("enc_left")[0], self.world.sensor("enc_right")[0]])
+        ang = np.array([self._joint("wheel_left"), self._joint("wheel_right")])  # absolute encoders
         return np.floor(ang / (2 * math.pi) * tpr)
 
     def _integrate_odometry(self) -> None:
