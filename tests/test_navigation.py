@@ -158,3 +158,93 @@ def test_relocalizes_after_a_kidnap(line_world):
     assert res.reached, res.reason
     t, r = _score(oracle, truth, fronts[-1])
     assert t < 0.05 and r < 1.0, (t, r)
+
+
+def test_goal_anchors_are_the_views_of_the_goal_place(line_world):
+    from visnav.sim.robot import SimRobot
+
+    world, exp, truth, fronts = line_world
+    nav = Navigator(SimRobot(world, 0), exp)
+    rear = [v for v in exp.view_ids if exp.info(v)["place"] == PLACES - 1 and v != fronts[-1]]
+    assert nav.goal_anchors(fronts[-1]) == [fronts[-1]] + rear
+
+
+def test_clearance_counts_only_echoes_in_the_path_of_the_body(line_world):
+    """An echo 0.1 m ahead but 0.3 m to the side is not in the way; one 0.2 m
+    ahead of the chassis edge, 0.1 m off the centre line, is (at 0.2 m minus
+    the body's curvature there)."""
+    from visnav.robot import SonarReading
+    from visnav.sim.robot import SimRobot
+
+    world, exp, truth, fronts = line_world
+    nav = Navigator(SimRobot(world, 0), exp)
+    r, half = nav.cfg.body_radius_m, nav.cfg.body_radius_m + nav.cfg.corridor_margin_m
+    b = math.radians(50.0)
+    origin = (r * math.cos(b), r * math.sin(b))
+
+    def reading(x, y):  # one side sonar at 50 degrees whose echo is at (x, y) of the base frame
+        rng = math.hypot(x - origin[0], y - origin[1])
+        return SonarReading(None, 4.0, (None, rng), (0.0, b), ((r, 0.0), origin))
+
+    assert nav.clearance_ahead(reading(0.1, half + 0.1)) == math.inf
+    y = 0.1
+    expected = (r + 0.2) - math.sqrt(r**2 - y**2)
+    bearing = math.atan2(y - origin[1], r + 0.2 - origin[0])
+    rd = SonarReading(None, 4.0, (None, math.hypot(r + 0.2 - origin[0], y - origin[1])), (0.0, bearing),
+                      ((r, 0.0), origin))
+    assert nav.clearance_ahead(rd) == pytest.approx(expected, abs=1e-9)
+    assert nav.clearance_ahead(SonarReading(None, 4.0, (None, None), (0.0, b), ((r, 0.0), origin))) == math.inf
+    assert nav.clearance_ahead(SonarReading(0.25, 4.0)) == 0.25  # a robot with one forward sonar
+
+
+@pytest.mark.slow
+def test_servo_turns_to_another_view_of_the_goal_place_when_the_goal_view_is_covered(line_world, tmp_path):
+    """A crate put on the floor the goal view looked at: the goal view no
+    longer registers, the servo turns the head to the rear view of the same
+    place and still arrives."""
+    from dataclasses import replace
+
+    from visnav.sim.layouts import Box, Item
+    from visnav.sim.oracle import Oracle
+    from visnav.sim.robot import SimRobot
+    from visnav.sim.world import SimWorld
+
+    world, exp, truth, fronts = line_world
+    goal = fronts[-1]
+    gx, gy, gth = truth[goal]
+    c = (gx + 1.1 * math.cos(gth), gy + 1.1 * math.sin(gth), 0.4)
+    crate = Box("item/crate", c, (0.45, 0.7, 0.4), gth, "rgba:0.6,0.4,0.2,1", "object")
+    spec = replace(world.spec, items=world.spec.items + (Item("crate", "box", (c[0], c[1], gth), (crate,), True),),
+                   _cache={})
+    changed = SimWorld(spec=spec)
+    try:
+        changed.reset((gx - 0.9 * math.cos(gth), gy - 0.9 * math.sin(gth), gth))
+        oracle = Oracle(changed)
+        res = Navigator(SimRobot(changed, 11), exp).navigate(goal)
+        assert res.reached, res.reason
+        assert any(v != goal for v in res.goal_anchors_used), res.goal_anchors_used
+        t, r = _score(oracle, truth, goal)
+        assert t < 0.03 and r < 1.0, (t, r)
+    finally:
+        changed.close()
+
+
+@pytest.mark.slow
+def test_parks_from_beside_the_goal(line_world):
+    """Started 5 cm beside the goal pose, facing its way: it cannot creep
+    sideways, so it backs off and approaches again (at most twice) and ends
+    within 2 cm and half a degree of the goal."""
+    from visnav.sim.oracle import Oracle
+    from visnav.sim.robot import SimRobot
+
+    world, exp, truth, fronts = line_world
+    goal = fronts[1]
+    gx, gy, gth = truth[goal]
+    world.reset((gx - 0.05 * math.sin(gth), gy + 0.05 * math.cos(gth), gth))
+    oracle = Oracle(world)
+    nav = Navigator(SimRobot(world, 9), exp)
+    res = nav.navigate(goal)
+    assert res.reached, res.reason
+    assert 1 <= nav._park_attempts <= nav.cfg.park_attempts
+    t, r = _score(oracle, truth, goal)
+    assert t < 0.02 and r < 0.5, (t, r)

@@ -23,12 +23,17 @@ there with its camera, its encoders and its sonar only:
    :mod:`visnav.control.unicycle`). Within ``approach_m`` of the goal every
    frame is registered against the goal view; the metric goal pose in the
    base frame drives the Aicardi et al. polar law, and the head turns the
-   camera to the goal view's heading so the same floor stays in sight. It
-   stops when the estimate is within ``stop_translation_m`` and
-   ``stop_rotation_deg``.
-5. **Safety and recovery** (Sect. 3.4). A sonar echo closer than
-   ``sonar_stop_m`` stops the robot; it waits for a moving obstacle to go,
-   then turns toward the freer side and drives past. When registrations
+   camera to the goal view's heading so the same floor stays in sight. When
+   the goal view stops registering (moved furniture, a person on its
+   floor), the head turns to another view of the goal's place, which fixes
+   the same pose (:meth:`Navigator.goal_anchors`). A robot stuck beside its
+   goal backs off and parks again (``park_*``). It stops when the estimate
+   is within ``stop_translation_m`` and ``stop_rotation_deg``.
+5. **Safety and recovery** (Sect. 3.4). A sonar echo (any sonar of the
+   front array) in the body's path closer than ``sonar_stop_m`` stops the
+   robot (:meth:`Navigator.clearance_ahead`); it waits for a moving obstacle
+   to go, then turns toward the freer side and drives past. A bump backs
+   it off and sends it around too. When registrations
    keep failing or keep disagreeing with the prediction (the robot is
    lost, or was carried away) it stops, localizes again from scratch and
    replans.
@@ -97,6 +102,8 @@ class NavigationConfig:
     stop_translation_m: float = 0.004
     #: at the goal, a fix on another view this recent (s) confirms the arrival too
     confirm_within_s: float = 1.0
+    #: the goal view not registering this long: the servo turns the head to another view of its place
+    anchor_patience_s: float = 1.5
     stop_rotation_deg: float = 0.3
     gains: UnicycleGains = UnicycleGains(e_final_m=0.008)
     aligned_deg: float = 0.25
@@ -104,7 +111,16 @@ class NavigationConfig:
     point_first_deg: float = 60.0
     point_first_radius_m: float = 0.08
     turn_done_deg: float = 15.0
+    #: end game: beside the goal (within park_radius_m, more than park_lateral_m off its line), back off and retry
+    park_radius_m: float = 0.1
+    park_lateral_m: float = 0.015
+    park_backoff_m: float = 0.3
+    park_speed_m_s: float = 0.1
+    park_attempts: int = 2
+    #: stop when the sonar array finds something this near in the body's path (m)
     sonar_stop_m: float = 0.3
+    body_radius_m: float = 0.17
+    corridor_margin_m: float = 0.05
     obstacle_wait_s: float = 4.0
     avoid_drive_m: float = 0.4
     max_avoidances: int = 6
@@ -156,6 +172,8 @@ class NavigationResult:
     time_s: float = 0.0
     wall_time_s: float = 0.0
     final_goal_in_base: list = field(default_factory=list)
+    #: the views of the goal's place that fixed the final servo, in the order first used
+    goal_anchors_used: list = field(default_factory=list)
     #: (t, x_M, y_M, theta_M, phase) along the way
     trace: list = field(default_factory=list)
 
@@ -196,7 +214,9 @@ class Navigator:
                         FloorMatcher(BirdsEye(K.K, K.width, K.height, m.height_m, m.tilt_rad, cfg.birdseye)))
         self.T_M_F: np.ndarray | None = None  # memory frame from the robot's odometry frame
         self._last_odom = None
-        self._turning = False
+        self._turning = self._backing = False
+        self.settled = False  # the end game gave up parking: turned to the goal heading where it is
+        self._park_attempts = 0
         self._path_m = 0.0  # odometry path driven (m)
         self._fix_time, self._fix_path = 0.0, 0.0
 
@@ -395,18 +415,39 @@ class Navigator:
         self._last_odom = odom
         return ok
 
-    def _obstacle(self, res: NavigationResult) -> bool:
-        """Sonar safety (Sect. 3.4): wait for a moving obstacle, else go around it.
-        Returns False when it had to give up."""
+    def clearance_ahead(self, reading) -> float:
+        """Free distance (m) ahead of the chassis along its path, from the
+        sonar array's echoes (:meth:`SonarReading.echoes_base`): the nearest
+        echo inside the corridor the body sweeps driving straight on
+        (``body_radius_m`` plus ``corridor_margin_m`` either side), measured
+        from the body's front edge. A robot with only a forward sonar gives
+        its range."""
         cfg = self.cfg
-        r = self.robot.sonar()
-        if r.range_m is None or r.range_m > cfg.sonar_stop_m:
+        pts = reading.echoes_base()
+        if len(pts) == 0:
+            return math.inf if reading.range_m is None or reading.ranges_m else float(reading.range_m)
+        half = cfg.body_radius_m + cfg.corridor_margin_m
+        inside = (pts[:, 0] > 0) & (np.abs(pts[:, 1]) < half)
+        if not inside.any():
+            return math.inf
+        x, y = pts[inside].T
+        front = np.sqrt(np.maximum(cfg.body_radius_m**2 - y**2, 0.0))
+        return float(np.min(x - front))
+
+    def _obstacle(self, res: NavigationResult, ahead_m: float = math.inf) -> bool:
+        """Sonar safety (Sect. 3.4): something in the way less than
+        ``sonar_stop_m`` ahead (or nearer than the ``ahead_m`` still to go
+        plus 0.1 m, so that a servo inches up to a goal beside furniture):
+        wait for a moving obstacle, else go around it. Returns False when it
+        had to give up."""
+        cfg = self.cfg
+        stop = min(cfg.sonar_stop_m, ahead_m + 0.1)
+        if self.clearance_ahead(self.robot.sonar()) > stop:
             return True
         t0 = self.robot.time()
         while self.robot.time() - t0 < cfg.obstacle_wait_s:  # a person may walk on
             self.robot.drive(0.0, 0.0, 0.2)
-            r = self.robot.sonar()
-            if r.range_m is None or r.range_m > cfg.sonar_stop_m + 0.1:
+            if self.clearance_ahead(self.robot.sonar()) > stop + 0.1:
                 return True
         return self._avoid(res, reverse_m=0.2)
 
@@ -583,22 +624,49 @@ class Navigator:
         # ---- to within reach of the goal, then feedback on it
         return self._feedback(goal, goal_M, res, t_end)
 
-    def _feedback(self, goal: int, goal_M: np.ndarray, res: NavigationResult, t_end: float) -> str:
-        cfg = self.cfg
+    def goal_anchors(self, goal: int) -> list[int]:
+        """The views the final servo can register on: the goal view first,
+        then the other views taken at the goal's place from the same base
+        pose (within 1 cm and 0.5 degrees: other head angles), nearest the
+        goal's camera heading first."""
         info = self.exp.info(goal)
-        goal_pan, tilt = float(info["pan_rad"]), self.mount.tilt_rad
+        place, heading = info["place"], info["pan_rad"]
+        others = [v for v in self.exp.view_ids
+                  if v != goal and self.exp.info(v)["place"] == place and self.registrable(v)
+                  and _within(self._view_pose(v), self._view_pose(goal), 0.01, 0.5)]
+        others.sort(key=lambda v: abs(float(wrap_angle(self.exp.info(v)["pan_rad"] - heading))))
+        return [goal] + others
+
+    def _feedback(self, goal: int, goal_M: np.ndarray, res: NavigationResult, t_end: float) -> str:
+        """Servo on the goal pose. The camera looks along an *anchor* view's
+        heading and registers on it every period: the goal view, or, when it
+        has not registered for ``anchor_patience_s`` (its floor changed: moved
+        furniture, a person standing on it), the next view of the goal's
+        place (:meth:`goal_anchors`), which fixes the same base pose."""
+        cfg = self.cfg
+        tilt = self.mount.tilt_rad
+        anchors = self.goal_anchors(goal)
+        k, anchor_since = 0, self.robot.time()
         steer = UnicycleServo(cfg.gains, *self.robot.max_speed, aligned_rad=math.radians(cfg.aligned_deg))
-        self._turning = False
+        self._turning = self._backing = self.settled = False
+        self._park_attempts = 0
         last_other = -math.inf
         while True:
             if self.robot.time() > t_end:
                 return "time limit"
+            anchor = anchors[k]
             frame = self.robot.capture()
-            fresh = self._correct(goal, res, frame) is not None
+            fresh = self._correct(anchor, res, frame) is not None
+            if fresh:
+                anchor_since = self.robot.time()
+                if anchor not in res.goal_anchors_used:
+                    res.goal_anchors_used.append(anchor)
+            elif self.robot.time() - anchor_since >= cfg.anchor_patience_s and len(anchors) > 1:
+                k, anchor_since = (k + 1) % len(anchors), self.robot.time()
             if not fresh and self.robot.time() - last_other >= cfg.correct_every_s:
-                # the goal view does not register (yet): the stored view nearest the camera keeps the estimate
+                # nothing at the goal registers (yet): the stored view nearest the camera keeps the estimate
                 last_other = self.robot.time()
-                near = self.nearest_view(self.pose_M(frame.odom_pose), frame.pan_rad, exclude=goal)
+                near = self.nearest_view(self.pose_M(frame.odom_pose), frame.pan_rad, exclude=anchor)
                 if near is not None:
                     self._correct(near, res, frame)
             if self._lost():
@@ -607,19 +675,19 @@ class Navigator:
             g = relative(self.pose_M(frame.odom_pose), goal_M)  # goal in the base frame
             res.final_goal_in_base = g.tolist()
             e, th = math.hypot(g[0], g[1]), float(wrap_angle(g[2]))
-            # the estimate is confirmed by a fix on the goal view now, or on another view a moment ago
-            # (the goal's floor may have changed: moved furniture, a person standing on it)
+            # the estimate is confirmed by a fix at the goal now, or on another view a moment ago
             confirmed = fresh or self.robot.time() - self._fix_time <= cfg.confirm_within_s
             if confirmed and e < cfg.stop_translation_m and abs(math.degrees(th)) < cfg.stop_rotation_deg:
                 return "reached"
             v, w = self._feedback_command(g, steer)
-            if steer.done:
+            if steer.done or (self.settled and abs(math.degrees(th)) < cfg.aligned_deg):
                 if confirmed:
                     return "reached"
                 v, w = 0.0, 0.0  # wait for a registration to confirm
-            # keep the camera looking along the goal view's heading: the same floor stays in view
-            self.robot.set_pan_tilt(self._pan_toward(th + goal_pan, frame.pan_rad), tilt, wait=False)
-            if v > 0 and not self._obstacle(res):
+            # keep the camera looking along the anchor's heading: the same floor stays in view
+            pan = th + float(self.exp.info(anchors[k])["pan_rad"])
+            self.robot.set_pan_tilt(self._pan_toward(pan, frame.pan_rad), tilt, wait=False)
+            if v > 0 and not self._obstacle(res, ahead_m=e):
                 return "blocked by an obstacle"
             if not self._drive(v, w, res):
                 return "blocked by an obstacle"
@@ -632,22 +700,51 @@ class Navigator:
         ``point_first_deg`` away is reached in two moves (drive to the goal's
         position, then turn in place): the polar law would swing a wide loop
         for it. Otherwise the Aicardi et al. law of :class:`UnicycleServo`.
+
+        The end game (*parking*): a robot beside its goal, within
+        ``park_radius_m`` but more than ``park_lateral_m`` off the goal's
+        line of heading, cannot get there by turning and creeping (turning
+        toward a goal 4 cm to the side undoes the heading, turning back undoes
+        the approach, and the two repeat). It backs straight off along the
+        goal heading to ``park_backoff_m`` behind the goal and approaches
+        again, up to ``park_attempts`` times; after that it settles: it turns
+        to the goal heading and stops where it is (:attr:`settled`).
         """
         cfg = self.cfg
         e, th = math.hypot(g[0], g[1]), float(wrap_angle(g[2]))
         v_max, w_max = self.robot.max_speed
+        k_turn = cfg.gains.k_turn
         if e > cfg.approach_m:
             return self._steer_through_rel(g)
+        # goal position in the goal's own frame: how far the robot is behind it and beside its line
+        c, s_ = math.cos(g[2]), math.sin(g[2])
+        behind, beside = c * g[0] + s_ * g[1], -s_ * g[0] + c * g[1]
+        if self._backing:
+            if behind < cfg.park_backoff_m and e < 2 * cfg.park_backoff_m:
+                return -cfg.park_speed_m_s, float(np.clip(k_turn * th, -w_max, w_max))
+            self._backing = False
+            steer.aligning = False
+        if self.settled:
+            return 0.0, float(np.clip(k_turn * th, -w_max, w_max))
+        if (e < cfg.park_radius_m and abs(beside) > cfg.park_lateral_m and not steer.aligning
+                and abs(th) < math.radians(cfg.turn_done_deg)):
+            self._turning = False
+            if self._park_attempts < cfg.park_attempts:
+                self._park_attempts += 1
+                self._backing = True
+                return -cfg.park_speed_m_s, float(np.clip(k_turn * th, -w_max, w_max))
+            self.settled = True
+            return 0.0, float(np.clip(k_turn * th, -w_max, w_max))
         if self._turning:  # latched until the heading is nearly right (no chattering at the radius)
             if abs(th) > math.radians(cfg.turn_done_deg) and e < 4 * cfg.point_first_radius_m:
-                return 0.0, float(np.clip(cfg.gains.k_turn * th, -w_max, w_max))
+                return 0.0, float(np.clip(k_turn * th, -w_max, w_max))
             self._turning = False
         elif abs(th) > math.radians(cfg.point_first_deg) and not steer.aligning:
             if e > cfg.point_first_radius_m:
                 v, w = self._steer_through_rel(g)
                 return min(v, cfg.gains.gamma * e), w
             self._turning = True
-            return 0.0, float(np.clip(cfg.gains.k_turn * th, -w_max, w_max))
+            return 0.0, float(np.clip(k_turn * th, -w_max, w_max))
         return steer(g)
 
     def _pan_toward(self, direction_rad: float, current_pan: float) -> float:
