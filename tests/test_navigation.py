@@ -232,7 +232,7 @@ def test_servo_turns_to_another_view_of_the_goal_place_when_the_goal_view_is_cov
 @pytest.mark.slow
 def test_parks_from_beside_the_goal(line_world):
     """Started 5 cm beside the goal pose, facing its way: it cannot creep
-    sideways, so it backs off and approaches again (at most twice) and ends
+    sideways, so it backs off and approaches again (at most three times) and ends
     within 2 cm and half a degree of the goal."""
     from visnav.sim.oracle import Oracle
     from visnav.sim.robot import SimRobot

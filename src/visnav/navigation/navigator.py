@@ -113,10 +113,11 @@ class NavigationConfig:
     turn_done_deg: float = 15.0
     #: end game: beside the goal (within park_radius_m, more than park_lateral_m off its line), back off and retry
     park_radius_m: float = 0.1
+    park_depth_m: float = 0.03
     park_lateral_m: float = 0.015
     park_backoff_m: float = 0.3
     park_speed_m_s: float = 0.1
-    park_attempts: int = 2
+    park_attempts: int = 3
     #: stop when the sonar array finds something this near in the body's path (m)
     sonar_stop_m: float = 0.3
     body_radius_m: float = 0.17
@@ -701,9 +702,10 @@ class Navigator:
         position, then turn in place): the polar law would swing a wide loop
         for it. Otherwise the Aicardi et al. law of :class:`UnicycleServo`.
 
-        The end game (*parking*): a robot beside its goal, within
-        ``park_radius_m`` but more than ``park_lateral_m`` off the goal's
-        line of heading, cannot get there by turning and creeping (turning
+        The end game (*parking*): a robot beside its goal (within
+        ``park_radius_m`` of it and ``park_depth_m`` of its depth along the
+        goal heading, but more than ``park_lateral_m`` off the goal's line of
+        heading) cannot get there by turning and creeping (turning
         toward a goal 4 cm to the side undoes the heading, turning back undoes
         the approach, and the two repeat). It backs straight off along the
         goal heading to ``park_backoff_m`` behind the goal and approaches
@@ -726,8 +728,8 @@ class Navigator:
             steer.aligning = False
         if self.settled:
             return 0.0, float(np.clip(k_turn * th, -w_max, w_max))
-        if (e < cfg.park_radius_m and abs(beside) > cfg.park_lateral_m and not steer.aligning
-                and abs(th) < math.radians(cfg.turn_done_deg)):
+        if (e < cfg.park_radius_m and abs(behind) < cfg.park_depth_m and abs(beside) > cfg.park_lateral_m
+                and not steer.aligning and abs(th) < math.radians(cfg.turn_done_deg)):
             self._turning = False
             if self._park_attempts < cfg.park_attempts:
                 self._park_attempts += 1
