@@ -49,7 +49,7 @@ def _analytic_sonar(spec, pose, cfg: RobotConfig, bearing_deg: float = 0.0):
 
 @pytest.mark.parametrize("layout", ["lab-cluttered", "corridor"])
 def test_sonar_matches_ray_cast_ground_truth(gl_backend, layout):
-    cfg = RobotConfig(sonar=SonarConfig(noise_sigma_m=0.0, max_range_m=6.0))
+    cfg = RobotConfig(sonar=SonarConfig(noise_sigma_m=0.0, max_range_m=6.0, elevations_deg=(0.0,)))  # planar fans
     world = SimWorld(layout, 2, robot_config=cfg, rendering=False)
     oracle = Oracle(world)
     acc = oracle.accessible_grid(0.3)
@@ -92,6 +92,31 @@ def test_side_sonar_sees_what_the_forward_sonar_misses(gl_backend):
     near = pts[np.argmin(np.hypot(*pts.T))]
     assert np.hypot(*(near - 0.35 * np.array([math.cos(math.radians(50)), math.sin(math.radians(50))]))) < 0.08
     world.close()
+
+
+@pytest.mark.parametrize("elevations", [(0.0,), (0.0, -20.0)])
+def test_the_cone_sees_a_low_slab_below_its_axis(gl_backend, elevations):
+    """A 6 cm slab (a chair's base) 0.3 m ahead lies below the sonars'
+    axis (0.15 m): the planar fan misses it; the cone's downward rays see it
+    (and the bare floor gives no echo)."""
+    cfg = RobotConfig(sonar=SonarConfig(noise_sigma_m=0.0, elevations_deg=elevations))
+    spec = make_world("lab-open", 0)
+    x, y, th = spec.start_pose
+    world = SimWorld(spec=spec, robot_config=cfg, rendering=False)
+    clear = SimRobot(world, 0).sonar()
+    world.close()
+    d = 0.3 + cfg.base_radius_m + 0.28
+    c = (x + d * math.cos(th), y + d * math.sin(th), 0.03)
+    slab = Box("item/slab", c, (0.28, 0.28, 0.03), th, "rgba:0.2,0.2,0.2,1", "object")
+    spec = replace(spec, items=spec.items + (Item("slab", "box", (c[0], c[1], th), (slab,), False),), _cache={})
+    world = SimWorld(spec=spec, robot_config=cfg, rendering=False)
+    reading = SimRobot(world, 0).sonar()
+    world.close()
+    assert clear.range_m is None or clear.range_m > 0.45  # the start keeps > 0.4 m to obstacles: no floor echo
+    if len(elevations) == 1:
+        assert reading.range_m == clear.range_m
+    else:
+        assert reading.range_m is not None and reading.range_m < 0.45
 
 
 def test_sonar_reports_no_echo_not_zero(gl_backend):

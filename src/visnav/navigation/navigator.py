@@ -86,7 +86,10 @@ class NavigationConfig:
     gate_m: float = 0.35
     gate_deg: float = 20.0
     #: no accepted fix while driving this far (odometry) or for this long: lost -> relocalize
+    #: lost: registrations contradict the prediction and none agreed for lost_after_m of driving, or none
+    #: agreed for lost_blind_m (nothing registered: odometry alone carries the estimate) or lost_after_s
     lost_after_m: float = 0.6
+    lost_blind_m: float = 2.0
     lost_after_s: float = 20.0
     max_relocalizations: int = 3
     candidates: int = 6
@@ -100,7 +103,7 @@ class NavigationConfig:
     provisional: bool = True
     look_around_deg: tuple[float, ...] = (0.0, 60.0, -60.0, 120.0, -120.0, 180.0)
     stop_translation_m: float = 0.004
-    #: at the goal, a fix on another view this recent (s) confirms the arrival too
+    #: at the goal, a fix on a view of the goal's place this recent (s) confirms the arrival
     confirm_within_s: float = 1.0
     #: the goal view not registering this long: the servo turns the head to another view of its place
     anchor_patience_s: float = 1.5
@@ -122,9 +125,13 @@ class NavigationConfig:
     sonar_stop_m: float = 0.3
     body_radius_m: float = 0.17
     corridor_margin_m: float = 0.05
+    #: backing off stops with this little room behind (m)
+    reverse_stop_m: float = 0.1
     obstacle_wait_s: float = 4.0
     avoid_drive_m: float = 0.4
-    max_avoidances: int = 6
+    max_avoidances: int = 10
+    #: headings (deg, base frame) a detour may take; the front sonars see them
+    detour_headings_deg: tuple[float, ...] = tuple(range(-75, 76, 15))
     max_time_s: float = 300.0
     birdseye: BirdsEyeConfig = field(default_factory=BirdsEyeConfig)
 
@@ -218,8 +225,10 @@ class Navigator:
         self._turning = self._backing = False
         self.settled = False  # the end game gave up parking: turned to the goal heading where it is
         self._park_attempts = 0
+        self._target_M: np.ndarray | None = None  # where the robot is heading (xy in M), for detours
         self._path_m = 0.0  # odometry path driven (m)
         self._fix_time, self._fix_path = 0.0, 0.0
+        self._rejected_since_fix = 0
 
     # ------------------------------------------------------------ estimates
     def pose_M(self, odom=None) -> np.ndarray:
@@ -416,24 +425,37 @@ class Navigator:
         self._last_odom = odom
         return ok
 
-    def clearance_ahead(self, reading) -> float:
-        """Free distance (m) ahead of the chassis along its path, from the
-        sonar array's echoes (:meth:`SonarReading.echoes_base`): the nearest
-        echo inside the corridor the body sweeps driving straight on
-        (``body_radius_m`` plus ``corridor_margin_m`` either side), measured
-        from the body's front edge. A robot with only a forward sonar gives
-        its range."""
-        cfg = self.cfg
+    def clearance_ahead(self, reading, behind: bool = False) -> float:
+        """Free distance (m) ahead of the chassis along its path (behind it
+        with ``behind``), from the sonar ring's echoes
+        (:meth:`SonarReading.echoes_base`): the nearest echo inside the
+        corridor the body sweeps driving straight (``body_radius_m`` plus
+        ``corridor_margin_m`` either side), measured from the body's edge.
+        A robot with only a forward sonar gives its range ahead and no
+        knowledge (infinity) behind."""
         pts = reading.echoes_base()
         if len(pts) == 0:
-            return math.inf if reading.range_m is None or reading.ranges_m else float(reading.range_m)
-        half = cfg.body_radius_m + cfg.corridor_margin_m
-        inside = (pts[:, 0] > 0) & (np.abs(pts[:, 1]) < half)
-        if not inside.any():
-            return math.inf
-        x, y = pts[inside].T
-        front = np.sqrt(np.maximum(cfg.body_radius_m**2 - y**2, 0.0))
-        return float(np.min(x - front))
+            single = not reading.ranges_m and reading.range_m is not None and not behind
+            return float(reading.range_m) if single else math.inf
+        return self._corridor_clearance(-pts if behind else pts)  # behind = ahead of the robot turned around
+
+    def _drive_checked(self, v: float, distance_m: float) -> float:
+        """Drive straight ``distance_m`` at speed ``v`` (negative: backwards)
+        one period at a time, stopping where the sonar ring finds less than
+        ``reverse_stop_m`` (backwards) or ``sonar_stop_m`` (forwards) free in
+        the body's path, or on a bump. Returns the distance driven (m)."""
+        cfg = self.cfg
+        stop = cfg.reverse_stop_m if v < 0 else cfg.sonar_stop_m
+        done = 0.0
+        while done < distance_m - 1e-6:
+            if self.clearance_ahead(self.robot.sonar(), behind=v < 0) < stop:
+                break
+            dt = min(cfg.period_s, (distance_m - done) / abs(v))
+            rep = self.robot.drive(v, 0.0, dt, stop_on_bump=True)
+            done += abs(v) * rep.duration_s
+            if rep.bumped:
+                break
+        return done
 
     def _obstacle(self, res: NavigationResult, ahead_m: float = math.inf) -> bool:
         """Sonar safety (Sect. 3.4): something in the way less than
@@ -452,26 +474,59 @@ class Navigator:
                 return True
         return self._avoid(res, reverse_m=0.2)
 
+    def free_heading(self, reading, target_rad: float, need_m: float) -> float | None:
+        """The heading (rad, base frame) nearest ``target_rad`` among
+        ``detour_headings_deg`` whose straight corridor has ``need_m`` free
+        by the sonar ring (turning in place is safe: the chassis is round),
+        or None. A vector-field-histogram step (Borenstein & Koren 1991)
+        over the sonars' echo points."""
+        pts = reading.echoes_base()
+        for b in sorted((math.radians(d) for d in self.cfg.detour_headings_deg),
+                        key=lambda b: abs(wrap_angle(b - target_rad))):
+            c, s_ = math.cos(b), math.sin(b)
+            turned = pts @ np.array([[c, -s_], [s_, c]])  # echo points in the frame turned by b
+            if self._corridor_clearance(turned) >= need_m:
+                return b
+        return None
+
+    def _corridor_clearance(self, pts: np.ndarray) -> float:
+        cfg = self.cfg
+        if len(pts) == 0:
+            return math.inf
+        half = cfg.body_radius_m + cfg.corridor_margin_m
+        inside = (pts[:, 0] > 0) & (np.abs(pts[:, 1]) < half)
+        if not inside.any():
+            return math.inf
+        x, y = pts[inside].T
+        return float(np.min(x - np.sqrt(np.maximum(cfg.body_radius_m**2 - y**2, 0.0))))
+
     def _avoid(self, res: NavigationResult, reverse_m: float) -> bool:
-        """Back off ``reverse_m``, look both ways with the body (the sonar
-        looks forward) and drive a little toward the freer side; the steering
-        then takes the robot on. False after ``max_avoidances``."""
+        """Go around something in the way: back off ``reverse_m`` (as far as
+        the rear sonars allow), then take the free heading nearest the
+        direction of the current target (:meth:`free_heading`; if none, turn
+        the body a quarter turn each way and look again) and drive
+        ``avoid_drive_m`` along it; the steering then takes the robot on.
+        False after ``max_avoidances``."""
         cfg = self.cfg
         res.avoidances += 1
         if res.avoidances > cfg.max_avoidances:
             return False
-        self.robot.drive(-0.15, 0.0, reverse_m / 0.15, stop_on_bump=True)
-        turn = math.radians(70)
-        ranges = {}
-        for sign in (1.0, -1.0):
-            self.robot.drive(0.0, sign * 0.8, turn / 0.8)
-            son = self.robot.sonar()
-            ranges[sign] = son.max_range_m if son.range_m is None else son.range_m
-            self.robot.drive(0.0, -sign * 0.8, turn / 0.8)
-        sign = max(ranges, key=ranges.get)
-        self.robot.drive(0.0, sign * 0.8, turn / 0.8)
-        if ranges[sign] > cfg.sonar_stop_m + cfg.avoid_drive_m:
-            self.robot.drive(0.2, 0.0, cfg.avoid_drive_m / 0.2, stop_on_bump=True)
+        self._drive_checked(-0.15, reverse_m)
+        need = cfg.sonar_stop_m + cfg.avoid_drive_m
+        target = 0.0
+        if self._target_M is not None and self.T_M_F is not None:
+            rel = relative(self.pose_M(), np.array([self._target_M[0], self._target_M[1], 0.0]))
+            target = math.atan2(rel[1], rel[0])
+        turned = 0.0
+        for look in (0.0, math.pi / 2, -math.pi):  # body turns: ahead, then left, then right
+            if look:
+                self.robot.drive(0.0, math.copysign(0.8, look), abs(look) / 0.8)
+                turned += look
+            b = self.free_heading(self.robot.sonar(), float(wrap_angle(target - turned)), need)
+            if b is not None:
+                self.robot.drive(0.0, math.copysign(0.8, b), abs(b) / 0.8)
+                self._drive_checked(0.2, cfg.avoid_drive_m)
+                return True
         return True
 
     def _steer_through(self, target_M: np.ndarray) -> tuple[float, float, float]:
@@ -501,6 +556,7 @@ class Navigator:
             res.corrections += 1
             return fix
         res.rejected_corrections += 1
+        self._rejected_since_fix += 1
         return None
 
     # ------------------------------------------------------------ mission
@@ -545,10 +601,17 @@ class Navigator:
 
     def _mark_fix(self) -> None:
         self._fix_time, self._fix_path = self.robot.time(), self._path_m
+        self._rejected_since_fix = 0
 
     def _lost(self) -> bool:
-        """No fix accepted for ``lost_after_m`` of driving or ``lost_after_s``."""
-        return (self._path_m - self._fix_path > self.cfg.lost_after_m
+        """No fix accepted for ``lost_after_m`` of driving while registrations
+        contradicted the prediction (the robot was carried off, or its fix
+        was false), for ``lost_blind_m`` without any registration (a stretch
+        with little floor in view: odometry drifts about 1 % of the way), or
+        for ``lost_after_s``."""
+        since = self._path_m - self._fix_path
+        return ((since > self.cfg.lost_after_m and self._rejected_since_fix > 0)
+                or since > self.cfg.lost_blind_m
                 or self.robot.time() - self._fix_time > self.cfg.lost_after_s)
 
     def nearest_view(self, pose_M: np.ndarray, pan_rad: float = 0.0, exclude: int | None = None) -> int:
@@ -603,6 +666,7 @@ class Navigator:
             if later:
                 i = max(later)
             target, view = wps[i]
+            self._target_M = target
             v, w, dist = self._steer_through(np.array([target[0], target[1], 0.0]))
             if dist < (cfg.pass_radius_m if view is not None else cfg.via_radius_m):
                 i += 1
@@ -647,11 +711,12 @@ class Navigator:
         cfg = self.cfg
         tilt = self.mount.tilt_rad
         anchors = self.goal_anchors(goal)
+        self._target_M = goal_M[:2]
         k, anchor_since = 0, self.robot.time()
         steer = UnicycleServo(cfg.gains, *self.robot.max_speed, aligned_rad=math.radians(cfg.aligned_deg))
         self._turning = self._backing = self.settled = False
         self._park_attempts = 0
-        last_other = -math.inf
+        last_other = last_anchor_fix = -math.inf
         while True:
             if self.robot.time() > t_end:
                 return "time limit"
@@ -659,7 +724,7 @@ class Navigator:
             frame = self.robot.capture()
             fresh = self._correct(anchor, res, frame) is not None
             if fresh:
-                anchor_since = self.robot.time()
+                anchor_since = last_anchor_fix = self.robot.time()
                 if anchor not in res.goal_anchors_used:
                     res.goal_anchors_used.append(anchor)
             elif self.robot.time() - anchor_since >= cfg.anchor_patience_s and len(anchors) > 1:
@@ -676,8 +741,9 @@ class Navigator:
             g = relative(self.pose_M(frame.odom_pose), goal_M)  # goal in the base frame
             res.final_goal_in_base = g.tolist()
             e, th = math.hypot(g[0], g[1]), float(wrap_angle(g[2]))
-            # the estimate is confirmed by a fix at the goal now, or on another view a moment ago
-            confirmed = fresh or self.robot.time() - self._fix_time <= cfg.confirm_within_s
+            # the estimate is confirmed by a fix on a view of the goal's place now or a moment ago (a fix on
+            # another view is not enough: a false one, on a floor that repeats, passes the gate)
+            confirmed = fresh or self.robot.time() - last_anchor_fix <= cfg.confirm_within_s
             if confirmed and e < cfg.stop_translation_m and abs(math.degrees(th)) < cfg.stop_rotation_deg:
                 return "reached"
             v, w = self._feedback_command(g, steer)
@@ -722,7 +788,8 @@ class Navigator:
         c, s_ = math.cos(g[2]), math.sin(g[2])
         behind, beside = c * g[0] + s_ * g[1], -s_ * g[0] + c * g[1]
         if self._backing:
-            if behind < cfg.park_backoff_m and e < 2 * cfg.park_backoff_m:
+            room = self.clearance_ahead(self.robot.sonar(), behind=True) > cfg.reverse_stop_m
+            if behind < cfg.park_backoff_m and e < 2 * cfg.park_backoff_m and room:
                 return -cfg.park_speed_m_s, float(np.clip(k_turn * th, -w_max, w_max))
             self._backing = False
             steer.aligning = False
@@ -731,7 +798,8 @@ class Navigator:
         if (e < cfg.park_radius_m and abs(behind) < cfg.park_depth_m and abs(beside) > cfg.park_lateral_m
                 and not steer.aligning and abs(th) < math.radians(cfg.turn_done_deg)):
             self._turning = False
-            if self._park_attempts < cfg.park_attempts:
+            room = self.clearance_ahead(self.robot.sonar(), behind=True) > cfg.reverse_stop_m + 0.1
+            if self._park_attempts < cfg.park_attempts and room:
                 self._park_attempts += 1
                 self._backing = True
                 return -cfg.park_speed_m_s, float(np.clip(k_turn * th, -w_max, w_max))

@@ -99,13 +99,15 @@ class OdometryNoise:
 
 @dataclass(frozen=True)
 class SonarConfig:
-    """The front sonar array (a ring of ultrasonic range finders on the
-    chassis rim, as on the thesis's lab robot). Each sonar is modelled as a
-    fan of ``rays`` MuJoCo rangefinder rays over its cone; its reading is the
-    nearest echo. ``bearings_deg`` are the sonars' axes in the base frame
-    (0 = forward, counter-clockwise positive); the first is the forward sonar
-    that :attr:`SonarReading.range_m` reports. With 25 degree cones 25
-    degrees apart the array sees from -87.5 to 87.5 degrees without gaps."""
+    """The sonar ring (ultrasonic range finders on the chassis rim, as on
+    the thesis's lab robot). Each sonar is modelled as a fan of ``rays``
+    MuJoCo rangefinder rays over its cone; its reading is the nearest echo.
+    ``bearings_deg`` are the sonars' axes in the base frame (0 = forward,
+    counter-clockwise positive); the first is the forward sonar that
+    :attr:`SonarReading.range_m` reports. Seven front sonars 25 degrees
+    apart see from -87.5 to 87.5 degrees without gaps; three rear ones see
+    the 75 degrees behind the robot, where it backs off. A reading is the
+    horizontal distance from the rim to the nearest echo."""
 
     max_range_m: float = 4.0
     min_range_m: float = 0.02
@@ -113,7 +115,12 @@ class SonarConfig:
     rays: int = 9
     height_m: float = 0.15
     noise_sigma_m: float = 0.01
-    bearings_deg: tuple[float, ...] = (0.0, 25.0, -25.0, 50.0, -50.0, 75.0, -75.0)
+    bearings_deg: tuple[float, ...] = (0.0, 25.0, -25.0, 50.0, -50.0, 75.0, -75.0, 180.0, 155.0, -155.0)
+    #: elevations of the fans (deg, up positive): the beam is a cone, so it also sees what lies below
+    #: its axis (a chair's 6 cm base); a downward ray's floor echo is rejected (floor_reject_m), as a
+    #: sonar mounted at a known height does
+    elevations_deg: tuple[float, ...] = (0.0, -20.0)
+    floor_reject_m: float = 0.08  # echoes this near the floor range are the floor (the base pitches)
 
 
 @dataclass(frozen=True)

@@ -86,7 +86,8 @@ def _box_xml(b, group: int = 0) -> str:
 
 
 def sonar_ray_name(sonar: int, ray: int) -> str:
-    """MJCF name of ray ``ray`` of sonar ``sonar`` (site and rangefinder); sonar 0 is the forward one."""
+    """MJCF name of ray ``ray`` of sonar ``sonar`` (site and rangefinder); sonar 0 is the forward one.
+    A sonar's rays are numbered elevation by elevation, azimuth within."""
     return f"sonar{sonar}_{ray}"
 
 
@@ -109,14 +110,16 @@ def _robot_xml(spec: WorldSpec, cfg: RobotConfig) -> tuple[str, str, str]:
     n = max(1, cfg.sonar.rays)
     half = math.radians(cfg.sonar.cone_half_angle_deg)
     for j, bearing in enumerate(cfg.sonar.bearings_deg):
-        for k in range(n):
-            a = math.radians(bearing) + (0.0 if n == 1 else -half + 2 * half * k / (n - 1))
-            # sites on the chassis rim, each ray along its own +z axis
-            sx, sy = (base_r + 0.002) * math.cos(a), (base_r + 0.002) * math.sin(a)
-            sonar_sites.append(
-                f'<site name="{sonar_ray_name(j, k)}" pos="{_f(sx, sy, cfg.sonar.height_m - r)}" '
-                f'zaxis="{_f(math.cos(a), math.sin(a), 0.0)}" size="0.005" {grp}/>'
-            )
+        for ie, elev in enumerate(cfg.sonar.elevations_deg):
+            ce, se = math.cos(math.radians(elev)), math.sin(math.radians(elev))
+            for k in range(n):
+                a = math.radians(bearing) + (0.0 if n == 1 else -half + 2 * half * k / (n - 1))
+                # sites on the chassis rim, each ray along its own +z axis
+                sx, sy = (base_r + 0.002) * math.cos(a), (base_r + 0.002) * math.sin(a)
+                sonar_sites.append(
+                    f'<site name="{sonar_ray_name(j, ie * n + k)}" pos="{_f(sx, sy, cfg.sonar.height_m - r)}" '
+                    f'zaxis="{_f(ce * math.cos(a), ce * math.sin(a), se)}" size="0.005" {grp}/>'
+                )
     # The MuJoCo camera looks along its -z with +y up; in the tilt body it
     # looks along +x (forward) with z up: camera x = -y_body, camera y = z_body.
     pan_lim = math.radians(cam.pan_limit_deg)
@@ -156,7 +159,7 @@ def _robot_xml(spec: WorldSpec, cfg: RobotConfig) -> tuple[str, str, str]:
     sensors = "".join(
         f'<rangefinder name="{sonar_ray_name(j, k)}" site="{sonar_ray_name(j, k)}" '
         f'cutoff="{cfg.sonar.max_range_m + 1.0}"/>'
-        for j in range(len(cfg.sonar.bearings_deg)) for k in range(n)
+        for j in range(len(cfg.sonar.bearings_deg)) for k in range(n * len(cfg.sonar.elevations_deg))
     )
     sensors += '<jointpos name="enc_left" joint="wheel_left"/><jointpos name="enc_right" joint="wheel_right"/>'
     return body, actuators, sensors

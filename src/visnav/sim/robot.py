@@ -85,17 +85,23 @@ class SimRobot:
         )
 
     def sonar(self) -> SonarReading:
-        """The front sonar array: each sonar's nearest echo over its rays,
-        with Gaussian range noise. Sensors are computed here only (the
+        """The sonar ring: each sonar's nearest echo over its rays (horizontal
+        distance; a downward ray's floor echo rejected), with Gaussian range noise. Sensors are computed here only (the
         world steps with MuJoCo's sensor stage disabled)."""
         cfg = self.config.sonar
         mj, m, d = self.world.mj, self.world.model, self.world.data
+        n_rays = max(1, cfg.rays)
         with self.world.sensors_enabled():
             mj.mj_forward(m, d)
-            rays = np.array([[self.world.sensor(sonar_ray_name(j, k))[0] for k in range(max(1, cfg.rays))]
+            rays = np.array([[self.world.sensor(sonar_ray_name(j, k))[0] for k in range(n_rays * len(cfg.elevations_deg))]
                              for j in range(len(cfg.bearings_deg))])
+        elev = np.repeat(np.radians(cfg.elevations_deg), n_rays)
+        down = elev < -1e-6
+        floor_r = np.where(down, cfg.height_m / np.sin(np.where(down, -elev, 1.0)), np.inf)  # along the ray
         ranges = []
         for j, rr in enumerate(rays):
+            echo = (rr >= 0.0) & ~(down & (rr > floor_r - cfg.floor_reject_m))  # a downward ray's floor echo: no echo
+            rr = np.where(echo, rr * np.cos(elev), -1.0)  # horizontal distance
             hit = (rr >= 0.0) & (rr <= cfg.max_range_m)
             if not hit.any():
                 ranges.append(None)
