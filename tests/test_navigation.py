@@ -31,7 +31,7 @@ def _line_memory(world, path):
     assert acc[r, c].all(), "the test's line is not free floor any more"
     m = robot.camera_mount
     exp = VisualExperience.create(path, robot.intrinsics, camera_height_m=m.height_m, camera_tilt_rad=m.tilt_rad,
-                                  metadata={"layout": "lab-open", "seed": 0})
+                                  camera_forward_m=m.forward_m, metadata={"layout": "lab-open", "seed": 0})
     truth, fronts = {}, []
     for place in range(PLACES):
         ids = {}
@@ -158,6 +158,32 @@ def test_relocalizes_after_a_kidnap(line_world):
     assert res.reached, res.reason
     t, r = _score(oracle, truth, fronts[-1])
     assert t < 0.05 and r < 1.0, (t, r)
+
+
+def test_localize_answers_the_view_nearest_the_registered_pose(line_world):
+    """Queries 0.45 m beside the line, between places: appearance cannot tell
+    neighbouring places apart there; the floor registration places the query
+    and the view nearest it (the evaluation's rule, on true poses) is the
+    answer, with its relative pose within 5 cm and 1 degree."""
+    from visnav.geometry.pose import compose, inverse
+    from visnav.sim.oracle import Oracle
+
+    world, exp, truth, fronts = line_world
+    oracle = Oracle(world)
+    fwd = exp.camera_forward_m
+    assert fwd > 0
+    views = [v for v in exp.view_ids if v in truth]
+    cams = {v: compose(truth[v], np.array([fwd, 0.0, exp.info(v)["pan_rad"]])) for v in views}
+    for along, pan in ((0.5, 0.0), (0.9, math.pi), (2.0, 0.0)):
+        world.place_robot((START[0] + along, START[1] + 0.45, 0.1), pan)
+        q = oracle.camera_pose_2d()
+        want = min(views, key=lambda v: np.hypot(*(cams[v][:2] - q[:2])) + 0.5 * abs(
+            math.remainder(cams[v][2] - q[2], 2 * math.pi)))
+        loc = exp.localize(world.render("head"))
+        assert loc.view_id == want, (along, pan, loc.view_id, want)
+        err = relative(compose(inverse(q), cams[want]), loc.ground_pose)
+        # (a view 0.65 m behind the query registers 3 cm short: its image was taken as the base settled)
+        assert math.hypot(err[0], err[1]) < 0.05 and abs(math.degrees(err[2])) < 1.0, (along, pan, err)
 
 
 def test_goal_anchors_are_the_views_of_the_goal_place(line_world):

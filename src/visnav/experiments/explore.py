@@ -147,7 +147,7 @@ def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: 
     template.set_template(sim_robot.capture().image)  # the thesis's offline step: the floor in front at start
     segment = gc.segment if cfg.method == "geometric-context" else template.segment
     exp = VisualExperience.create(out / "memory.sqlite", sim_robot.intrinsics, camera_height_m=mount.height_m,
-                                  camera_tilt_rad=mount.tilt_rad,
+                                  camera_tilt_rad=mount.tilt_rad, camera_forward_m=mount.forward_m,
                                   metadata={"layout": cfg.layout, "seed": cfg.seed, "source": "exploration"},
                                   overwrite=True)
     res, emap = explore(robot, exp, segment, cfg.explorer, say)

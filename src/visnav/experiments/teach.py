@@ -217,7 +217,8 @@ def run_teach(cfg: TeachConfig, out_dir: str | Path, *, progress: bool = True) -
         out / "memory.sqlite",
         intrinsics=robot.intrinsics,
         metadata={"layout": cfg.layout, "seed": cfg.seed, "camera_height_m": robot.camera_mount.height_m,
-                  "camera_tilt_rad": robot.camera_mount.tilt_rad, "source": "teach route"},
+                  "camera_tilt_rad": robot.camera_mount.tilt_rad, "camera_forward_m": robot.camera_mount.forward_m,
+                  "source": "teach route"},
         overwrite=True,
     )
     truth_track, odom_track, camera_truth = [oracle.robot_pose()], [robot.odometry()], []

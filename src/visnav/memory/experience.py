@@ -55,7 +55,7 @@ from visnav.errors import DegenerateGeometryError, InvalidInputError, Localizati
 from visnav.geometry.camera import CameraIntrinsics
 from visnav.geometry.estimation import HomographyFit, estimate_homography
 from visnav.geometry.homography import HomographySolution, decompose
-from visnav.geometry.pose import compose, inverse
+from visnav.geometry.pose import compose, inverse, wrap_angle
 from visnav.memory.store import ImageDatabase, StoredView
 from visnav.vision.features import FeatureConfig, Features, match
 
@@ -88,6 +88,10 @@ class ExperienceConfig:
     floor_max_range_m: float = 4.0
     floor_scale_tolerance: float = 0.15
     heading_weight_m_per_rad: float = 0.5
+    #: the floor check also registers this many views that the first registrations place nearest
+    floor_probes: int = 4
+    #: views this many graph edges from a registered one are placed through the stored poses
+    floor_hops: int = 2
 
     def validate(self) -> None:
         if self.method not in METHODS:
@@ -174,6 +178,8 @@ class VisualExperience:
         #: camera height (m) and downward tilt (rad), None where unknown
         self.camera_height_m: float | None = meta.get("camera_height_m")
         self.camera_tilt_rad: float | None = meta.get("camera_tilt_rad")
+        #: the camera's optical centre ahead of the base origin (m; 0 where the memory does not say)
+        self.camera_forward_m: float = float(meta.get("camera_forward_m", 0.0))
         self._ids: list[int] = []
         self._views: dict[int, dict] = {}
         self._features: dict[int, Features] = {}
@@ -190,15 +196,19 @@ class VisualExperience:
     @classmethod
     def create(cls, path: str | os.PathLike, intrinsics: CameraIntrinsics, config: ExperienceConfig | None = None, *,
                camera_height_m: float | None = None, camera_tilt_rad: float | None = None,
-               metadata: dict | None = None, overwrite: bool = False) -> "VisualExperience":
+               camera_forward_m: float = 0.0, metadata: dict | None = None,
+               overwrite: bool = False) -> "VisualExperience":
         """A new, empty memory at ``path``. Height and tilt of the camera
-        (fixed mount, the head's tilt during captures) enable the floor check."""
+        (fixed mount, the head's tilt during captures) enable the floor check;
+        ``camera_forward_m`` is the optical centre's offset ahead of the base
+        origin (the head turns about it), for :meth:`camera_ground_pose`."""
         config = config or ExperienceConfig()
         config.validate()
         meta = dict(metadata or {})
         if camera_height_m is not None:
             meta["camera_height_m"] = float(camera_height_m)
             meta["camera_tilt_rad"] = float(camera_tilt_rad or 0.0)
+            meta["camera_forward_m"] = float(camera_forward_m)
         db = ImageDatabase.create(path, intrinsics=intrinsics, metadata=meta, overwrite=overwrite)
         db.set_config({"experience": config.to_dict()})
         return cls(db, config)
@@ -557,21 +567,80 @@ class VisualExperience:
         reg = self.floor_matcher().register(vid, lambda: self.view(vid).image, image)
         return reg.pose, reg.inliers
 
+    def camera_ground_pose(self, view_id: int) -> np.ndarray:
+        """Planar pose (x, y, psi) of a view's camera ground frame in the
+        memory frame ``M`` (m, rad): the stored base pose composed with the
+        head's offset ``(camera_forward_m, 0, pan)``, shape (3,)."""
+        inf = self.info(view_id)
+        return compose(np.asarray(inf["odom_pose"], float),
+                       np.array([self.camera_forward_m, 0.0, float(inf["pan_rad"])]))
+
     def _floor_check(self, image: np.ndarray, loc: Localization) -> Localization:
-        rc = self.config.retrieval
-        fq = local_features(image, rc.features, rc.min_width) if self.config.floor_method == "perspective" else None
-        best = None
-        for vid in loc.candidates[: self.config.floor_candidates]:
-            pose, n_in = self._floor_pose(int(vid), image, fq)
-            if pose is None:
-                continue
-            d = math.hypot(pose[0], pose[1]) + self.config.heading_weight_m_per_rad * abs(pose[2])
-            if best is None or d < best[0]:
-                best = (d, int(vid), pose, n_in)
-        if best is None:
+        """The metric check of ``hybrid``: which stored view is nearest the
+        query camera (``|dp| + heading_weight_m_per_rad |dpsi|``), measured
+        on the floor rather than guessed from appearance, which cannot tell a
+        view from its neighbours on a route.
+
+        1. Register the query's floor on the first ``floor_candidates``.
+        2. Each registration places the query in ``M`` through the registered
+           view's stored pose; the ``floor_probes`` views nearest those
+           placements that were not registered yet are registered too (the
+           memory's odometry may have drifted between passes through a
+           place, so a placement only proposes, the registration measures).
+        3. The answer is the view nearest the query: a registered view by
+           its registration, or a view within ``floor_hops`` graph edges of a
+           registered one (where the stored odometry is consistent) through
+           the stored poses. Its similarity is 0 when it was not among the
+           ranked candidates.
+        """
+        cfg = self.config
+        rc = cfg.retrieval
+        fq = local_features(image, rc.features, rc.min_width) if cfg.floor_method == "perspective" else None
+        fixes = {}  # view id -> (its camera in the query's ground frame, inliers)
+
+        def register(vid):
+            pose, n_in = self._floor_pose(vid, image, fq)
+            if pose is not None:
+                fixes[vid] = (np.asarray(pose, float), n_in)
+
+        for vid in loc.candidates[: cfg.floor_candidates]:
+            register(int(vid))
+        if not fixes:
             return loc
-        _, vid, pose, n_in = best
-        k = int(np.flatnonzero(loc.candidates == vid)[0])
+
+        def cost(pose):
+            return math.hypot(pose[0], pose[1]) + cfg.heading_weight_m_per_rad * abs(wrap_angle(pose[2]))
+
+        cams = {v: self.camera_ground_pose(v) for v in self._ids}
+
+        def seen_from(r):  # every view's camera in the query's ground frame, placed through view r
+            q_M = compose(cams[r], inverse(fixes[r][0]))
+            return {v: compose(inverse(q_M), c) for v, c in cams.items()}
+
+        if cfg.floor_probes > 0:
+            proposals = {}
+            for r in list(fixes):
+                for v, pv in seen_from(r).items():
+                    if v not in fixes and (v not in proposals or cost(pv) < proposals[v]):
+                        proposals[v] = cost(pv)
+            for v in sorted(proposals, key=proposals.get)[: cfg.floor_probes]:
+                register(v)
+        best = {v: (cost(p), p, n) for v, (p, n) in fixes.items()}  # view -> (distance, pose, inliers)
+        for r, (_, n) in fixes.items():
+            if cfg.floor_hops <= 0 or r not in self.graph:
+                continue
+            placed = seen_from(r)
+            for v in nx.single_source_shortest_path_length(self.graph, r, cutoff=cfg.floor_hops):
+                if v not in fixes and (v not in best or cost(placed[v]) < best[v][0]):
+                    best[v] = (cost(placed[v]), placed[v], n)
+        vid = min(best, key=lambda v: best[v][0])
+        _, pose, n_in = best[vid]
+        hit = np.flatnonzero(loc.candidates == vid)
+        if len(hit) == 0:  # the nearest view was not ranked: it goes first, with no appearance similarity
+            m = None if loc.matches is None else np.r_[0, loc.matches]
+            return Localization(vid, 0.0, np.r_[vid, loc.candidates], np.r_[0.0, loc.similarities], m, loc.method,
+                                pose, n_in)
+        k = int(hit[0])
         order = np.r_[k, np.delete(np.arange(len(loc.candidates)), k)]
         return Localization(vid, float(loc.similarities[k]), loc.candidates[order], loc.similarities[order],
                             None if loc.matches is None else loc.matches[order], loc.method, pose, n_in)
