@@ -427,17 +427,12 @@ class Navigator:
 
     def clearance_ahead(self, reading, behind: bool = False) -> float:
         """Free distance (m) ahead of the chassis along its path (behind it
-        with ``behind``), from the sonar ring's echoes
-        (:meth:`SonarReading.echoes_base`): the nearest echo inside the
-        corridor the body sweeps driving straight (``body_radius_m`` plus
-        ``corridor_margin_m`` either side), measured from the body's edge.
-        A robot with only a forward sonar gives its range ahead and no
-        knowledge (infinity) behind."""
-        pts = reading.echoes_base()
-        if len(pts) == 0:
-            single = not reading.ranges_m and reading.range_m is not None and not behind
-            return float(reading.range_m) if single else math.inf
-        return self._corridor_clearance(-pts if behind else pts)  # behind = ahead of the robot turned around
+        with ``behind``) by the sonar ring
+        (:meth:`SonarReading.corridor_clearance` with ``body_radius_m`` and
+        ``corridor_margin_m``). A robot with only a forward sonar gives its
+        range ahead and no knowledge (infinity) behind."""
+        return reading.corridor_clearance(self.cfg.body_radius_m, self.cfg.corridor_margin_m,
+                                          math.pi if behind else 0.0)
 
     def _drive_checked(self, v: float, distance_m: float) -> float:
         """Drive straight ``distance_m`` at speed ``v`` (negative: backwards)
@@ -480,25 +475,12 @@ class Navigator:
         by the sonar ring (turning in place is safe: the chassis is round),
         or None. A vector-field-histogram step (Borenstein & Koren 1991)
         over the sonars' echo points."""
-        pts = reading.echoes_base()
-        for b in sorted((math.radians(d) for d in self.cfg.detour_headings_deg),
+        cfg = self.cfg
+        for b in sorted((math.radians(d) for d in cfg.detour_headings_deg),
                         key=lambda b: abs(wrap_angle(b - target_rad))):
-            c, s_ = math.cos(b), math.sin(b)
-            turned = pts @ np.array([[c, -s_], [s_, c]])  # echo points in the frame turned by b
-            if self._corridor_clearance(turned) >= need_m:
+            if reading.corridor_clearance(cfg.body_radius_m, cfg.corridor_margin_m, b) >= need_m:
                 return b
         return None
-
-    def _corridor_clearance(self, pts: np.ndarray) -> float:
-        cfg = self.cfg
-        if len(pts) == 0:
-            return math.inf
-        half = cfg.body_radius_m + cfg.corridor_margin_m
-        inside = (pts[:, 0] > 0) & (np.abs(pts[:, 1]) < half)
-        if not inside.any():
-            return math.inf
-        x, y = pts[inside].T
-        return float(np.min(x - np.sqrt(np.maximum(cfg.body_radius_m**2 - y**2, 0.0))))
 
     def _avoid(self, res: NavigationResult, reverse_m: float) -> bool:
         """Go around something in the way: back off ``reverse_m`` (as far as

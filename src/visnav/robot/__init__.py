@@ -103,6 +103,25 @@ class SonarReading:
                for r, b, (ox, oy) in zip(self.ranges_m, self.bearings_rad, self.origins_m) if r is not None]
         return np.array(pts, float).reshape(-1, 2)
 
+    def corridor_clearance(self, body_radius_m: float, margin_m: float = 0.0, heading_rad: float = 0.0) -> float:
+        """Free distance (m) for a round body of ``body_radius_m`` driving
+        straight along ``heading_rad`` (base frame; pi = backwards): from the
+        body's edge to the nearest echo point inside the corridor it sweeps
+        (``body_radius_m + margin_m`` either side of its path); infinity when
+        none is inside. A reading without the array's echoes gives the
+        forward range (heading 0) or infinity (no knowledge)."""
+        pts = self.echoes_base()
+        if len(pts) == 0:
+            single = not self.ranges_m and self.range_m is not None and abs(heading_rad) < 1e-9
+            return float(self.range_m) if single else math.inf
+        c, s = math.cos(heading_rad), math.sin(heading_rad)
+        pts = pts @ np.array([[c, -s], [s, c]])  # into the frame turned by heading_rad
+        inside = (pts[:, 0] > 0) & (np.abs(pts[:, 1]) < body_radius_m + margin_m)
+        if not inside.any():
+            return math.inf
+        x, y = pts[inside].T
+        return float(np.min(x - np.sqrt(np.maximum(body_radius_m**2 - y**2, 0.0))))
+
 
 @dataclass(frozen=True)
 class DriveReport:
