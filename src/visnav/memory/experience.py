@@ -22,19 +22,21 @@ Localization (Sect. 4.2) retrieves the most similar stored view with one of
 landmark voting over that appearance model), or ``orb`` (match counting).
 
 When the camera's height and tilt are known (they are for the thesis's
-robot), ``hybrid`` adds a metric check (``floor_rerank``): each of the first
-candidates is registered with the query on the floor, and among the
-candidates whose floor agrees the one whose camera is nearest
-(``|t| + 0.5 m/rad |dtheta|``) wins; its planar relative pose is returned
-with the result. ``floor_method="birdseye"`` (default) registers metric top
-views of the floor (:mod:`visnav.vision.birdseye`); ``"perspective"`` puts
-the perspective images' matched features on the floor
+robot), ``hybrid`` adds a metric check (``floor_rerank``): the query's floor
+is registered on the first candidates, each registration places the query
+in the memory's frame, the views those placements put nearest are
+registered too, and the view whose camera is nearest the measured query
+pose (``|t| + 0.5 m/rad |dtheta|``) wins (:meth:`VisualExperience._floor_check`);
+its planar relative pose is returned with the result.
+``floor_method="birdseye"`` (default) registers metric top views of the
+floor (:mod:`visnav.vision.birdseye`); ``"perspective"`` puts the
+perspective images' matched features on the floor
 (:func:`~visnav.geometry.ground.floor_points`, eqs. 3.2-3.3) and fits a
 rigid 2-D motion to them (``cv2.estimateAffinePartial2D``, RANSAC, scale
-within 15 % of 1). On the development world the perspective check raised
-route queries from 0.82 to 0.93 correct; on unseen lab-cluttered s1 the
-top views raised queries 0.5 m beside the route from 0.11 to 0.44
-(route 0.90 -> 0.87, 30 against 60 queries per set).
+within 15 % of 1). Queries 0.5 m beside a teach route, on worlds not used
+while developing: 0.83 (lab-cluttered s5) and 0.82 (lab-open s5) correct,
+route queries 0.93 on both (30 per set); the appearance methods alone got
+at most 0.22 and 0.32 beside the route.
 """
 
 from __future__ import annotations
