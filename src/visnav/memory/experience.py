@@ -92,8 +92,12 @@ class ExperienceConfig:
     heading_weight_m_per_rad: float = 0.5
     #: the floor check also registers this many views that the first registrations place nearest
     floor_probes: int = 4
-    #: views this many graph edges from a registered one are placed through the stored poses
+    #: views this many graph edges from a registered one are placed through the stored poses, and count
+    #: as nearer than a registered view only by this margin (m)
     floor_hops: int = 2
+    floor_placed_margin_m: float = 0.05
+    #: registrations with fewer inliers than this share of the strongest one are not believed
+    floor_keep_ratio: float = 0.25
 
     def validate(self) -> None:
         if self.method not in METHODS:
@@ -589,10 +593,13 @@ class VisualExperience:
            placements that were not registered yet are registered too (the
            memory's odometry may have drifted between passes through a
            place, so a placement only proposes, the registration measures).
-        3. The answer is the view nearest the query: a registered view by
-           its registration, or a view within ``floor_hops`` graph edges of a
-           registered one (where the stored odometry is consistent) through
-           the stored poses. Its similarity is 0 when it was not among the
+        3. Registrations with fewer than ``floor_keep_ratio`` of the
+           strongest one's inliers are dropped (false matches on a repeating
+           floor are weak). The answer is the view nearest the query: a
+           registered view by its registration, or a view within
+           ``floor_hops`` graph edges of a registered one (where the stored
+           odometry is consistent) through the stored poses, by a margin of
+           ``floor_placed_margin_m``. Its similarity is 0 when it was not among the
            ranked candidates.
         """
         cfg = self.config
@@ -627,14 +634,18 @@ class VisualExperience:
                         proposals[v] = cost(pv)
             for v in sorted(proposals, key=proposals.get)[: cfg.floor_probes]:
                 register(v)
+        # a registration far weaker than the strongest is most likely a false match on a repeating floor
+        strongest = max(n for _, n in fixes.values())
+        fixes = {v: f for v, f in fixes.items() if f[1] >= cfg.floor_keep_ratio * strongest}
         best = {v: (cost(p), p, n) for v, (p, n) in fixes.items()}  # view -> (distance, pose, inliers)
         for r, (_, n) in fixes.items():
             if cfg.floor_hops <= 0 or r not in self.graph:
                 continue
             placed = seen_from(r)
             for v in nx.single_source_shortest_path_length(self.graph, r, cutoff=cfg.floor_hops):
-                if v not in fixes and (v not in best or cost(placed[v]) < best[v][0]):
-                    best[v] = (cost(placed[v]), placed[v], n)
+                c = cost(placed[v]) + cfg.floor_placed_margin_m  # measured beats placed when about as near
+                if v not in fixes and (v not in best or c < best[v][0]):
+                    best[v] = (c, placed[v], n)
         vid = min(best, key=lambda v: best[v][0])
         _, pose, n_in = best[vid]
         hit = np.flatnonzero(loc.candidates == vid)
