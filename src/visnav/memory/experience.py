@@ -622,9 +622,13 @@ class VisualExperience:
 
         cams = {v: self.camera_ground_pose(v) for v in self._ids}
 
+        placements: dict[int, dict] = {}
+
         def seen_from(r):  # every view's camera in the query's ground frame, placed through view r
-            q_M = compose(cams[r], inverse(fixes[r][0]))
-            return {v: compose(inverse(q_M), c) for v, c in cams.items()}
+            if r not in placements:
+                q_M = compose(cams[r], inverse(fixes[r][0]))
+                placements[r] = {v: compose(inverse(q_M), c) for v, c in cams.items()}
+            return placements[r]
 
         if cfg.floor_probes > 0:
             proposals = {}

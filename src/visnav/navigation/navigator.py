@@ -30,10 +30,11 @@ there with its camera, its encoders and its sonar only:
    goal backs off and parks again (``park_*``). It stops when the estimate
    is within ``stop_translation_m`` and ``stop_rotation_deg``.
 5. **Safety and recovery** (Sect. 3.4). A sonar echo (any sonar of the
-   front array) in the body's path closer than ``sonar_stop_m`` stops the
-   robot (:meth:`Navigator.clearance_ahead`); it waits for a moving obstacle
-   to go, then turns toward the freer side and drives past. A bump backs
-   it off and sends it around too. When registrations
+   ring) in the body's path closer than ``sonar_stop_m`` stops the robot
+   (:meth:`Navigator.clearance_ahead`); it waits for a moving obstacle to
+   go, then backs off and takes the free heading nearest its target
+   (:meth:`Navigator.free_heading`). A bump backs it off and sends it
+   around too. When registrations
    keep failing or keep disagreeing with the prediction (the robot is
    lost, or was carried away) it stops, localizes again from scratch and
    replans.
@@ -85,7 +86,6 @@ class NavigationConfig:
     #: a registration this far from the odometry prediction is not believed (m, deg)
     gate_m: float = 0.35
     gate_deg: float = 20.0
-    #: no accepted fix while driving this far (odometry) or for this long: lost -> relocalize
     #: lost: registrations contradict the prediction and none agreed for lost_after_m of driving, or none
     #: agreed for lost_blind_m (nothing registered: odometry alone carries the estimate) or lost_after_s
     lost_after_m: float = 0.6

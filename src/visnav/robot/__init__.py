@@ -76,7 +76,7 @@ class Frame:
 
 @dataclass(frozen=True)
 class SonarReading:
-    """Ultrasonic ranges of the front sonar array.
+    """Ultrasonic ranges of the sonar ring (or of one forward sonar).
 
     ``range_m`` is the forward sonar's distance to the nearest echo inside
     its cone, or ``None`` when there is no echo within ``max_range_m`` (never
@@ -171,7 +171,7 @@ class Robot(Protocol):
         ...
 
     def sonar(self) -> SonarReading:
-        """Read the front sonar array (:class:`SonarReading`)."""
+        """Read the sonars (:class:`SonarReading`)."""
         ...
 
     def bumper(self) -> bool:

@@ -151,8 +151,9 @@ class WorldOptions:
     furniture (it is a kinematic body). With ``person_yields`` it behaves as
     a pedestrian does: it stops while the robot stands on its way less than
     ``person_yield_distance_m`` (surface to surface) ahead of it, walks on
-    when the way is clear, and turns back after waiting 3 s. Without it the person walks blindly into the robot
-    from any side, which a forward sonar cannot prevent.
+    when the way is clear, and turns back after waiting 3 s. Without it the
+    person walks blindly into the robot from any side, which no sonar
+    can prevent.
     """
 
     lighting: str = "normal"

@@ -86,14 +86,16 @@ class SimRobot:
 
     def sonar(self) -> SonarReading:
         """The sonar ring: each sonar's nearest echo over its rays (horizontal
-        distance; a downward ray's floor echo rejected), with Gaussian range noise. Sensors are computed here only (the
-        world steps with MuJoCo's sensor stage disabled)."""
+        distance; a downward ray's floor echo rejected), with Gaussian range
+        noise. Sensors are computed here only (the world steps with MuJoCo's
+        sensor stage disabled)."""
         cfg = self.config.sonar
         mj, m, d = self.world.mj, self.world.model, self.world.data
         n_rays = max(1, cfg.rays)
         with self.world.sensors_enabled():
             mj.mj_forward(m, d)
-            rays = np.array([[self.world.sensor(sonar_ray_name(j, k))[0] for k in range(n_rays * len(cfg.elevations_deg))]
+            per_sonar = n_rays * len(cfg.elevations_deg)
+            rays = np.array([[self.world.sensor(sonar_ray_name(j, k))[0] for k in range(per_sonar)]
                              for j in range(len(cfg.bearings_deg))])
         elev = np.repeat(np.radians(cfg.elevations_deg), n_rays)
         down = elev < -1e-6

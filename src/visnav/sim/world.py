@@ -82,7 +82,8 @@ class SimWorld:
     def sensors_enabled(self):
         """Within this block MuJoCo computes sensors (call ``mj_forward`` to
         fill ``data.sensordata``). The world steps without its sensor stage:
-        the sonar array's 60-odd rays would cost 0.04 ms on every 2 ms step."""
+        the sonar ring's rays would be cast on every 2 ms step otherwise
+        (60 rays cost 0.04 ms a step)."""
         bit = int(self.mj.mjtDisableBit.mjDSBL_SENSOR)
         self.model.opt.disableflags &= ~bit
         try:
