@@ -132,7 +132,9 @@ def _decomposition_rates(configs: int, seed: int, noise_px: float, say) -> dict:
         n2 = _random_normal_facing(rng)
         d2 = rng.uniform(1.0, 4.0)
         X2 = _plane_points_in_view(rng, n2, d2, T, 50)
-        if X2 is None or abs(n2 @ n) > math.cos(math.radians(15)):
+        # an opaque plane: the current camera sees it from the reference's side, as for plane 1
+        centre_cur = -R.T @ t
+        if X2 is None or abs(n2 @ n) > math.cos(math.radians(15)) or n2 @ centre_cur >= d2 - 0.2:
             continue
         done += 1
         rot_deg.append(math.degrees(rotation_angle_between(np.eye(3), R)))
