@@ -89,27 +89,60 @@ def test_planar_solution_is_preferred():
     assert select_planar_solution(sols, T) is sols[1]
 
 
-@pytest.mark.slow
-def test_robot_servos_to_goal_views_from_40_to_50_cm(gl_backend):
-    """Images only, on the MuJoCo robot: from starts 40-50 cm behind a goal
-    view the loop converges within 100 mm and 10 degrees of the goal pose.
-    (From 80-100 cm the loop still loses the goal view's features at the
-    start in about half the runs; ``visnav eval servo-sim`` reports the rate.)"""
-    from visnav.experiments.servo_robot import RobotServoConfig, pick_goal_and_starts, servo_robot_to_view
+def _servo_runs(cfg, distance_m, rng_seed, n):
+    from visnav.experiments.servo_robot import pick_goal_and_starts, servo_robot_to_view
     from visnav.sim import CameraConfig, Oracle, RobotConfig, SimRobot, SimWorld
 
-    cfg = RobotServoConfig()
     world = SimWorld("lab-open", 0, robot_config=RobotConfig(camera=CameraConfig(width=640, height=480)))
     oracle = Oracle(world)
-    rng = np.random.default_rng([0, 31])
-    goal, starts = pick_goal_and_starts(world, oracle, rng, 3, cfg.features, cfg.min_goal_features, distance_m=(0.4, 0.5))
+    rng = np.random.default_rng([rng_seed, 31])
+    goal, starts = pick_goal_and_starts(world, oracle, rng, n, cfg.features, cfg.min_goal_features, distance_m=distance_m)
     world.reset(goal)
     goal_image = SimRobot(world, 0).capture().image
     goal_true = oracle.robot_pose()
+    out = []
     for k, start in enumerate(starts):
         world.reset(start)
         res = servo_robot_to_view(SimRobot(world, 5 + k), goal_image, cfg)
-        err = relative(goal_true, oracle.robot_pose())
-        assert res["stop_reason"] == "converged"
-        assert np.linalg.norm(err[:2]) < 0.1 and abs(math.degrees(err[2])) < 10.0, (k, res["stop_reason"], err)
+        out.append((res, relative(goal_true, oracle.robot_pose())))
     world.close()
+    return out
+
+
+@pytest.mark.slow
+def test_robot_servos_on_the_floor_from_80_to_100_cm(gl_backend):
+    """Images only, on the MuJoCo robot, the default floor-plane homography:
+    from starts 80-100 cm behind a goal view (a goal the eval does not use)
+    the loop converges within 30 mm and 1 degree of the goal pose."""
+    from visnav.experiments.servo_robot import RobotServoConfig
+
+    for k, (res, err) in enumerate(_servo_runs(RobotServoConfig(plane="floor"), (0.8, 1.0), 1, 2)):
+        assert res["stop_reason"] == "converged", (k, res)
+        assert np.linalg.norm(err[:2]) < 0.03 and abs(math.degrees(err[2])) < 1.0, (k, err)
+
+
+@pytest.mark.slow
+def test_robot_servos_on_the_wall_from_40_to_50_cm(gl_backend):
+    """The wall-plane variant (decomposition, guessed depth): from starts
+    40-50 cm behind a goal view it converges within 100 mm and 10 degrees.
+    (From 80-100 cm it loses the wall's features in some runs; ``visnav
+    eval servo-sim`` reports the rate.)"""
+    from visnav.experiments.servo_robot import RobotServoConfig
+
+    for k, (res, err) in enumerate(_servo_runs(RobotServoConfig(plane="wall"), (0.4, 0.5), 0, 3)):
+        assert res["stop_reason"] == "converged", (k, res)
+        assert np.linalg.norm(err[:2]) < 0.1 and abs(math.degrees(err[2])) < 10.0, (k, err)
+
+
+def test_robot_servo_rejects_an_unknown_plane():
+    from visnav.errors import InvalidInputError
+    from visnav.experiments.servo_robot import RobotServoConfig, servo_robot_to_view
+
+    class _Mount:
+        tilt_rad = 0.26
+
+    class _Robot:
+        camera_mount = _Mount()
+
+    with pytest.raises(InvalidInputError, match="plane"):
+        servo_robot_to_view(_Robot(), np.zeros((4, 4, 3), np.uint8), RobotServoConfig(plane="ceiling"))

@@ -105,6 +105,16 @@ def build_parser() -> argparse.ArgumentParser:
     en.add_argument("--starts", type=int, default=10, help="starts per destination (default 10, as Table 4.1)")
     en.add_argument("--missions", type=int, default=4, help="long missions between places (default 4)")
 
+    ee = esub.add_parser("exploration", help="explore several worlds and report every run (coverage, collisions, stalls)")
+    ee.add_argument("--layouts", nargs="+", default=["lab-cluttered", "lab-open"], help="layouts (default both labs)")
+    ee.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3, 4, 5], help="world seeds (default 1 2 3 4 5)")
+    ee.add_argument("--strategies", nargs="+", default=["nearest"], choices=["nearest", "information-gain"],
+                    help="horizon strategies to run on every world (default nearest)")
+    ee.add_argument("--floor", default="geometric-context", choices=["geometric-context", "template"],
+                    help="floor segmentation (default geometric-context)")
+    ee.add_argument("--json", required=True, help="output JSON file")
+    ee.add_argument("--out", required=True, help="folder for every run's memory, figures and exploration.json")
+
     es = esub.add_parser("servo-sim", help="the thesis's simulated servo experiments (Figs. 4.9-4.12, App. B Fig. 5)")
     es.add_argument("--out", required=True, help="output folder for figures and result.json")
     es.add_argument("--json", required=True, help="output JSON file")
@@ -207,6 +217,20 @@ def _run(args) -> int:
         print(f"eval navigation: success {res['success_rate']:.3f}, median {res['translational_error_mm_median']:.1f} mm "
               f"and {res['rotational_error_deg_median']:.2f} deg, {res['collisions']} collisions -> {args.json}")
         return 0
+    if args.command == "eval" and args.eval_command == "exploration":
+        from visnav.experiments.eval_exploration import eval_exploration  # noqa: PLC0415
+        from visnav.experiments.explore import ExploreConfig  # noqa: PLC0415
+        from visnav.sim.layouts import LAYOUTS  # noqa: PLC0415
+
+        bad = [x for x in args.layouts if x not in LAYOUTS]
+        if bad or min(args.seeds) < 0:
+            raise InvalidInputError(f"layouts must be among {', '.join(LAYOUTS)} and seeds >= 0 (got {bad or args.seeds})")
+        res = eval_exploration(args.layouts, args.seeds, args.json, args.out, strategies=args.strategies,
+                               base=ExploreConfig(method=args.floor), progress=progress)
+        print("eval exploration: " + "; ".join(
+            f"{k}: coverage min {v['coverage_min']:.3f} median {v['coverage_median']:.3f}, {v['collisions']} collisions, "
+            f"{v['stalled_runs']} stalled of {v['runs']}" for k, v in res["summary"].items()) + f" -> {args.json}")
+        return 0
     if args.command == "world":
         from visnav.experiments.world_show import show_world  # noqa: PLC0415
 
@@ -247,7 +271,9 @@ def _run(args) -> int:
 
         res = eval_servo_sim(args.out, args.json, progress=progress)
         ok = sum(e["converged"] for e in res["experiments"].values())
-        print(f"eval servo-sim: {ok}/{len(res['experiments'])} runs converged; figures in {args.out} -> {args.json}")
+        uni = "".join(f"; unicycle robot ({p}) {v['success_rate']:.2f} within 100 mm, median "
+                      f"{v['translational_error_mm_median']:.1f} mm" for p, v in (res["unicycle_robot"] or {}).items())
+        print(f"eval servo-sim: {ok}/{len(res['experiments'])} camera runs converged{uni}; figures in {args.out} -> {args.json}")
         return 0
     if args.command == "bench" and args.bench_command == "memory":
         from visnav.experiments.bench_memory import bench_memory  # noqa: PLC0415

@@ -1,15 +1,29 @@
 """The differential-drive homography law on the MuJoCo robot.
 
-A goal view is taken at a pose facing a wall (a dominant plane, as the
-thesis's homography servoing assumes); the robot is put
-80-100 cm away (behind the goal within +-40 degrees of its axis, heading
-within +-15 degrees) and servos back from images only: ORB features of the
-current frame matched to the goal view (SIFT on frames where ORB finds
-no consistent plane), a robust homography, its
-decomposition (the planar-motion choice at every frame), the goal pose in the base frame, the polar law of
-:mod:`visnav.control.unicycle`. It stops when the estimated pose error is
-below 5 mm and 0.3 degrees, or when the mean displacement of the matched
-features is below 1 px. The oracle scores the final pose.
+A goal view is taken at a pose facing a wall 1.8-3.5 m away; the robot is
+put 80-100 cm away (behind the goal within +-40 degrees of its axis,
+heading within +-15 degrees) and servos back from images only, with the
+polar law of :mod:`visnav.control.unicycle` (Aicardi et al. 1995) on the
+goal pose in the base frame. That pose comes from the homography of one
+plane the two views share, chosen by ``RobotServoConfig.plane``:
+
+``"floor"`` (default)
+    the floor, the one plane a ground robot always sees, at the known
+    camera height: both images are warped to metric top views (the
+    image-to-floor homography of :mod:`visnav.vision.birdseye`), and the
+    floor homography between the views reduces to a rigid 2-D motion, fitted
+    by RANSAC on ORB (SIFT as fallback) matches. ``n`` and ``d`` are known,
+    so there is no decomposition to choose and no depth to guess.
+``"wall"``
+    the wall the goal faces (the thesis's assumption of a dominant plane):
+    ORB features of the current frame matched to the goal view (SIFT where
+    ORB finds no consistent plane), a robust homography, its decomposition
+    (the planar-motion choice at every frame) with the wall's distance
+    guessed (``d_goal_hat_m``), the head turned to keep the wall in view.
+
+It stops when the estimated pose error is below 5 mm and 0.3 degrees (for
+the wall also when the matched features move less than 1 px), or after
+``max_iterations`` periods. The oracle scores the final pose.
 """
 
 from __future__ import annotations
@@ -21,13 +35,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from visnav.control.unicycle import UnicycleGains, UnicycleServo, base_from_camera, goal_pose_in_base, select_planar_solution
-from visnav.errors import DegenerateGeometryError
+from visnav.errors import DegenerateGeometryError, InvalidInputError
 from visnav.geometry.estimation import estimate_homography
 from visnav.geometry.homography import decompose
-from visnav.geometry.pose import relative
+from visnav.geometry.pose import compose, inverse, relative, wrap_angle
 from visnav.sim.oracle import Oracle
 from visnav.sim.robot import SimRobot
 from visnav.sim.world import SimWorld
+from visnav.vision.birdseye import BirdsEye, FloorMatcher
 from visnav.vision.features import FeatureConfig, detect, match
 
 __all__ = ["RobotServoConfig", "servo_robot_to_view", "eval_servo_robot", "pick_goal_and_starts"]
@@ -37,6 +52,12 @@ __all__ = ["RobotServoConfig", "servo_robot_to_view", "eval_servo_robot", "pick_
 class RobotServoConfig:
     layout: str = "lab-open"
     seed: int = 0
+    #: the plane whose homography measures the pose: "floor" or "wall" (see the module docs)
+    plane: str = "floor"
+    #: weight of each floor measurement against the odometry prediction (1: measurements only)
+    floor_blend: float = 0.4
+    #: the floor's pose is accurate to millimetres at rest: the polar law may run down to 6 mm
+    floor_gains: UnicycleGains = UnicycleGains(e_final_m=0.006)
     goals: int = 3
     starts_per_goal: int = 3
     d_goal_hat_m: float = 2.0
@@ -103,6 +124,10 @@ def servo_robot_to_view(robot: SimRobot, goal_image: np.ndarray, cfg: RobotServo
     """Servo the robot to the pose where ``goal_image`` was taken (images
     only); ``goal_pan``/``goal_tilt`` are the head angles of the goal view."""
     goal_tilt = robot.camera_mount.tilt_rad if goal_tilt is None else goal_tilt
+    if cfg.plane == "floor":
+        return _servo_on_floor(robot, goal_image, cfg, goal_pan, goal_tilt, on_step)
+    if cfg.plane != "wall":
+        raise InvalidInputError(f"unknown servo plane {cfg.plane!r}; choose floor or wall")
     feat_cfg = cfg.features
     f_goal = detect(goal_image, feat_cfg)
     mount = robot.camera_mount
@@ -160,6 +185,62 @@ def servo_robot_to_view(robot: SimRobot, goal_image: np.ndarray, cfg: RobotServo
     return {"iterations": it + 1, "stop_reason": reason, "min_inliers": int(min_inliers), "final_estimate": est.tolist()}
 
 
+def _servo_on_floor(robot: SimRobot, goal_image: np.ndarray, cfg: RobotServoConfig, goal_pan: float, goal_tilt: float,
+                    on_step) -> dict:
+    """The ``plane="floor"`` loop of :func:`servo_robot_to_view`: each frame's
+    floor is registered against the goal view's; the goal base pose is
+    ``G_c o P o G_g^-1`` (``P`` the goal camera's ground frame in the current
+    one's, ``G = (forward_m, 0, pan)`` a camera's ground frame in its base
+    frame) and drives the polar law; the head pans to look along the goal
+    view's heading, so that both views keep seeing the same floor while the
+    base turns (the visibility constraint of a ground robot)."""
+    mount = robot.camera_mount
+    robot.set_pan_tilt(goal_pan, goal_tilt)
+    intr = robot.intrinsics
+    matcher = FloorMatcher(BirdsEye(intr.K, intr.width, intr.height, mount.height_m, goal_tilt))
+    goal_ground = np.array([mount.forward_m, 0.0, goal_pan])
+    pan_lim = min(abs(mount.pan_limits_rad[0]), abs(mount.pan_limits_rad[1]), math.radians(100))
+    steer = UnicycleServo(cfg.floor_gains, *robot.max_speed)
+    failures, min_inliers, reason, est = 0, 10**9, "max iterations", np.zeros(3)
+    have, odo_prev = False, robot.odometry()
+    it = 0
+    for it in range(cfg.max_iterations):
+        frame = robot.capture()
+        if have:
+            # predict the goal in the new base frame from the wheel odometry since the last frame
+            est = compose(inverse(relative(odo_prev, frame.odom_pose)), est)
+        odo_prev = frame.odom_pose
+        reg = matcher.register("goal", goal_image, frame.image)
+        if not reg.ok:
+            failures += 1
+            if failures >= 5:
+                reason = "lost the goal view's floor"
+                break
+            robot.drive(0.0, 0.0, cfg.period_s)  # a bad frame: wait for the next
+            continue
+        failures = 0
+        min_inliers = min(min_inliers, reg.inliers)
+        cur_ground = np.array([mount.forward_m, 0.0, frame.pan_rad])
+        meas = compose(compose(cur_ground, reg.pose), inverse(goal_ground))
+        # blend with the prediction: the base pitches as it accelerates, and a few tenths of a degree of
+        # camera tilt move the top view's far floor by centimetres (an alpha filter on odometry)
+        est = meas if not have else est + cfg.floor_blend * np.array([*(meas[:2] - est[:2]), wrap_angle(meas[2] - est[2])])
+        have = True
+        if math.hypot(est[0], est[1]) < cfg.stop_translation_m and abs(math.degrees(est[2])) < cfg.stop_rotation_deg:
+            reason = "converged"
+            break
+        v, w = steer(est)
+        if steer.done:
+            reason = "converged"
+            break
+        robot.set_pan_tilt(float(np.clip(est[2] + goal_pan, -pan_lim, pan_lim)), goal_tilt, wait=False)
+        robot.drive(v, w, cfg.period_s, stop_on_bump=True)
+        if on_step is not None:
+            on_step()
+    robot.set_pan_tilt(goal_pan, goal_tilt)
+    return {"iterations": it + 1, "stop_reason": reason, "min_inliers": int(min_inliers), "final_estimate": est.tolist()}
+
+
 def eval_servo_robot(cfg: RobotServoConfig, progress=None) -> dict:
     """Run every goal/start pair; returns per-run results and the summary."""
     t0 = time.perf_counter()
@@ -209,12 +290,13 @@ def eval_servo_robot(cfg: RobotServoConfig, progress=None) -> dict:
         "translational_error_mm_median": float(np.median(t_err)),
         "rotational_error_deg_median": float(np.median(r_err)),
         "success_rule": "within 100 mm and 10 degrees of the goal pose",
+        "plane": cfg.plane,
         "wall_time_s": time.perf_counter() - t0,
         "_spec": spec,
     }
 
 
-def plot_robot_runs(result: dict, path) -> None:
+def plot_robot_runs(result: dict, path, title: str = "") -> None:
     """Floor map with every servo run: start, path, end, goal."""
     import matplotlib
 
@@ -232,7 +314,7 @@ def plot_robot_runs(result: dict, path) -> None:
         gx, gy, gth = r["goal_pose"]
         ax.arrow(gx, gy, 0.3 * math.cos(gth), 0.3 * math.sin(gth), width=0.02, color="k", length_includes_head=True)
         ax.plot(*r["start_pose"][:2], "o", color=col, ms=4)
-    ax.set_title(f"unicycle homography servo: {sum(r['success'] for r in result['runs'])}/{len(result['runs'])} within "
+    ax.set_title(f"unicycle servo, {title or 'homography'}: {sum(r['success'] for r in result['runs'])}/{len(result['runs'])} within "
                  "100 mm and 10 deg (green)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

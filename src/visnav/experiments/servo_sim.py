@@ -22,7 +22,8 @@ front of a planar target and servos back from images only:
     the largest discontinuity of the velocity screw, and the weights.
 ``unicycle_robot``
     the differential-drive law on the MuJoCo robot, starts 80-100 cm from
-    the goal view (:mod:`visnav.experiments.servo_robot`).
+    the goal view (:mod:`visnav.experiments.servo_robot`), with the pose
+    from the floor's homography (the default) and from the wall's.
 
 Per iteration: the image points give ``H`` by the DLT (correspondences are
 known), :func:`~visnav.geometry.homography.decompose` gives ``(R, t/d*, n)``,
@@ -315,12 +316,17 @@ def eval_servo_sim(out_dir: str | Path, json_path: str | Path | None = None, *, 
     if robot:
         from visnav.experiments.servo_robot import RobotServoConfig, eval_servo_robot, plot_robot_runs  # noqa: PLC0415
 
-        say("unicycle law on the MuJoCo robot: 3 goal views x 3 starts 80-100 cm away")
-        rr = eval_servo_robot(RobotServoConfig(), progress=say)
-        plot_robot_runs(rr, out / "unicycle_robot.png")
-        robot_summary = {k: v for k, v in rr.items() if k != "_spec"}
-        for run in robot_summary["runs"]:
-            run.pop("path", None)
+        robot_summary = {}
+        for plane in ("floor", "wall"):
+            say(f"unicycle law on the MuJoCo robot ({plane} homography): 3 goal views x 3 starts 80-100 cm away")
+            rr = eval_servo_robot(RobotServoConfig(plane=plane), progress=say)
+            plot_robot_runs(rr, out / f"unicycle_robot_{plane}.png", title=f"{plane} homography")
+            rs = {k: v for k, v in rr.items() if k != "_spec"}
+            for run in rs["runs"]:
+                run.pop("path", None)
+            robot_summary[plane] = rs
+            say(f"unicycle ({plane}): {rs['success_rate']:.2f} within 100 mm and 10 deg, median "
+                f"{rs['translational_error_mm_median']:.1f} mm, {rs['rotational_error_deg_median']:.2f} deg")
     payload = {
         "experiments": {k: _summary(v) for k, v in runs.items()},
         "all_converged": all(v["converged"] for v in runs.values()),
