@@ -9,8 +9,14 @@
     least-squares DLT on the noisy points, then :func:`decompose` with the
     visibility constraint, then one solution by the thesis's rule (App. B):
     the compatible pair with a second plane (another 50 noisy points),
-    whose shared motion is then refined on both point sets. Correct: the returned rotation and normal within 1 degree and ``t/d``
-    within 2 % of the truth. The same configurations are also scored with
+    whose shared motion is then refined on both point sets. Both planes
+    face the current camera from the reference's side (opaque planes).
+    Correct: the returned rotation and normal within 1 degree and ``t/d``
+    within 2 % of the truth. The misses are draws with a small baseline
+    (``|t|/d`` under about 0.25), where 0.5 px of noise leaves the plane's
+    normal uncertain by about a degree: a Gold-Standard fit (motion, normals
+    and every point's true position by maximum likelihood) gave the same
+    errors on them, so they are the noise's limit, not the estimator's. The same configurations are also scored with
     a coarse normal prior (the true normal turned by 20 degrees), and the
     rate at which the truth is among the (at most two) visible solutions.
 ``servo_iteration_ms_median``

@@ -185,6 +185,7 @@ def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: 
         "failed_legs": res.failed_legs,
         "sonar_stops": res.sonar_stops,
         "camera_guard_stops": res.guard_stops,
+        "path_blocked_stops": res.path_blocked,
         "blacklisted_horizons": res.blacklisted,
         "coverage_per_m": cov / max(res.path_length_m, 1e-9),
         "floor_iou": {"geometric-context": float(np.mean(iou_gc)), "template": float(np.mean(iou_tp))},

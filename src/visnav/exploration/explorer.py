@@ -46,16 +46,29 @@ STRATEGIES = ("nearest", "information-gain")
 
 @dataclass(frozen=True)
 class ExplorerConfig:
-    """Parameters of the exploration loop (speeds within the thesis's 0.3 m/s)."""
+    """Parameters of the exploration loop (speeds within the thesis's 0.3 m/s).
+
+    ``clearance_m``: least distance of a planned path from mapped obstacles
+    (the chassis's ``body_radius_m`` plus 11 cm for odometry and map error;
+    paths still keep to the middle of free space through their cost);
+    ``sonar_stop_m``: least free run of the chassis, by the sonar ring, along
+    its heading and toward the next waypoint (a corridor ``body_radius_m +
+    corridor_margin_m`` either side); ``reverse_stop_m``: backing off stops
+    where the rear sonars see less than this; ``guard_*``: the camera guard,
+    a floor strip ahead that must stay floor while the path runs through it.
+    """
 
     strategy: str = "nearest"
     pans_deg: tuple[float, ...] = (0.0, 60.0, 120.0, 180.0, -120.0, -60.0)
-    clearance_m: float = 0.36
+    clearance_m: float = 0.28
     cruise_speed_m_s: float = 0.25
     turn_speed_rad_s: float = 0.8
     lookahead_m: float = 0.3
     goal_tolerance_m: float = 0.12
     sonar_stop_m: float = 0.32
+    body_radius_m: float = 0.17
+    corridor_margin_m: float = 0.03
+    reverse_stop_m: float = 0.1
     backoff_m: float = 0.25
     max_leg_m: float = 2.0
     leg_timeout_s: float = 60.0
@@ -63,7 +76,7 @@ class ExplorerConfig:
     min_frontier_cells: int = 6
     gain_radius_m: float = 1.5
     max_sim_time_s: float = 900.0
-    max_failures_in_row: int = 12
+    max_failures_in_row: int = 25
     recheck_every_s: float = 0.5
     min_floor_m2: float = 2.0
     guard_ahead_m: tuple[float, float] = (0.55, 0.95)
@@ -89,6 +102,7 @@ class ExplorationResult:
     bumps: int = 0
     sonar_stops: int = 0
     guard_stops: int = 0
+    path_blocked: int = 0
     blacklisted: int = 0
     legs: int = 0
     failed_legs: int = 0
@@ -124,6 +138,7 @@ class _Explorer:
         self.seg_count = 0
         self.t_start = robot.time()
         self.guard = self._guard_region()
+        self._clear_cache = None  # the map's obstacle clearance, recomputed when the map changes
 
     def _guard_region(self) -> np.ndarray:
         """Pixels of the floor strip ahead of the robot (its width, ``guard_ahead_m`` from the camera)."""
@@ -149,6 +164,7 @@ class _Explorer:
         self.seg_count += 1
         self.map.integrate_view(f.odom_pose, f.pan_rad, mask, self.K, self.mount.height_m, f.tilt_rad,
                                 self.mount.forward_m)
+        self._clear_cache = None
         return f, mask
 
     def look_around(self, store: bool) -> None:
@@ -308,38 +324,47 @@ class _Explorer:
             pose = self.robot.odometry()
             if self.robot.time() - t0 > cfg.leg_timeout_s:
                 return "timeout"
+            while k < len(wps) - 1 and np.linalg.norm(wps[k] - pose[:2]) < cfg.lookahead_m:
+                k += 1
+            goal = wps[k]
+            err = float(wrap_angle(math.atan2(goal[1] - pose[1], goal[0] - pose[0]) - pose[2]))
             if self.robot.time() >= next_check:
                 # keep looking ahead while driving: a new obstacle on the rest of the path ends the leg
                 next_check = self.robot.time() + cfg.recheck_every_s
                 _, mask = self._sense()
-                if self.guard.any() and (~mask[self.guard]).mean() > cfg.guard_max_blocked:
+                # the guard strip lies straight ahead: it tells about the path only where the path crosses it
+                if self._path_through_guard(pose, wps[k - 1 if k > 0 else 0:]) and self.guard.any() and (~mask[self.guard]).mean() > cfg.guard_max_blocked:
                     # something that is not floor stands in the strip the robot is about to drive over
                     # (it is at least guard_ahead_m away: stop, the map has it now, plan again)
                     self.res.guard_stops += 1
                     self.robot.drive(0.0, 0.0, 0.1)
                     return "blocked"
                 if not self._path_clear(wps[k:]):
+                    self.res.path_blocked += 1
                     return "blocked"
-            while k < len(wps) - 1 and np.linalg.norm(wps[k] - pose[:2]) < cfg.lookahead_m:
-                k += 1
-            goal = wps[k]
             dist_goal = float(np.linalg.norm(wps[-1] - pose[:2]))
             if dist_goal < cfg.goal_tolerance_m:
                 return "reached"
             if driven >= cfg.max_leg_m:
                 return "leg-length"
-            err = float(wrap_angle(math.atan2(goal[1] - pose[1], goal[0] - pose[0]) - pose[2]))
             if abs(err) > math.radians(30):
                 rep = self.robot.drive(0.0, float(np.clip(1.5 * err, -wmax, wmax)), 0.2)
             else:
                 son = self.robot.sonar()
-                if son.range_m is not None and son.range_m < cfg.sonar_stop_m:
+                # the free run of the chassis straight on and toward the waypoint, by the sonar ring
+                ahead = min(self._clearance(son, 0.0), self._clearance(son, float(np.clip(err, -0.5, 0.5))))
+                if ahead < cfg.sonar_stop_m:
                     self.res.sonar_stops += 1
-                    self._obstacle_ahead(son.range_m)
+                    self._obstacle_ahead(son, ahead)
                     return "obstacle"
                 v = min(cfg.cruise_speed_m_s, vmax, 0.8 * float(np.linalg.norm(goal - pose[:2])) + 0.05)
-                if son.range_m is not None:
-                    v = min(v, max(0.05, 0.6 * (son.range_m - cfg.sonar_stop_m + 0.05)))
+                if math.isfinite(ahead):
+                    v = min(v, max(0.05, 0.6 * (ahead - cfg.sonar_stop_m + 0.05)))
+                if self._too_close(pose, v, float(np.clip(2.0 * err, -wmax, wmax))):
+                    # the map has an obstacle where the chassis is about to be (a chair's low base beside
+                    # the path, below the sonars' beams): stop and plan again from here
+                    self.res.path_blocked += 1
+                    return "blocked"
                 rep = self.robot.drive(v, float(np.clip(2.0 * err, -wmax, wmax)), 0.2)
             now = self.robot.odometry()
             step = float(np.linalg.norm(now[:2] - last[:2]))
@@ -349,8 +374,36 @@ class _Explorer:
             self.res.odometry_track.append(now.tolist())
             if rep.bumped:
                 self.res.bumps += 1
-                self._obstacle_ahead(0.2)
+                self._obstacle_ahead(self.robot.sonar(), 0.0)
                 return "obstacle"
+
+    def _too_close(self, pose: np.ndarray, v: float, omega: float, dt: float = 0.4) -> bool:
+        """Whether the chassis, driving ``(v, omega)`` for ``dt`` from ``pose``
+        (frame F), comes within ``body_radius_m + corridor_margin_m`` of an
+        obstacle in the map, where it was not already (it may leave a tight spot)."""
+        if self._clear_cache is None:
+            self._clear_cache = self.map.clearance()
+        th = pose[2] + omega * dt / 2
+        nxt = pose[:2] + v * dt * np.array([math.cos(th), math.sin(th)])
+        (r0, r1), (c0, c1) = self.map.cell(np.array([pose[:2], nxt]))
+        need = self.cfg.body_radius_m + self.cfg.corridor_margin_m
+        now, then = self._clear_cache[r0, c0], self._clear_cache[r1, c1]
+        return bool(then < need and then < now)
+
+    def _path_through_guard(self, pose: np.ndarray, wps: np.ndarray) -> bool:
+        """Whether the rest of the path (waypoints (N, 2), frame F) runs through
+        the floor strip the camera guard watches (``guard_ahead_m`` ahead of
+        the camera, ``guard_half_width_m`` to each side)."""
+        pts = [pose[:2]] + list(wps)
+        dense = [a + (b - a) * s for a, b in zip(pts[:-1], pts[1:]) for s in np.linspace(0, 1, 8)]
+        if not dense:
+            return False
+        d = np.asarray(dense) - pose[:2]
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        x = c * d[:, 0] + s * d[:, 1] - self.mount.forward_m
+        y = -s * d[:, 0] + c * d[:, 1]
+        a, b = self.cfg.guard_ahead_m
+        return bool(((x >= a) & (x <= b) & (np.abs(y) <= self.cfg.guard_half_width_m)).any())
 
     def _path_clear(self, wps: np.ndarray) -> bool:
         """No cell of the remaining path lies too close to an obstacle (half the clearance)."""
@@ -363,13 +416,43 @@ class _Explorer:
         r, c = self.map.cell(np.array(pts))
         return bool((self.map.clearance()[r, c] >= self.cfg.clearance_m - 0.05).all())
 
-    def _obstacle_ahead(self, range_m: float) -> None:
+    def _clearance(self, reading, heading_rad: float) -> float:
+        """Free distance (m) for the chassis driving along ``heading_rad``
+        (base frame) by the sonar ring (:meth:`SonarReading.corridor_clearance`)."""
+        return reading.corridor_clearance(self.cfg.body_radius_m, self.cfg.corridor_margin_m, heading_rad)
+
+    def _obstacle_ahead(self, reading, ahead_m: float) -> None:
+        """Sonar stop or bump (Sect. 3.4): put the obstacle in the map (the
+        ring's echoes, else a short wall ``ahead_m`` in front of the chassis;
+        only the echoes in the chassis's way, ahead of it, are marked),
+        then back off ``backoff_m``, one period at a time while the
+        rear sonars see room."""
+        cfg = self.cfg
         pose = self.robot.odometry()
-        hit = pose[:2] + (range_m + 0.05 + 0.17) * np.array([math.cos(pose[2]), math.sin(pose[2])])
-        side = np.array([-math.sin(pose[2]), math.cos(pose[2])])
-        self.map.mark_obstacle(np.array([hit + s * side for s in np.linspace(-0.15, 0.15, 7)]), 10.0)
-        self.robot.drive(-0.15, 0.0, self.cfg.backoff_m / 0.15, stop_on_bump=False)
-        self.res.path_length_m += self.cfg.backoff_m
+        echoes = reading.echoes_base()
+        if len(echoes):
+            # the echoes in the chassis's way that stopped it (not every wall the ring sees around)
+            near = (echoes[:, 0] > 0) & (echoes[:, 0] < cfg.body_radius_m + cfg.sonar_stop_m + 0.1)
+            echoes = echoes[near & (np.abs(echoes[:, 1]) < cfg.body_radius_m + cfg.corridor_margin_m)]
+        if len(echoes):
+            c, s = math.cos(pose[2]), math.sin(pose[2])
+            pts = pose[:2] + echoes @ np.array([[c, s], [-s, c]])
+        else:
+            hit = pose[:2] + (ahead_m + 0.05 + cfg.body_radius_m) * np.array([math.cos(pose[2]), math.sin(pose[2])])
+            side = np.array([-math.sin(pose[2]), math.cos(pose[2])])
+            pts = np.array([hit + k * side for k in np.linspace(-0.15, 0.15, 7)])
+        self.map.mark_obstacle(pts, 10.0)
+        self._clear_cache = None
+        backed = 0.0
+        while backed < cfg.backoff_m - 1e-6:
+            if self._clearance(self.robot.sonar(), math.pi) < cfg.reverse_stop_m:
+                break
+            dt = min(0.2, (cfg.backoff_m - backed) / 0.15)
+            rep = self.robot.drive(-0.15, 0.0, dt, stop_on_bump=True)
+            backed += 0.15 * rep.duration_s
+            if rep.bumped:
+                break
+        self.res.path_length_m += backed
 
     # ------------------------------------------------------------ loop
     def run(self) -> ExplorationResult:

@@ -1,0 +1,84 @@
+"""The explorer's safety rules on a stub robot (no simulator): where the
+camera guard applies, which sonar echoes go into the map, and a back-off
+that stops where the rear sonars see an obstacle."""
+
+import math
+
+import numpy as np
+
+from visnav.exploration.explorer import ExplorerConfig, _Explorer
+from visnav.exploration.grid import OBSTACLE
+from visnav.geometry.camera import intrinsics_from_hfov
+from visnav.robot import CameraMount, DriveReport, SonarReading
+
+
+class StubRobot:
+    """Drives straight lines by dead reckoning; the sonar ring is a fixed
+    set of (range, bearing) pairs that a test can change."""
+
+    def __init__(self):
+        self.intrinsics = intrinsics_from_hfov(320, 240, math.radians(60))
+        self.camera_mount = CameraMount(0.5, 0.1, math.radians(15), (-2.8, 2.8), (-0.5, 1.0))
+        self.max_speed = (0.3, 1.0)
+        self.pose = np.zeros(3)
+        self.t = 0.0
+        self.echoes = {}  # bearing (rad) -> range (m) from the base origin
+
+    def time(self):
+        return self.t
+
+    def odometry(self):
+        return self.pose.copy()
+
+    def sonar(self):
+        bearings = (0.0, math.pi)
+        ranges = tuple(self.echoes.get(b) for b in bearings)
+        return SonarReading(ranges[0], 4.0, ranges, bearings, ((0.0, 0.0), (0.0, 0.0)))
+
+    def drive(self, v, omega, duration, *, stop_on_bump=True):
+        self.pose[0] += v * duration * math.cos(self.pose[2])
+        self.pose[1] += v * duration * math.sin(self.pose[2])
+        self.t += duration
+        for b in list(self.echoes):  # the echoes keep their place in the world while the robot moves
+            self.echoes[b] -= v * duration * math.cos(b)
+        return DriveReport(duration, v, omega, False)
+
+
+def _explorer(robot):
+    return _Explorer(robot, None, None, ExplorerConfig(), None)
+
+
+def test_the_camera_guard_applies_only_where_the_path_crosses_its_strip():
+    ex = _explorer(StubRobot())
+    pose = np.zeros(3)
+    assert ex._path_through_guard(pose, np.array([[0.5, 0.0], [1.5, 0.0]]))  # straight on through the strip
+    assert not ex._path_through_guard(pose, np.array([[0.1, 0.3]]))  # a short leg to the side ends before it
+    assert not ex._path_through_guard(pose, np.array([[0.0, 0.5], [0.0, 1.5]]))  # turns away first
+    turned = np.array([0.0, 0.0, math.pi / 2])
+    assert ex._path_through_guard(turned, np.array([[0.0, 0.5], [0.0, 1.5]]))  # ... unless facing that way
+
+
+def test_only_the_echoes_in_the_chassis_way_go_into_the_map_and_the_back_off_stops_at_a_rear_obstacle():
+    robot = StubRobot()
+    ex = _explorer(robot)
+    cfg = ex.cfg
+    robot.echoes = {0.0: 0.45, math.pi: 0.32}  # a box 0.45 m ahead, a wall 0.32 m behind the base origin
+    ex._obstacle_ahead(robot.sonar(), 0.45 - cfg.body_radius_m)
+    r, c = ex.map.cell(np.array([[0.45, 0.0], [-0.32, 0.0]]))
+    state = ex.map.state()
+    assert state[r[0], c[0]] == OBSTACLE  # the echo that stopped it
+    assert state[r[1], c[1]] != OBSTACLE  # the wall behind is not in its way ahead
+    # it backed off until the rear corridor had less than reverse_stop_m free, not the whole backoff_m
+    backed = -robot.pose[0]
+    assert backed < cfg.backoff_m
+    assert 0.32 - cfg.body_radius_m - backed < cfg.reverse_stop_m + 0.15 * 0.2 + 1e-9
+    assert math.isclose(ex.res.path_length_m, backed)
+
+
+def test_the_drive_stops_short_of_a_mapped_obstacle_beside_its_way():
+    ex = _explorer(StubRobot())
+    ex.map.mark_obstacle(np.array([[0.16, -0.12]]), 10.0)  # a chair's base, low, at the front right
+    pose = np.zeros(3)
+    assert ex._too_close(pose, 0.25, 0.0)  # 10 cm on, the chassis would be within reach of it
+    assert not ex._too_close(pose, -0.15, 0.0)  # backing away is fine
+    assert not ex._too_close(pose, 0.0, 1.0)  # and turning on the spot
