@@ -117,9 +117,10 @@ class SonarConfig:
     noise_sigma_m: float = 0.01
     bearings_deg: tuple[float, ...] = (0.0, 25.0, -25.0, 50.0, -50.0, 75.0, -75.0, 180.0, 155.0, -155.0)
     #: elevations of the fans (deg, up positive): the beam is a cone, so it also sees what lies below
-    #: its axis (a chair's 6 cm base); a downward ray's floor echo is rejected (floor_reject_m), as a
-    #: sonar mounted at a known height does
-    elevations_deg: tuple[float, ...] = (0.0, -20.0)
+    #: its axis (a chair's 6 cm base: the -20 deg fan from 0.25 to 0.34 m, the -40 deg fan nearer, where
+    #: the base passes under the -20 deg fan); a downward ray's floor echo is rejected (floor_reject_m),
+    #: as a sonar mounted at a known height does
+    elevations_deg: tuple[float, ...] = (0.0, -20.0, -40.0)
     floor_reject_m: float = 0.08  # echoes this near the floor range are the floor (the base pitches)
 
 
