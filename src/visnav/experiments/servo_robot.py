@@ -169,20 +169,30 @@ def servo_robot_to_view(robot: SimRobot, goal_image: np.ndarray, cfg: RobotServo
         sol = select_planar_solution(sols, T_bc, T_goal)
         est = goal_pose_in_base(sol, cfg.d_goal_hat_m, T_bc, T_goal)
         disp = float(np.linalg.norm(a[fit.inliers] - b[fit.inliers], axis=1).mean())
-        if (math.hypot(est[0], est[1]) < cfg.stop_translation_m and abs(math.degrees(est[2])) < cfg.stop_rotation_deg) or disp < 1.0:
+        if _act(robot, steer, est, cfg, goal_pan, goal_tilt, pan_lim, on_step, still=disp < 1.0):
             reason = "converged"
             break
-        v, w = steer(est)
-        if steer.done:
-            reason = "converged"
-            break
-        # keep the camera looking along the goal's heading: the goal view's features stay in view
-        robot.set_pan_tilt(float(np.clip(est[2] + goal_pan, -pan_lim, pan_lim)), goal_tilt, wait=False)
-        robot.drive(v, w, cfg.period_s, stop_on_bump=True)
-        if on_step is not None:
-            on_step()
     robot.set_pan_tilt(goal_pan, goal_tilt)
     return {"iterations": it + 1, "stop_reason": reason, "min_inliers": int(min_inliers), "final_estimate": est.tolist()}
+
+
+def _act(robot: SimRobot, steer: UnicycleServo, est: np.ndarray, cfg: RobotServoConfig, goal_pan: float,
+         goal_tilt: float, pan_lim: float, on_step, still: bool = False) -> bool:
+    """One servo period on the goal pose ``est`` (x m, y m, theta rad; base
+    frame): True when converged (``est`` within the stop tolerances, the
+    image ``still``, or the polar law at rest), else the polar law drives
+    for ``period_s`` with the head turned along the goal view's heading."""
+    if still or (math.hypot(est[0], est[1]) < cfg.stop_translation_m and abs(math.degrees(est[2])) < cfg.stop_rotation_deg):
+        return True
+    v, w = steer(est)
+    if steer.done:
+        return True
+    # keep the camera looking along the goal's heading: the goal view's features (or floor) stay in view
+    robot.set_pan_tilt(float(np.clip(est[2] + goal_pan, -pan_lim, pan_lim)), goal_tilt, wait=False)
+    robot.drive(v, w, cfg.period_s, stop_on_bump=True)
+    if on_step is not None:
+        on_step()
+    return False
 
 
 def _servo_on_floor(robot: SimRobot, goal_image: np.ndarray, cfg: RobotServoConfig, goal_pan: float, goal_tilt: float,
@@ -226,17 +236,9 @@ def _servo_on_floor(robot: SimRobot, goal_image: np.ndarray, cfg: RobotServoConf
         # camera tilt move the top view's far floor by centimetres (an alpha filter on odometry)
         est = meas if not have else est + cfg.floor_blend * np.array([*(meas[:2] - est[:2]), wrap_angle(meas[2] - est[2])])
         have = True
-        if math.hypot(est[0], est[1]) < cfg.stop_translation_m and abs(math.degrees(est[2])) < cfg.stop_rotation_deg:
+        if _act(robot, steer, est, cfg, goal_pan, goal_tilt, pan_lim, on_step):
             reason = "converged"
             break
-        v, w = steer(est)
-        if steer.done:
-            reason = "converged"
-            break
-        robot.set_pan_tilt(float(np.clip(est[2] + goal_pan, -pan_lim, pan_lim)), goal_tilt, wait=False)
-        robot.drive(v, w, cfg.period_s, stop_on_bump=True)
-        if on_step is not None:
-            on_step()
     robot.set_pan_tilt(goal_pan, goal_tilt)
     return {"iterations": it + 1, "stop_reason": reason, "min_inliers": int(min_inliers), "final_estimate": est.tolist()}
 
