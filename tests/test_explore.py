@@ -16,8 +16,8 @@ def test_explores_a_lab_without_collisions(tmp_path, gl_backend):
     s = run_explore(ExploreConfig(layout="lab-open", seed=9, training_views_per_world=9), tmp_path, progress=False)
     assert s["collisions"] == 0
     assert s["reason"] in ("no horizons left", "time limit") or s["reason"].endswith("failed legs in a row")
-    # issue 5 asks for coverage >= 0.95 and no stall; the explorer does not reach that on every world yet
-    # (see the issue notes), so this guards what it does reach: it leaves the start and sees most of the floor
+    # issue 5 asks for coverage >= 0.95 and no stall (met on lab seeds 1-5, see the README); this run uses a
+    # classifier trained on fewer views, so it guards less: it leaves the start and sees most of the floor
     assert s["path_length_m"] >= 1.0 and s["coverage"] >= 0.4
     assert s["stalled"] == (s["coverage"] < 0.95)
     assert s["sim_time_s"] <= 900
