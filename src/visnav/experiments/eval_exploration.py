@@ -11,6 +11,7 @@ which the information-gain choice is compared with nearest-first, Sect. 3.5).
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,6 @@ import numpy as np
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, versions, write_json
 from visnav.experiments.explore import ExploreConfig, run_explore
-from visnav.exploration.explorer import STRATEGIES, ExplorerConfig
 
 __all__ = ["eval_exploration"]
 
@@ -35,22 +35,18 @@ def eval_exploration(layouts: list[str], seeds: list[int], json_path, out_dir, *
     method, world options, robot). Coverage per metre is coverage divided by
     the path driven (1/m).
     """
-    for s in strategies:
-        if s not in STRATEGIES:
-            raise InvalidInputError(f"unknown strategy {s!r}; choose from {', '.join(STRATEGIES)}")
+    base = base or ExploreConfig()
+    for s in strategies:  # before the first run, not after hours of them
+        replace(base.explorer, strategy=s).validate()
     if not layouts or not seeds:
         raise InvalidInputError("give at least one layout and one seed")
-    base = base or ExploreConfig()
     say = Progress("eval-exploration", progress)
     out = Path(out_dir)
     runs = []
     for layout in layouts:
         for seed in seeds:
             for strategy in strategies:
-                cfg = ExploreConfig(layout=layout, seed=seed, robot_seed=base.robot_seed, method=base.method,
-                                    explorer=ExplorerConfig(**{**base.explorer.__dict__, "strategy": strategy}),
-                                    options=base.options, robot=base.robot,
-                                    training_views_per_world=base.training_views_per_world)
+                cfg = replace(base, layout=layout, seed=seed, explorer=replace(base.explorer, strategy=strategy))
                 s = run_explore(cfg, out / f"{layout}-{seed}-{strategy}", progress=progress)
                 runs.append({"layout": layout, "seed": seed, "strategy": strategy} | {k: s[k] for k in _RUN_FIELDS})
                 say(f"{layout} seed {seed} {strategy}: coverage {s['coverage']:.3f}, {s['collisions']} collisions, "

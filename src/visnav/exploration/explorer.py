@@ -37,7 +37,7 @@ from visnav.errors import InvalidInputError
 from visnav.exploration.grid import FREE, UNKNOWN, ExplorationMap, MapConfig
 from visnav.geometry.pose import compose, inverse, wrap_angle
 from visnav.memory.experience import VisualExperience
-from visnav.robot import Robot
+from visnav.robot import Robot, drive_checked
 
 __all__ = ["ExplorerConfig", "ExplorationResult", "explore", "STRATEGIES"]
 
@@ -333,7 +333,7 @@ class _Explorer:
                 next_check = self.robot.time() + cfg.recheck_every_s
                 _, mask = self._sense()
                 # the guard strip lies straight ahead: it tells about the path only where the path crosses it
-                if self._path_through_guard(pose, wps[k - 1 if k > 0 else 0:]) and self.guard.any() and (~mask[self.guard]).mean() > cfg.guard_max_blocked:
+                if self._path_through_guard(pose, wps[max(k - 1, 0):]) and self.guard.any() and (~mask[self.guard]).mean() > cfg.guard_max_blocked:
                     # something that is not floor stands in the strip the robot is about to drive over
                     # (it is at least guard_ahead_m away: stop, the map has it now, plan again)
                     self.res.guard_stops += 1
@@ -381,13 +381,12 @@ class _Explorer:
         """Whether the chassis, driving ``(v, omega)`` for ``dt`` from ``pose``
         (frame F), comes within ``body_radius_m + corridor_margin_m`` of an
         obstacle in the map, where it was not already (it may leave a tight spot)."""
-        if self._clear_cache is None:
-            self._clear_cache = self.map.clearance()
+        clear = self._map_clearance()
         th = pose[2] + omega * dt / 2
         nxt = pose[:2] + v * dt * np.array([math.cos(th), math.sin(th)])
         (r0, r1), (c0, c1) = self.map.cell(np.array([pose[:2], nxt]))
         need = self.cfg.body_radius_m + self.cfg.corridor_margin_m
-        now, then = self._clear_cache[r0, c0], self._clear_cache[r1, c1]
+        now, then = clear[r0, c0], clear[r1, c1]
         return bool(then < need and then < now)
 
     def _path_through_guard(self, pose: np.ndarray, wps: np.ndarray) -> bool:
@@ -414,7 +413,13 @@ class _Explorer:
             n = max(int(np.linalg.norm(b - a) / 0.05), 1)
             pts += [a + (b - a) * s for s in np.linspace(0, 1, n + 1)[1:]]
         r, c = self.map.cell(np.array(pts))
-        return bool((self.map.clearance()[r, c] >= self.cfg.clearance_m - 0.05).all())
+        return bool((self._map_clearance()[r, c] >= self.cfg.clearance_m - 0.05).all())
+
+    def _map_clearance(self) -> np.ndarray:
+        """:meth:`ExplorationMap.clearance`, computed once per change of the map."""
+        if self._clear_cache is None:
+            self._clear_cache = self.map.clearance()
+        return self._clear_cache
 
     def _clearance(self, reading, heading_rad: float) -> float:
         """Free distance (m) for the chassis driving along ``heading_rad``
@@ -443,16 +448,8 @@ class _Explorer:
             pts = np.array([hit + k * side for k in np.linspace(-0.15, 0.15, 7)])
         self.map.mark_obstacle(pts, 10.0)
         self._clear_cache = None
-        backed = 0.0
-        while backed < cfg.backoff_m - 1e-6:
-            if self._clearance(self.robot.sonar(), math.pi) < cfg.reverse_stop_m:
-                break
-            dt = min(0.2, (cfg.backoff_m - backed) / 0.15)
-            rep = self.robot.drive(-0.15, 0.0, dt, stop_on_bump=True)
-            backed += 0.15 * rep.duration_s
-            if rep.bumped:
-                break
-        self.res.path_length_m += backed
+        self.res.path_length_m += drive_checked(self.robot, -0.15, cfg.backoff_m, stop_m=cfg.reverse_stop_m,
+                                                body_radius_m=cfg.body_radius_m, margin_m=cfg.corridor_margin_m)
 
     # ------------------------------------------------------------ loop
     def run(self) -> ExplorationResult:

@@ -61,7 +61,7 @@ from visnav.geometry.ground import camera_motion_from_ground_pose
 from visnav.geometry.pose import compose, inverse, relative, wrap_angle
 from visnav.geometry.rotation import skew
 from visnav.memory.experience import VisualExperience
-from visnav.robot import Frame, Robot
+from visnav.robot import Frame, Robot, drive_checked
 from visnav.vision.birdseye import BirdsEye, BirdsEyeConfig, FloorMatcher, FloorRegistration
 
 __all__ = ["NavigationConfig", "NavigationResult", "Navigator", "navigate", "PoseFix"]
@@ -436,21 +436,13 @@ class Navigator:
 
     def _drive_checked(self, v: float, distance_m: float) -> float:
         """Drive straight ``distance_m`` at speed ``v`` (negative: backwards)
-        one period at a time, stopping where the sonar ring finds less than
-        ``reverse_stop_m`` (backwards) or ``sonar_stop_m`` (forwards) free in
-        the body's path, or on a bump. Returns the distance driven (m)."""
+        with :func:`visnav.robot.drive_checked`: it stops where the sonar ring
+        finds less than ``reverse_stop_m`` (backwards) or ``sonar_stop_m``
+        (forwards) free in the body's path, or on a bump. Returns the distance
+        driven (m)."""
         cfg = self.cfg
-        stop = cfg.reverse_stop_m if v < 0 else cfg.sonar_stop_m
-        done = 0.0
-        while done < distance_m - 1e-6:
-            if self.clearance_ahead(self.robot.sonar(), behind=v < 0) < stop:
-                break
-            dt = min(cfg.period_s, (distance_m - done) / abs(v))
-            rep = self.robot.drive(v, 0.0, dt, stop_on_bump=True)
-            done += abs(v) * rep.duration_s
-            if rep.bumped:
-                break
-        return done
+        return drive_checked(self.robot, v, distance_m, stop_m=cfg.reverse_stop_m if v < 0 else cfg.sonar_stop_m,
+                             body_radius_m=cfg.body_radius_m, margin_m=cfg.corridor_margin_m, period_s=cfg.period_s)
 
     def _obstacle(self, res: NavigationResult, ahead_m: float = math.inf) -> bool:
         """Sonar safety (Sect. 3.4): something in the way less than

@@ -23,7 +23,7 @@ import numpy as np
 
 from visnav.geometry.camera import CameraIntrinsics
 
-__all__ = ["Frame", "SonarReading", "DriveReport", "CameraMount", "Robot"]
+__all__ = ["Frame", "SonarReading", "DriveReport", "CameraMount", "Robot", "drive_checked"]
 
 
 @dataclass(frozen=True)
@@ -200,3 +200,23 @@ class Robot(Protocol):
     def time(self) -> float:
         """The robot's clock, seconds."""
         ...
+
+
+def drive_checked(robot: Robot, v: float, distance_m: float, *, stop_m: float, body_radius_m: float,
+                  margin_m: float = 0.0, period_s: float = 0.2) -> float:
+    """Drive ``robot`` straight ``distance_m`` (m) at ``v`` (m/s; negative:
+    backwards), one period of at most ``period_s`` at a time, stopping where
+    the sonar ring finds less than ``stop_m`` free in the corridor the body
+    sweeps (:meth:`SonarReading.corridor_clearance` along the direction of
+    travel) or on a bump. Returns the distance driven (m)."""
+    heading = math.pi if v < 0 else 0.0
+    done = 0.0
+    while done < distance_m - 1e-6:
+        if robot.sonar().corridor_clearance(body_radius_m, margin_m, heading) < stop_m:
+            break
+        dt = min(period_s, (distance_m - done) / abs(v))
+        rep = robot.drive(v, 0.0, dt, stop_on_bump=True)
+        done += abs(v) * rep.duration_s
+        if rep.bumped:
+            break
+    return done
