@@ -121,3 +121,11 @@ def test_navigation_commands_refuse_bad_input(tmp_path):
     assert "truth.json" in _one_error_line(_run(*ev, "--memory", str(mem)))
     assert ">= 1" in _one_error_line(_run(*ev, "--memory", str(mem), "--starts", "0"))
     assert (mem / "memory.sqlite").read_bytes() == before and notes.read_text() == "not an image"
+
+
+def test_versions_does_not_import_mujoco():
+    """Result JSONs list library versions; reading them must not import
+    mujoco before the GL backend is chosen (that broke later rendering)."""
+    code = "import sys; from visnav.experiments.common import versions; v = versions(); " \
+           "assert 'mujoco' not in sys.modules; assert v['numpy'] and v['cv2'], v"
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)

@@ -43,17 +43,34 @@ def jsonable(obj):
     return obj
 
 
+#: Distributions that provide each module results depend on (first installed wins).
+_DISTRIBUTIONS = {
+    "numpy": ("numpy",), "scipy": ("scipy",),
+    "cv2": ("opencv-python-headless", "opencv-python", "opencv-contrib-python-headless", "opencv-contrib-python"),
+    "skimage": ("scikit-image",), "sklearn": ("scikit-learn",), "networkx": ("networkx",), "mujoco": ("mujoco",),
+    "gymnasium": ("gymnasium",), "matplotlib": ("matplotlib",),
+}
+
+
 def versions() -> dict:
-    """Versions of Python, visnav and the libraries results depend on."""
+    """Versions of Python, visnav and the libraries results depend on.
+
+    Read from the installed distributions' metadata, never by importing:
+    importing ``mujoco`` here, before :func:`visnav.sim.gl.import_mujoco` has
+    chosen the GL backend, would break every later rendering in the process."""
+    from importlib import metadata  # noqa: PLC0415
+
     out = {"python": sys.version.split()[0], "platform": platform.platform()}
     import visnav  # noqa: PLC0415
 
     out["visnav"] = visnav.__version__
-    for mod in ("numpy", "scipy", "cv2", "skimage", "sklearn", "networkx", "mujoco", "gymnasium", "matplotlib"):
-        try:
-            out[mod] = __import__(mod).__version__
-        except Exception:  # noqa: BLE001 - a missing optional library is just not listed
-            pass
+    for mod, dists in _DISTRIBUTIONS.items():
+        for dist in dists:
+            try:
+                out[mod] = metadata.version(dist)
+                break
+            except metadata.PackageNotFoundError:  # a missing optional library is just not listed
+                continue
     return out
 
 
