@@ -127,6 +127,9 @@ def build_parser() -> argparse.ArgumentParser:
     bgeo = bsub.add_parser("geometry", help="homography decomposition accuracy and servo-iteration time")
     bgeo.add_argument("--json", required=True, help="output JSON file")
     bgeo.add_argument("--configs", type=int, default=1000, help="random configurations (default 1000)")
+    bgeo.add_argument("--min-baseline", type=float, default=0.15,
+                      help="least camera displacement |t|/d of the configurations (default 0.15; "
+                           "the JSON also scores the same seed with no bound)")
     bmem = bsub.add_parser("memory", help="retrieval latency, recall and bytes per view at 100, 1000, 10000 views")
     bmem.add_argument("--json", required=True, help="output JSON file")
     bmem.add_argument("--sizes", default="100,1000,10000", help="comma-separated memory sizes (default 100,1000,10000)")
@@ -295,7 +298,9 @@ def _run(args) -> int:
 
         if args.configs < 1:
             raise InvalidInputError(f"--configs must be >= 1, got {args.configs}")
-        res = bench_geometry(args.json, configs=args.configs, progress=progress)
+        if not 0.0 <= args.min_baseline < 1.0:
+            raise InvalidInputError(f"--min-baseline must be in [0, 1), got {args.min_baseline}")
+        res = bench_geometry(args.json, configs=args.configs, min_baseline=args.min_baseline, progress=progress)
         print(f"bench geometry: decomposition correct {res['decomposition_correct_rate']:.3f}, servo iteration "
               f"{res['servo_iteration_ms_median']:.2f} ms vs OpenCV {res['opencv_pipeline_ms_median']:.2f} ms -> {args.json}")
         return 0

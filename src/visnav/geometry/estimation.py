@@ -89,19 +89,20 @@ def estimate_homography(pts_ref, pts_cur, *, method: str = "magsac", threshold_p
     inl = mask.ravel().astype(bool)
     if inl.sum() < max(4, min_inliers):
         raise DegenerateGeometryError(f"only {int(inl.sum())} inliers (need {max(4, min_inliers)})")
+    err = None
     if refine:
+        # one least-squares + Levenberg-Marquardt pass on the inliers, then the inliers of the refined H
         H2, _ = cv2.findHomography(a[inl], b[inl], 0)
         if H2 is not None:
-            err = transfer_error(H2, a, b)
-            inl2 = err < threshold_px
+            err2 = transfer_error(H2, a, b)
+            inl2 = err2 < threshold_px
             if inl2.sum() >= inl.sum() * 0.9:
-                H3, _ = cv2.findHomography(a[inl2], b[inl2], 0)
-                if H3 is not None:
-                    H, inl = H3, inl2
+                H, inl, err = H2, inl2, err2
     if abs(np.linalg.det(H)) < 1e-12 * np.abs(H).max() ** 3:
         raise DegenerateGeometryError("estimated homography is singular")
     H = H / H[2, 2] if abs(H[2, 2]) > 1e-12 else H
-    rms = float(np.sqrt(np.mean(transfer_error(H, a[inl], b[inl]) ** 2)))
+    e_in = (err if err is not None else transfer_error(H, a, b))[inl]
+    rms = float(np.sqrt(np.mean(e_in ** 2)))
     return HomographyFit(H, inl, rms)
 
 

@@ -93,7 +93,7 @@ def detect(image: np.ndarray, cfg: FeatureConfig | None = None) -> Features:
     if desc is None or len(kps) == 0:
         dim = 32 if norm == cv2.NORM_HAMMING else 128
         return Features(np.zeros((0, 2), np.float32), np.zeros((0, dim), np.uint8 if dim == 32 else np.float32), norm)
-    xy = np.array([k.pt for k in kps], dtype=np.float32)
+    xy = cv2.KeyPoint_convert(kps).astype(np.float32, copy=False)
     return Features(xy, desc, norm)
 
 
