@@ -1,6 +1,7 @@
 """The explorer's safety rules on a stub robot (no simulator): where the
-camera guard applies, which sonar echoes go into the map, and a back-off
-that stops where the rear sonars see an obstacle."""
+camera guard applies, which sonar echoes go into the map, a back-off that
+stops where the rear sonars see an obstacle; and the waystations that store
+views along a leg."""
 
 import math
 
@@ -9,7 +10,7 @@ import numpy as np
 from visnav.exploration.explorer import ExplorerConfig, _Explorer
 from visnav.exploration.grid import OBSTACLE
 from visnav.geometry.camera import intrinsics_from_hfov
-from visnav.robot import CameraMount, DriveReport, SonarReading
+from visnav.robot import CameraMount, DriveReport, Frame, SonarReading
 
 
 class StubRobot:
@@ -23,6 +24,14 @@ class StubRobot:
         self.pose = np.zeros(3)
         self.t = 0.0
         self.echoes = {}  # bearing (rad) -> range (m) from the base origin
+        self.pan = 0.0
+
+    def capture(self):
+        return Frame(np.zeros((240, 320, 3), np.uint8), self.t, self.pose.copy(), self.pan, math.radians(15))
+
+    def set_pan_tilt(self, pan, tilt, *, wait=True):
+        self.pan = pan
+        self.t += 0.9
 
     def time(self):
         return self.t
@@ -82,3 +91,49 @@ def test_the_drive_stops_short_of_a_mapped_obstacle_beside_its_way():
     assert ex._too_close(pose, 0.25, 0.0)  # 10 cm on, the chassis would be within reach of it
     assert not ex._too_close(pose, -0.15, 0.0)  # backing away is fine
     assert not ex._too_close(pose, 0.0, 1.0)  # and turning on the spot
+
+
+class RecordingExperience:
+    """The part of VisualExperience the explorer writes to, recorded."""
+
+    def __init__(self):
+        self.views, self.edges = [], []
+
+    def add_view(self, image, odom_pose, **kw):
+        self.views.append({"odom_pose": np.asarray(odom_pose, float), **kw})
+        return len(self.views) - 1
+
+    def add_edge(self, a, b, rel, **kw):
+        self.edges.append((a, b, kw.get("kind")))
+
+    def info(self, vid):
+        return self.views[vid]
+
+    def floor_relative_pose(self, vid, image):
+        return None, 0
+
+    def __len__(self):
+        return len(self.views)
+
+
+def test_a_leg_stores_front_and_rear_views_every_waystation_spacing():
+    robot, exp = StubRobot(), RecordingExperience()
+    cfg = ExplorerConfig()
+    ex = _Explorer(robot, exp, lambda img: np.ones(img.shape[:2], bool), cfg, None)
+    ex.look_around(store=True)  # the start: a place with six views
+    assert len(exp.views) == len(cfg.pans_deg)
+    outcome = ex._drive_path(np.array([[0.0, 0.0], [1.9, 0.0]]))
+    assert outcome == "reached"
+    stations = exp.views[len(cfg.pans_deg):]
+    xs = sorted({round(float(v["odom_pose"][0]), 2) for v in stations})
+    # at 0.6 and 1.2 m; not at 1.8 m, within waystation_min_gap_m of the goal
+    assert ex.res.waystations == len(xs) == 2
+    assert all(abs(x - k * cfg.waystation_spacing_m) < 0.1 for x, k in zip(xs, (1, 2)))
+    assert sorted(v["facing"] for v in stations) == ["front", "front", "rear", "rear"]
+    # each waystation: one turn edge between its two views, and drive edges to the previous place's
+    first = len(cfg.pans_deg)
+    assert (first, first + 1, "turn") in exp.edges
+    assert (0, first, "drive") in exp.edges  # front to front
+    assert (cfg.pans_deg.index(180.0), first + 1, "drive") in exp.edges  # rear to rear
+    assert (first, first + 2, "drive") in exp.edges and (first + 1, first + 3, "drive") in exp.edges
+    assert sum(k == "turn" for a, b, k in exp.edges if a >= first) == 2

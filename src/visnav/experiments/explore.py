@@ -181,6 +181,7 @@ def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: 
         "wall_time_s": time.perf_counter() - t_wall,
         "views": res.views,
         "places": res.places,
+        "waystations": res.waystations,
         "legs": res.legs,
         "failed_legs": res.failed_legs,
         "sonar_stops": res.sonar_stops,

@@ -56,6 +56,12 @@ class ExplorerConfig:
     corridor_margin_m`` either side); ``reverse_stop_m``: backing off stops
     where the rear sonars see less than this; ``guard_*``: the camera guard,
     a floor strip ahead that must stay floor while the path runs through it.
+
+    ``waystation_spacing_m``: along a leg, every this much driving the robot
+    stops and stores a front and a rear view (as the teach route does), so
+    that the memory holds views between the look-around places, which lie
+    up to ``max_leg_m`` apart; none within ``waystation_min_gap_m`` of a
+    stored place or of the leg's goal (0 disables waystations).
     """
 
     strategy: str = "nearest"
@@ -82,6 +88,8 @@ class ExplorerConfig:
     guard_ahead_m: tuple[float, float] = (0.55, 0.95)
     guard_half_width_m: float = 0.25
     guard_max_blocked: float = 0.25
+    waystation_spacing_m: float = 0.6
+    waystation_min_gap_m: float = 0.35
     map: MapConfig = field(default_factory=MapConfig)
 
     def validate(self) -> None:
@@ -89,6 +97,8 @@ class ExplorerConfig:
             raise InvalidInputError(f"unknown strategy {self.strategy!r}; choose one of {', '.join(STRATEGIES)}")
         if not 0 < self.cruise_speed_m_s <= 0.3:
             raise InvalidInputError(f"cruise speed must be in (0, 0.3] m/s, got {self.cruise_speed_m_s}")
+        if self.waystation_spacing_m < 0 or self.waystation_min_gap_m < 0:
+            raise InvalidInputError("waystation spacing and gap must be >= 0 m")
 
 
 @dataclass
@@ -103,6 +113,7 @@ class ExplorationResult:
     sonar_stops: int = 0
     guard_stops: int = 0
     path_blocked: int = 0
+    waystations: int = 0
     blacklisted: int = 0
     legs: int = 0
     failed_legs: int = 0
@@ -139,6 +150,7 @@ class _Explorer:
         self.t_start = robot.time()
         self.guard = self._guard_region()
         self._clear_cache = None  # the map's obstacle clearance, recomputed when the map changes
+        self._since_view_m = 0.0  # driven since views were last stored
 
     def _guard_region(self) -> np.ndarray:
         """Pixels of the floor strip ahead of the robot (its width, ``guard_ahead_m`` from the camera)."""
@@ -185,7 +197,8 @@ class _Explorer:
             ids[pan] = self.exp.add_view(f.image, f.odom_pose, pan_rad=f.pan_rad, tilt_rad=f.tilt_rad,
                                          timestamp_s=f.timestamp_s, place=self.place, facing=_facing(pan))
         pans = list(frames)
-        for a, b in zip(pans, pans[1:] + pans[:1]):  # turning on the spot joins neighbouring pans
+        ring = list(zip(pans, pans[1:] + pans[:1])) if len(pans) > 2 else list(zip(pans, pans[1:]))
+        for a, b in ring:  # turning on the spot joins neighbouring pans
             turn = abs(math.radians(((b - a + 180) % 360) - 180))
             self.exp.add_edge(ids[a], ids[b], [0.0, 0.0, 0.0], length_m=0.0, time_s=turn / self.cfg.turn_speed_rad_s,
                               kind="turn")
@@ -211,10 +224,34 @@ class _Explorer:
                 self.exp.add_edge(prev, vid, odo, kind="drive", info=info,
                                   length_m=max(driven, float(np.hypot(odo[0], odo[1]))))
         self.prev_views = ids
+        self._since_view_m = 0.0
         self.res.place_poses.append(self.robot.odometry().tolist())
         self.place += 1
         self.res.places = self.place
         self.res.views = len(self.exp)
+
+    def _waystation_due(self, pose: np.ndarray, goal_xy: np.ndarray) -> bool:
+        """Whether to stop here and store a front and a rear view (see
+        ``waystation_spacing_m``): far enough driven, and not near a stored
+        place or the leg's goal (frame F)."""
+        cfg = self.cfg
+        if cfg.waystation_spacing_m <= 0 or self._since_view_m < cfg.waystation_spacing_m:
+            return False
+        if np.linalg.norm(goal_xy - pose[:2]) < cfg.waystation_min_gap_m:
+            return False
+        placed = np.asarray(self.res.place_poses)[:, :2] if self.res.place_poses else np.zeros((0, 2))
+        return not (len(placed) and np.linalg.norm(placed - pose[:2], axis=1).min() < cfg.waystation_min_gap_m)
+
+    def _waystation(self) -> None:
+        """Stop, store the front view and, with the head turned, the rear view."""
+        tilt = self.mount.tilt_rad
+        self.robot.drive(0.0, 0.0, 0.1)
+        front, _ = self._sense()
+        self.robot.set_pan_tilt(math.pi, tilt)
+        rear, _ = self._sense()
+        self.robot.set_pan_tilt(0.0, tilt)
+        self._store({0.0: front, 180.0: rear})
+        self.res.waystations += 1
 
     def _route_since_last_place(self, spacing_m: float = 0.3) -> tuple[list, float]:
         """The odometry track driven since the previous place, thinned to a
@@ -369,6 +406,7 @@ class _Explorer:
             now = self.robot.odometry()
             step = float(np.linalg.norm(now[:2] - last[:2]))
             driven += step
+            self._since_view_m += step
             self.res.path_length_m += step
             last = now
             self.res.odometry_track.append(now.tolist())
@@ -376,6 +414,9 @@ class _Explorer:
                 self.res.bumps += 1
                 self._obstacle_ahead(self.robot.sonar(), 0.0)
                 return "obstacle"
+            if abs(err) <= math.radians(30) and self._waystation_due(now, wps[-1]):
+                self._waystation()
+                last = self.robot.odometry()
 
     def _too_close(self, pose: np.ndarray, v: float, omega: float, dt: float = 0.4) -> bool:
         """Whether the chassis, driving ``(v, omega)`` for ``dt`` from ``pose``
