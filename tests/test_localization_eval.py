@@ -1,8 +1,11 @@
 """The localization experiment and the memory benchmark, small."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
+from visnav.errors import InvalidInputError
 from visnav.experiments.bench_memory import bench_memory
 from visnav.experiments.eval_localization import LocalizationEvalConfig, correct_views, eval_localization
 from visnav.experiments.teach import TeachConfig
@@ -27,6 +30,20 @@ def test_localization_report(tmp_path, gl_backend):
     assert res["query_sets"]["route"]["hybrid"] >= 0.6  # far above chance (1 of ~40 views)
     assert set(res["eigen_sweep"]) == {"kpca", "pca"} and set(res["eigen_sweep"]["kpca"]) == {"8", "10"}
     assert (tmp_path / "out" / "eigen_sweep.png").stat().st_size > 1000
+    # the same memory scored on queries placed along the teach route: the very same queries and answers
+    again = eval_localization(dataclasses.replace(cfg, queries_on="teach", lighting=(), eigen_sweep=(8,)),
+                              tmp_path / "loc2.json", memory_dir=tmp_path / "out" / "memory",
+                              methods=("hybrid",), progress=False)
+    assert again["queries_on"] == "teach"
+    for name in ("route", "offset", "viewpoint"):
+        assert again["queries"][name] == res["queries"][name]
+        assert again["query_sets"][name]["hybrid"] == res["query_sets"][name]["hybrid"], name
+
+
+def test_unknown_query_source_is_rejected(tmp_path):
+    with pytest.raises(InvalidInputError, match="queries_on"):
+        eval_localization(LocalizationEvalConfig(queries_on="elsewhere"), tmp_path / "x.json", memory_dir=tmp_path,
+                          progress=False)
 
 
 @pytest.mark.slow

@@ -95,6 +95,9 @@ def build_parser() -> argparse.ArgumentParser:
     el.add_argument("--out", help="folder for the memory and figures")
     el.add_argument("--memory", help="memory folder (memory.sqlite + truth.json) to use instead of a teach route")
     el.add_argument("--queries", type=int, default=60, help="queries per set (default 60)")
+    el.add_argument("--queries-on", choices=("memory", "teach"), default="memory",
+                    help="query poses along the memory's own trajectory (default) or along the teach route of the "
+                         "same world, to score two memories of one world on the same queries")
 
     en = esub.add_parser("navigation", help="the Table 4.1 protocol (destinations x starts 80-100 cm away) and long missions")
     _world_args(en, required=True)
@@ -263,7 +266,8 @@ def _run(args) -> int:
             raise InvalidInputError(f"unknown layout {args.layout!r}; choose one of {', '.join(LAYOUTS)}")
         if args.seed < 0 or args.queries < 2:
             raise InvalidInputError("seed must be >= 0 and --queries >= 2")
-        cfg = LocalizationEvalConfig(layout=args.layout, seed=args.seed, queries_per_set=args.queries)
+        cfg = LocalizationEvalConfig(layout=args.layout, seed=args.seed, queries_per_set=args.queries,
+                                     queries_on=args.queries_on)
         res = eval_localization(cfg, args.json, args.out, memory_dir=args.memory, progress=progress)
         d = res["default"]
         print("eval localization: " + ", ".join(f"{k} {v[d]:.3f}" for k, v in res["query_sets"].items())

@@ -22,6 +22,12 @@ Protocol
    smallest ``d``, or within ``TIE_M`` = 5 cm of that smallest ``d`` (two
    views equally near).
 
+The query poses come from the memory's own trajectory, or, with
+``queries_on="teach"``, from the teach route of the same world (placed
+between the teach route's places), so that a memory built by exploration
+and a teach-route memory can be scored on the very same queries; the
+correct view is always the nearest view of the memory under test.
+
 Methods: ``hybrid`` (visnav's default), ``kpca`` and ``pca`` (landmark
 voting, Sect. 4.2), ``orb`` (match counting against every view, the
 thesis's SIFT comparison), ``hybrid-sequence`` (hybrid with the sequence
@@ -67,6 +73,9 @@ class LocalizationEvalConfig:
     eigen_sweep: tuple[int, ...] = tuple(range(7, 15))
     lighting: tuple[str, ...] = tuple(p for p in LIGHTING_PRESETS if p != "normal")
     teach: TeachConfig = field(default_factory=TeachConfig)
+    #: where the query poses come from: "memory" (the memory's own trajectory) or "teach" (the teach
+    #: route of the same world, so that two memories of one world are scored on the same queries)
+    queries_on: str = "memory"
 
 
 def correct_views(query_cam: np.ndarray, view_cams: np.ndarray) -> np.ndarray:
@@ -152,6 +161,8 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
         run_teach(teach_cfg, mem, progress=False)
     else:
         mem = Path(memory_dir)
+    if cfg.queries_on not in ("memory", "teach"):
+        raise InvalidInputError(f"queries_on must be 'memory' or 'teach', got {cfg.queries_on!r}")
     truth_file = mem / "truth.json"
     if not truth_file.is_file():
         raise InvalidInputError(f"{mem} has no truth.json (the ground truth needed to score localization)")
@@ -171,7 +182,14 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
 
     rng = np.random.default_rng([cfg.seed, 77])
     n_pos = max(1, cfg.queries_per_set // 2)
-    base = _query_poses(traj, view_cams, n_pos, rng)
+    q_traj, q_cams = traj, view_cams
+    if cfg.queries_on == "teach" and memory_dir is not None:
+        route = prepare_out_dir(out / "teach-queries" if out else Path(json_path).with_suffix("").parent / "teach-queries")
+        say(f"teach route on {cfg.layout} seed {cfg.seed}, for the query poses only")
+        run_teach(TeachConfig(**{**cfg.teach.__dict__, "layout": cfg.layout, "seed": cfg.seed}), route, progress=False)
+        route_truth = json.loads((route / "truth.json").read_text())
+        q_traj, q_cams = np.array(route_truth["trajectory"]), np.array(route_truth["view_camera_pose"])
+    base = _query_poses(q_traj, q_cams, n_pos, rng)
     front_rear = np.repeat(base, 2, axis=0)
     pans = np.tile([0.0, math.pi], len(base))
 
@@ -254,6 +272,7 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
         "ms_per_query": {m: float(np.mean(v)) for m, v in timing.items()},
         "memory": {**exp.stats(), "folder": str(mem)},
         "world": {"layout": cfg.layout, "seed": cfg.seed},
+        "queries_on": cfg.queries_on if memory_dir is not None else "teach",
         "rule": {"distance": "||dp|| + 0.5 m/rad * |dpsi| between true planar camera poses",
                  "tie_m": TIE_M, "heading_weight_m_per_rad": HEADING_WEIGHT_M_PER_RAD},
         "wall_time_s": time.perf_counter() - t0,
