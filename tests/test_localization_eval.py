@@ -28,6 +28,8 @@ def test_localization_report(tmp_path, gl_backend):
     for name, rates in res["query_sets"].items():
         assert all(0.0 <= r <= 1.0 for r in rates.values()), name
     assert res["query_sets"]["route"]["hybrid"] >= 0.6  # far above chance (1 of ~40 views)
+    reg = res["regret"]["route"]["hybrid"]
+    assert reg["median_m"] >= 0.0 and reg["within_0.25_m"] >= res["query_sets"]["route"]["hybrid"]
     assert set(res["eigen_sweep"]) == {"kpca", "pca"} and set(res["eigen_sweep"]["kpca"]) == {"8", "10"}
     assert (tmp_path / "out" / "eigen_sweep.png").stat().st_size > 1000
     # the same memory scored on queries placed along the teach route: the very same queries and answers

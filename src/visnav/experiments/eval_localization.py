@@ -20,7 +20,10 @@ Protocol
    distance is ``d = ||p_q - p_v|| + 0.5 m/rad * |wrap(psi_q - psi_v)|``.
    A query is localized correctly when the retrieved view is the view of
    smallest ``d``, or within ``TIE_M`` = 5 cm of that smallest ``d`` (two
-   views equally near).
+   views equally near). Beside the rate, ``regret`` reports how much
+   farther (in ``d``) the retrieved view is than the nearest: its median
+   and the share within 0.25 m, which tells a near miss among densely
+   stored views from a wrong place.
 
 The query poses come from the memory's own trajectory, or, with
 ``queries_on="teach"``, from the teach route of the same world (placed
@@ -56,7 +59,7 @@ from visnav.sim.config import LIGHTING_PRESETS, WorldOptions
 from visnav.sim.oracle import Oracle
 from visnav.sim.world import SimWorld
 
-__all__ = ["LocalizationEvalConfig", "eval_localization", "correct_views", "join_route_graph"]
+__all__ = ["LocalizationEvalConfig", "eval_localization", "correct_views", "view_distances", "join_route_graph"]
 
 HEADING_WEIGHT_M_PER_RAD = 0.5
 TIE_M = 0.05
@@ -83,8 +86,7 @@ def correct_views(query_cam: np.ndarray, view_cams: np.ndarray) -> np.ndarray:
 
     query_cam (3,), view_cams (N, 3): planar camera poses (x, y, psi), world frame.
     """
-    d = np.linalg.norm(view_cams[:, :2] - query_cam[:2], axis=1) + \
-        HEADING_WEIGHT_M_PER_RAD * np.abs(wrap_angle(view_cams[:, 2] - query_cam[2]))
+    d = view_distances(query_cam, view_cams)
     return np.flatnonzero(d <= d.min() + TIE_M)
 
 
@@ -140,12 +142,21 @@ def _render_queries(world: SimWorld, poses: np.ndarray, pans) -> tuple[list[np.n
     return images, np.array(cams)
 
 
-def _score(exp: VisualExperience, method, images, cams, view_cams, ids_index) -> float:
-    ok = 0
+def view_distances(query_cam: np.ndarray, view_cams: np.ndarray) -> np.ndarray:
+    """The rule's distance ``||dp|| + 0.5 m/rad |dpsi|`` from one query camera (3,) to every view (N, 3), (N,) m."""
+    return np.linalg.norm(view_cams[:, :2] - query_cam[:2], axis=1) + \
+        HEADING_WEIGHT_M_PER_RAD * np.abs(wrap_angle(view_cams[:, 2] - query_cam[2]))
+
+
+def _score(exp: VisualExperience, method, images, cams, view_cams, ids_index) -> tuple[float, list[float]]:
+    """Rate of correct answers, and each answer's regret: its distance minus the nearest view's (m)."""
+    ok, regret = 0, []
     for im, c in zip(images, cams):
-        got = exp.localize(im, method).view_id
-        ok += ids_index[got] in correct_views(c, view_cams)
-    return ok / max(len(images), 1)
+        got = ids_index[exp.localize(im, method).view_id]
+        ok += got in correct_views(c, view_cams)
+        d = view_distances(c, view_cams)
+        regret.append(float(d[got] - d.min()))
+    return ok / max(len(images), 1), regret
 
 
 def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, memory_dir=None,
@@ -222,12 +233,15 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
     say("queries: " + ", ".join(f"{k} {len(v[0])}" for k, v in sets.items()))
 
     results: dict[str, dict[str, float]] = {}
+    regrets: dict[str, dict[str, dict]] = {}
     timing = {}
     for name, (ims, cams) in sets.items():
         results[name] = {}
         for m in methods:
             t = time.perf_counter()
-            results[name][m] = _score(exp, m, ims, cams, view_cams, ids_index)
+            results[name][m], reg = _score(exp, m, ims, cams, view_cams, ids_index)
+            regrets.setdefault(name, {})[m] = {"median_m": float(np.median(reg)) if reg else None,
+                                               "within_0.25_m": float(np.mean(np.array(reg) <= 0.25)) if reg else None}
             timing.setdefault(m, []).append((time.perf_counter() - t) * 1000 / max(len(ims), 1))
         say(f"{name}: " + ", ".join(f"{m} {r:.3f}" for m, r in results[name].items()))
     # sequence consistency on the ordered route queries (front and rear streams separately)
@@ -267,6 +281,8 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
         "query_sets": results,
         "default": exp.config.method,
         "eigen_sweep": sweep,
+        # how much farther the retrieved view is than the nearest one (m, the rule's distance)
+        "regret": regrets,
         "orb_all_sets": orb_all,
         "queries": {k: len(v[0]) for k, v in sets.items()},
         "ms_per_query": {m: float(np.mean(v)) for m, v in timing.items()},
