@@ -137,3 +137,19 @@ def test_a_leg_stores_front_and_rear_views_every_waystation_spacing():
     assert (cfg.pans_deg.index(180.0), first + 1, "drive") in exp.edges  # rear to rear
     assert (first, first + 2, "drive") in exp.edges and (first + 1, first + 3, "drive") in exp.edges
     assert sum(k == "turn" for a, b, k in exp.edges if a >= first) == 2
+
+
+def test_horizons_given_up_on_are_retried_once_before_the_loop_stops():
+    robot, exp = StubRobot(), RecordingExperience()
+    ex = _Explorer(robot, exp, lambda img: np.ones(img.shape[:2], bool), ExplorerConfig(), None)
+    ex.failed_goals = [np.array([2.0, 0.0])]  # a horizon a failed leg gave up on
+    asked = []
+
+    def no_targets(costs, start):  # the map offers nothing that is not given up on
+        asked.append(len(ex.failed_goals))
+        return [], None
+
+    ex._targets = no_targets
+    res = ex.run()
+    assert res.horizon_retries == 1 and asked == [1, 0]  # retried once with the list cleared, then stopped
+    assert res.reason.startswith("no ")

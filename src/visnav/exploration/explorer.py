@@ -57,6 +57,10 @@ class ExplorerConfig:
     where the rear sonars see less than this; ``guard_*``: the camera guard,
     a floor strip ahead that must stay floor while the path runs through it.
 
+    ``failed_horizon_retries``: when no horizon is left but some were given
+    up after failed legs, they are all tried again this many times (the map
+    has grown since, and the robot stands elsewhere) before the loop stops.
+
     ``waystation_spacing_m``: along a leg, every this much driving the robot
     stops and stores a front and a rear view (as the teach route does), so
     that the memory holds views between the look-around places, which lie
@@ -83,6 +87,7 @@ class ExplorerConfig:
     gain_radius_m: float = 1.5
     max_sim_time_s: float = 900.0
     max_failures_in_row: int = 25
+    failed_horizon_retries: int = 1
     recheck_every_s: float = 0.5
     min_floor_m2: float = 2.0
     guard_ahead_m: tuple[float, float] = (0.55, 0.95)
@@ -115,6 +120,7 @@ class ExplorationResult:
     path_blocked: int = 0
     waystations: int = 0
     blacklisted: int = 0
+    horizon_retries: int = 0
     legs: int = 0
     failed_legs: int = 0
     sim_time_s: float = 0.0
@@ -140,7 +146,8 @@ class _Explorer:
         self.map = ExplorationMap(cfg.map)
         self.mount = robot.camera_mount
         self.K = robot.intrinsics.K
-        self.blacklist: list[np.ndarray] = []
+        self.blacklist: list[np.ndarray] = []  # horizons reached that stayed horizons
+        self.failed_goals: list[np.ndarray] = []  # horizons given up after a failed leg (retried, see config)
         self.res = ExplorationResult(reason="running")
         self.place = 0
         self.prev_views: dict[float, int] = {}
@@ -320,7 +327,7 @@ class _Explorer:
             if not np.isfinite(cum[g]) or cum[g] > 1e8:
                 continue
             gxy = self.map.center([g[0]], [g[1]])[0]
-            if any(np.linalg.norm(gxy - b) < self.cfg.blacklist_radius_m for b in self.blacklist):
+            if any(np.linalg.norm(gxy - b) < self.cfg.blacklist_radius_m for b in self.blacklist + self.failed_goals):
                 continue
             path_m = float(cum[g]) * res
             gain = float(gain_map[g]) * res * res if gain_map is not None else float(len(cells)) * res * res
@@ -497,6 +504,7 @@ class _Explorer:
         cfg = self.cfg
         self.look_around(store=True)
         failures = 0
+        retries = cfg.failed_horizon_retries
         while True:
             if self.robot.time() - self.t_start > cfg.max_sim_time_s:
                 self.res.reason = "time limit"
@@ -506,6 +514,13 @@ class _Explorer:
             start = tuple(int(v[0]) for v in self.map.cell(pose[:2]))
             targets, mcp = self._targets(costs, start)
             self.res.horizons_at_places.append(len(targets))
+            if not targets and self.failed_goals and retries > 0:
+                # the horizons given up on may be reachable now: the map has grown and the robot stands elsewhere
+                retries -= 1
+                self.res.horizon_retries += 1
+                self.failed_goals.clear()
+                failures = 0
+                continue
             if not targets:
                 # say why when the camera never recognised enough floor to go anywhere
                 seen = self.map.free_area_m2()
@@ -532,7 +547,7 @@ class _Explorer:
                 continue
             self.res.failed_legs += 1
             failures += 1
-            self.blacklist.append(t["xy"])
+            self.failed_goals.append(t["xy"])
             self.res.blacklisted += 1
             if outcome == "obstacle":
                 self.look_around(store=moved > 0.3)
