@@ -139,17 +139,37 @@ def test_a_leg_stores_front_and_rear_views_every_waystation_spacing():
     assert sum(k == "turn" for a, b, k in exp.edges if a >= first) == 2
 
 
-def test_horizons_given_up_on_are_retried_once_before_the_loop_stops():
+def test_wide_horizons_given_up_on_are_retried_once_before_the_loop_stops():
+    robot, exp = StubRobot(), RecordingExperience()
+    cfg = ExplorerConfig()
+    ex = _Explorer(robot, exp, lambda img: np.ones(img.shape[:2], bool), cfg, None)
+    wide_xy, sliver_xy = np.array([2.0, 0.0]), np.array([0.0, 2.0])
+    ex.failed_goals = [wide_xy, sliver_xy]  # two horizons that failed legs gave up on
+    horizons = [{"xy": wide_xy, "cells": cfg.retry_min_frontier_cells, "goal": (0, 0)},
+                {"xy": sliver_xy, "cells": cfg.retry_min_frontier_cells - 1, "goal": (0, 0)}]
+
+    def targets(costs, start):  # the map's horizons, less those given up on
+        return [h for h in horizons if all(np.linalg.norm(h["xy"] - g) > 0.1 for g in ex.failed_goals)], None
+
+    class Chosen(Exception):
+        pass
+
+    def choose(ts):
+        raise Chosen([t["cells"] for t in ts])
+
+    ex._targets, ex._choose = targets, choose
+    try:
+        ex.run()
+    except Chosen as picked:
+        assert picked.args[0] == [cfg.retry_min_frontier_cells]  # only the wide one is offered again
+    assert ex.res.horizon_retries == 1
+    assert len(ex.failed_goals) == 1 and np.allclose(ex.failed_goals[0], sliver_xy)  # the sliver stays given up
+
+
+def test_the_loop_stops_when_only_slivers_were_given_up_on():
     robot, exp = StubRobot(), RecordingExperience()
     ex = _Explorer(robot, exp, lambda img: np.ones(img.shape[:2], bool), ExplorerConfig(), None)
-    ex.failed_goals = [np.array([2.0, 0.0])]  # a horizon a failed leg gave up on
-    asked = []
-
-    def no_targets(costs, start):  # the map offers nothing that is not given up on
-        asked.append(len(ex.failed_goals))
-        return [], None
-
-    ex._targets = no_targets
+    ex.failed_goals = [np.array([0.0, 2.0])]
+    ex._targets = lambda costs, start: ([], None)
     res = ex.run()
-    assert res.horizon_retries == 1 and asked == [1, 0]  # retried once with the list cleared, then stopped
-    assert res.reason.startswith("no ")
+    assert res.horizon_retries == 0 and res.reason.startswith("no ")

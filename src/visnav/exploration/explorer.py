@@ -58,8 +58,10 @@ class ExplorerConfig:
     a floor strip ahead that must stay floor while the path runs through it.
 
     ``failed_horizon_retries``: when no horizon is left but some were given
-    up after failed legs, they are all tried again this many times (the map
-    has grown since, and the robot stands elsewhere) before the loop stops.
+    up after failed legs, those whose frontier still has at least
+    ``retry_min_frontier_cells`` cells (a wide stretch of unknown floor, not
+    a sliver beside furniture) are tried again, this many times (the map has
+    grown since, and the robot stands elsewhere) before the loop stops.
 
     ``waystation_spacing_m``: along a leg, every this much driving the robot
     stops and stores a front and a rear view (as the teach route does), so
@@ -88,6 +90,7 @@ class ExplorerConfig:
     max_sim_time_s: float = 900.0
     max_failures_in_row: int = 25
     failed_horizon_retries: int = 1
+    retry_min_frontier_cells: int = 20
     recheck_every_s: float = 0.5
     min_floor_m2: float = 2.0
     guard_ahead_m: tuple[float, float] = (0.55, 0.95)
@@ -120,7 +123,7 @@ class ExplorationResult:
     path_blocked: int = 0
     waystations: int = 0
     blacklisted: int = 0
-    horizon_retries: int = 0
+    horizon_retries: int = 0  # horizons tried again after being given up (see failed_horizon_retries)
     legs: int = 0
     failed_legs: int = 0
     sim_time_s: float = 0.0
@@ -515,12 +518,16 @@ class _Explorer:
             targets, mcp = self._targets(costs, start)
             self.res.horizons_at_places.append(len(targets))
             if not targets and self.failed_goals and retries > 0:
-                # the horizons given up on may be reachable now: the map has grown and the robot stands elsewhere
+                # the wide horizons given up on may be reachable now: the map has grown, the robot stands elsewhere
                 retries -= 1
-                self.res.horizon_retries += 1
-                self.failed_goals.clear()
-                failures = 0
-                continue
+                given_up, self.failed_goals = self.failed_goals, []
+                wide = [t for t in self._targets(costs, start)[0] if t["cells"] >= cfg.retry_min_frontier_cells]
+                self.failed_goals = [g for g in given_up
+                                     if all(np.linalg.norm(g - t["xy"]) >= cfg.blacklist_radius_m for t in wide)]
+                if wide:
+                    self.res.horizon_retries += len(wide)
+                    failures = 0
+                    continue
             if not targets:
                 # say why when the camera never recognised enough floor to go anywhere
                 seen = self.map.free_area_m2()
