@@ -164,16 +164,16 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
     """Run the protocol of the module docstring and write the JSON report."""
     t0 = time.perf_counter()
     say = Progress("localization", progress)
+    if cfg.queries_on not in ("memory", "teach"):
+        raise InvalidInputError(f"queries_on must be 'memory' or 'teach', got {cfg.queries_on!r}")
+    teach_cfg = TeachConfig(**{**cfg.teach.__dict__, "layout": cfg.layout, "seed": cfg.seed})
     out = prepare_out_dir(out_dir) if out_dir is not None else None
     if memory_dir is None:
         mem = prepare_out_dir(out / "memory" if out else Path(json_path).with_suffix("").parent / "memory-teach")
-        teach_cfg = TeachConfig(**{**cfg.teach.__dict__, "layout": cfg.layout, "seed": cfg.seed})
         say(f"teach route on {cfg.layout} seed {cfg.seed}")
         run_teach(teach_cfg, mem, progress=False)
     else:
         mem = Path(memory_dir)
-    if cfg.queries_on not in ("memory", "teach"):
-        raise InvalidInputError(f"queries_on must be 'memory' or 'teach', got {cfg.queries_on!r}")
     truth_file = mem / "truth.json"
     if not truth_file.is_file():
         raise InvalidInputError(f"{mem} has no truth.json (the ground truth needed to score localization)")
@@ -197,7 +197,7 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
     if cfg.queries_on == "teach" and memory_dir is not None:
         route = prepare_out_dir(out / "teach-queries" if out else Path(json_path).with_suffix("").parent / "teach-queries")
         say(f"teach route on {cfg.layout} seed {cfg.seed}, for the query poses only")
-        run_teach(TeachConfig(**{**cfg.teach.__dict__, "layout": cfg.layout, "seed": cfg.seed}), route, progress=False)
+        run_teach(teach_cfg, route, progress=False)
         route_truth = json.loads((route / "truth.json").read_text())
         q_traj, q_cams = np.array(route_truth["trajectory"]), np.array(route_truth["view_camera_pose"])
     base = _query_poses(q_traj, q_cams, n_pos, rng)

@@ -318,6 +318,7 @@ class _Explorer:
             from scipy.signal import fftconvolve  # noqa: PLC0415
 
             gain_map = fftconvolve(unknown.astype(float), disc, mode="same")
+        excluded = self.blacklist + self.failed_goals
         targets = []
         for cells in clusters:
             # goal: the traversable cell nearest to the cluster, preferring cluster cells near its centroid
@@ -330,7 +331,7 @@ class _Explorer:
             if not np.isfinite(cum[g]) or cum[g] > 1e8:
                 continue
             gxy = self.map.center([g[0]], [g[1]])[0]
-            if any(np.linalg.norm(gxy - b) < self.cfg.blacklist_radius_m for b in self.blacklist + self.failed_goals):
+            if any(np.linalg.norm(gxy - b) < self.cfg.blacklist_radius_m for b in excluded):
                 continue
             path_m = float(cum[g]) * res
             gain = float(gain_map[g]) * res * res if gain_map is not None else float(len(cells)) * res * res
