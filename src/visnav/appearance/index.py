@@ -60,6 +60,10 @@ class ExactIndex:
         """Similarity of one query to every row, shape (N,)."""
         return (_as_rows(q, self.dim) @ self._rows.T)[0]
 
+    def vectors(self, ids) -> np.ndarray:
+        """The stored rows ``ids``, shape (len(ids), dim)."""
+        return self._rows[np.asarray(ids, np.int64)]
+
 
 class HNSWIndex:
     """FAISS HNSW over inner product. ``m`` links per node; ``ef_search``
@@ -87,6 +91,13 @@ class HNSWIndex:
         k = min(k, len(self))
         sims, idx = self._index.search(_as_rows(q, self.dim), k)
         return sims, idx.astype(np.int64)
+
+    def vectors(self, ids) -> np.ndarray:
+        """The stored rows ``ids`` (HNSW keeps them flat), shape (len(ids), dim)."""
+        ids = np.asarray(ids, np.int64)
+        if len(ids) == 0:
+            return np.zeros((0, self.dim), np.float32)
+        return np.stack([self._index.reconstruct(int(i)) for i in ids])
 
 
 def make_index(kind: str, dim: int, n_expected: int = 0):

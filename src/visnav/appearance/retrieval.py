@@ -7,9 +7,11 @@ supported, ``rank(image) -> Ranking``):
 * :class:`FeatureMatchRetrieval` -- the thesis's SIFT comparison: count ratio-
   test feature matches against every stored view.
 * :class:`HybridRetrieval` -- visnav's default: a dense-SIFT whole-image
-  descriptor (:mod:`~visnav.appearance.global_descriptor`) shortlists views
-  through an exact or HNSW index, then feature matches re-rank the
-  shortlist (optionally verified by a robust homography).
+  descriptor (:mod:`~visnav.appearance.global_descriptor`, searched through
+  an exact or HNSW index) and visual words
+  (:mod:`~visnav.appearance.vocabulary`) shortlist views, then feature
+  matches re-rank the shortlist (optionally verified by a robust
+  homography).
 
 :class:`SequenceFilter` adds the consistency of a robot's ordered queries.
 
@@ -38,6 +40,7 @@ import cv2
 from visnav.appearance.global_descriptor import GlobalDescriptorConfig, global_descriptor, global_descriptors
 from visnav.appearance.index import make_index
 from visnav.appearance.landmarks import LandmarkConfig, Landmarks, extract_landmarks
+from visnav.appearance.vocabulary import BagOfWords, Vocabulary, VocabularyConfig
 from visnav.errors import DegenerateGeometryError, InvalidInputError, LocalizationError
 from visnav.geometry.estimation import estimate_homography
 from visnav.vision.features import FeatureConfig, Features, detect, match, to_grey
@@ -212,13 +215,22 @@ class FeatureMatchRetrieval:
 class HybridConfig:
     """Settings of :class:`HybridRetrieval`.
 
-    ``shortlist`` views come from the whole-image index (50: on the
+    ``shortlist`` views go on to the local re-ranking (50: on the
     development world 20 lost views seen from a turned heading, while the
-    corridor set gave 0.811 with 20 and with 50, 0.748 with all 111); their scores are
-    the global similarity and the match count (or, with ``verify``, the
-    homography inliers), each standardised over the shortlist and mixed
-    with weight ``local_weight`` on the local part (0.5: neither cue is
-    trusted more than the other).
+    corridor set gave 0.811 with 20 and with 50, 0.748 with all 111). They
+    are the best by the coarse score: the dense-grid similarity, plus, with
+    ``bag_of_words``, the visual-word similarity
+    (:mod:`~visnav.appearance.vocabulary`), each standardised over the
+    candidates of both. The final score mixes the coarse score and the
+    match count (or, with ``verify``, the homography inliers), each
+    standardised over the shortlist, with weight ``local_weight`` on the
+    local part (0.5: neither cue is trusted more than the other).
+
+    Why the words: the grid descriptor keeps the layout, which a view from
+    close up loses after a small sideways step. On a memory built by
+    exploration (178 views, lab-cluttered seed 2) the grid alone put the
+    nearest view among its first 50 for 0.74-0.83 of the queries, the sum
+    with the words for 0.88-0.94.
     """
 
     shortlist: int = 50
@@ -228,12 +240,15 @@ class HybridConfig:
     descriptor: GlobalDescriptorConfig = GlobalDescriptorConfig()
     index: str = "auto"
     verify: bool = False
+    bag_of_words: bool = True
+    vocabulary: VocabularyConfig = VocabularyConfig()
 
     def validate(self) -> None:
         if self.shortlist < 1:
             raise InvalidInputError(f"shortlist must be >= 1, got {self.shortlist}")
         if not 0.0 <= self.local_weight <= 1.0:
             raise InvalidInputError(f"local_weight must be in [0, 1], got {self.local_weight}")
+        self.vocabulary.validate()
 
 
 def _standardise(x: np.ndarray) -> np.ndarray:
@@ -242,11 +257,13 @@ def _standardise(x: np.ndarray) -> np.ndarray:
 
 
 class HybridRetrieval:
-    """Coarse-to-fine retrieval: whole-image index, then local re-ranking.
+    """Coarse-to-fine retrieval: whole-image cues, then local re-ranking.
 
-    ``similarity`` in the ranking is the global descriptor similarity
+    ``similarity`` in the ranking is the grid descriptor similarity
     (in [0, 1]); ``matches`` the match counts (or inliers) of the shortlist.
     The order is by the mixed score, so the similarity need not decrease.
+    The vocabulary of the visual words (``vocabulary_``) is learned from the
+    views' own features when none is given.
     """
 
     def __init__(self, config: HybridConfig | None = None):
@@ -257,45 +274,74 @@ class HybridRetrieval:
         _check_images(images)
         cfg = self.config
         D = global_descriptors(images, cfg.descriptor)
-        self.index_ = make_index(cfg.index, D.shape[1], len(D))
-        self.features_: list[Features] = []
-        self.index_.add(D)
-        self.features_ = [local_features(im, cfg.features, cfg.min_width) for im in images]
+        feats = [local_features(im, cfg.features, cfg.min_width) for im in images]
+        return self._build(D, feats, None, None)
+
+    def _build(self, descriptors, features, vocabulary, index) -> "HybridRetrieval":
+        cfg = self.config
+        if index is None:
+            index = make_index(cfg.index, descriptors.shape[1], len(descriptors))
+            index.add(descriptors)
+        self.index_ = index
+        self.features_: list[Features] = list(features)
+        self.words_ = None
+        if cfg.bag_of_words and (vocabulary is not None or sum(len(f) for f in self.features_) >= 2):
+            if vocabulary is None:
+                norm = next((f.norm for f in self.features_ if len(f)), cv2.NORM_HAMMING)
+                vocabulary = Vocabulary.fit([f.descriptors for f in self.features_], norm, cfg.vocabulary)
+            self.vocabulary_ = vocabulary
+            self.words_ = BagOfWords(vocabulary)
+            self.words_.add([f.descriptors for f in self.features_])
         return self
 
     def add(self, images, descriptors: np.ndarray | None = None, features: list[Features] | None = None) -> None:
-        """Append views (their precomputed descriptors/features may be given)."""
+        """Append views (their precomputed descriptors/features may be given);
+        the vocabulary stays as it is."""
         cfg = self.config
         D = descriptors if descriptors is not None else global_descriptors(images, cfg.descriptor)
+        new = features if features is not None else [local_features(im, cfg.features, cfg.min_width) for im in images]
         self.index_.add(D)
-        self.features_.extend(features if features is not None else
-                              [local_features(im, cfg.features, cfg.min_width) for im in images])
+        self.features_.extend(new)
+        if self.words_ is not None:
+            self.words_.add([f.descriptors for f in new])
 
     @classmethod
-    def from_parts(cls, config: HybridConfig, descriptors: np.ndarray, features: list[Features]) -> "HybridRetrieval":
-        """Rebuild from stored descriptors (N, dim) and features (no images needed)."""
+    def from_parts(cls, config: HybridConfig, descriptors: np.ndarray, features: list[Features], *,
+                   vocabulary: Vocabulary | None = None, index=None) -> "HybridRetrieval":
+        """Rebuild from stored descriptors (N, dim) and features (no images
+        needed); ``vocabulary`` (learned from the features when None) and a
+        built ``index`` over ``descriptors`` may be given."""
         if len(descriptors) == 0:
             raise LocalizationError("the memory is empty: no views to localize against")
-        r = cls(config)
-        r.index_ = make_index(config.index, descriptors.shape[1], len(descriptors))
-        r.index_.add(descriptors)
-        r.features_ = list(features)
-        return r
+        return cls(config)._build(np.asarray(descriptors), features, vocabulary, index)
 
     def rank(self, image: np.ndarray, *, query_features: Features | None = None) -> Ranking:
         if not hasattr(self, "index_"):
             raise InvalidInputError("the retrieval index is not built; call fit first")
         cfg = self.config
-        sims, idx = self.index_.search(global_descriptor(image, cfg.descriptor), cfg.shortlist)
+        g = global_descriptor(image, cfg.descriptor)
+        sims, idx = self.index_.search(g, cfg.shortlist)
         sims, idx = sims[0], idx[0]
         keep = idx >= 0
         sims, idx = sims[keep], idx[keep]
         fq = query_features if query_features is not None else local_features(image, cfg.features, cfg.min_width)
+        coarse = sims
+        if self.words_ is not None:
+            w_all = self.words_.similarities(fq.descriptors)
+            k = min(cfg.shortlist, len(w_all))
+            by_words = np.argpartition(-w_all, k - 1)[:k]
+            extra = np.setdiff1d(by_words, idx)
+            if len(extra):  # the grid similarity of the views only the words found
+                idx = np.r_[idx, extra]
+                sims = np.r_[sims, self.index_.vectors(extra) @ g]
+            coarse = _standardise(sims) + _standardise(w_all[idx])
+            top = np.argsort(-coarse, kind="stable")[: cfg.shortlist]
+            idx, sims, coarse = idx[top], sims[top], coarse[top]
         counts = np.zeros(len(idx))
         for n, j in enumerate(idx):
             pairs = match(fq, self.features_[j], cfg.features)
             counts[n] = verified_inliers(fq, self.features_[j], pairs) if cfg.verify else len(pairs)
-        score = (1 - cfg.local_weight) * _standardise(sims) + cfg.local_weight * _standardise(counts)
+        score = (1 - cfg.local_weight) * _standardise(coarse) + cfg.local_weight * _standardise(counts)
         order = np.argsort(-score, kind="stable")
         return Ranking(idx[order].astype(np.int64), sims[order].astype(float), counts[order], score[order])
 

@@ -9,8 +9,8 @@ memory size (default 100, 1 000 and 10 000 views) it measures, per query:
   (ms), and recall@1 against the rule of ``eval localization`` (the
   retrieved view is the one nearest the query's true camera pose, 5 cm
   ties), with ``recall_difference`` = exact - hnsw;
-* ``hybrid_ms``: the full default localization (index shortlist of 50 plus
-  ORB re-ranking) with the HNSW index;
+* ``hybrid_ms``: the full default localization (shortlist of 50 by the
+  HNSW index and the visual words, plus ORB re-ranking);
 * bytes per view: the PNG and each derived array as stored, and the HNSW
   index's resident size.
 """
@@ -124,8 +124,7 @@ def bench_memory(json_path, *, sizes=(100, 1000, 10000), queries: int = 200, see
                 hnsw = index
         row["recall_difference"] = row["exact"]["recall@1"] - row["hnsw"]["recall@1"]
         # the full default localization with the HNSW index
-        sub = HybridRetrieval(HybridConfig(index="hnsw"))
-        sub.index_, sub.features_ = hnsw, feats_all[:n]
+        sub = HybridRetrieval.from_parts(HybridConfig(index="hnsw"), D[:n], feats_all[:n], index=hnsw)
         th = []
         for im in q_images[:50]:
             ts = time.perf_counter()

@@ -53,6 +53,7 @@ from visnav.appearance.landmarks import LandmarkConfig, extract_landmarks
 from visnav.appearance.models import make_model, model_from_state, model_state
 from visnav.appearance.retrieval import (FeatureMatchRetrieval, HybridConfig, HybridRetrieval, LandmarkVoting, Ranking,
                                          local_features)
+from visnav.appearance.vocabulary import Vocabulary
 from visnav.errors import DegenerateGeometryError, InvalidInputError, LocalizationError, NoPathError
 from visnav.geometry.camera import CameraIntrinsics
 from visnav.geometry.estimation import HomographyFit, estimate_homography
@@ -120,6 +121,10 @@ class ExperienceConfig:
             from visnav.appearance.global_descriptor import GlobalDescriptorConfig  # noqa: PLC0415
 
             r["descriptor"] = GlobalDescriptorConfig(**{**r["descriptor"], "size": tuple(r["descriptor"]["size"])})
+            if "vocabulary" in r:  # stores written before the visual words lack it: the defaults apply
+                from visnav.appearance.vocabulary import VocabularyConfig  # noqa: PLC0415
+
+                r["vocabulary"] = VocabularyConfig(**r["vocabulary"])
             rest = {k: v for k, v in d.items() if k not in ("retrieval", "landmarks")}
             return cls(**rest, landmarks=LandmarkConfig(**d["landmarks"]), retrieval=HybridConfig(**r))
         except (KeyError, TypeError) as exc:
@@ -194,6 +199,8 @@ class VisualExperience:
         self._descriptors: dict[int, np.ndarray] = {}
         self.graph = nx.MultiGraph()
         self._hybrid: HybridRetrieval | None = None
+        #: the visual words of ``hybrid`` and how many views they were learned from
+        self._vocabulary: tuple[Vocabulary, int] | None = None
         self._voting: dict[str, LandmarkVoting] = {}
         self._models: dict[str, object] = {}
         self._floor_matchers: dict = {}  # BirdsEyeConfig -> FloorMatcher
@@ -258,6 +265,9 @@ class VisualExperience:
             st = self.db.model(name)
             if st is not None:
                 self._models[name] = model_from_state(*st)
+        st = self.db.model("vocabulary")
+        if st is not None:
+            self._vocabulary = (Vocabulary.from_state(*st), int(st[0].get("views", 0)))
 
     def close(self) -> None:
         self.db.close()
@@ -303,7 +313,10 @@ class VisualExperience:
         self._features[v.id] = feats
         self._descriptors[v.id] = desc
         self.graph.add_node(v.id, place=v.place, facing=v.facing, odom_pose=tuple(map(float, v.odom_pose)))
-        self._hybrid = None
+        if self._hybrid is not None and self._ids[-1] == v.id and len(self._hybrid.features_) == len(self._ids) - 1:
+            self._hybrid.add([], descriptors=desc[None, :], features=[feats])  # a new view: no rebuild
+        else:
+            self._hybrid = None
         self._voting.clear()
 
     def add_view(self, image: np.ndarray, odom_pose, *, pan_rad: float = 0.0, tilt_rad: float = 0.0,
@@ -461,10 +474,18 @@ class VisualExperience:
         if not self._ids:
             raise LocalizationError("the memory is empty: no views to localize against")
         if method == "hybrid":
-            if self._hybrid is None:
+            # the visual words are relearned whenever the memory has doubled since they were learned
+            stale = self._vocabulary is not None and len(self._ids) >= 2 * max(self._vocabulary[1], 1)
+            if self._hybrid is None or stale:
                 D = np.stack([self._descriptors[i] for i in self._ids])
+                vocab = None if self._vocabulary is None or stale else self._vocabulary[0]
                 self._hybrid = HybridRetrieval.from_parts(self.config.retrieval, D,
-                                                          [self._features[i] for i in self._ids])
+                                                          [self._features[i] for i in self._ids], vocabulary=vocab)
+                learned = getattr(self._hybrid, "vocabulary_", None) if self._hybrid.words_ is not None else None
+                if learned is not None and learned is not vocab:
+                    params, arrays = learned.state()
+                    self.db.put_model("vocabulary", {**params, "views": len(self._ids)}, arrays)
+                    self._vocabulary = (learned, len(self._ids))
             return self._hybrid
         if method == "orb":
             rc = self.config.retrieval
