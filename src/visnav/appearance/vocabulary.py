@@ -35,9 +35,10 @@ __all__ = ["VocabularyConfig", "Vocabulary", "BagOfWords"]
 
 @dataclass(frozen=True)
 class VocabularyConfig:
-    """``words``: vocabulary size (1024: on the development memories, 256
-    words found the nearest view among the first 50 of 178 in 0.80-0.88 of
-    the queries, 1024 in 0.90-0.97); smaller memories get fewer words, at
+    """``words``: vocabulary size (1024: on an explored memory of 178
+    views, lab-cluttered seed 2, the words alone put the nearest view among
+    their first 50 for 0.80-0.88 of the queries with 256 words, for
+    0.90-0.97 with 1024); smaller memories get fewer words, at
     least ``descriptors_per_word`` descriptors for each. ``sample``: at most
     this many descriptors train the k-means (seeded by ``seed``)."""
 
