@@ -171,10 +171,9 @@ class BagOfWords:
         self._matrix = None
 
     def _build(self) -> None:
-        C = sparse.vstack(self._counts).tocsr() if self._counts else sparse.csr_matrix((0, len(self.vocabulary)))
+        C = sparse.vstack(self._counts).tocsr()
         df = np.asarray((C > 0).sum(axis=0)).ravel()
-        n = max(C.shape[0], 1)
-        self._idf = np.where(df > 0, np.log(n / np.maximum(df, 1)), 0.0)
+        self._idf = np.where(df > 0, np.log(C.shape[0] / np.maximum(df, 1)), 0.0)
         W = C.multiply(self._idf[None, :]).tocsr()
         norms = np.sqrt(np.asarray(W.multiply(W).sum(axis=1)).ravel())
         self._matrix = sparse.diags(1.0 / np.maximum(norms, 1e-12)) @ W

@@ -313,8 +313,8 @@ class VisualExperience:
         self._features[v.id] = feats
         self._descriptors[v.id] = desc
         self.graph.add_node(v.id, place=v.place, facing=v.facing, odom_pose=tuple(map(float, v.odom_pose)))
-        if self._hybrid is not None and self._ids[-1] == v.id and len(self._hybrid.features_) == len(self._ids) - 1:
-            self._hybrid.add([], descriptors=desc[None, :], features=[feats])  # a new view: no rebuild
+        if self._hybrid is not None and len(self._hybrid.features_) == len(self._ids) - 1:
+            self._hybrid.add([], descriptors=desc[None, :], features=[feats])  # a new view: appended, no rebuild
         else:
             self._hybrid = None
         self._voting.clear()
@@ -481,7 +481,7 @@ class VisualExperience:
                 vocab = None if self._vocabulary is None or stale else self._vocabulary[0]
                 self._hybrid = HybridRetrieval.from_parts(self.config.retrieval, D,
                                                           [self._features[i] for i in self._ids], vocabulary=vocab)
-                learned = getattr(self._hybrid, "vocabulary_", None) if self._hybrid.words_ is not None else None
+                learned = self._hybrid.vocabulary_ if self._hybrid.words_ is not None else None
                 if learned is not None and learned is not vocab:
                     params, arrays = learned.state()
                     self.db.put_model("vocabulary", {**params, "views": len(self._ids)}, arrays)
