@@ -10,7 +10,7 @@ import pytest
 from visnav.errors import DegenerateGeometryError, InvalidInputError
 from visnav.experiments.eval_homography import corner_error, eval_homography, find_pairs
 from visnav.geometry.estimation import estimate_homography, normalized_reprojection_error, transfer_error
-from visnav.vision.features import FeatureConfig, detect, match
+from visnav.vision.features import FeatureConfig, detect, match, orb_detector
 from visnav.vision.pairs import PairConfig, homography_between
 
 GRAF = Path(__file__).resolve().parents[2] / "shared" / "data" / "oxford_affine" / "graf"
@@ -132,3 +132,15 @@ def test_graf_pairs_under_three_pixels(tmp_path):
     assert sum(r["success"] for r in res["pairs"]) >= 4
     assert set(res) >= {"pairs", "success_rate", "median_corner_error_px"}
     assert all(set(r) >= {"name", "corner_error_px", "success"} for r in res["pairs"])
+
+
+def test_orb_pyramid_settings_are_used_and_validated():
+    img = _photo("camera")
+    few = detect(img, FeatureConfig("orb", 500, levels=1, fast_threshold=40))
+    many = detect(img, FeatureConfig("orb", 500, levels=8, fast_threshold=10))
+    assert 0 < len(few) < len(many)
+    assert orb_detector(FeatureConfig(levels=5, fast_threshold=20)).getNLevels() == 5
+    with pytest.raises(InvalidInputError, match="levels"):
+        FeatureConfig(levels=0).validate()
+    with pytest.raises(InvalidInputError, match="fast_threshold"):
+        FeatureConfig(fast_threshold=0).validate()

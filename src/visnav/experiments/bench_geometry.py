@@ -28,16 +28,21 @@
     one servo iteration on rendered 320x240 frames of a sim world, one
     thread: ORB on the current frame, ratio-test matching against the goal
     view's stored features, robust homography (MAGSAC++ and refinement),
-    decomposition, solution choice, the 3-D control law.
+    decomposition, solution choice, the 3-D control law. The features are
+    ``servo_features``; by default the ORB settings of the robot's wall-plane
+    servo loop (:class:`~visnav.experiments.servo_robot.RobotServoConfig`,
+    FAST threshold 20) with 500 features for the quarter of its pixels. The
+    JSON also has the 90th percentiles.
 ``opencv_pipeline_ms_median``
-    the same frames through ``cv2`` detect + match + ``findHomography``
-    alone, the reference.
+    the same frames through ``cv2`` detect (the same ORB settings) + brute-
+    force k-NN match + ratio test + ``findHomography`` alone, the reference.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -57,7 +62,7 @@ from visnav.geometry.homography import (
 from visnav.geometry.estimation import estimate_homography
 from visnav.geometry.rotation import matrix_from_angle_axis
 from visnav.sim.camera_sim import look_at
-from visnav.vision.features import FeatureConfig, detect, match
+from visnav.vision.features import FeatureConfig, detect, match, orb_detector
 
 __all__ = ["bench_geometry", "random_configuration", "solution_correct"]
 
@@ -212,18 +217,18 @@ def _servo_frames(n_frames: int) -> tuple[np.ndarray, list[np.ndarray], np.ndarr
     return goal, frames, K
 
 
-def _servo_timings(n_frames: int, repeats: int) -> dict:
+def _servo_timings(n_frames: int, repeats: int, features: FeatureConfig) -> dict:
     cv2.setNumThreads(1)
     goal, frames, K = _servo_frames(n_frames)
-    cfg = FeatureConfig()
-    f_goal = detect(goal, cfg)
+    f_goal = detect(goal, features)
+    orb = orb_detector(features)
     ours, ref = [], []
     prev = None
     for _ in range(repeats):
         for img in frames:
             t0 = time.perf_counter()
-            f = detect(img, cfg)
-            pairs = match(f_goal, f, cfg)
+            f = detect(img, features)
+            pairs = match(f_goal, f, features)
             try:
                 fit = estimate_homography(f_goal.xy[pairs[:, 0]], f.xy[pairs[:, 1]])
                 sols = decompose(fit.H, K=K, points_ref=f_goal.xy[pairs[fit.inliers, 0]])
@@ -235,10 +240,9 @@ def _servo_timings(n_frames: int, repeats: int) -> dict:
             ours.append((time.perf_counter() - t0) * 1000)
             t0 = time.perf_counter()
             g = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
-            orb = cv2.ORB_create(nfeatures=cfg.max_features, fastThreshold=10)
             kp, desc = orb.detectAndCompute(g, None)
             knn = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(f_goal.descriptors, desc, k=2)
-            good = [m[0] for m in knn if len(m) == 2 and m[0].distance < 0.8 * m[1].distance]
+            good = [m[0] for m in knn if len(m) == 2 and m[0].distance < features.ratio * m[1].distance]
             a = np.float32([f_goal.xy[m.queryIdx] for m in good])
             b = np.float32([kp[m.trainIdx].pt for m in good])
             if len(a) >= 4:
@@ -246,12 +250,16 @@ def _servo_timings(n_frames: int, repeats: int) -> dict:
             ref.append((time.perf_counter() - t0) * 1000)
     cv2.setNumThreads(-1)
     return {"servo_iteration_ms_median": float(np.median(ours)), "opencv_pipeline_ms_median": float(np.median(ref)),
-            "frames": n_frames * repeats, "features_goal": len(f_goal)}
+            "servo_iteration_ms_p90": float(np.percentile(ours, 90)),
+            "opencv_pipeline_ms_p90": float(np.percentile(ref, 90)),
+            "frames": n_frames * repeats, "features_goal": len(f_goal),
+            "features": {"detector": features.detector, "max_features": features.max_features,
+                         "levels": features.levels, "fast_threshold": features.fast_threshold}}
 
 
 def bench_geometry(json_path: str | Path, *, configs: int = 1000, seed: int = 2024, noise_px: float = 0.5,
                    min_baseline: float = 0.15, servo_frames: int = 20, repeats: int = 5,
-                   progress: bool = True) -> dict:
+                   servo_features: FeatureConfig | None = None, progress: bool = True) -> dict:
     """Run both benchmarks and write the JSON.
 
     ``min_baseline`` is the least ``|t|/d`` of the headline configurations;
@@ -261,7 +269,12 @@ def bench_geometry(json_path: str | Path, *, configs: int = 1000, seed: int = 20
     unbounded = _decomposition_rates(configs, seed, noise_px, say)
     say(f"decomposition correct: {rates['second_plane']:.3f} (second plane), {rates['normal_prior_20deg']:.3f} "
         f"(normal prior); {unbounded['second_plane']:.3f} with no least baseline")
-    timing = _servo_timings(servo_frames, repeats)
+    if servo_features is None:
+        # the robot's wall-servo ORB settings, with 500 features for a quarter of its 640x480 pixels
+        from visnav.experiments.servo_robot import RobotServoConfig  # noqa: PLC0415
+
+        servo_features = replace(RobotServoConfig().features, max_features=500)
+    timing = _servo_timings(servo_frames, repeats, servo_features)
     say(f"servo iteration {timing['servo_iteration_ms_median']:.2f} ms, OpenCV pipeline {timing['opencv_pipeline_ms_median']:.2f} ms")
     payload = {
         "decomposition_correct_rate": rates["second_plane"],

@@ -68,7 +68,9 @@ class RobotServoConfig:
     gains: UnicycleGains = UnicycleGains()
     width: int = 640
     height: int = 480
-    features: FeatureConfig = FeatureConfig(max_features=1000)
+    #: ORB of the wall-plane loop: a FAST threshold of 20 (the library default is 10) detects as many
+    #: features on the goal walls about 25 % faster (`visnav bench geometry` times these settings)
+    features: FeatureConfig = FeatureConfig(max_features=1000, fast_threshold=20)
     fallback: FeatureConfig | None = FeatureConfig(detector="sift", max_features=2000)
     min_goal_features: int = 400
 

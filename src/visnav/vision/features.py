@@ -16,7 +16,7 @@ import numpy as np
 
 from visnav.errors import InvalidInputError
 
-__all__ = ["FeatureConfig", "Features", "DETECTORS", "to_grey", "detect", "match"]
+__all__ = ["FeatureConfig", "Features", "DETECTORS", "to_grey", "detect", "match", "orb_detector"]
 
 DETECTORS = ("orb", "sift", "akaze")
 #: Above this many float descriptors matching uses FLANN instead of brute force.
@@ -30,6 +30,9 @@ class FeatureConfig:
     ``ratio`` is Lowe's ratio test threshold (0 disables it); ``cross_check``
     keeps only mutual nearest neighbours; ``affine`` simulates affine views
     (ASIFT) before detection, for wide baselines (slow: about 15x).
+    ``levels`` and ``fast_threshold`` are ORB's (pyramid levels at scale
+    1.2, and the FAST corner threshold in grey levels): five levels cover a
+    scale change of 2x between the views, eight 3.6x.
     """
 
     detector: str = "orb"
@@ -37,6 +40,8 @@ class FeatureConfig:
     ratio: float = 0.8
     cross_check: bool = False
     affine: bool = False
+    levels: int = 8
+    fast_threshold: int = 10
 
     def validate(self) -> None:
         if self.detector not in DETECTORS:
@@ -45,6 +50,10 @@ class FeatureConfig:
             raise InvalidInputError(f"ratio must be in [0, 1), got {self.ratio}")
         if self.max_features < 8:
             raise InvalidInputError(f"max_features must be >= 8, got {self.max_features}")
+        if not (1 <= self.levels <= 16):
+            raise InvalidInputError(f"levels must be in [1, 16], got {self.levels}")
+        if not (1 <= self.fast_threshold <= 255):
+            raise InvalidInputError(f"fast_threshold must be in [1, 255], got {self.fast_threshold}")
 
 
 @dataclass(frozen=True)
@@ -73,7 +82,8 @@ def to_grey(image: np.ndarray) -> np.ndarray:
 
 def _detector(cfg: FeatureConfig):
     if cfg.detector == "orb":
-        return cv2.ORB_create(nfeatures=cfg.max_features, fastThreshold=10), cv2.NORM_HAMMING
+        return (cv2.ORB_create(nfeatures=cfg.max_features, nlevels=cfg.levels, fastThreshold=cfg.fast_threshold),
+                cv2.NORM_HAMMING)
     if cfg.detector == "sift":
         return cv2.SIFT_create(nfeatures=cfg.max_features), cv2.NORM_L2
     # OpenCV 5 moved AKAZE to the contrib module xfeatures2d; 4.x has it at the top level
@@ -99,6 +109,12 @@ def detect(image: np.ndarray, cfg: FeatureConfig | None = None) -> Features:
 
 def _dist_type(norm: int) -> int:
     return cv2.CV_32S if norm in (cv2.NORM_HAMMING, cv2.NORM_HAMMING2) else cv2.CV_32F
+
+
+def orb_detector(cfg: FeatureConfig):
+    """The ``cv2.ORB`` object :func:`detect` uses for ``cfg`` (for references
+    that time OpenCV alone on the same settings)."""
+    return _detector(cfg)[0]
 
 
 def match(a: Features, b: Features, cfg: FeatureConfig | None = None) -> np.ndarray:
@@ -130,3 +146,4 @@ def match(a: Features, b: Features, cfg: FeatureConfig | None = None) -> np.ndar
         _, back = cv2.batchDistance(b.descriptors, a.descriptors, _dist_type(a.norm), normType=a.norm, K=1)
         out = out[back[out[:, 1], 0] == out[:, 0]]
     return out
+
