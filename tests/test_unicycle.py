@@ -146,3 +146,49 @@ def test_robot_servo_rejects_an_unknown_plane():
 
     with pytest.raises(InvalidInputError, match="plane"):
         servo_robot_to_view(_Robot(), np.zeros((4, 4, 3), np.uint8), RobotServoConfig(plane="ceiling"))
+
+
+def test_wall_plane_is_found_among_the_floors_outliers_and_gives_the_goal_pose():
+    """Two planes in view, the floor with more matches: the robust fit takes the
+    floor, the wall servo refits on its outliers and finds the wall, whose
+    decomposition with the wall's true distance gives the goal pose."""
+    from visnav.experiments.servo_robot import _is_floor, _wall_fit
+    from visnav.geometry.estimation import estimate_homography
+    from visnav.geometry.homography import decompose
+
+    rng = np.random.default_rng(4)
+    K = np.array([[554.0, 0, 319.5], [0, 554.0, 239.5], [0, 0, 1]])
+    height, forward, tilt = 0.5, 0.1, math.radians(15)
+    T_goal = base_from_camera(height, forward, tilt)  # the goal base is the world frame
+    cur = np.array([-0.6, 0.2, 0.12])  # the current base pose in the goal base frame
+    T_wb = np.eye(4)
+    T_wb[:2, :2] = [[math.cos(cur[2]), -math.sin(cur[2])], [math.sin(cur[2]), math.cos(cur[2])]]
+    T_wb[:2, 3] = cur[:2]
+    T_bc = base_from_camera(height, forward, tilt)
+    floor = np.column_stack([rng.uniform(1.0, 2.2, 300), rng.uniform(-0.5, 0.5, 300), np.zeros(300)])
+    wall = np.column_stack([np.full(120, 2.6), rng.uniform(-0.8, 0.8, 120), rng.uniform(0.4, 1.1, 120)])
+    X = np.vstack([floor, wall])
+
+    def project(T_wc):
+        Xc = (np.linalg.inv(T_wc) @ np.c_[X, np.ones(len(X))].T)[:3].T
+        assert (Xc[:, 2] > 0).all()
+        uv = Xc @ K.T
+        return uv[:, :2] / uv[:, 2:] + rng.normal(0, 0.3, (len(X), 2))
+
+    a, b = project(T_goal), project(T_wb @ T_bc)
+    fit = estimate_homography(a, b, threshold_px=2.0, min_inliers=12)
+    up = T_goal[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+    floor_sol = select_planar_solution(decompose(fit.H, K=K, points_ref=a[fit.inliers]), T_bc, T_goal)
+    assert _is_floor(floor_sol, up) and fit.inliers[:300].mean() > 0.9
+    wall_fit, wall_sol = _wall_fit(a, b, fit, K, T_bc, T_goal, up)
+    assert not _is_floor(wall_sol, up) and wall_fit.inliers[300:].mean() > 0.9 and not wall_fit.inliers[:300].any()
+    est = goal_pose_in_base(wall_sol, 2.6 - forward, T_bc, T_goal)
+    truth = relative(cur, np.zeros(3))
+    assert np.linalg.norm(est[:2] - truth[:2]) < 0.03 and abs(est[2] - truth[2]) < math.radians(1)
+    # the floor's homography with the camera height gives the same pose
+    est_floor = goal_pose_in_base(floor_sol, height, T_bc, T_goal)
+    assert np.linalg.norm(est_floor[:2] - truth[:2]) < 0.03
+    # with the floor alone in view there is no wall to find
+    only = np.arange(300)
+    f2 = estimate_homography(a[only], b[only], threshold_px=2.0)
+    assert _wall_fit(a[only], b[only], f2, K, T_bc, T_goal, up) is None

@@ -36,7 +36,7 @@ import numpy as np
 
 from visnav.control.unicycle import UnicycleGains, UnicycleServo, base_from_camera, goal_pose_in_base, select_planar_solution
 from visnav.errors import DegenerateGeometryError, InvalidInputError
-from visnav.geometry.estimation import estimate_homography
+from visnav.geometry.estimation import HomographyFit, estimate_homography
 from visnav.geometry.homography import decompose
 from visnav.geometry.pose import compose, inverse, relative, wrap_angle
 from visnav.sim.oracle import Oracle
@@ -61,6 +61,8 @@ class RobotServoConfig:
     goals: int = 3
     starts_per_goal: int = 3
     d_goal_hat_m: float = 2.0
+    #: when the robust fit finds the floor, look for a wall plane among its outliers first
+    prefer_wall: bool = True
     period_s: float = 0.1
     max_iterations: int = 400
     stop_translation_m: float = 0.005
@@ -121,6 +123,30 @@ def _fit(f_goal, image, feat_cfg):
         return a, b, None
 
 
+def _is_floor(sol, up_goal_cam: np.ndarray) -> bool:
+    """True when the solution's plane normal is nearer vertical than horizontal."""
+    return sol.n is not None and abs(float(sol.n @ up_goal_cam)) > 0.5
+
+
+def _wall_fit(a, b, fit, K, T_bc, T_goal, up_goal_cam):
+    """``(fit, solution)`` of a wall plane among the matches that the floor's
+    homography ``fit`` leaves out, or None."""
+    rest = ~fit.inliers
+    try:
+        wall = estimate_homography(a[rest], b[rest], threshold_px=2.0, min_inliers=12)
+        sols = decompose(wall.H, K=K, points_ref=a[rest][wall.inliers])
+    except DegenerateGeometryError:
+        return None
+    if not sols:
+        return None
+    sol = select_planar_solution(sols, T_bc, T_goal)
+    if _is_floor(sol, up_goal_cam):
+        return None
+    inliers = np.zeros(len(a), bool)
+    inliers[np.flatnonzero(rest)[wall.inliers]] = True
+    return HomographyFit(wall.H, inliers, wall.rms_px), sol
+
+
 def servo_robot_to_view(robot: SimRobot, goal_image: np.ndarray, cfg: RobotServoConfig, *, goal_pan: float = 0.0,
                         goal_tilt: float | None = None, on_step=None) -> dict:
     """Servo the robot to the pose where ``goal_image`` was taken (images
@@ -134,6 +160,7 @@ def servo_robot_to_view(robot: SimRobot, goal_image: np.ndarray, cfg: RobotServo
     f_goal = detect(goal_image, feat_cfg)
     mount = robot.camera_mount
     T_goal = base_from_camera(mount.height_m, mount.forward_m, goal_tilt, goal_pan)
+    up_goal_cam = T_goal[:3, :3].T @ np.array([0.0, 0.0, 1.0])  # world vertical in the goal camera's frame
     K = robot.intrinsics.K
     pan_lim = min(abs(mount.pan_limits_rad[0]), abs(mount.pan_limits_rad[1]), math.radians(100))
     steer = UnicycleServo(cfg.gains, *robot.max_speed)
@@ -166,10 +193,20 @@ def servo_robot_to_view(robot: SimRobot, goal_image: np.ndarray, cfg: RobotServo
                 break
             robot.drive(0.0, 0.0, cfg.period_s)  # a bad frame: wait for the next
             continue
-        min_inliers = min(min_inliers, fit.n_inliers)
         # the robot moves on the floor: the planar-motion rule applies at every frame
         sol = select_planar_solution(sols, T_bc, T_goal)
-        est = goal_pose_in_base(sol, cfg.d_goal_hat_m, T_bc, T_goal)
+        if _is_floor(sol, up_goal_cam) and cfg.prefer_wall:
+            # the floor won the robust fit; the wall is the plane this loop servos on (the floor's tiled
+            # texture repeats every 0.6-1.25 m, so its homography can lock onto the wrong tile): fit again on
+            # the floor's outliers, and keep the floor only when no wall plane is among them
+            wall = _wall_fit(a, b, fit, K, T_bc, T_goal, up_goal_cam)
+            if wall is not None:
+                fit, sol = wall
+        min_inliers = min(min_inliers, fit.n_inliers)
+        # the plane's distance from the goal camera: the camera height for the floor, which the robot knows;
+        # the guessed wall distance otherwise (a floor homography's t/d scaled by the wall guess overstated
+        # the motion up to 7 times and lost the goal)
+        est = goal_pose_in_base(sol, mount.height_m if _is_floor(sol, up_goal_cam) else cfg.d_goal_hat_m, T_bc, T_goal)
         disp = float(np.linalg.norm(a[fit.inliers] - b[fit.inliers], axis=1).mean())
         if _act(robot, steer, est, cfg, goal_pan, goal_tilt, pan_lim, on_step, still=disp < 1.0):
             reason = "converged"
