@@ -20,6 +20,10 @@ plane the two views share, chosen by ``RobotServoConfig.plane``:
     ORB finds no consistent plane), a robust homography, its decomposition
     (the planar-motion choice at every frame) with the wall's distance
     guessed (``d_goal_hat_m``), the head turned to keep the wall in view.
+    When the robust fit takes the floor (it often has more matches), the
+    loop fits again on the floor's outliers and servos on the wall found
+    there; without one it uses the floor at its known distance, the camera
+    height (``prefer_wall``).
 
 It stops when the estimated pose error is below 5 mm and 0.3 degrees (for
 the wall also when the matched features move less than 1 px), or after
