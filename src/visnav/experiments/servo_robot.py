@@ -67,6 +67,9 @@ class RobotServoConfig:
     d_goal_hat_m: float = 2.0
     #: when the robust fit finds the floor, look for a wall plane among its outliers first
     prefer_wall: bool = True
+    #: wall loop: inlier threshold (px) and least inliers of each frame's homography
+    fit_threshold_px: float = 2.0
+    fit_min_inliers: int = 12
     period_s: float = 0.1
     max_iterations: int = 400
     stop_translation_m: float = 0.005
@@ -116,13 +119,14 @@ def pick_goal_and_starts(world: SimWorld, oracle: Oracle, rng: np.random.Generat
     raise DegenerateGeometryError("no goal pose with room behind it was found in this world")
 
 
-def _fit(f_goal, image, feat_cfg):
-    """Goal-to-current matches and their homography, or (.., .., None)."""
+def _fit(f_goal, image, feat_cfg, threshold_px: float = 2.0, min_inliers: int = 12):
+    """Goal-to-current matches and their homography (inliers within
+    ``threshold_px``, at least ``min_inliers``), or (.., .., None)."""
     f = detect(image, feat_cfg)
     pairs = match(f_goal, f, feat_cfg)
     a, b = f_goal.xy[pairs[:, 0]].astype(float), f.xy[pairs[:, 1]].astype(float)
     try:
-        return a, b, estimate_homography(a, b, threshold_px=2.0, min_inliers=12)
+        return a, b, estimate_homography(a, b, threshold_px=threshold_px, min_inliers=min_inliers)
     except DegenerateGeometryError:
         return a, b, None
 
@@ -132,12 +136,15 @@ def _is_floor(sol, up_goal_cam: np.ndarray) -> bool:
     return sol.n is not None and abs(float(sol.n @ up_goal_cam)) > 0.5
 
 
-def _wall_fit(a, b, fit, K, T_bc, T_goal, up_goal_cam):
+def _wall_fit(a, b, fit, K, T_bc, T_goal, up_goal_cam, threshold_px: float = 2.0, min_inliers: int = 12):
     """``(fit, solution)`` of a wall plane among the matches that the floor's
-    homography ``fit`` leaves out, or None."""
+    homography ``fit`` leaves out, or None. ``a``, ``b`` (N, 2): goal and
+    current pixels; ``K`` (3, 3); ``T_bc``, ``T_goal`` (4, 4): base-from-
+    camera now and at the goal; ``up_goal_cam`` (3,): the vertical in the goal
+    camera's frame."""
     rest = ~fit.inliers
     try:
-        wall = estimate_homography(a[rest], b[rest], threshold_px=2.0, min_inliers=12)
+        wall = estimate_homography(a[rest], b[rest], threshold_px=threshold_px, min_inliers=min_inliers)
         sols = decompose(wall.H, K=K, points_ref=a[rest][wall.inliers])
     except DegenerateGeometryError:
         return None
@@ -178,12 +185,12 @@ def servo_robot_to_view(robot: SimRobot, goal_image: np.ndarray, cfg: RobotServo
         frame = robot.capture()
         T_bc = base_from_camera(mount.height_m, mount.forward_m, frame.tilt_rad, frame.pan_rad)
         try:
-            a, b, fit = _fit(f_goal, frame.image, feat_cfg)
+            a, b, fit = _fit(f_goal, frame.image, feat_cfg, cfg.fit_threshold_px, cfg.fit_min_inliers)
             if fit is None and cfg.fallback is not None:
                 # ORB finds no consistent plane on this frame: try SIFT (slower, more robust)
                 if f_goal_fallback is None:
                     f_goal_fallback = detect(goal_image, cfg.fallback)
-                a, b, fit = _fit(f_goal_fallback, frame.image, cfg.fallback)
+                a, b, fit = _fit(f_goal_fallback, frame.image, cfg.fallback, cfg.fit_threshold_px, cfg.fit_min_inliers)
             if fit is None:
                 raise DegenerateGeometryError("too few consistent matches with the goal view")
             sols = decompose(fit.H, K=K, points_ref=a[fit.inliers])
@@ -203,7 +210,7 @@ def servo_robot_to_view(robot: SimRobot, goal_image: np.ndarray, cfg: RobotServo
             # the floor won the robust fit; the wall is the plane this loop servos on (the floor's tiled
             # texture repeats every 0.6-1.25 m, so its homography can lock onto the wrong tile): fit again on
             # the floor's outliers, and keep the floor only when no wall plane is among them
-            wall = _wall_fit(a, b, fit, K, T_bc, T_goal, up_goal_cam)
+            wall = _wall_fit(a, b, fit, K, T_bc, T_goal, up_goal_cam, cfg.fit_threshold_px, cfg.fit_min_inliers)
             if wall is not None:
                 fit, sol = wall
         min_inliers = min(min_inliers, fit.n_inliers)
