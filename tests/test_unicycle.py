@@ -152,7 +152,8 @@ def test_wall_plane_is_found_among_the_floors_outliers_and_gives_the_goal_pose()
     """Two planes in view, the floor with more matches: the robust fit takes the
     floor, the wall servo refits on its outliers and finds the wall, whose
     decomposition with the wall's true distance gives the goal pose."""
-    from visnav.experiments.servo_robot import _is_floor, _wall_fit
+    from visnav.control.unicycle import is_floor_plane
+    from visnav.experiments.servo_robot import _wall_fit
     from visnav.geometry.estimation import estimate_homography
     from visnav.geometry.homography import decompose
 
@@ -177,11 +178,10 @@ def test_wall_plane_is_found_among_the_floors_outliers_and_gives_the_goal_pose()
 
     a, b = project(T_goal), project(T_wb @ T_bc)
     fit = estimate_homography(a, b, threshold_px=2.0, min_inliers=12)
-    up = T_goal[:3, :3].T @ np.array([0.0, 0.0, 1.0])
     floor_sol = select_planar_solution(decompose(fit.H, K=K, points_ref=a[fit.inliers]), T_bc, T_goal)
-    assert _is_floor(floor_sol, up) and fit.inliers[:300].mean() > 0.9
-    wall_fit, wall_sol = _wall_fit(a, b, fit, K, T_bc, T_goal, up)
-    assert not _is_floor(wall_sol, up) and wall_fit.inliers[300:].mean() > 0.9 and not wall_fit.inliers[:300].any()
+    assert is_floor_plane(floor_sol, T_goal) and fit.inliers[:300].mean() > 0.9
+    wall_fit, wall_sol = _wall_fit(a, b, fit, K, T_bc, T_goal, 2.0, 12)
+    assert not is_floor_plane(wall_sol, T_goal) and wall_fit.inliers[300:].mean() > 0.9 and not wall_fit.inliers[:300].any()
     est = goal_pose_in_base(wall_sol, 2.6 - forward, T_bc, T_goal)
     truth = relative(cur, np.zeros(3))
     assert np.linalg.norm(est[:2] - truth[:2]) < 0.03 and abs(est[2] - truth[2]) < math.radians(1)
@@ -191,4 +191,4 @@ def test_wall_plane_is_found_among_the_floors_outliers_and_gives_the_goal_pose()
     # with the floor alone in view there is no wall to find
     only = np.arange(300)
     f2 = estimate_homography(a[only], b[only], threshold_px=2.0)
-    assert _wall_fit(a[only], b[only], f2, K, T_bc, T_goal, up) is None
+    assert _wall_fit(a[only], b[only], f2, K, T_bc, T_goal, 2.0, 12) is None

@@ -45,7 +45,8 @@ from visnav.errors import DegenerateGeometryError
 from visnav.geometry.homography import HomographySolution
 from visnav.geometry.rotation import angle_axis_from_matrix
 
-__all__ = ["UnicycleGains", "UnicycleServo", "base_from_camera", "goal_pose_in_base", "select_planar_solution", "polar_law", "unicycle_command"]
+__all__ = ["UnicycleGains", "UnicycleServo", "base_from_camera", "goal_pose_in_base", "is_floor_plane",
+           "select_planar_solution", "polar_law", "unicycle_command"]
 
 
 @dataclass(frozen=True)
@@ -107,6 +108,13 @@ def select_planar_solution(solutions: list[HomographySolution], base_from_cam: n
         return off
 
     return min(solutions, key=score)
+
+
+def is_floor_plane(sol: HomographySolution, base_from_cam_goal: np.ndarray) -> bool:
+    """True when the solution's plane normal (goal camera frame) is nearer
+    the world vertical than the horizontal: the floor, not a wall."""
+    up_goal_cam = base_from_cam_goal[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+    return sol.n is not None and abs(float(sol.n @ up_goal_cam)) > 0.5
 
 
 def goal_pose_in_base(sol: HomographySolution, d_goal_hat: float, base_from_cam: np.ndarray,

@@ -38,7 +38,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from visnav.control.unicycle import UnicycleGains, UnicycleServo, base_from_camera, goal_pose_in_base, select_planar_solution
+from visnav.control.unicycle import (
+    UnicycleGains,
+    UnicycleServo,
+    base_from_camera,
+    goal_pose_in_base,
+    is_floor_plane,
+    select_planar_solution,
+)
 from visnav.errors import DegenerateGeometryError, InvalidInputError
 from visnav.geometry.estimation import HomographyFit, estimate_homography
 from visnav.geometry.homography import decompose
@@ -119,7 +126,7 @@ def pick_goal_and_starts(world: SimWorld, oracle: Oracle, rng: np.random.Generat
     raise DegenerateGeometryError("no goal pose with room behind it was found in this world")
 
 
-def _fit(f_goal, image, feat_cfg, threshold_px: float = 2.0, min_inliers: int = 12):
+def _fit(f_goal, image, feat_cfg, threshold_px: float, min_inliers: int):
     """Goal-to-current matches and their homography (inliers within
     ``threshold_px``, at least ``min_inliers``), or (.., .., None)."""
     f = detect(image, feat_cfg)
@@ -131,17 +138,11 @@ def _fit(f_goal, image, feat_cfg, threshold_px: float = 2.0, min_inliers: int = 
         return a, b, None
 
 
-def _is_floor(sol, up_goal_cam: np.ndarray) -> bool:
-    """True when the solution's plane normal is nearer vertical than horizontal."""
-    return sol.n is not None and abs(float(sol.n @ up_goal_cam)) > 0.5
-
-
-def _wall_fit(a, b, fit, K, T_bc, T_goal, up_goal_cam, threshold_px: float = 2.0, min_inliers: int = 12):
+def _wall_fit(a, b, fit, K, T_bc, T_goal, threshold_px: float, min_inliers: int):
     """``(fit, solution)`` of a wall plane among the matches that the floor's
     homography ``fit`` leaves out, or None. ``a``, ``b`` (N, 2): goal and
     current pixels; ``K`` (3, 3); ``T_bc``, ``T_goal`` (4, 4): base-from-
-    camera now and at the goal; ``up_goal_cam`` (3,): the vertical in the goal
-    camera's frame."""
+    camera now and at the goal."""
     rest = ~fit.inliers
     try:
         wall = estimate_homography(a[rest], b[rest], threshold_px=threshold_px, min_inliers=min_inliers)
@@ -151,7 +152,7 @@ def _wall_fit(a, b, fit, K, T_bc, T_goal, up_goal_cam, threshold_px: float = 2.0
     if not sols:
         return None
     sol = select_planar_solution(sols, T_bc, T_goal)
-    if _is_floor(sol, up_goal_cam):
+    if is_floor_plane(sol, T_goal):
         return None
     inliers = np.zeros(len(a), bool)
     inliers[np.flatnonzero(rest)[wall.inliers]] = True
@@ -171,7 +172,6 @@ def servo_robot_to_view(robot: SimRobot, goal_image: np.ndarray, cfg: RobotServo
     f_goal = detect(goal_image, feat_cfg)
     mount = robot.camera_mount
     T_goal = base_from_camera(mount.height_m, mount.forward_m, goal_tilt, goal_pan)
-    up_goal_cam = T_goal[:3, :3].T @ np.array([0.0, 0.0, 1.0])  # world vertical in the goal camera's frame
     K = robot.intrinsics.K
     pan_lim = min(abs(mount.pan_limits_rad[0]), abs(mount.pan_limits_rad[1]), math.radians(100))
     steer = UnicycleServo(cfg.gains, *robot.max_speed)
@@ -206,18 +206,18 @@ def servo_robot_to_view(robot: SimRobot, goal_image: np.ndarray, cfg: RobotServo
             continue
         # the robot moves on the floor: the planar-motion rule applies at every frame
         sol = select_planar_solution(sols, T_bc, T_goal)
-        if _is_floor(sol, up_goal_cam) and cfg.prefer_wall:
+        if cfg.prefer_wall and is_floor_plane(sol, T_goal):
             # the floor won the robust fit; the wall is the plane this loop servos on (the floor's tiled
             # texture repeats every 0.6-1.25 m, so its homography can lock onto the wrong tile): fit again on
             # the floor's outliers, and keep the floor only when no wall plane is among them
-            wall = _wall_fit(a, b, fit, K, T_bc, T_goal, up_goal_cam, cfg.fit_threshold_px, cfg.fit_min_inliers)
+            wall = _wall_fit(a, b, fit, K, T_bc, T_goal, cfg.fit_threshold_px, cfg.fit_min_inliers)
             if wall is not None:
                 fit, sol = wall
         min_inliers = min(min_inliers, fit.n_inliers)
         # the plane's distance from the goal camera: the camera height for the floor, which the robot knows;
         # the guessed wall distance otherwise (a floor homography's t/d scaled by the wall guess overstated
         # the motion up to 7 times and lost the goal)
-        est = goal_pose_in_base(sol, mount.height_m if _is_floor(sol, up_goal_cam) else cfg.d_goal_hat_m, T_bc, T_goal)
+        est = goal_pose_in_base(sol, mount.height_m if is_floor_plane(sol, T_goal) else cfg.d_goal_hat_m, T_bc, T_goal)
         disp = float(np.linalg.norm(a[fit.inliers] - b[fit.inliers], axis=1).mean())
         if _act(robot, steer, est, cfg, goal_pan, goal_tilt, pan_lim, on_step, still=disp < 1.0):
             reason = "converged"

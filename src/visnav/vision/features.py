@@ -146,4 +146,3 @@ def match(a: Features, b: Features, cfg: FeatureConfig | None = None) -> np.ndar
         _, back = cv2.batchDistance(b.descriptors, a.descriptors, _dist_type(a.norm), normType=a.norm, K=1)
         out = out[back[out[:, 1], 0] == out[:, 0]]
     return out
-
