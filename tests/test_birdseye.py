@@ -84,3 +84,37 @@ def test_a_view_of_a_blank_wall_does_not_register(gl_backend):
         world.place_robot((1.0, 0.5, 0.3 + math.pi))  # looking the other way: no floor in common
         reg = fm.register("ref", ref, robot.capture().image)
         assert not reg.ok
+
+
+def test_floor_check_searches_every_view_when_no_candidate_registers(gl_backend, tmp_path):
+    """An appearance shortlist that misses the place: none of its first
+    candidates' floors registers, so the floor check registers the query on
+    the other stored views and answers with the view of the query's place, with
+    its measured pose. Without that search the shortlist's first view stands."""
+    import dataclasses
+
+    from visnav.memory.experience import ExperienceConfig, Localization, VisualExperience
+    from visnav.sim.oracle import Oracle
+    from visnav.sim.robot import SimRobot
+    from visnav.sim.world import SimWorld
+
+    with SimWorld("lab-open", 0) as world:
+        oracle, robot = Oracle(world), SimRobot(world, 0)
+        m = robot.camera_mount
+        exp = VisualExperience.create(tmp_path / "m.sqlite", robot.intrinsics, ExperienceConfig(floor_candidates=2),
+                                      camera_height_m=m.height_m, camera_tilt_rad=m.tilt_rad,
+                                      camera_forward_m=m.forward_m)
+        ids = []
+        for pose in ((1.0, 0.5, 0.3), (1.0, 0.5, 0.3 + math.pi), (1.0, 0.5, 0.3 + math.pi / 2)):
+            world.place_robot(pose)
+            ids.append(exp.add_view(robot.capture().image, pose))
+        world.place_robot((1.2, 0.55, 0.35))  # 0.2 m ahead of the first view, looking its way
+        query = robot.capture().image
+        shortlist = Localization(ids[1], 0.9, np.array([ids[1], ids[2], ids[0]]), np.array([0.9, 0.8, 0.1]), None,
+                                 "hybrid")
+        got = exp._floor_check(query, shortlist)
+        assert got.view_id == ids[0] and got.ground_pose is not None and got.floor_inliers >= 12
+        assert np.hypot(*got.ground_pose[:2]) == pytest.approx(0.2, abs=0.05)
+        exp.config = dataclasses.replace(exp.config, floor_search_max=0)
+        assert exp._floor_check(query, shortlist).view_id == ids[1]
+        exp.close()

@@ -33,10 +33,11 @@ floor (:mod:`visnav.vision.birdseye`); ``"perspective"`` puts the
 perspective images' matched features on the floor
 (:func:`~visnav.geometry.ground.floor_points`, eqs. 3.2-3.3) and fits a
 rigid 2-D motion to them (``cv2.estimateAffinePartial2D``, RANSAC, scale
-within 15 % of 1). Queries 0.5 m beside a teach route, on worlds not used
-while developing: 0.83 (lab-cluttered s5) and 0.82 (lab-open s5) correct,
-route queries 0.93 on both (30 per set); the appearance methods alone got
-at most 0.22 and 0.32 beside the route.
+within 15 % of 1). When no candidate's floor registers, the query's floor
+is registered on the other views as well (``floor_search_max``). The
+README's localization results give the rates on worlds not used while
+developing: 0.78-0.94 beside a teach route and 0.97-1.00 on it; landmark
+voting alone (``kpca``, ``pca``) gets 0.19-0.39 beside it on the seed 7 worlds.
 """
 
 from __future__ import annotations
@@ -99,12 +100,18 @@ class ExperienceConfig:
     floor_placed_margin_m: float = 0.05
     #: registrations with fewer inliers than this share of the strongest one are not believed
     floor_keep_ratio: float = 0.25
+    #: when no candidate's floor registers, register the query's floor on up to this many more views,
+    #: the rest of the ranking first, then the other views (a shortlist that missed the place; about
+    #: 12 ms a view, so 400 bounds the search at about 5 s; 0: no search)
+    floor_search_max: int = 400
 
     def validate(self) -> None:
         if self.method not in METHODS:
             raise InvalidInputError(f"unknown localization method {self.method!r}; choose one of {', '.join(METHODS)}")
         if self.n_components < 1:
             raise InvalidInputError(f"n_components must be >= 1, got {self.n_components}")
+        if self.floor_search_max < 0:
+            raise InvalidInputError(f"floor_search_max must be >= 0, got {self.floor_search_max}")
         if self.floor_method not in ("birdseye", "perspective"):
             raise InvalidInputError(f"floor_method must be 'birdseye' or 'perspective', got {self.floor_method!r}")
         self.landmarks.validate()
@@ -608,7 +615,12 @@ class VisualExperience:
         on the floor rather than guessed from appearance, which cannot tell a
         view from its neighbours on a route.
 
-        1. Register the query's floor on the first ``floor_candidates``.
+        1. Register the query's floor on the first ``floor_candidates``. When
+           none registers, register it on up to ``floor_search_max`` more
+           views (the rest of the ranking, then the others): the appearance
+           shortlist missed the place. On the seed 7 worlds this found the
+           nearest view for one more query beside the route in each lab and
+           left the other query sets' rates as they were.
         2. Each registration places the query in ``M`` through the registered
            view's stored pose; the ``floor_probes`` views nearest those
            placements that were not registered yet are registered too (the
@@ -635,6 +647,12 @@ class VisualExperience:
 
         for vid in loc.candidates[: cfg.floor_candidates]:
             register(int(vid))
+        if not fixes and cfg.floor_search_max > 0:
+            rest = [int(v) for v in loc.candidates[cfg.floor_candidates:]]
+            listed = {int(v) for v in loc.candidates}
+            rest += [v for v in self._ids if v not in listed]
+            for vid in rest[: cfg.floor_search_max]:
+                register(vid)
         if not fixes:
             return loc
 
