@@ -33,8 +33,12 @@ correct view is always the nearest view of the memory under test.
 
 Methods: ``hybrid`` (visnav's default), ``kpca`` and ``pca`` (landmark
 voting, Sect. 4.2), ``orb`` (match counting against every view, the
-thesis's SIFT comparison), ``hybrid-sequence`` (hybrid with the sequence
-filter over the graph, on the ordered route set only). The eigenvalue sweep
+thesis's SIFT comparison), ``hybrid-sequence`` (the sequence filter over
+the graph, fed with hybrid's appearance ranking before its floor check, on
+the ordered route set only; the route queries are drawn at random places
+along the route, so consecutive queries are often more than one graph edge
+apart, which the filter's one-edge motion model only allows as a jump; it
+scores below ``hybrid`` here, and is meant for a robot's query stream). The eigenvalue sweep
 (Fig. 4.6) refits KPCA and PCA with 7-14 components and scores them on all
 query sets together.
 """
