@@ -40,6 +40,36 @@ def test_top_view_maps_pixels_to_the_floor_points_of_the_ground_model():
         BirdsEyeConfig(resolution_m=0.0).validate()
 
 
+def test_floor_matcher_keeps_at_most_max_references_least_recently_used_first():
+    """The reference cache is bounded: the least recently used reference is
+    dropped, a dropped one is warped again from its image on its next use,
+    and a recently used one stays."""
+    from visnav.geometry.camera import intrinsics_from_hfov
+
+    K = intrinsics_from_hfov(320, 240, math.radians(60))
+    fm = FloorMatcher(BirdsEye(K.K, 320, 240, 0.5, math.radians(15)), max_references=2)
+    rng = np.random.default_rng(0)
+    images = {k: rng.integers(0, 255, (240, 320, 3), dtype=np.uint8) for k in "abc"}
+    loads = []
+
+    def loader(k):
+        return lambda: loads.append(k) or images[k]
+
+    for k in "ab":
+        fm.reference(k, loader(k))
+    fm.reference("a", loader("a"))  # a is now the most recent: b goes first
+    fm.reference("c", loader("c"))
+    assert len(fm) == 2 and loads == ["a", "b", "c"]
+    fm.reference("a", loader("a"))
+    assert loads == ["a", "b", "c"]  # still cached
+    fm.reference("b", loader("b"))
+    assert loads == ["a", "b", "c", "b"]  # dropped, warped again
+    fm.forget("b")
+    assert len(fm) == 1
+    with pytest.raises(InvalidInputError):
+        FloorMatcher(fm.be, max_references=0)
+
+
 @pytest.mark.parametrize("distance_m", [0.1, 0.5, 0.9])
 def test_floor_registration_matches_the_true_relative_camera_pose(gl_backend, distance_m):
     """Registered against a reference view, a view from up to 0.9 m behind

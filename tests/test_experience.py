@@ -11,7 +11,7 @@ from skimage import data
 
 from visnav.errors import InvalidInputError, LocalizationError, NoPathError, StoreError
 from visnav.geometry.camera import intrinsics_from_hfov
-from visnav.memory.experience import VisualExperience
+from visnav.memory.experience import ExperienceConfig, VisualExperience
 from visnav.memory.store import ImageDatabase
 
 K = intrinsics_from_hfov(320, 240, np.radians(60))
@@ -78,6 +78,9 @@ def test_bad_input(tmp_path):
         exp.add_view(_scene("coffee"), [0, 0, 0]) and exp.localize(_scene("coffee"), "sift-magic")
     assert len(exp) == 1
     exp.close()
+    for bad in ({"floor_search_max": -1}, {"floor_cache_views": 0}):
+        with pytest.raises(InvalidInputError, match=next(iter(bad))):
+            ExperienceConfig(**bad).validate()
     f = tmp_path / "notes.txt"
     f.write_text("not a store")
     with pytest.raises(StoreError, match="not a visnav memory store"):

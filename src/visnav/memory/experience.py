@@ -104,6 +104,10 @@ class ExperienceConfig:
     #: the rest of the ranking first, then the other views (a shortlist that missed the place; about
     #: 12 ms a view, so 400 bounds the search at about 5 s; 0: no search)
     floor_search_max: int = 400
+    #: the floor check's matcher caches the top views and features of at most this many views, the
+    #: least recently used dropped first (130-390 kB a view at 320x240, see FloorMatcher; above
+    #: floor_search_max, so that one search does not evict its own shortlist)
+    floor_cache_views: int = 512
 
     def validate(self) -> None:
         if self.method not in METHODS:
@@ -112,6 +116,8 @@ class ExperienceConfig:
             raise InvalidInputError(f"n_components must be >= 1, got {self.n_components}")
         if self.floor_search_max < 0:
             raise InvalidInputError(f"floor_search_max must be >= 0, got {self.floor_search_max}")
+        if self.floor_cache_views < 1:
+            raise InvalidInputError(f"floor_cache_views must be >= 1, got {self.floor_cache_views}")
         if self.floor_method not in ("birdseye", "perspective"):
             raise InvalidInputError(f"floor_method must be 'birdseye' or 'perspective', got {self.floor_method!r}")
         self.landmarks.validate()
@@ -592,7 +598,8 @@ class VisualExperience:
         if config not in self._floor_matchers:
             K = self.intrinsics
             self._floor_matchers[config] = FloorMatcher(BirdsEye(K.K, K.width, K.height, self.camera_height_m,
-                                                                 self.camera_tilt_rad, config))
+                                                                 self.camera_tilt_rad, config),
+                                                        max_references=self.config.floor_cache_views)
         return self._floor_matchers[config]
 
     def _floor_pose(self, vid: int, image: np.ndarray, fq: Features | None):

@@ -30,6 +30,7 @@ fit is refused unless its free scale stays within ``scale_tolerance`` of 1
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import cv2
@@ -239,32 +240,54 @@ class FloorMatcher:
     detector for a query ORB cannot register), every fit checked by
     :meth:`BirdsEye.ncc`. The last query image's top view and features are
     kept too: registering one frame against several references warps and
-    detects it once."""
+    detects it once.
 
-    def __init__(self, birdseye: BirdsEye):
+    At most ``max_references`` references stay cached, the least recently
+    used dropped first. Measured on 320x240 sim views: a top view is 95 kB,
+    its ORB features 28-70 kB, the fallback detector's (float descriptors,
+    only for references a query needed them on) 64-220 kB more, so 512
+    references hold 65-200 MB. A dropped reference is warped and detected
+    again when it is next used.
+    """
+
+    def __init__(self, birdseye: BirdsEye, max_references: int = 512):
+        if max_references < 1:
+            raise InvalidInputError(f"max_references must be >= 1, got {max_references}")
         self.be = birdseye
-        self._tops: dict[object, np.ndarray] = {}
-        self._features: dict[tuple[object, bool], Features] = {}
+        self.max_references = max_references
+        # reference key -> {"top": top view, False: ORB features, True: fallback features}, oldest use first
+        self._refs: OrderedDict[object, dict] = OrderedDict()
         self._query: tuple[np.ndarray | None, np.ndarray | None, dict[bool, Features]] = (None, None, {})
+
+    def __len__(self) -> int:
+        """Number of references cached now."""
+        return len(self._refs)
 
     def forget(self, key) -> None:
         """Drop what is cached for reference ``key`` (its image changed)."""
-        self._tops.pop(key, None)
-        for fb in (False, True):
-            self._features.pop((key, fb), None)
+        self._refs.pop(key, None)
+
+    def _entry(self, key, image) -> dict:
+        entry = self._refs.get(key)
+        if entry is None:
+            entry = {"top": self.be.warp(image() if callable(image) else image)}
+            self._refs[key] = entry
+            while len(self._refs) > self.max_references:
+                self._refs.popitem(last=False)
+        else:
+            self._refs.move_to_end(key)
+        return entry
 
     def _top(self, key, image) -> np.ndarray:
-        if key not in self._tops:
-            self._tops[key] = self.be.warp(image() if callable(image) else image)
-        return self._tops[key]
+        return self._entry(key, image)["top"]
 
     def reference(self, key, image, fallback: bool = False) -> Features:
         """The reference ``key``'s top-view features; ``image`` is its image
-        or a function returning it (called the first time only)."""
-        k = (key, fallback)
-        if k not in self._features:
-            self._features[k] = self.be.features(None, fallback, top=self._top(key, image))
-        return self._features[k]
+        or a function returning it (called only when ``key`` is not cached)."""
+        entry = self._entry(key, image)
+        if fallback not in entry:
+            entry[fallback] = self.be.features(None, fallback, top=entry["top"])
+        return entry[fallback]
 
     def _query_top_and_features(self, image: np.ndarray, fallback: bool) -> tuple[np.ndarray, Features]:
         last, top, feats = self._query
