@@ -32,6 +32,16 @@ def test_localization_report(tmp_path, gl_backend):
     assert reg["median_m"] >= 0.0 and reg["within_0.25_m"] >= res["query_sets"]["route"]["hybrid"]
     assert set(res["eigen_sweep"]) == {"kpca", "pca"} and set(res["eigen_sweep"]["kpca"]) == {"8", "10"}
     assert (tmp_path / "out" / "eigen_sweep.png").stat().st_size > 1000
+    # one row per query of the default method, agreeing with its rate
+    import csv
+
+    rows = list(csv.DictReader(open(tmp_path / "out" / "answers.csv")))
+    assert len(rows) == sum(res["queries"].values())
+    route = [r for r in rows if r["set"] == "route"]
+    assert np.mean([r["correct"] == "True" for r in route]) == pytest.approx(res["query_sets"]["route"]["hybrid"])
+    for r in rows:  # correct means within the 5 cm tie of the nearest (3 decimals in the file)
+        assert float(r["regret_m"]) >= 0.0
+        assert float(r["regret_m"]) <= 0.0505 if r["correct"] == "True" else float(r["regret_m"]) >= 0.0495
     # the same memory scored on queries placed along the teach route: the very same queries and answers
     again = eval_localization(dataclasses.replace(cfg, queries_on="teach", lighting=(), eigen_sweep=(8,)),
                               tmp_path / "loc2.json", memory_dir=tmp_path / "out" / "memory",

@@ -41,6 +41,12 @@ apart, which the filter's one-edge motion model only allows as a jump; it
 scores below ``hybrid`` here, and is meant for a robot's query stream). The eigenvalue sweep
 (Fig. 4.6) refits KPCA and PCA with 7-14 components and scores them on all
 query sets together.
+
+Outputs besides the JSON (with ``out_dir``): ``eigen_sweep.png``,
+``retrieval_examples.png`` (Fig. 4.7) and ``answers.csv``, one row per query
+of the default method: its set, true camera pose, the retrieved and the
+nearest view, the rule's distances, the regret, the similarity and the floor
+registration's inliers (0: the floor check did not place the query).
 """
 
 from __future__ import annotations
@@ -152,15 +158,40 @@ def view_distances(query_cam: np.ndarray, view_cams: np.ndarray) -> np.ndarray:
         HEADING_WEIGHT_M_PER_RAD * np.abs(wrap_angle(view_cams[:, 2] - query_cam[2]))
 
 
-def _score(exp: VisualExperience, method, images, cams, view_cams, ids_index) -> tuple[float, list[float]]:
-    """Rate of correct answers, and each answer's regret: its distance minus the nearest view's (m)."""
-    ok, regret = 0, []
+def _score(exp: VisualExperience, method, images, cams, view_cams, ids_index) -> tuple[float, list[dict]]:
+    """Rate of correct answers, and one record per query: the retrieved and the
+    nearest view (ids), the rule's distance to each (m), their difference (the
+    regret, m), the similarity and whether the floor check placed the query
+    (``floor_inliers`` > 0)."""
+    ok, answers = 0, []
+    view_ids = exp.view_ids
     for im, c in zip(images, cams):
-        got = ids_index[exp.localize(im, method).view_id]
-        ok += got in correct_views(c, view_cams)
+        loc = exp.localize(im, method)
+        got = ids_index[loc.view_id]
+        right = got in correct_views(c, view_cams)
+        ok += right
         d = view_distances(c, view_cams)
-        regret.append(float(d[got] - d.min()))
-    return ok / max(len(images), 1), regret
+        near = int(np.argmin(d))
+        answers.append({"retrieved": int(loc.view_id), "nearest": int(view_ids[near]), "correct": bool(right),
+                        "d_retrieved_m": float(d[got]), "d_nearest_m": float(d[near]),
+                        "regret_m": float(d[got] - d[near]), "similarity": float(loc.similarity),
+                        "floor_inliers": int(loc.floor_inliers)})
+    return ok / max(len(images), 1), answers
+
+
+def _write_answers(path: Path, answers: dict[str, list[dict]], cams: dict[str, np.ndarray]) -> None:
+    """One CSV row per query of the default method: the set, the query's true
+    camera (x, y in m, psi in rad, world frame) and its record from ``_score``."""
+    import csv  # noqa: PLC0415
+
+    cols = ["set", "query", "x_m", "y_m", "psi_rad", *next(iter(answers.values()))[0]] if answers else []
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for name, rows in answers.items():
+            for i, (rec, c) in enumerate(zip(rows, cams[name])):
+                w.writerow([name, i, f"{c[0]:.3f}", f"{c[1]:.3f}", f"{c[2]:.4f}",
+                            *(f"{v:.3f}" if isinstance(v, float) else v for v in rec.values())])
 
 
 def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, memory_dir=None,
@@ -238,12 +269,16 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
 
     results: dict[str, dict[str, float]] = {}
     regrets: dict[str, dict[str, dict]] = {}
+    answers: dict[str, list[dict]] = {}  # the default method's answer to each query
     timing = {}
     for name, (ims, cams) in sets.items():
         results[name] = {}
         for m in methods:
             t = time.perf_counter()
-            results[name][m], reg = _score(exp, m, ims, cams, view_cams, ids_index)
+            results[name][m], recs = _score(exp, m, ims, cams, view_cams, ids_index)
+            reg = [r["regret_m"] for r in recs]
+            if m == exp.config.method and recs:
+                answers[name] = recs
             regrets.setdefault(name, {})[m] = {"median_m": float(np.median(reg)) if reg else None,
                                                "within_0.25_m": float(np.mean(np.array(reg) <= 0.25)) if reg else None}
             timing.setdefault(m, []).append((time.perf_counter() - t) * 1000 / max(len(ims), 1))
@@ -281,6 +316,7 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
 
     if out is not None:
         _figures(exp, sets, view_cams, sweep, orb_all, out, ids_index)
+        _write_answers(out / "answers.csv", answers, {k: v[1] for k, v in sets.items()})
     payload = {
         "query_sets": results,
         "default": exp.config.method,
