@@ -78,7 +78,7 @@ def test_bad_input(tmp_path):
         exp.add_view(_scene("coffee"), [0, 0, 0]) and exp.localize(_scene("coffee"), "sift-magic")
     assert len(exp) == 1
     exp.close()
-    for bad in ({"floor_search_max": -1}, {"floor_cache_views": 0}):
+    for bad in ({"floor_search_max": -1}, {"floor_cache_views": 0}, {"floor_consensus_m": -1.0}):
         with pytest.raises(InvalidInputError, match=next(iter(bad))):
             ExperienceConfig(**bad).validate()
     f = tmp_path / "notes.txt"
@@ -138,3 +138,23 @@ def test_killed_during_updates_keeps_the_previous_content(tmp_path):
         assert again.localize(_scene("rocket", 0, 0)).view_id in again.view_ids
     with ImageDatabase.open(path) as db:
         assert len(db) == n
+
+
+def test_registrations_that_place_the_query_elsewhere_are_dropped():
+    """Registrations that put the query where the strongest one does (up to
+    the stored poses' drift) stay; one that puts it 3 m away (a false match
+    on a repeating floor) goes; the strongest decides, even against the sum
+    of two weaker ones; a lone registration is kept as it is."""
+    from visnav.geometry.pose import compose, inverse
+    from visnav.memory.experience import consistent_registrations
+
+    query_M = np.array([1.0, 1.0, 0.3])
+    cams = {1: np.array([1.5, 1.2, 0.0]), 2: np.array([0.2, 0.8, 2.0]), 3: np.array([2.0, 3.0, -1.0])}
+    fixes = {v: (compose(inverse(query_M), c), n) for v, c, n in ((1, cams[1], 60), (2, cams[2], 30))}
+    fixes[2] = (fixes[2][0] + np.array([0.3, -0.2, 0.0]), 30)  # the stored poses disagree a little (drift)
+    wrong_M = np.array([4.0, 1.0, 0.3])
+    fixes[3] = (compose(inverse(wrong_M), cams[3]), 50)
+    assert set(consistent_registrations(fixes, cams, 1.2)) == {1, 2}
+    assert set(consistent_registrations({**fixes, 3: (fixes[3][0], 80)}, cams, 1.2)) == {3}  # 80 against 60 + 30
+    assert set(consistent_registrations(fixes, cams, 0.0)) == {1, 2, 3}  # consensus off
+    assert consistent_registrations({3: fixes[3]}, cams, 1.2) == {3: fixes[3]}

@@ -25,8 +25,10 @@ When the camera's height and tilt are known (they are for the thesis's
 robot), ``hybrid`` adds a metric check (``floor_rerank``): the query's floor
 is registered on the first candidates, each registration places the query
 in the memory's frame, the views those placements put nearest are
-registered too, and the view whose camera is nearest the measured query
-pose (``|t| + 0.5 m/rad |dtheta|``) wins (:meth:`VisualExperience._floor_check`);
+registered too, registrations that place the query far from where the
+strongest one does are dropped (``floor_consensus_m``: a floor that repeats
+matches at the wrong place too), and the view whose camera is nearest the
+measured query pose (``|t| + 0.5 m/rad |dtheta|``) wins (:meth:`VisualExperience._floor_check`);
 its planar relative pose is returned with the result.
 ``floor_method="birdseye"`` (default) registers metric top views of the
 floor (:mod:`visnav.vision.birdseye`); ``"perspective"`` puts the
@@ -63,7 +65,8 @@ from visnav.geometry.pose import compose, inverse, wrap_angle
 from visnav.memory.store import ImageDatabase, StoredView
 from visnav.vision.features import FeatureConfig, Features, match
 
-__all__ = ["METHODS", "ExperienceConfig", "Localization", "RelativeView", "VisualExperience"]
+__all__ = ["METHODS", "ExperienceConfig", "Localization", "RelativeView", "VisualExperience",
+           "consistent_registrations"]
 
 METHODS = ("hybrid", "kpca", "pca", "orb")
 
@@ -94,12 +97,20 @@ class ExperienceConfig:
     heading_weight_m_per_rad: float = 0.5
     #: the floor check also registers this many views that the first registrations place nearest
     floor_probes: int = 4
+    #: rounds of probes: each round proposes from the registrations so far, the last round's nearer ones too
+    floor_probe_rounds: int = 1
     #: views this many graph edges from a registered one are placed through the stored poses, and count
     #: as nearer than a registered view only by this margin (m)
     floor_hops: int = 2
     floor_placed_margin_m: float = 0.05
     #: registrations with fewer inliers than this share of the strongest one are not believed
     floor_keep_ratio: float = 0.25
+    #: registrations must agree on where the query is: each places the query in M through its view's
+    #: stored pose, and only those within this distance (m) of the strongest one's placement are kept
+    #: (false matches on a repeating floor placed it 2-5 m away; the stored poses of views within 2.5 m
+    #: of each other disagree by 0.36-0.62 m at the 90th percentile in lab-cluttered memories, 1.15 m
+    #: in an explored lab-open one); 0: no consensus
+    floor_consensus_m: float = 1.2
     #: when no candidate's floor registers, register the query's floor on up to this many more views,
     #: the rest of the ranking first, then the other views (a shortlist that missed the place; about
     #: 12 ms a view, so 400 bounds the search at about 5 s; 0: no search)
@@ -116,6 +127,8 @@ class ExperienceConfig:
             raise InvalidInputError(f"n_components must be >= 1, got {self.n_components}")
         if self.floor_search_max < 0:
             raise InvalidInputError(f"floor_search_max must be >= 0, got {self.floor_search_max}")
+        if self.floor_consensus_m < 0:
+            raise InvalidInputError(f"floor_consensus_m must be >= 0, got {self.floor_consensus_m}")
         if self.floor_cache_views < 1:
             raise InvalidInputError(f"floor_cache_views must be >= 1, got {self.floor_cache_views}")
         if self.floor_method not in ("birdseye", "perspective"):
@@ -142,6 +155,30 @@ class ExperienceConfig:
             return cls(**rest, landmarks=LandmarkConfig(**d["landmarks"]), retrieval=HybridConfig(**r))
         except (KeyError, TypeError) as exc:
             raise InvalidInputError(f"stored experience configuration is incomplete: {exc}") from exc
+
+
+def consistent_registrations(fixes: dict, cams: dict, radius_m: float) -> dict:
+    """The floor registrations of one query that agree on where it is.
+
+    ``fixes``: view id -> (pose (3,) of the view's camera ground frame in the
+    query's, m and rad; inliers); ``cams``: view id -> that camera's planar
+    pose (3,) in the memory frame ``M``. Each registration places the query
+    camera in ``M`` at ``cams[v] o fixes[v][0]^-1``; the registrations that
+    place it within ``radius_m`` of where the strongest one (most inliers)
+    does are returned. ``radius_m`` 0 or fewer than two registrations:
+    ``fixes`` unchanged.
+
+    The anchor is the strongest registration, not the placement that most
+    registrations' inliers add up to: several views of one place all match
+    a floor that repeats there, so their sum outvoted a true registration
+    of 392 inliers on a lab-open teach memory (seed 9), while no case of
+    weak true registrations outvoting a strong false one was seen.
+    """
+    if radius_m <= 0 or len(fixes) < 2:
+        return fixes
+    at = {v: compose(cams[v], inverse(f[0]))[:2] for v, f in fixes.items()}
+    anchor = max(fixes, key=lambda v: fixes[v][1])
+    return {w: f for w, f in fixes.items() if math.dist(at[anchor], at[w]) <= radius_m}
 
 
 @dataclass(frozen=True)
@@ -633,9 +670,16 @@ class VisualExperience:
            placements that were not registered yet are registered too (the
            memory's odometry may have drifted between passes through a
            place, so a placement only proposes, the registration measures).
-        3. Registrations with fewer than ``floor_keep_ratio`` of the
-           strongest one's inliers are dropped (false matches on a repeating
-           floor are weak). The answer is the view nearest the query: a
+        3. Registrations that disagree on where the query is are dropped
+           (after the probes): each registration
+           places the query in ``M``, and only those within
+           ``floor_consensus_m`` of the strongest one's placement stay
+           (:func:`consistent_registrations`). A false match on a repeating
+           floor puts the query metres away, often at a small claimed
+           distance, so the nearest claim alone would trust it. Then
+           registrations with fewer than ``floor_keep_ratio`` of the
+           strongest one's inliers are dropped (false matches are weak).
+           The answer is the view nearest the query: a
            registered view by its registration, or a view within
            ``floor_hops`` graph edges of a registered one (where the stored
            odometry is consistent) through the stored poses, by a margin of
@@ -646,8 +690,10 @@ class VisualExperience:
         rc = cfg.retrieval
         fq = local_features(image, rc.features, rc.min_width) if cfg.floor_method == "perspective" else None
         fixes = {}  # view id -> (its camera in the query's ground frame, inliers)
+        tried = set()
 
         def register(vid):
+            tried.add(vid)
             pose, n_in = self._floor_pose(vid, image, fq)
             if pose is not None:
                 fixes[vid] = (np.asarray(pose, float), n_in)
@@ -676,14 +722,17 @@ class VisualExperience:
                 placements[r] = {v: compose(inverse(q_M), c) for v, c in cams.items()}
             return placements[r]
 
-        if cfg.floor_probes > 0:
+        for _ in range(cfg.floor_probe_rounds if cfg.floor_probes > 0 else 0):
             proposals = {}
             for r in list(fixes):
                 for v, pv in seen_from(r).items():
-                    if v not in fixes and (v not in proposals or cost(pv) < proposals[v]):
+                    if v not in tried and (v not in proposals or cost(pv) < proposals[v]):
                         proposals[v] = cost(pv)
             for v in sorted(proposals, key=proposals.get)[: cfg.floor_probes]:
                 register(v)
+        # after the probes, which every registration proposes (a false one's too: the true place may be
+        # among its proposals, and dropping it first lost a 392-inlier registration of the nearest view)
+        fixes = consistent_registrations(fixes, cams, cfg.floor_consensus_m)
         # a registration far weaker than the strongest is most likely a false match on a repeating floor
         strongest = max(n for _, n in fixes.values())
         fixes = {v: f for v, f in fixes.items() if f[1] >= cfg.floor_keep_ratio * strongest}
