@@ -97,8 +97,6 @@ class ExperienceConfig:
     heading_weight_m_per_rad: float = 0.5
     #: the floor check also registers this many views that the first registrations place nearest
     floor_probes: int = 4
-    #: rounds of probes: each round proposes from the registrations so far, the last round's nearer ones too
-    floor_probe_rounds: int = 1
     #: views this many graph edges from a registered one are placed through the stored poses, and count
     #: as nearer than a registered view only by this margin (m)
     floor_hops: int = 2
@@ -722,7 +720,7 @@ class VisualExperience:
                 placements[r] = {v: compose(inverse(q_M), c) for v, c in cams.items()}
             return placements[r]
 
-        for _ in range(cfg.floor_probe_rounds if cfg.floor_probes > 0 else 0):
+        if cfg.floor_probes > 0:
             proposals = {}
             for r in list(fixes):
                 for v, pv in seen_from(r).items():
