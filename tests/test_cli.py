@@ -88,6 +88,14 @@ def test_new_commands_refuse_bad_input(tmp_path):
     assert "truth.json" in line and notes.read_text() == "keep me"
 
 
+def test_close_loops_refuses_what_is_not_a_memory_and_leaves_it_alone(tmp_path):
+    assert "no memory" in _one_error_line(_run("memory", "close-loops", "--memory", str(tmp_path / "none")))
+    notes = tmp_path / "notes.txt"
+    notes.write_text("keep me")
+    assert "not a visnav memory" in _one_error_line(_run("memory", "close-loops", "--memory", str(notes)))
+    assert notes.read_text() == "keep me"
+
+
 def test_fault_options_are_checked(tmp_path):
     assert "door width" in _one_error_line(_run("world", "show", "--layout", "corridor", "--door-width", "5",
                                                  "--out", str(tmp_path)))

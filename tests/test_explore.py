@@ -22,12 +22,15 @@ def test_explores_a_lab_without_collisions(tmp_path, gl_backend):
     assert s["stalled"] == (s["coverage"] < 0.95)
     assert s["sim_time_s"] <= 900
     assert 0.0 <= s["floor_iou"]["template"] <= 1.0 and s["floor_iou"]["geometric-context"] > 0.7
+    # loop closure found views of one place from different visits and made the stored poses agree better
+    pe = s["pose_error_m"]
+    assert s["loop_closure"]["accepted"] > 0 and pe["stored"]["pairs_p90"] < pe["odometry"]["pairs_p90"]
     on_disk = json.loads((tmp_path / "exploration.json").read_text())
     assert set(on_disk) >= {"coverage", "collisions", "stalled", "path_length_m", "sim_time_s", "wall_time_s", "views"}
     for name in ("map.png", "horizons.png", "frontier_map.png", "truth.json"):
         assert (tmp_path / name).stat().st_size > 500
     with VisualExperience.open(tmp_path / "memory.sqlite") as exp:
-        assert len(exp) == s["views"] and exp.stats()["components"] == 1
+        assert len(exp) == s["views"] and exp.stats()["components"] == 1 and exp.poses_loop_closed
         first, last = exp.view_ids[0], exp.view_ids[-1]
         assert len(exp.path(first, last)) >= 2  # the graph joins the first and the last place
         facings = {exp.info(v)["facing"] for v in exp.view_ids}

@@ -274,3 +274,26 @@ def test_parks_from_beside_the_goal(line_world):
     assert 1 <= nav._park_attempts <= nav.cfg.park_attempts
     t, r = _score(oracle, truth, goal)
     assert t < 0.02 and r < 0.5, (t, r)
+
+
+def test_recorded_routes_move_with_loop_closed_poses(tmp_path):
+    """An edge's route was recorded in the odometry's frame; once loop
+    closure moved the poses of its end views, the route moves with them
+    (here: both ends turned by 90 degrees about the start, so the route turns too)."""
+    from types import SimpleNamespace
+
+    from visnav.geometry.camera import intrinsics_from_hfov
+
+    rng = np.random.default_rng(0)
+    exp = VisualExperience.create(tmp_path / "m.sqlite", intrinsics_from_hfov(64, 48, 1.0))
+    a, b = (exp.add_view(rng.integers(0, 256, (48, 64, 3), dtype=np.uint8), pose, place=k)
+            for k, pose in enumerate(([0.0, 0.0, 0.0], [2.0, 0.0, 0.0])))
+    exp.add_edge(a, b, info={"via": [[0.5, 0.2], [1.0, 0.3], [1.5, 0.2]]})
+    edge = next(iter(exp.graph.get_edge_data(a, b).values()))
+    stub = SimpleNamespace(exp=exp)
+    assert np.allclose(Navigator._via_in_M(stub, edge), [[0.5, 0.2], [1.0, 0.3], [1.5, 0.2]])
+    exp.set_poses({a: [0.0, 0.0, math.pi / 2], b: [0.0, 2.0, math.pi / 2]}, source="loop closure")
+    assert np.allclose(Navigator._via_in_M(stub, edge), [[-0.2, 0.5], [-0.3, 1.0], [-0.2, 1.5]], atol=1e-9)
+    exp.set_poses({a: [1.0, 0.0, 0.0], b: [3.0, 0.5, 0.0]}, source="loop closure")  # ends moved apart: blended
+    assert np.allclose(Navigator._via_in_M(stub, edge), [[1.5, 0.2], [2.0, 0.55], [2.5, 0.7]], atol=1e-9)
+    exp.close()

@@ -35,6 +35,26 @@ def test_round_trip(tmp_path):
         assert db.poses().shape == (5, 3)
 
 
+def test_corrected_poses_keep_the_odometry_and_land_together(tmp_path):
+    """set_poses replaces poses in one transaction and keeps each view's
+    first (odometry) pose; a bad pose anywhere in the batch changes nothing."""
+    rng = np.random.default_rng(1)
+    with ImageDatabase.create(tmp_path / "m.sqlite", intrinsics=K) as db:
+        ids = db.add_views([_view(i, rng) for i in range(3)])
+        assert db.poses_source == "odometry"
+        db.set_poses({ids[0]: [9.0, 8.0, 0.1], ids[2]: [7.0, 6.0, -0.1]}, source="loop closure")
+        db.set_poses({ids[0]: [9.5, 8.0, 0.1]}, source="loop closure")  # a second correction
+        with pytest.raises(InvalidInputError):
+            db.set_poses({ids[1]: [1.0, 1.0, 1.0], ids[2]: [np.nan, 0.0, 0.0]})
+    with ImageDatabase.open(tmp_path / "m.sqlite") as db:
+        assert db.poses_source == "loop closure"
+        assert np.allclose(db.view(ids[0]).odom_pose, [9.5, 8.0, 0.1])
+        assert np.allclose(db.view(ids[1]).odom_pose, [0.5, 0.1, 0.2])  # untouched by the refused batch
+        assert np.allclose(db.view(ids[2]).odom_pose, [7.0, 6.0, -0.1])
+        odo = db.arrays_named("odometry_pose")
+        assert set(odo) == {ids[0], ids[2]} and np.allclose(odo[ids[0]], [0.0, 0.0, 0.2])
+
+
 def test_arrays_never_unpickle():
     a = np.arange(6.0).reshape(2, 3)
     assert np.array_equal(array_from_bytes(array_to_bytes(a)), a)

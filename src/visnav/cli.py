@@ -68,6 +68,13 @@ def build_parser() -> argparse.ArgumentParser:
     nv.add_argument("--out", required=True, help="output folder (navigation.json, navigation.png)")
     nv.add_argument("--start", default=None, help="start pose 'x,y,theta' (m, m, rad; default: the memory's first place)")
 
+    mem = sub.add_parser("memory", help="work on a stored visual memory")
+    msub = mem.add_subparsers(dest="memory_command", required=True, parser_class=_Parser)
+    mcl = msub.add_parser("close-loops", help="correct the stored poses by the floor that views of different visits "
+                                              "share (the odometry's poses are kept)")
+    mcl.add_argument("--memory", required=True, help="memory.sqlite, or a folder holding it")
+    mcl.add_argument("--json", default=None, help="write the loop-closure report here")
+
     world = sub.add_parser("world", help="inspect simulated worlds")
     wsub = world.add_subparsers(dest="world_command", required=True, parser_class=_Parser)
     show = wsub.add_parser("show", help="PNGs of the map and of camera views of one world")
@@ -187,8 +194,11 @@ def _run(args) -> int:
         cfg = ExploreConfig(layout=args.layout, seed=args.seed, method=args.floor, options=options, robot=robot,
                             explorer=ExplorerConfig(strategy=args.strategy))
         s = run_explore(cfg, args.out, progress=progress)
+        lc = s.get("loop_closure") or {}
+        closed = (f"; loop closure: {lc['accepted']} floor edges, poses moved by up to {lc['max_shift_m']:.2f} m"
+                  if lc else "")
         print(f"explore: coverage {s['coverage']:.3f}, {s['collisions']} collisions, {s['views']} views, "
-              f"{s['path_length_m']:.1f} m, {s['sim_time_s']:.0f} s simulated ({s['reason']}) -> "
+              f"{s['path_length_m']:.1f} m, {s['sim_time_s']:.0f} s simulated ({s['reason']}){closed} -> "
               f"{Path(args.out) / 'exploration.json'}")
         return 0
     if args.command == "navigate":
@@ -236,6 +246,22 @@ def _run(args) -> int:
         print("eval exploration: " + "; ".join(
             f"{k}: coverage min {v['coverage_min']:.3f} median {v['coverage_median']:.3f}, {v['collisions']} collisions, "
             f"{v['stalled_runs']} stalled of {v['runs']}" for k, v in res["summary"].items()) + f" -> {args.json}")
+        return 0
+    if args.command == "memory" and args.memory_command == "close-loops":
+        from visnav.experiments.common import Progress, write_json  # noqa: PLC0415
+        from visnav.memory.experience import VisualExperience  # noqa: PLC0415
+        from visnav.memory.posegraph import close_loops  # noqa: PLC0415
+
+        path = Path(args.memory)
+        path = path / "memory.sqlite" if path.is_dir() else path
+        if not path.is_file():
+            raise InvalidInputError(f"no memory at {path}")
+        with VisualExperience.open(path) as exp:
+            _, rep = close_loops(exp, progress=Progress("close-loops", progress))
+        if args.json:
+            write_json(args.json, rep.to_dict())
+        print(f"memory close-loops: {rep.accepted} floor edges of {rep.tried} registrations tried ({rep.gated} gated, "
+              f"{rep.rejected} rejected); stored poses moved by up to {rep.max_shift_m:.2f} m -> {path}")
         return 0
     if args.command == "world":
         from visnav.experiments.world_show import show_world  # noqa: PLC0415

@@ -32,6 +32,7 @@ from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, TruthRecorder, prepare_out_dir, versions, write_json
 from visnav.exploration.explorer import ExplorerConfig, explore
 from visnav.geometry.ground import floor_points, horizon_row
+from visnav.geometry.pose import compose, inverse, relative, wrap_angle
 from visnav.memory.experience import VisualExperience
 from visnav.sim.config import RobotConfig, WorldOptions, config_to_dict
 from visnav.sim.oracle import Oracle
@@ -193,6 +194,8 @@ def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: 
         "floor_iou": {"geometric-context": float(np.mean(iou_gc)), "template": float(np.mean(iou_tp))},
         "segment_ms": res.segment_ms,
         "relative_pose_floor_vs_odometry_m_median": float(np.median(res.edge_checks)) if res.edge_checks else None,
+        "loop_closure": res.loop_closure,
+        "pose_error_m": _pose_errors(exp, truth_views, world_from_F),
         "graph": exp.stats(),
         "world": {"layout": cfg.layout, "seed": cfg.seed, "floor_area_m2": world.spec.floor_area_m2,
                   "options": config_to_dict(cfg.options)},
@@ -212,6 +215,29 @@ def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: 
     world.close()
     say(f"coverage {cov:.3f}, {res.bumps} collisions -> {out / 'exploration.json'}")
     return summary
+
+
+def _pose_errors(exp, truth_views: list[dict], world_from_F: np.ndarray) -> dict:
+    """How far the stored base poses lie from the true ones, in frame F
+    (the start pose), with odometry alone (``odometry``) and as stored after
+    loop closure (``stored``): median, 90th percentile and largest position
+    error (m) and the median heading error (deg); and the same for the
+    relative position of pairs of views truly within 2.5 m of each other
+    (``pairs_*``), the error the floor check sees when it places a query
+    through one view's pose and compares it with another's."""
+    true_F = np.array([compose(inverse(world_from_F), np.asarray(tv["base"], float)) for tv in truth_views])
+    near = np.argwhere(np.triu(np.hypot(*(true_F[:, None, :2] - true_F[None, :, :2]).transpose(2, 0, 1)) < 2.5, 1))
+    out = {}
+    for name, poses in (("odometry", [exp.odometry_pose(tv["id"]) for tv in truth_views]),
+                        ("stored", [exp.info(tv["id"])["odom_pose"] for tv in truth_views])):
+        P = np.asarray(poses, float)
+        err = np.hypot(*(P[:, :2] - true_F[:, :2]).T)
+        rel = np.array([np.hypot(*(relative(P[i], P[j])[:2] - relative(true_F[i], true_F[j])[:2])) for i, j in near])
+        out[name] = {"median": float(np.median(err)), "p90": float(np.percentile(err, 90)), "max": float(err.max()),
+                     "heading_median_deg": float(np.degrees(np.median(np.abs(wrap_angle(P[:, 2] - true_F[:, 2]))))),
+                     "pairs_median": float(np.median(rel)) if len(rel) else None,
+                     "pairs_p90": float(np.percentile(rel, 90)) if len(rel) else None}
+    return out
 
 
 def _figures(world, oracle, exp, emap, res, robot, truth_views, seen, world_from_F, gc, template, out: Path) -> None:

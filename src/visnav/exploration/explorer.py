@@ -22,6 +22,11 @@ The loop (Sect. 3.3) as :func:`explore` runs it on any :class:`~visnav.robot.Rob
 5. A horizon that cannot be reached (no path, a leg that makes no progress,
    repeated obstacles) is blacklisted around its goal; the run ends when no
    horizon remains, or at ``max_sim_time_s`` -- it never spins in place.
+6. Close the loops: views of one place stored on different visits register
+   on their shared floor, and a pose graph over odometry and those
+   registrations corrects the stored poses
+   (:func:`~visnav.memory.posegraph.close_loops`), so that the memory's
+   poses agree across visits (odometry had drifted by up to 1.5-3 m).
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ from visnav.errors import InvalidInputError
 from visnav.exploration.grid import FREE, UNKNOWN, ExplorationMap, MapConfig
 from visnav.geometry.pose import compose, inverse, wrap_angle
 from visnav.memory.experience import VisualExperience
+from visnav.memory.posegraph import PoseGraphConfig, close_loops
 from visnav.robot import Robot, drive_checked
 
 __all__ = ["ExplorerConfig", "ExplorationResult", "explore", "STRATEGIES"]
@@ -68,6 +74,11 @@ class ExplorerConfig:
     that the memory holds views between the look-around places, which lie
     up to ``max_leg_m`` apart; none within ``waystation_min_gap_m`` of a
     stored place or of the leg's goal (0 disables waystations).
+
+    ``loop_closure``: when the run ends, the stored poses are corrected by
+    the floor that views of different visits share
+    (:func:`~visnav.memory.posegraph.close_loops`); None keeps the
+    odometry's poses.
     """
 
     strategy: str = "nearest"
@@ -99,8 +110,11 @@ class ExplorerConfig:
     waystation_spacing_m: float = 0.6
     waystation_min_gap_m: float = 0.35
     map: MapConfig = field(default_factory=MapConfig)
+    loop_closure: PoseGraphConfig | None = field(default_factory=PoseGraphConfig)
 
     def validate(self) -> None:
+        if self.loop_closure is not None:
+            self.loop_closure.validate()
         if self.strategy not in STRATEGIES:
             raise InvalidInputError(f"unknown strategy {self.strategy!r}; choose one of {', '.join(STRATEGIES)}")
         if not 0 < self.cruise_speed_m_s <= 0.3:
@@ -133,6 +147,7 @@ class ExplorationResult:
     horizons_at_places: list = field(default_factory=list)
     edge_checks: list = field(default_factory=list)
     segment_ms: float = 0.0
+    loop_closure: dict = field(default_factory=dict)  # LoopClosureReport.to_dict() when loop closure ran
 
     def to_dict(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k not in ("odometry_track",)}
@@ -582,6 +597,14 @@ def explore(robot: Robot, experience: VisualExperience, segment, config: Explore
     t0 = time.perf_counter()
     ex = _Explorer(robot, experience, segment, cfg, progress)
     res = ex.run()
+    if cfg.loop_closure is not None and len(experience) > 1 and experience.camera_height_m is not None:
+        if progress is not None:
+            progress(f"loop closure over {len(experience)} views")
+        _, report = close_loops(experience, cfg.loop_closure)
+        res.loop_closure = report.to_dict()
+        if progress is not None:
+            progress(f"loop closure: {report.accepted} floor edges, stored poses moved by up to "
+                     f"{report.max_shift_m:.2f} m ({report.wall_time_s:.0f} s)")
     res.wall_time_s = time.perf_counter() - t0
     return res, ex.map
 

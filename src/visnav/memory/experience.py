@@ -100,6 +100,8 @@ class ExperienceConfig:
     #: views this many graph edges from a registered one are placed through the stored poses, and count
     #: as nearer than a registered view only by this margin (m)
     floor_hops: int = 2
+    #: the same once loop closure corrected the stored poses (VisualExperience.poses_loop_closed)
+    floor_hops_loop_closed: int = 10_000
     floor_placed_margin_m: float = 0.05
     #: registrations with fewer inliers than this share of the strongest one are not believed
     floor_keep_ratio: float = 0.25
@@ -252,6 +254,8 @@ class VisualExperience:
         self._voting: dict[str, LandmarkVoting] = {}
         self._models: dict[str, object] = {}
         self._floor_matchers: dict = {}  # BirdsEyeConfig -> FloorMatcher
+        self._odometry: dict[int, np.ndarray] = {}  # view id -> odometry pose, for views whose pose was corrected
+        self._poses_source = "odometry"
 
     # ------------------------------------------------------------ open / create
     @classmethod
@@ -294,6 +298,8 @@ class VisualExperience:
     def _load(self) -> None:
         arrays = {name: self.db.arrays_named(name) for name in
                   ("landmarks", "landmark_xy", "kp_xy", "kp_desc", "global")}
+        self._odometry = self.db.arrays_named("odometry_pose")
+        self._poses_source = self.db.poses_source
         missing = []
         for v in self.db.views():
             if v.id not in arrays["global"]:
@@ -394,14 +400,50 @@ class VisualExperience:
         view = {"image": img, "odom_pose": old["odom_pose"] if odom_pose is None else odom_pose,
                 **{k: kw.get(k, old[k]) for k in ("pan_rad", "tilt_rad", "timestamp_s", "place", "facing")}}
         derived = self._derive(img)
+        if odom_pose is not None:  # a new pose from the robot: the odometry's, uncorrected
+            self._odometry.pop(view_id, None)
         with self.db.transaction():
             self.db.replace_view(view_id, view)
             self.db.put_view_arrays(view_id, derived)
+            if view_id in self._odometry:  # the corrected pose stays, and so does the odometry's
+                self.db.put_view_arrays(view_id, {"odometry_pose": self._odometry[view_id]})
         sv = StoredView(view_id, img, np.asarray(view["odom_pose"], float), view["pan_rad"], view["tilt_rad"],
                         view["timestamp_s"], view["place"], view["facing"])
         self._remember_derived(sv, derived)
         for matcher in self._floor_matchers.values():
             matcher.forget(view_id)
+
+    def odometry_pose(self, view_id: int) -> np.ndarray:
+        """The base pose odometry gave when ``view_id`` was stored (3,), frame
+        F: its stored pose, unless :meth:`set_poses` corrected that."""
+        if view_id not in self._views:
+            raise InvalidInputError(f"no view {view_id} in this memory")
+        return np.array(self._odometry.get(view_id, self._views[view_id]["odom_pose"]), float)
+
+    @property
+    def poses_loop_closed(self) -> bool:
+        """Whether the stored poses were corrected by loop closure (and so
+        agree between visits of a place, which lets the floor check place
+        a query's nearest view through any view's pose)."""
+        return self._poses_source == "loop closure"
+
+    def set_poses(self, poses: dict[int, np.ndarray], source: str = "edited") -> None:
+        """Replace the stored base poses of views (``{view id: (x, y,
+        theta)}``, frame F, m and rad), e.g. by loop closure
+        (:func:`visnav.memory.posegraph.close_loops`), in one transaction;
+        the odometry poses stay readable with :meth:`odometry_pose`. Edges
+        keep their odometry relative poses (they are what was driven).
+        ``source`` says what the poses are (``"loop closure"``: see
+        :attr:`poses_loop_closed`)."""
+        for v in poses:
+            if v not in self._views:
+                raise InvalidInputError(f"no view {v} in this memory")
+        self.db.set_poses(poses, source)
+        self._poses_source = source
+        for v, p in poses.items():
+            self._odometry.setdefault(v, np.array(self._views[v]["odom_pose"], float))
+            self._views[v]["odom_pose"] = np.array(p, float)
+            self.graph.nodes[v]["odom_pose"] = tuple(map(float, p))
 
     def __len__(self) -> int:
         return len(self._ids)
@@ -681,8 +723,10 @@ class VisualExperience:
            registered view by its registration, or a view within
            ``floor_hops`` graph edges of a registered one (where the stored
            odometry is consistent) through the stored poses, by a margin of
-           ``floor_placed_margin_m``. Its similarity is 0 when it was not among the
-           ranked candidates.
+           ``floor_placed_margin_m``; ``floor_hops_loop_closed`` edges when
+           loop closure corrected the stored poses (:attr:`poses_loop_closed`),
+           which then agree across visits. Its similarity is 0 when it was
+           not among the ranked candidates.
         """
         cfg = self.config
         rc = cfg.retrieval
@@ -735,11 +779,12 @@ class VisualExperience:
         strongest = max(n for _, n in fixes.values())
         fixes = {v: f for v, f in fixes.items() if f[1] >= cfg.floor_keep_ratio * strongest}
         best = {v: (cost(p), p, n) for v, (p, n) in fixes.items()}  # view -> (distance, pose, inliers)
+        hops = cfg.floor_hops_loop_closed if self._poses_source == "loop closure" else cfg.floor_hops
         for r, (_, n) in fixes.items():
-            if cfg.floor_hops <= 0 or r not in self.graph:
+            if hops <= 0 or r not in self.graph:
                 continue
             placed = seen_from(r)
-            for v in nx.single_source_shortest_path_length(self.graph, r, cutoff=cfg.floor_hops):
+            for v in nx.single_source_shortest_path_length(self.graph, r, cutoff=hops):
                 c = cost(placed[v]) + cfg.floor_placed_margin_m  # measured beats placed when about as near
                 if v not in fixes and (v not in best or c < best[v][0]):
                     best[v] = (c, placed[v], n)
@@ -773,5 +818,5 @@ class VisualExperience:
         return {"views": len(self), "places": len({v["place"] for v in self._views.values()}),
                 "edges": self.graph.number_of_edges(),
                 "components": nx.number_connected_components(self.graph) if len(self.graph) else 0,
-                "models": sorted(self._models)}
+                "models": sorted(self._models), "poses": self._poses_source}
 

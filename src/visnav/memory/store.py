@@ -118,7 +118,9 @@ class StoredView:
     """One reference image and where it was taken.
 
     ``odom_pose`` is ``(x, y, theta)`` of the base in frame F (metres,
-    radians); ``place`` groups the views taken at one stop (front and rear);
+    radians): the odometry's pose when stored, the loop-closed one after
+    :meth:`ImageDatabase.set_poses` (which keeps the odometry's as the view's
+    ``odometry_pose`` array); ``place`` groups the views taken at one stop (front and rear);
     ``facing`` is ``"front"`` (pan 0), ``"rear"`` (pan pi) or ``"side"``
     (another pan of a look-around).
     """
@@ -324,6 +326,36 @@ class ImageDatabase:
             if cur.rowcount != 1:
                 raise InvalidInputError(f"no view {view_id} in {self.path}")
             self._conn.execute("DELETE FROM view_arrays WHERE view_id=?", (int(view_id),))
+
+    @property
+    def poses_source(self) -> str:
+        """What the stored poses are: ``"odometry"`` (as stored), or the
+        ``source`` of the last :meth:`set_poses` (e.g. ``"loop closure"``)."""
+        row = self._conn.execute("SELECT value FROM meta WHERE key='poses_source'").fetchone()
+        return "odometry" if row is None else row[0]
+
+    def set_poses(self, poses: dict[int, np.ndarray], source: str = "edited") -> None:
+        """Replace the base poses of views (``{view id: (x, y, theta)}``,
+        frame F) in one transaction, noting ``source`` (see
+        :attr:`poses_source`). A view's pose before its first change is
+        kept as its ``odometry_pose`` array, so that the odometry a loop
+        closure corrected is never lost."""
+        rows = []
+        for vid, pose in poses.items():
+            p = np.asarray(pose, float)
+            if p.shape != (3,) or not np.isfinite(p).all():
+                raise InvalidInputError(f"pose of view {vid} must be 3 finite numbers, got {p}")
+            rows.append((float(p[0]), float(p[1]), float(p[2]), int(vid)))
+        with self.transaction():
+            for x, y, th, vid in rows:
+                old = self._conn.execute("SELECT x, y, theta FROM views WHERE id=?", (vid,)).fetchone()
+                if old is None:
+                    raise InvalidInputError(f"no view {vid} in {self.path}")
+                self._conn.execute(
+                    "INSERT OR IGNORE INTO view_arrays(view_id, name, data) VALUES (?, 'odometry_pose', ?)",
+                    (vid, array_to_bytes(np.array(old, float))))
+                self._conn.execute("UPDATE views SET x=?, y=?, theta=? WHERE id=?", (x, y, th, vid))
+            self._conn.execute("INSERT OR REPLACE INTO meta(key, value) VALUES ('poses_source', ?)", (str(source),))
 
     # ------------------------------------------------------------ derived arrays
     def put_view_arrays(self, view_id: int, arrays: dict[str, np.ndarray]) -> None:

@@ -388,12 +388,34 @@ class Navigator:
             if self.exp.info(u)["place"] != self.exp.info(v)["place"]:
                 data = self.exp.graph.get_edge_data(u, v)
                 e = min(data.values(), key=lambda d: d[self.cfg.weight])
-                via = [np.asarray(p, float) for p in (e.get("info") or {}).get("via", [])]
+                via = self._via_in_M(e)
                 out += [(p, None) for p in (via if e["a"] == u else via[::-1])]
             if v in cps:
                 out.append((self._view_pose(v)[:2], v))
         if not out or out[-1][1] != views[-1]:
             out.append((self._view_pose(views[-1])[:2], views[-1]))
+        return out
+
+    def _via_in_M(self, edge: dict) -> list[np.ndarray]:
+        """An edge's recorded route (``info["via"]``, xy points in the
+        odometry's frame F as driven) in the frame of the stored poses (M):
+        where loop closure corrected the poses of the edge's end views, each
+        point moves with the correction of its ends, blended from ``a`` to
+        ``b`` along the route (a leg is at most a few metres, over which the
+        correction changes little)."""
+        via = [np.asarray(p, float) for p in (edge.get("info") or {}).get("via", [])]
+        if not via:
+            return via
+        fix = [compose(np.asarray(self.exp.info(v)["odom_pose"], float), inverse(self.exp.odometry_pose(v)))
+               for v in (edge["a"], edge["b"])]
+        if np.allclose(fix[0], 0.0) and np.allclose(fix[1], 0.0):
+            return via
+        out = []
+        for k, p in enumerate(via):
+            w = k / max(len(via) - 1, 1)
+            d = fix[1] - fix[0]
+            t = fix[0] + w * np.array([d[0], d[1], wrap_angle(d[2])])
+            out.append(compose(t, np.array([p[0], p[1], 0.0]))[:2])
         return out
 
     def _view_facing(self, place_view: int, heading_M: float) -> int:

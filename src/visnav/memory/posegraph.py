@@ -1,0 +1,313 @@
+"""Loop closure: the memory's stored poses corrected by the floor its views share.
+
+A memory's poses come from wheel odometry, which drifts: a calibration error
+of the track width of 0.6 % turns every turn a little too far, and after tens
+of metres two visits of one place are stored a metre apart. The floor check
+of :class:`~visnav.memory.experience.VisualExperience` places a query through
+those stored poses, so drift makes it drop true floor registrations (they
+disagree with each other) and trust placements that are wrong.
+
+Where two views taken at different times see the same floor, their
+bird's-eye registration (:mod:`visnav.vision.birdseye`) measures the relative
+pose of their cameras in metres. Odometry between consecutive views and
+these measurements form a *pose graph* (Lu & Milios, "Globally consistent
+range scan alignment for environment mapping", Autonomous Robots 4, 1997;
+Grisetti, Kuemmerle, Stachniss & Burgard, "A tutorial on graph-based SLAM",
+IEEE ITS Magazine 2010), whose maximum-likelihood poses minimise
+
+    sum_edges || W_e (z_e - h_e(x_a, x_b)) ||^2,
+
+``h_e`` the relative pose predicted by the two poses and ``W_e`` the
+inverse standard deviations of the measurement. It is solved here with
+``scipy.optimize.least_squares`` (sparse trust region, Huber loss so that a
+false registration pulls the graph less; Agarwal, Tipaldi, Spinello,
+Stachniss & Burgard, "Robust map optimization using dynamic covariance
+scaling", ICRA 2013, motivate robust kernels for the same reason).
+
+Loops are closed place by place in the order the views were stored (as a
+robot would do it online), so each new view is searched for and checked
+against poses that earlier closures already corrected:
+
+1. candidates: earlier views at least ``min_place_gap`` places back whose
+   current camera pose lies within ``search_radius_m`` and
+   ``max_heading_deg`` of the new view's (floors overlap only then);
+2. a candidate whose floor registers with ``min_inliers`` (and the
+   matcher's correlation check) and agrees with the current poses within
+   ``gate_m`` and ``gate_deg`` becomes a loop-closure edge (a floor that
+   repeats registers metres from where the views are, and is rejected here);
+3. after each place with new edges the graph is solved again; while the
+   worst loop-closure edge's whitened residual stays above ``reject_sigma``
+   (no poses can satisfy it together with the others), it is dropped and
+   the graph solved once more.
+
+Frames: poses ``(x, y, theta)`` of the base in the memory frame ``F``
+(m, rad); a view's camera ground frame is its base pose composed with
+``(camera_forward_m, 0, pan)`` (see ``VisualExperience.camera_ground_pose``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from visnav.errors import InvalidInputError
+from visnav.geometry.pose import compose, inverse, wrap_angle
+
+__all__ = ["PoseGraphConfig", "LoopClosureReport", "close_loops", "solve_pose_graph"]
+
+
+@dataclass(frozen=True)
+class PoseGraphConfig:
+    """Search, acceptance and noise model of :func:`close_loops`.
+
+    Odometry between consecutive views: standard deviation
+    ``odom_sigma_m + odom_sigma_m_per_m * d`` in position and
+    ``odom_sigma_rad + odom_sigma_rad_per_m * d + odom_sigma_rad_per_rad * |dtheta|``
+    in heading, ``d`` the distance between them (m). The sim's encoders
+    (track calibration error 0.6 %, slip 2 %) stay well inside these. A floor
+    registration: ``floor_sigma_m`` and ``floor_sigma_rad`` (its RANSAC
+    threshold is 3 cm; the views' top views are 1 cm per pixel).
+    """
+
+    search_radius_m: float = 2.0
+    max_heading_deg: float = 60.0
+    candidates_per_view: int = 6
+    min_place_gap: int = 2
+    min_inliers: int = 40
+    gate_m: float = 1.0
+    gate_deg: float = 15.0
+    odom_sigma_m: float = 0.01
+    odom_sigma_m_per_m: float = 0.04
+    odom_sigma_rad: float = 0.005
+    odom_sigma_rad_per_m: float = 0.01
+    odom_sigma_rad_per_rad: float = 0.02
+    floor_sigma_m: float = 0.03
+    floor_sigma_rad: float = 0.01
+    robust_scale: float = 3.0
+    reject_sigma: float = 6.0
+
+    def validate(self) -> None:
+        if self.search_radius_m <= 0 or self.gate_m <= 0 or self.candidates_per_view < 1:
+            raise InvalidInputError("search_radius_m, gate_m and candidates_per_view must be positive")
+        if min(self.odom_sigma_m, self.odom_sigma_rad, self.floor_sigma_m, self.floor_sigma_rad) <= 0:
+            raise InvalidInputError("the noise model's standard deviations must be positive")
+        if self.min_inliers < 3 or self.min_place_gap < 1:
+            raise InvalidInputError("min_inliers must be >= 3 and min_place_gap >= 1")
+
+
+@dataclass
+class LoopClosureReport:
+    """What :func:`close_loops` did: registrations tried, loop-closure edges
+    accepted, gated out (too far from the current poses) and rejected after
+    solving, the largest correction of a stored position (m) and heading
+    (rad), and the wall time (s)."""
+
+    tried: int = 0
+    registered: int = 0
+    accepted: int = 0
+    gated: int = 0
+    rejected: int = 0
+    max_shift_m: float = 0.0
+    max_turn_rad: float = 0.0
+    wall_time_s: float = 0.0
+    closures: list = field(default_factory=list)  # (query view, reference view, inliers)
+
+    def to_dict(self) -> dict:
+        """The counts and corrections (JSON-ready; the closures' list stays out)."""
+        return {k: v for k, v in self.__dict__.items() if k != "closures"}
+
+
+# ----------------------------------------------------------------- SE(2), vectorised over rows
+def _compose_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
+    return np.stack([a[:, 0] + c * b[:, 0] - s * b[:, 1], a[:, 1] + s * b[:, 0] + c * b[:, 1], a[:, 2] + b[:, 2]], 1)
+
+
+def _inverse_rows(a: np.ndarray) -> np.ndarray:
+    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
+    return np.stack([-c * a[:, 0] - s * a[:, 1], s * a[:, 0] - c * a[:, 1], -a[:, 2]], 1)
+
+
+def _predict(x: np.ndarray, ia, ib, ca, cb) -> np.ndarray:
+    """Frame ``b ∘ cb`` in frame ``a ∘ ca`` for every edge (E, 3)."""
+    return _compose_rows(_inverse_rows(_compose_rows(x[ia], ca)), _compose_rows(x[ib], cb))
+
+
+def _whitened(x, edges) -> np.ndarray:
+    ia, ib, ca, cb, z, w = edges
+    d = _predict(x, ia, ib, ca, cb) - z
+    d[:, 2] = wrap_angle(d[:, 2])
+    return d * w
+
+
+def solve_pose_graph(x0: np.ndarray, edges: tuple, fixed: int = 0, robust_scale: float = 3.0,
+                     loss: str = "huber") -> np.ndarray:
+    """Poses minimising the whitened edge residuals (module docstring).
+
+    x0 (N, 3): initial poses; ``edges`` = (ia (E,), ib (E,), ca (E, 3),
+    cb (E, 3), z (E, 3), w (E, 3)): edge e measures frame ``x[ib] ∘ cb`` in
+    frame ``x[ia] ∘ ca`` as ``z`` with inverse standard deviations ``w``;
+    node ``fixed`` keeps its pose (the gauge). Returns (N, 3).
+    """
+    from scipy.optimize import least_squares  # noqa: PLC0415
+    from scipy.sparse import lil_matrix  # noqa: PLC0415
+
+    n = len(x0)
+    free = np.array([i for i in range(n) if i != fixed])
+    col = -np.ones(n, int)
+    col[free] = np.arange(len(free))
+    ia, ib = edges[0], edges[1]
+    if len(free) == 0 or len(ia) == 0:
+        return np.array(x0, float)
+    sparsity = lil_matrix((3 * len(ia), 3 * len(free)), dtype=int)
+    for e, (a, b) in enumerate(zip(ia, ib)):
+        for node in (a, b):
+            if col[node] >= 0:
+                sparsity[3 * e:3 * e + 3, 3 * col[node]:3 * col[node] + 3] = 1
+    base = np.array(x0, float)
+
+    def fun(v):
+        x = base.copy()
+        x[free] = v.reshape(-1, 3)
+        return _whitened(x, edges).ravel()
+
+    sol = least_squares(fun, base[free].ravel(), jac_sparsity=sparsity, loss=loss, f_scale=robust_scale,
+                        method="trf", x_scale="jac", max_nfev=200)
+    out = base.copy()
+    out[free] = sol.x.reshape(-1, 3)
+    out[:, 2] = wrap_angle(out[:, 2])
+    return out
+
+
+def _odometry_edges(odo: np.ndarray, cfg: PoseGraphConfig) -> tuple:
+    n = len(odo)
+    ia, ib = np.arange(n - 1), np.arange(1, n)
+    z = np.array([compose(inverse(odo[i]), odo[i + 1]) for i in range(n - 1)]).reshape(-1, 3)
+    d = np.hypot(z[:, 0], z[:, 1])
+    s_xy = cfg.odom_sigma_m + cfg.odom_sigma_m_per_m * d
+    s_th = cfg.odom_sigma_rad + cfg.odom_sigma_rad_per_m * d + cfg.odom_sigma_rad_per_rad * np.abs(wrap_angle(z[:, 2]))
+    w = np.stack([1 / s_xy, 1 / s_xy, 1 / s_th], 1)
+    zero = np.zeros((n - 1, 3))
+    return ia, ib, zero, zero, z, w
+
+
+def _stack(*parts: tuple) -> tuple:
+    return tuple(np.concatenate([p[k] for p in parts]) for k in range(6))
+
+
+def close_loops(exp, config: PoseGraphConfig | None = None, *, write: bool = True, progress=None):
+    """Correct the stored poses of ``exp`` (a
+    :class:`~visnav.memory.experience.VisualExperience` that knows its
+    camera's height and tilt) by the floor its views share; see the module
+    docstring. With ``write`` the corrected poses replace the stored ones in
+    one transaction (the odometry poses are kept with each view, see
+    ``VisualExperience.set_poses``). Returns the corrected poses ``{view id:
+    (3,)}`` and a :class:`LoopClosureReport`.
+    """
+    cfg = config or PoseGraphConfig()
+    cfg.validate()
+    if exp.camera_height_m is None:
+        raise InvalidInputError("loop closure needs the memory's camera height and tilt")
+    t0 = time.perf_counter()
+    ids = sorted(exp.view_ids, key=lambda v: (exp.info(v)["timestamp_s"], v))
+    rep = LoopClosureReport()
+    if len(ids) < 2:
+        return {v: np.asarray(exp.info(v)["odom_pose"], float) for v in ids}, rep
+    idx = {v: k for k, v in enumerate(ids)}
+    odo = np.array([exp.odometry_pose(v) for v in ids], float)
+    cam_off = np.array([[exp.camera_forward_m, 0.0, float(exp.info(v)["pan_rad"])] for v in ids])
+    place = np.array([int(exp.info(v)["place"]) for v in ids])
+    odom_edges = _odometry_edges(odo, cfg)
+    matcher = exp.floor_matcher()
+    x = odo.copy()
+    closures: list[tuple] = []  # (ia=query, ib=reference, inliers, z)
+    max_head = math.radians(cfg.max_heading_deg)
+    gate_rad = math.radians(cfg.gate_deg)
+    places = sorted(set(place.tolist()))
+    done = 0  # views [0, done) have been processed
+    for p in places:
+        members = np.flatnonzero(place == p)
+        if done:  # carry the corrections of earlier places forward along the odometry
+            for k in range(done, members.max() + 1):
+                x[k] = compose(x[k - 1], compose(inverse(odo[k - 1]), odo[k]))
+        new = 0
+        cams = _compose_rows(x, cam_off)
+        for j in members:
+            older = np.flatnonzero(place <= p - cfg.min_place_gap)
+            if len(older) == 0:
+                continue
+            dist = np.hypot(*(cams[older, :2] - cams[j, :2]).T)
+            turn = np.abs(wrap_angle(cams[older, 2] - cams[j, 2]))
+            near = older[(dist < cfg.search_radius_m) & (turn < max_head)]
+            near = near[np.argsort(np.hypot(*(cams[near, :2] - cams[j, :2]).T))][: cfg.candidates_per_view]
+            image_j = exp.view(ids[j]).image if len(near) else None
+            for i in near:
+                rep.tried += 1
+                vi = ids[int(i)]
+                reg = matcher.register(vi, lambda vi=vi: exp.view(vi).image, image_j)
+                if not reg.ok or reg.inliers < cfg.min_inliers:
+                    continue
+                rep.registered += 1
+                pred = compose(inverse(cams[j]), cams[i])  # reference camera in the query camera's ground frame
+                if (math.hypot(*(pred[:2] - reg.pose[:2])) > cfg.gate_m
+                        or abs(wrap_angle(pred[2] - reg.pose[2])) > gate_rad):
+                    rep.gated += 1
+                    continue
+                closures.append((int(j), int(i), reg.inliers, np.asarray(reg.pose, float)))
+                new += 1
+        done = int(members.max()) + 1
+        if new:
+            x[:done], closures, dropped = _solve_rejecting(x[:done], odom_edges, closures, cam_off, cfg)
+            rep.rejected += dropped
+            if progress is not None:
+                progress(f"loop closure: place {p}, {len(closures)} floor edges")
+    rep.accepted = len(closures)
+    rep.closures = [(ids[j], ids[i], n) for j, i, n, _ in closures]
+    shift = np.hypot(*(x[:, :2] - odo[:, :2]).T)
+    rep.max_shift_m = float(shift.max())
+    rep.max_turn_rad = float(np.abs(wrap_angle(x[:, 2] - odo[:, 2])).max())
+    poses = {v: x[idx[v]] for v in ids}
+    if write:
+        exp.set_poses(poses, source="loop closure")
+    rep.wall_time_s = time.perf_counter() - t0
+    return poses, rep
+
+
+def _solve_rejecting(x0: np.ndarray, odom_edges: tuple, closures: list, cam_off: np.ndarray,
+                     cfg: PoseGraphConfig) -> tuple[np.ndarray, list, int]:
+    """Solve the graph of the first ``len(x0)`` nodes; while the worst
+    loop-closure edge's whitened residual exceeds ``reject_sigma``, drop it
+    and solve again (one at a time: one false edge inflates the residuals of
+    the true ones near it). Returns the poses, the edges kept and how many
+    were dropped."""
+    n, dropped = len(x0), 0
+    while True:
+        x = solve_pose_graph(x0, _graph(odom_edges, closures, cam_off, cfg, n), 0, cfg.robust_scale)
+        if not closures:
+            return x, closures, dropped
+        r = np.linalg.norm(_whitened(x, _graph([], closures, cam_off, cfg, n)), axis=1)
+        worst = int(np.argmax(r))
+        if r[worst] <= cfg.reject_sigma:
+            return x, closures, dropped
+        closures = closures[:worst] + closures[worst + 1:]
+        dropped += 1
+
+
+def _graph(odom_edges: tuple, closures: list, cam_off: np.ndarray, cfg: PoseGraphConfig, n: int) -> tuple:
+    """Odometry edges among the first ``n`` nodes (none for ``[]``) and the loop-closure edges."""
+    if len(odom_edges):
+        ia, ib, ca, cb, z, w = odom_edges
+        m = ib < n
+        odom = (ia[m], ib[m], ca[m], cb[m], z[m], w[m])
+    else:
+        odom = (np.zeros(0, int), np.zeros(0, int), *(np.zeros((0, 3)) for _ in range(4)))
+    if not closures:
+        return odom
+    j = np.array([c[0] for c in closures])
+    i = np.array([c[1] for c in closures])
+    zc = np.array([c[3] for c in closures])
+    wc = np.tile([1 / cfg.floor_sigma_m, 1 / cfg.floor_sigma_m, 1 / cfg.floor_sigma_rad], (len(closures), 1))
+    return _stack(odom, (j, i, cam_off[j], cam_off[i], zc, wc))
