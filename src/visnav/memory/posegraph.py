@@ -202,7 +202,9 @@ def close_loops(exp, config: PoseGraphConfig | None = None, *, write: bool = Tru
     """Correct the stored poses of ``exp`` (a
     :class:`~visnav.memory.experience.VisualExperience` that knows its
     camera's height and tilt) by the floor its views share; see the module
-    docstring. With ``write`` the corrected poses replace the stored ones in
+    docstring. Views are taken in the order of their timestamps, and their
+    ``place`` numbers must grow in that order (as the explorer and the teach
+    route store them). With ``write`` the corrected poses replace the stored ones in
     one transaction (the odometry poses are kept with each view, see
     ``VisualExperience.set_poses``). Returns the corrected poses ``{view id:
     (3,)}`` and a :class:`LoopClosureReport`.
