@@ -779,7 +779,7 @@ class VisualExperience:
         strongest = max(n for _, n in fixes.values())
         fixes = {v: f for v, f in fixes.items() if f[1] >= cfg.floor_keep_ratio * strongest}
         best = {v: (cost(p), p, n) for v, (p, n) in fixes.items()}  # view -> (distance, pose, inliers)
-        hops = cfg.floor_hops_loop_closed if self._poses_source == "loop closure" else cfg.floor_hops
+        hops = cfg.floor_hops_loop_closed if self.poses_loop_closed else cfg.floor_hops
         for r, (_, n) in fixes.items():
             if hops <= 0 or r not in self.graph:
                 continue

@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from visnav.errors import InvalidInputError
-from visnav.geometry.pose import compose, inverse, wrap_angle
+from visnav.geometry.pose import compose, inverse, relative, wrap_angle
 
 __all__ = ["PoseGraphConfig", "LoopClosureReport", "close_loops", "solve_pose_graph"]
 
@@ -253,7 +253,7 @@ def close_loops(exp, config: PoseGraphConfig | None = None, *, write: bool = Tru
                 if not reg.ok or reg.inliers < cfg.min_inliers:
                     continue
                 rep.registered += 1
-                pred = compose(inverse(cams[j]), cams[i])  # reference camera in the query camera's ground frame
+                pred = relative(cams[j], cams[i])  # reference camera in the query camera's ground frame
                 if (math.hypot(*(pred[:2] - reg.pose[:2])) > cfg.gate_m
                         or abs(wrap_angle(pred[2] - reg.pose[2])) > gate_rad):
                     rep.gated += 1
