@@ -25,3 +25,32 @@ def gl_backend() -> str:
         return check_rendering()
     except SimulatorUnavailableError as exc:  # pragma: no cover - CI has EGL
         pytest.skip(f"no offscreen GL here: {exc}")
+
+
+#: the longest tests (minutes each on two cores), longest first; the other ``slow`` tests follow them
+LONGEST_FIRST = (
+    "tests/test_explore.py::",  # two explorations sharing a classifier (xdist_group "explore")
+    "tests/test_demo.py::test_demo_explores_then_navigates_to_a_goal_view",
+    "tests/test_localization_eval.py::test_localization_report",
+    "tests/test_retrieval.py::test_corridor_vpr_report",
+)
+
+
+def _start_rank(item) -> int:
+    for rank, prefix in enumerate(LONGEST_FIRST):
+        if item.nodeid.startswith(prefix):
+            return rank
+    return len(LONGEST_FIRST) if item.get_closest_marker("slow") is not None else len(LONGEST_FIRST) + 1
+
+
+def pytest_collection_modifyitems(config, items):
+    """Run the longest tests first, then the other whole-mission (``slow``)
+    tests, then the rest, each kind in its collected order.
+
+    With ``pytest -n N --dist loadgroup`` (scripts/test.sh) the tests go to
+    the workers in this order, so the long missions start side by side on
+    different cores instead of leaving one worker with a tail of them at the
+    end (longest first: the classic rule for balancing jobs on machines).
+    The order is the same on every worker, as xdist requires.
+    """
+    items[:] = sorted(items, key=_start_rank)

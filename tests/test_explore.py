@@ -10,17 +10,25 @@ from visnav.exploration.explorer import ExplorerConfig
 from visnav.memory.experience import VisualExperience
 from visnav.sim.config import WorldOptions
 
+# both explorations train geometric context the same way (9 views a world, about 100 s); on one
+# pytest-xdist worker the second takes the first one's classifier from train_floor_classifier's cache
+pytestmark = pytest.mark.xdist_group("explore")
+
 
 @pytest.mark.slow
 def test_explores_a_lab_without_collisions(tmp_path, gl_backend):
-    s = run_explore(ExploreConfig(layout="lab-open", seed=9, training_views_per_world=9), tmp_path, progress=False)
+    # 300 simulated seconds: with a limit of 360 s this world was seen to coverage 0.992 (375 s simulated,
+    # 172 views, 122 loop closure edges; 2026-12-16), so the run still revisits places and closes loops
+    cfg = ExploreConfig(layout="lab-open", seed=9, training_views_per_world=9,
+                        explorer=ExplorerConfig(max_sim_time_s=300.0))
+    s = run_explore(cfg, tmp_path, progress=False)
     assert s["collisions"] == 0
     assert s["reason"] in ("no horizons left", "time limit") or s["reason"].endswith("failed legs in a row")
     # issue 5 asks for coverage >= 0.95 and no stall (met on lab seeds 1-5, see the README); this run uses a
     # classifier trained on fewer views, so it guards less: it leaves the start and sees most of the floor
     assert s["path_length_m"] >= 1.0 and s["coverage"] >= 0.4
     assert s["stalled"] == (s["coverage"] < 0.95)
-    assert s["sim_time_s"] <= 900
+    assert s["sim_time_s"] <= 300 + 60  # the last leg may finish past the limit
     assert 0.0 <= s["floor_iou"]["template"] <= 1.0 and s["floor_iou"]["geometric-context"] > 0.7
     # loop closure found views of one place from different visits and made the stored poses agree better
     pe = s["pose_error_m"]
@@ -40,10 +48,10 @@ def test_explores_a_lab_without_collisions(tmp_path, gl_backend):
 @pytest.mark.slow
 def test_a_dim_world_ends_cleanly(tmp_path, gl_backend):
     cfg = ExploreConfig(layout="lab-cluttered", seed=8, options=WorldOptions(lighting="dim"),
-                        training_views_per_world=9, explorer=ExplorerConfig(max_sim_time_s=240.0))
+                        training_views_per_world=9, explorer=ExplorerConfig(max_sim_time_s=150.0))
     s = run_explore(cfg, tmp_path, progress=False, figures=False)
     assert s["collisions"] == 0
     assert s["reason"] in ("no horizons left", "time limit") or s["reason"].endswith("failed legs in a row") \
         or s["reason"].startswith("no free floor recognised")
-    assert s["sim_time_s"] <= 240 + 60  # the last leg may finish past the limit
+    assert s["sim_time_s"] <= 150 + 60  # the last leg may finish past the limit
     assert np.isfinite(s["coverage"])

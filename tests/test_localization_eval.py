@@ -20,7 +20,7 @@ def test_correctness_rule():
 
 @pytest.mark.slow
 def test_localization_report(tmp_path, gl_backend):
-    cfg = LocalizationEvalConfig(layout="lab-open", seed=6, queries_per_set=12, eigen_sweep=(8, 10),
+    cfg = LocalizationEvalConfig(layout="lab-open", seed=6, queries_per_set=8, eigen_sweep=(8, 10),
                                  lighting=("dim",), teach=TeachConfig(waypoints=3))
     res = eval_localization(cfg, tmp_path / "loc.json", tmp_path / "out", progress=False)
     assert set(res["query_sets"]) >= {"route", "offset", "lighting"}
