@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import time
 
 import numpy as np
 import pytest
@@ -54,3 +56,17 @@ def pytest_collection_modifyitems(config, items):
     The order is the same on every worker, as xdist requires.
     """
     items[:] = sorted(items, key=_start_rank)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """With ``VISNAV_TEST_TIMELINE=FILE``, append one line per test to FILE:
+    worker, start and end (Unix seconds), node id, tab-separated. It shows
+    how the tests were spread over the workers and which one ran last."""
+    path = os.environ.get("VISNAV_TEST_TIMELINE")
+    t0 = time.time()
+    yield
+    if path:
+        worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+        with open(path, "a", encoding="utf-8") as f:
+            f.write(f"{worker}\t{t0:.1f}\t{time.time():.1f}\t{item.nodeid}\n")
