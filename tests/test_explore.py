@@ -28,7 +28,7 @@ def test_explores_a_lab_without_collisions(tmp_path, gl_backend):
     # classifier trained on fewer views, so it guards less: it leaves the start and sees most of the floor
     assert s["path_length_m"] >= 1.0 and s["coverage"] >= 0.4
     assert s["stalled"] == (s["coverage"] < 0.95)
-    assert s["sim_time_s"] <= 300 + 60  # the last leg may finish past the limit
+    assert s["sim_time_s"] <= cfg.explorer.max_sim_time_s + 60  # the last leg may finish past the limit
     assert 0.0 <= s["floor_iou"]["template"] <= 1.0 and s["floor_iou"]["geometric-context"] > 0.7
     # loop closure found views of one place from different visits and made the stored poses agree better
     pe = s["pose_error_m"]
@@ -53,5 +53,5 @@ def test_a_dim_world_ends_cleanly(tmp_path, gl_backend):
     assert s["collisions"] == 0
     assert s["reason"] in ("no horizons left", "time limit") or s["reason"].endswith("failed legs in a row") \
         or s["reason"].startswith("no free floor recognised")
-    assert s["sim_time_s"] <= 150 + 60  # the last leg may finish past the limit
+    assert s["sim_time_s"] <= cfg.explorer.max_sim_time_s + 60  # the last leg may finish past the limit
     assert np.isfinite(s["coverage"])
