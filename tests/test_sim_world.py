@@ -40,6 +40,26 @@ def test_same_layout_and_seed_identical_images(gl_backend):
     assert not np.array_equal(imgs[0], other)
 
 
+def test_lighting_switched_in_place_renders_as_a_world_built_with_it(gl_backend):
+    w = SimWorld("lab-open", 2)
+    pose = (*w.spec.start_pose[:2], 0.4)
+    w.place_robot(pose, 0.0)
+    normal = w.render("head")
+    for preset in ("dim", "one-light-off", "normal"):
+        ref = SimWorld("lab-open", 2, WorldOptions(lighting=preset))
+        ref.place_robot(pose, 0.0)
+        w.set_lighting(preset)
+        assert w.spec == ref.spec and w.spec.options.lighting == preset
+        img = w.render("head")
+        assert np.array_equal(img, ref.render("head")), preset
+        assert np.array_equal(img, normal) == (preset == "normal"), preset
+        ref.close()
+    with pytest.raises(InvalidInputError, match="lighting"):
+        w.set_lighting("disco")
+    assert w.spec.options.lighting == "normal"
+    w.close()
+
+
 def test_images_are_textured_not_flat(world):
     img = SimRobot(world, 0).capture().image
     grey = img.mean(axis=2)

@@ -42,11 +42,14 @@ __all__ = [
     "WorldSpec",
     "make_world",
     "rasterize_boxes",
+    "relight",
 ]
 
 LAYOUTS = ("lab-cluttered", "lab-open", "corridor")
 
 WALL_HEIGHT = 2.6
+#: a ceiling lamp's diffuse RGB under the "normal" preset
+LAMP_DIFFUSE = (0.5, 0.5, 0.5)
 WALL_HALF_THICKNESS = 0.05
 #: Walls are built of panels at most this wide (metres).
 WALL_PANEL_M = 1.3
@@ -417,7 +420,7 @@ class _Builder:
                 x = x0 + (i + 0.5) * (x1 - x0) / nx
                 y = y0 + (j + 0.5) * (y1 - y0) / ny
                 k = len(self.lights)
-                self.lights.append(Light(f"lamp{k}", (x, y, WALL_HEIGHT - 0.05), (0.5, 0.5, 0.5)))
+                self.lights.append(Light(f"lamp{k}", (x, y, WALL_HEIGHT - 0.05), LAMP_DIFFUSE))
 
     # furniture -----------------------------------------------------------
     def blocked(self) -> np.ndarray:
@@ -864,6 +867,22 @@ def _apply_lighting(spec: WorldSpec) -> WorldSpec:
     elif preset == "one-light-off":
         lights[0] = replace(lights[0], on=False, diffuse=(0.0, 0.0, 0.0))
     return replace(spec, lights=tuple(lights), ambient=ambient, _cache={})
+
+
+def relight(spec: WorldSpec, preset: str) -> WorldSpec:
+    """``spec`` under another lighting preset (one of ``LIGHTING_PRESETS``):
+    the same world with its lamps and ambient light as :func:`make_world`
+    sets them for ``options.lighting == preset``.
+
+    Raises
+    ------
+    InvalidInputError
+        For an unknown preset.
+    """
+    options = replace(spec.options, lighting=preset)
+    options.validate()
+    lamps = tuple(replace(li, diffuse=LAMP_DIFFUSE, on=True) for li in spec.lights)
+    return _apply_lighting(replace(spec, options=options, lights=lamps, _cache={}))
 
 
 def make_world(layout: str, seed: int = 0, options: WorldOptions | None = None) -> WorldSpec:

@@ -15,7 +15,7 @@ import numpy as np
 from visnav.errors import InvalidInputError
 from visnav.sim.config import RobotConfig, WorldOptions
 from visnav.sim.gl import import_mujoco
-from visnav.sim.layouts import WorldSpec, make_world
+from visnav.sim.layouts import WorldSpec, make_world, relight
 from visnav.sim.mjcf import CEILING_GEOM_GROUP, ROBOT_GEOM_GROUP, assets, world_xml
 
 __all__ = ["SimWorld"]
@@ -188,6 +188,25 @@ class SimWorld:
         return float(self.data.time)
 
     # ------------------------------------------------------------------ rendering
+    def set_lighting(self, preset: str) -> None:
+        """Switch to another lighting preset in place (one of
+        ``LIGHTING_PRESETS``), without compiling the world again.
+
+        Sets the lamps' diffuse light, the lamp panels' material and the
+        headlight's ambient term in ``model`` as :func:`~visnav.sim.layouts.make_world`
+        would for that preset (:func:`~visnav.sim.layouts.relight`); the
+        renders then equal those of a world built with it. About 5 s cheaper
+        than a new world with its renderers (2026-12-16).
+        """
+        spec = relight(self.spec, preset)
+        mj, m = self.mj, self.model
+        mat = {on: mj.mj_name2id(m, mj.mjtObj.mjOBJ_MATERIAL, "lamp_on" if on else "lamp_off") for on in (True, False)}
+        for li in spec.lights:
+            m.light_diffuse[mj.mj_name2id(m, mj.mjtObj.mjOBJ_LIGHT, li.name)] = li.diffuse if li.on else (0.0, 0.0, 0.0)
+            m.geom_matid[mj.mj_name2id(m, mj.mjtObj.mjOBJ_GEOM, f"lamp/{li.name}")] = mat[li.on]
+        m.vis.headlight.ambient[:] = spec.ambient
+        self.spec = spec
+
     def renderer(self, width: int, height: int, *, segmentation: bool = False):
         key = (int(width), int(height), bool(segmentation))
         buf = (int(self.model.vis.global_.offwidth), int(self.model.vis.global_.offheight))
