@@ -65,7 +65,7 @@ from visnav.experiments.common import Progress, prepare_out_dir, versions, write
 from visnav.experiments.teach import TeachConfig, run_teach
 from visnav.geometry.pose import wrap_angle
 from visnav.memory.experience import VisualExperience
-from visnav.sim.config import LIGHTING_PRESETS, WorldOptions
+from visnav.sim.config import LIGHTING_PRESETS
 from visnav.sim.oracle import Oracle
 from visnav.sim.world import SimWorld
 
@@ -256,14 +256,13 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
     turned = front_rear.copy()
     turned[:, 2] += np.radians(cfg.viewpoint_deg) * np.where(np.arange(len(turned)) % 4 < 2, 1.0, -1.0)
     sets["viewpoint"] = _render_queries(world, turned, pans)
-    world.close()
     light_imgs, light_cams = [], []
     for preset in cfg.lighting:
-        w = SimWorld(cfg.layout, cfg.seed, WorldOptions(lighting=preset))
-        ims, cams = _render_queries(w, front_rear, pans)
-        w.close()
+        world.set_lighting(preset)
+        ims, cams = _render_queries(world, front_rear, pans)
         light_imgs += ims
         light_cams.append(cams)
+    world.close()
     sets["lighting"] = (light_imgs, np.vstack(light_cams) if light_cams else np.zeros((0, 3)))
     say("queries: " + ", ".join(f"{k} {len(v[0])}" for k, v in sets.items()))
 

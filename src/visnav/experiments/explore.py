@@ -84,12 +84,14 @@ def train_floor_classifier(robot_cfg: RobotConfig, views_per_world: int = 30, pr
     rng = np.random.default_rng(12345)
     imgs, labs = [], []
     for layout, seed in TRAINING_WORLDS:
+        w = SimWorld(layout, seed, robot_config=robot_cfg)
+        oracle = Oracle(w)
         for light in ("normal", "dim", "warm"):
-            w = SimWorld(layout, seed, WorldOptions(lighting=light), robot_config=robot_cfg)
-            a, b = _label_views(w, Oracle(w), max(1, views_per_world // 3), rng)
-            w.close()
+            w.set_lighting(light)  # the renders of a world built with that preset, about 5 s cheaper
+            a, b = _label_views(w, oracle, max(1, views_per_world // 3), rng)
             imgs += a
             labs += b
+        w.close()
     if progress:
         progress(f"training geometric context on {len(imgs)} labelled views of {len(TRAINING_WORLDS)} training worlds")
     from visnav.geometry.camera import intrinsics_from_hfov  # noqa: PLC0415
