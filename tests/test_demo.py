@@ -32,12 +32,22 @@ def test_demo_builds_the_image_database(tmp_path, gl_backend):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("explore")  # on test_explore's worker: it reuses their trained geometric context
 def test_demo_explores_then_navigates_to_a_goal_view(tmp_path, gl_backend):
-    """`visnav demo` end to end: exploration, then a tour leg scored by the oracle."""
-    from visnav.experiments.demo import run_demo
+    """`visnav demo` end to end: exploration, then a tour leg scored by the oracle.
 
-    s = run_demo("lab-cluttered", 0, tmp_path, goals=1, progress=False)
+    The exploration stops at 240 simulated seconds (the demo runs until no
+    horizon is left, 466 s on this world) with the explore tests' smaller
+    classifier training: on 2026-12-16 it reached coverage 0.995 with 102
+    views in 244 s simulated, and the whole test took 7 min instead of 11-14.
+    """
+    from visnav.experiments.demo import run_demo
+    from visnav.exploration.explorer import ExplorerConfig
+
+    s = run_demo("lab-cluttered", 0, tmp_path, goals=1, progress=False,
+                 explorer=ExplorerConfig(max_sim_time_s=240.0), training_views_per_world=9)
     assert s["exploration"]["collisions"] == 0 and s["exploration"]["coverage"] > 0.8
+    assert s["exploration"]["reason"] in ("time limit", "no horizons left")
     (leg,) = s["tour"]
     assert leg["reason"] == "reached", leg
     assert leg["translational_error_mm"] < 100 and leg["rotational_error_deg"] < 10

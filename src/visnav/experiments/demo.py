@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,7 @@ import numpy as np
 from visnav.experiments.common import Progress, TruthRecorder, versions, write_json
 from visnav.experiments.eval_navigation import pick_destinations, score_run
 from visnav.experiments.explore import ExploreConfig, run_explore
+from visnav.exploration.explorer import ExplorerConfig
 from visnav.memory.experience import VisualExperience
 from visnav.navigation import NavigationConfig, Navigator
 from visnav.sim.config import RobotConfig, WorldOptions
@@ -35,12 +37,23 @@ __all__ = ["run_demo"]
 
 
 def run_demo(layout: str, seed: int, out_dir, *, options: WorldOptions | None = None, robot: RobotConfig | None = None,
-             goals: int = 3, progress: bool = True) -> dict:
-    """Explore, then tour ``goals`` goal views; returns the summary (also in ``tour.json``)."""
+             goals: int = 3, progress: bool = True, explorer: ExplorerConfig | None = None,
+             training_views_per_world: int | None = None) -> dict:
+    """Explore, then tour ``goals`` goal views; returns the summary (also in ``tour.json``).
+
+    ``explorer`` and ``training_views_per_world`` replace the exploration's
+    defaults (:class:`~visnav.experiments.explore.ExploreConfig`); the
+    tests use them to explore for a shorter simulated time.
+    """
     t0 = time.perf_counter()
     options, robot = options or WorldOptions(), robot or RobotConfig()
     out = Path(out_dir)
-    explored = run_explore(ExploreConfig(layout=layout, seed=seed, options=options, robot=robot), out, progress=progress)
+    cfg = ExploreConfig(layout=layout, seed=seed, options=options, robot=robot)
+    if explorer is not None:
+        cfg = replace(cfg, explorer=explorer)
+    if training_views_per_world is not None:
+        cfg = replace(cfg, training_views_per_world=training_views_per_world)
+    explored = run_explore(cfg, out, progress=progress)
     say = Progress("demo tour", progress)
     truth = json.loads((out / "truth.json").read_text())
     exp = VisualExperience.open(out / "memory.sqlite")
