@@ -338,6 +338,11 @@ class _Builder:
         self.lights: list[Light] = []
         self._posters = list(rng.permutation(POSTERS))
         self._proto = None
+        # grids of what is placed so far, kept up to date as walls and items are appended: a lab
+        # tries hundreds of placements, and rasterizing every box again for each took about 1 s a world
+        self._walls_grid: tuple[tuple, np.ndarray] | None = None
+        self._items_grids: dict[float, tuple[tuple, np.ndarray]] = {}
+        self._free_dist: tuple[tuple, np.ndarray] | None = None
 
     # a throwaway spec for grid helpers (bounds and rooms only)
     def proto(self) -> WorldSpec:
@@ -423,10 +428,41 @@ class _Builder:
                 self.lights.append(Light(f"lamp{k}", (x, y, WALL_HEIGHT - 0.05), LAMP_DIFFUSE))
 
     # furniture -----------------------------------------------------------
+    def walls_grid(self) -> np.ndarray:
+        """Cells of the walls and outside the rooms, bool (rows, cols); do not modify."""
+        key = tuple(map(id, self.walls))
+        if self._walls_grid is None or self._walls_grid[0] != key:
+            spec = self.proto()
+            self._walls_grid = (key, rasterize_boxes(spec, self.walls) | ~spec.floor_mask_rooms())
+        return self._walls_grid[1]
+
+    def items_grid(self, inflate: float = 0.0) -> np.ndarray:
+        """Footprints of the items' blocking boxes (below ``BLOCKING_HEIGHT``)
+        grown by ``inflate`` metres, bool (rows, cols); do not modify.
+
+        Equals ``rasterize_boxes`` of all those boxes: only the items added
+        since the last call are rasterized (a footprint is a union of boxes).
+        """
+        key = tuple(map(id, self.items))
+        done, grid = self._items_grids.get(inflate, ((), None))
+        if grid is None or key[: len(done)] != done:  # first call, or items were removed: from scratch
+            done, grid = (), np.zeros(self.proto().cell_centers()[0].shape, bool)
+        new = [b for it in self.items[len(done):] for b in it.boxes if b.zmin < BLOCKING_HEIGHT]
+        if new:
+            grid = grid | rasterize_boxes(self.proto(), new, inflate=inflate)
+        self._items_grids[inflate] = (key, grid)
+        return grid
+
     def blocked(self) -> np.ndarray:
-        spec = self.proto()
-        boxes = list(self.walls) + [b for it in self.items for b in it.boxes if b.zmin < BLOCKING_HEIGHT]
-        return rasterize_boxes(spec, boxes) | ~spec.floor_mask_rooms()
+        """Cells blocked by walls, furniture or the outside, bool (rows, cols), a new array."""
+        return self.walls_grid() | self.items_grid()
+
+    def free_distance(self) -> np.ndarray:
+        """Distance of each cell to the nearest blocked cell, (rows, cols) metres; do not modify."""
+        key = (tuple(map(id, self.walls)), tuple(map(id, self.items)))
+        if self._free_dist is None or self._free_dist[0] != key:
+            self._free_dist = (key, ndimage.distance_transform_edt(~self.blocked()) * GRID_RESOLUTION)
+        return self._free_dist[1]
 
     def try_add(self, kind: str, pose, parts, movable: bool, clearance: float, against_wall: bool = False, group=()) -> bool:
         """Add an item (plus items in ``group`` placed with it) if it keeps
@@ -438,9 +474,8 @@ class _Builder:
         for k, (knd, p, prts, mov) in enumerate(candidates):
             name = f"item/{len(self.items) + k}-{knd}"
             new_items.append(Item(name, knd, tuple(float(v) for v in p), _place(name, p, prts), mov))
-        walls_grid = rasterize_boxes(spec, self.walls) | ~spec.floor_mask_rooms()
-        others = [b for it in self.items for b in it.boxes if b.zmin < BLOCKING_HEIGHT]
-        others_grid = rasterize_boxes(spec, others, inflate=clearance) if others else np.zeros_like(walls_grid)
+        walls_grid = self.walls_grid()
+        others_grid = self.items_grid(clearance)
         for it in new_items:
             blocking = [b for b in it.boxes if b.zmin < BLOCKING_HEIGHT] or list(it.boxes)
             own = rasterize_boxes(spec, blocking)
@@ -546,8 +581,7 @@ def _storage_maker(p: float):
 def _free_point(b: _Builder, rng, clearance: float, tries: int = 400, region=None):
     """A uniformly drawn point whose distance to obstacles exceeds ``clearance``."""
     spec = b.proto()
-    dist = ndimage.distance_transform_edt(~b.blocked()) * 1.0
-    dist *= 0.05
+    dist = b.free_distance()
     X, Y = spec.cell_centers()
     ok = dist > clearance
     if region is not None:
