@@ -109,8 +109,10 @@ def test_camera_height_and_tilt_are_as_configured(world):
 
 def test_pixel_labels(world):
     oracle = Oracle(world)
+    before = world.render("head")
     labels = oracle.pixel_labels()
     assert labels.shape == (240, 320)
+    assert np.array_equal(world.render("head"), before)  # one renderer serves labels and colour
     # the camera looks 15 degrees down from 0.5 m: the bottom row is floor
     assert (labels[-1] == 0).mean() > 0.5
     assert set(np.unique(labels)) <= {0, 1, 2, 3}

@@ -60,7 +60,7 @@ class SimWorld:
         # sensors (the sonar rays) are computed on demand only: see sensors_enabled()
         self.model.opt.disableflags |= int(self.mj.mjtDisableBit.mjDSBL_SENSOR)
         self.data = self.mj.MjData(self.model)
-        self._renderers: dict[tuple[int, int, bool], object] = {}
+        self._renderers: dict[tuple[int, int], object] = {}
         self._geom_labels: np.ndarray | None = None
         self.reset()
 
@@ -208,16 +208,22 @@ class SimWorld:
         self.spec = spec
 
     def renderer(self, width: int, height: int, *, segmentation: bool = False):
-        key = (int(width), int(height), bool(segmentation))
+        """The ``mujoco.Renderer`` of this world for ``width`` x ``height``
+        pixels, switched to segmentation (geom ids) or to colour."""
+        key = (int(width), int(height))
         buf = (int(self.model.vis.global_.offwidth), int(self.model.vis.global_.offheight))
         if not (0 < key[0] <= buf[0] and 0 < key[1] <= buf[1]):
             raise InvalidInputError(f"render size {width}x{height} is outside 1x1 .. {buf[0]}x{buf[1]} for this world")
         if key not in self._renderers:
-            r = self.mj.Renderer(self.model, height=int(height), width=int(width))
-            if segmentation:
-                r.enable_segmentation_rendering()
-            self._renderers[key] = r
-        return self._renderers[key]
+            # one renderer a size serves colour and segmentation: each uploads the world's textures
+            # (about 100 MB in a lab), 1.6 s a renderer with EGL here (2026-12-16)
+            self._renderers[key] = self.mj.Renderer(self.model, height=int(height), width=int(width))
+        r = self._renderers[key]
+        if segmentation:
+            r.enable_segmentation_rendering()
+        else:
+            r.disable_segmentation_rendering()
+        return r
 
     def _scene_option(self, *, show_robot: bool, show_ceiling: bool):
         opt = self.mj.MjvOption()
