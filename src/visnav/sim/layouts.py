@@ -445,7 +445,7 @@ class _Builder:
         """
         key = tuple(map(id, self.items))
         done, grid = self._items_grids.get(inflate, ((), None))
-        if grid is None or key[: len(done)] != done:  # first call, or items were removed: from scratch
+        if grid is None or key[: len(done)] != done:  # first call (items are only ever appended)
             done, grid = (), np.zeros(self.proto().cell_centers()[0].shape, bool)
         new = [b for it in self.items[len(done):] for b in it.boxes if b.zmin < BLOCKING_HEIGHT]
         if new:
