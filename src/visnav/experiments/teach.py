@@ -157,23 +157,39 @@ def plan_teach_route(oracle: Oracle, n_waypoints: int, clearance_m: float, rng: 
     return np.vstack([legs[0]] + [leg[1:] for leg in legs[1:]])
 
 
-def _line_free(a, b, ok, spec) -> bool:
-    n = int(np.linalg.norm(b - a) / (GRID_RESOLUTION / 2)) + 2
-    s = np.linspace(0, 1, n)[:, None]
-    p = a[None] * (1 - s) + b[None] * s
+def _farthest_in_sight(xy: np.ndarray, i: int, ok, spec, steps: dict) -> int:
+    """The last route point ``j > i + 1`` joined to ``xy[i]`` by a straight
+    line over ``ok`` cells, else ``i + 1``.
+
+    A line is sampled every half grid cell (``n`` points, ends included);
+    all candidate lines are tested at once. ``steps`` caches
+    ``np.linspace(0, 1, n)`` by ``n``.
+    """
+    js = np.arange(i + 2, len(xy))
+    if len(js) == 0:
+        return i + 1
+    a = xy[i]
+    ns = [int(np.linalg.norm(xy[j] - a) / (GRID_RESOLUTION / 2)) + 2 for j in js]
+    for n in ns:
+        if n not in steps:
+            steps[n] = np.linspace(0, 1, n)
+    s = np.concatenate([steps[n] for n in ns])[:, None]
+    b = np.repeat(xy[js], ns, axis=0)
+    p = a[None] * (1 - s) + b * s
     r, c = spec.world_to_cell(p[:, 0], p[:, 1])
-    return bool(ok[r, c].all())
+    starts = np.concatenate([[0], np.cumsum(ns)[:-1]])
+    free = np.logical_and.reduceat(ok[r, c], starts)
+    return int(js[free].max()) if free.any() else i + 1
 
 
 def _shortcut(xy: np.ndarray, ok, spec) -> np.ndarray:
+    """Route points ``xy`` (N, 2) thinned by line of sight over ``ok``: from
+    each kept point straight to the farthest later point it sees."""
     out = [xy[0]]
-    i = 0
+    i, steps = 0, {}
     while i < len(xy) - 1:
-        j = len(xy) - 1
-        while j > i + 1 and not _line_free(xy[i], xy[j], ok, spec):
-            j -= 1
-        out.append(xy[j])
-        i = j
+        i = _farthest_in_sight(xy, i, ok, spec, steps)
+        out.append(xy[i])
     return np.array(out)
 
 
