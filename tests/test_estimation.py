@@ -90,6 +90,22 @@ def test_detectors_match_a_shifted_image(detector):
     assert abs(res.fit.H[0, 2] + 11) < 1.0 and abs(res.fit.H[1, 2] - 7) < 1.0
 
 
+@pytest.mark.parametrize("detector", ["orb", "akaze"])
+def test_binary_matching_equals_brute_force_with_opencv(detector):
+    # match() takes binary descriptors' two nearest neighbours from FAISS; the ratio test must keep
+    # exactly the pairs that OpenCV's brute force gives (ties of the first two fail it either way)
+    cfg = FeatureConfig(detector, 1000)
+    imgs = [_photo("camera"), _photo("astronaut"), np.roll(_photo("camera"), (9, -4), axis=(0, 1)),
+            cv2.resize(_photo("camera"), None, fx=0.8, fy=0.8)]
+    feats = [detect(im, cfg) for im in imgs]
+    for a in feats:
+        for b in feats:
+            dist, idx = cv2.batchDistance(a.descriptors, b.descriptors, cv2.CV_32S, normType=cv2.NORM_HAMMING, K=2)
+            keep = dist[:, 0] < cfg.ratio * dist[:, 1]
+            want = np.column_stack([np.flatnonzero(keep), idx[keep, 0]])
+            assert np.array_equal(match(a, b, cfg), want)
+
+
 def test_cross_check_is_mutual():
     img = _photo("camera")
     a = detect(img, FeatureConfig("orb", 300))

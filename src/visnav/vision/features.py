@@ -2,7 +2,7 @@
 
 ORB is the default (fast enough for the servo loop: about 3 ms per 320x240
 frame); SIFT and AKAZE are selectable. Matching is a brute-force k-NN with
-Lowe's ratio test, optionally a mutual (cross) check. For wide viewpoint
+Lowe's ratio test (Lowe 2004), optionally a mutual (cross) check. For wide viewpoint
 changes, :func:`detect` with ``affine=True`` runs the detector on affine
 simulated views (ASIFT, Morel & Yu 2009, as ``cv2.AffineFeature``).
 """
@@ -117,8 +117,36 @@ def orb_detector(cfg: FeatureConfig):
     return _detector(cfg)[0]
 
 
+def _hamming_two_nearest(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact two nearest neighbours in ``b`` (M, bytes) of each row of ``a``
+    (N, bytes), binary descriptors by Hamming distance: distances (N, 2)
+    int32 (bits) and indices (N, 2).
+
+    FAISS's brute-force binary index on one thread (its OpenMP threads only
+    compete with the test or mission workers on a small machine): 7-9 ms for
+    1000 by 1000 ORB descriptors against 18-30 ms for ``cv2.batchDistance``
+    (2026-12-16). Ties may be ordered differently, which no ratio test below
+    1 can see: a tie of the first two neighbours fails it either way.
+    """
+    import faiss  # noqa: PLC0415 - heavy import
+
+    index = faiss.IndexBinaryFlat(8 * b.shape[1])
+    index.add(np.ascontiguousarray(b))
+    threads = faiss.omp_get_max_threads()
+    faiss.omp_set_num_threads(1)
+    try:
+        dist, idx = index.search(np.ascontiguousarray(a), 2)
+    finally:
+        faiss.omp_set_num_threads(threads)
+    return dist, idx
+
+
 def match(a: Features, b: Features, cfg: FeatureConfig | None = None) -> np.ndarray:
     """Putative matches between two feature sets.
+
+    Binary descriptors with a ratio test find their two nearest neighbours
+    with FAISS (:func:`_hamming_two_nearest`), others with OpenCV's
+    brute force (``cv2.batchDistance``) or, for large float sets, FLANN.
 
     Returns
     -------
@@ -134,6 +162,8 @@ def match(a: Features, b: Features, cfg: FeatureConfig | None = None) -> np.ndar
         knn = flann.knnMatch(a.descriptors, b.descriptors, k=2)
         dist = np.array([[m[0].distance, m[1].distance] if len(m) == 2 else [0.0, 0.0] for m in knn], np.float32)
         idx = np.array([[m[0].trainIdx, m[1].trainIdx] if len(m) == 2 else [-1, -1] for m in knn], np.int64)
+    elif a.norm == cv2.NORM_HAMMING and 0.0 < cfg.ratio < 1.0 and not cfg.cross_check:
+        dist, idx = _hamming_two_nearest(a.descriptors, b.descriptors)
     else:
         # exact k-NN, vectorised (no per-match Python objects: this is the servo loop's hot path)
         dist, idx = cv2.batchDistance(a.descriptors, b.descriptors, _dist_type(a.norm), normType=a.norm, K=2)
