@@ -32,14 +32,15 @@ def test_demo_builds_the_image_database(tmp_path, gl_backend):
 
 
 @pytest.mark.slow
-@pytest.mark.xdist_group("explore")  # on test_explore's worker: it reuses their trained geometric context
 def test_demo_explores_then_navigates_to_a_goal_view(tmp_path, gl_backend):
     """`visnav demo` end to end: exploration, then a tour leg scored by the oracle.
 
     The exploration stops at 240 simulated seconds (the demo runs until no
     horizon is left, 466 s on this world) with the explore tests' smaller
     classifier training: on 2026-12-16 it reached coverage 0.995 with 102
-    views in 244 s simulated, and the whole test took 7 min instead of 11-14.
+    views in 244 s simulated, and the whole test took 6-7 min instead of
+    11-14. It runs beside the explore tests (not in their xdist group, whose
+    trained classifier it could share): the two workers then finish together.
     """
     from visnav.experiments.demo import run_demo
     from visnav.exploration.explorer import ExplorerConfig
