@@ -87,7 +87,7 @@ def train_floor_classifier(robot_cfg: RobotConfig, views_per_world: int = 30, pr
         w = SimWorld(layout, seed, robot_config=robot_cfg)
         oracle = Oracle(w)
         for light in ("normal", "dim", "warm"):
-            w.set_lighting(light)  # the renders of a world built with that preset, about 5 s cheaper
+            w.set_lighting(light)  # renders as a world built with that preset, without building it again
             a, b = _label_views(w, oracle, max(1, views_per_world // 3), rng)
             imgs += a
             labs += b

@@ -195,8 +195,9 @@ class SimWorld:
         Sets the lamps' diffuse light, the lamp panels' material and the
         headlight's ambient term in ``model`` as :func:`~visnav.sim.layouts.make_world`
         would for that preset (:func:`~visnav.sim.layouts.relight`); the
-        renders then equal those of a world built with it. About 5 s cheaper
-        than a new world with its renderers (2026-12-16).
+        renders then equal those of a world built with it. A new lab world
+        with its renderer costs about 2 s here (2026-12-16), most of it the
+        renderer's texture upload.
         """
         spec = relight(self.spec, preset)
         mj, m = self.mj, self.model
