@@ -340,9 +340,10 @@ class _Builder:
         self._proto = None
         # grids of what is placed so far, kept up to date as walls and items are appended: a lab
         # tries hundreds of placements, and rasterizing every box again for each took about 1 s a world
-        self._walls_grid: tuple[tuple, np.ndarray] | None = None
-        self._items_grids: dict[float, tuple[tuple, np.ndarray]] = {}
-        self._free_dist: tuple[tuple, np.ndarray] | None = None
+        # (how many walls / items they cover, grid)
+        self._walls_grid: tuple[int, np.ndarray] | None = None
+        self._items_grids: dict[float, tuple[int, np.ndarray]] = {}
+        self._free_dist: tuple[tuple[int, int], np.ndarray] | None = None
 
     # a throwaway spec for grid helpers (bounds and rooms only)
     def proto(self) -> WorldSpec:
@@ -430,10 +431,9 @@ class _Builder:
     # furniture -----------------------------------------------------------
     def walls_grid(self) -> np.ndarray:
         """Cells of the walls and outside the rooms, bool (rows, cols); do not modify."""
-        key = tuple(map(id, self.walls))
-        if self._walls_grid is None or self._walls_grid[0] != key:
+        if self._walls_grid is None or self._walls_grid[0] != len(self.walls):
             spec = self.proto()
-            self._walls_grid = (key, rasterize_boxes(spec, self.walls) | ~spec.floor_mask_rooms())
+            self._walls_grid = (len(self.walls), rasterize_boxes(spec, self.walls) | ~spec.floor_mask_rooms())
         return self._walls_grid[1]
 
     def items_grid(self, inflate: float = 0.0) -> np.ndarray:
@@ -441,16 +441,16 @@ class _Builder:
         grown by ``inflate`` metres, bool (rows, cols); do not modify.
 
         Equals ``rasterize_boxes`` of all those boxes: only the items added
-        since the last call are rasterized (a footprint is a union of boxes).
+        since the last call are rasterized (a footprint is a union of boxes;
+        items and walls are only ever appended).
         """
-        key = tuple(map(id, self.items))
-        done, grid = self._items_grids.get(inflate, ((), None))
-        if grid is None or key[: len(done)] != done:  # first call (items are only ever appended)
-            done, grid = (), np.zeros(self.proto().cell_centers()[0].shape, bool)
-        new = [b for it in self.items[len(done):] for b in it.boxes if b.zmin < BLOCKING_HEIGHT]
+        done, grid = self._items_grids.get(inflate, (0, None))
+        if grid is None:
+            grid = np.zeros(self.proto().cell_centers()[0].shape, bool)
+        new = [b for it in self.items[done:] for b in it.boxes if b.zmin < BLOCKING_HEIGHT]
         if new:
             grid = grid | rasterize_boxes(self.proto(), new, inflate=inflate)
-        self._items_grids[inflate] = (key, grid)
+        self._items_grids[inflate] = (len(self.items), grid)
         return grid
 
     def blocked(self) -> np.ndarray:
@@ -459,7 +459,7 @@ class _Builder:
 
     def free_distance(self) -> np.ndarray:
         """Distance of each cell to the nearest blocked cell, (rows, cols) metres; do not modify."""
-        key = (tuple(map(id, self.walls)), tuple(map(id, self.items)))
+        key = (len(self.walls), len(self.items))
         if self._free_dist is None or self._free_dist[0] != key:
             self._free_dist = (key, ndimage.distance_transform_edt(~self.blocked()) * GRID_RESOLUTION)
         return self._free_dist[1]

@@ -16,7 +16,7 @@ from visnav.sim.config import MAX_RESOLUTION, RobotConfig
 from visnav.sim.layouts import WorldSpec
 from visnav.sim.textures import POSTERS, SURFACES, texture_png
 
-__all__ = ["world_xml", "assets", "used_textures", "sonar_ray_name", "ROBOT_GEOM_GROUP", "CEILING_GEOM_GROUP"]
+__all__ = ["world_xml", "assets", "used_textures", "sonar_ray_name", "lamp_look", "ROBOT_GEOM_GROUP", "CEILING_GEOM_GROUP"]
 
 #: Geom groups: the robot's own geoms and the ceiling can be hidden per view.
 ROBOT_GEOM_GROUP = 2
@@ -83,6 +83,13 @@ def _box_xml(b, group: int = 0) -> str:
         f"<geom name={quoteattr(b.name)} type=\"box\" pos=\"{_f(*b.center)}\" quat=\"{_f(*q)}\" "
         f'size="{_f(*b.half)}" {look}{extra}/>'
     )
+
+
+def lamp_look(light) -> tuple[tuple[float, float, float], str]:
+    """A ceiling lamp's diffuse RGB as MuJoCo gets it (black when off) and
+    the material of its panel; the world's XML and
+    :meth:`~visnav.sim.world.SimWorld.set_lighting` both use it."""
+    return (light.diffuse if light.on else (0.0, 0.0, 0.0)), ("lamp_on" if light.on else "lamp_off")
 
 
 def sonar_ray_name(sonar: int, ray: int) -> str:
@@ -180,14 +187,14 @@ def world_xml(spec: WorldSpec, cfg: RobotConfig, *, width: int | None = None, he
     geoms += [_box_xml(b) for b in spec.all_boxes()]
     lights = []
     for li in spec.lights:
-        d = li.diffuse if li.on else (0.0, 0.0, 0.0)
+        d, lamp_material = lamp_look(li)
         lights.append(
             f'<light name="{li.name}" pos="{_f(*li.pos)}" dir="0 0 -1" type="spot" castshadow="false" '
             f'cutoff="85" exponent="2" attenuation="1 0.06 0.015" diffuse="{_f(*d)}" specular="0.1 0.1 0.1"/>'
         )
         geoms.append(
             f'<geom name="lamp/{li.name}" type="box" pos="{_f(li.pos[0], li.pos[1], spec.wall_height - 0.005)}" '
-            f'size="0.3 0.3 0.005" material="{"lamp_on" if li.on else "lamp_off"}" group="{CEILING_GEOM_GROUP}" contype="0" conaffinity="0"/>'
+            f'size="0.3 0.3 0.005" material="{lamp_material}" group="{CEILING_GEOM_GROUP}" contype="0" conaffinity="0"/>'
         )
     person = ""
     if spec.person_path is not None:

@@ -16,7 +16,7 @@ from visnav.errors import InvalidInputError
 from visnav.sim.config import RobotConfig, WorldOptions
 from visnav.sim.gl import import_mujoco
 from visnav.sim.layouts import WorldSpec, make_world, relight
-from visnav.sim.mjcf import CEILING_GEOM_GROUP, ROBOT_GEOM_GROUP, assets, world_xml
+from visnav.sim.mjcf import CEILING_GEOM_GROUP, ROBOT_GEOM_GROUP, assets, lamp_look, world_xml
 
 __all__ = ["SimWorld"]
 
@@ -201,10 +201,11 @@ class SimWorld:
         """
         spec = relight(self.spec, preset)
         mj, m = self.mj, self.model
-        mat = {on: mj.mj_name2id(m, mj.mjtObj.mjOBJ_MATERIAL, "lamp_on" if on else "lamp_off") for on in (True, False)}
         for li in spec.lights:
-            m.light_diffuse[mj.mj_name2id(m, mj.mjtObj.mjOBJ_LIGHT, li.name)] = li.diffuse if li.on else (0.0, 0.0, 0.0)
-            m.geom_matid[mj.mj_name2id(m, mj.mjtObj.mjOBJ_GEOM, f"lamp/{li.name}")] = mat[li.on]
+            diffuse, material = lamp_look(li)
+            m.light_diffuse[mj.mj_name2id(m, mj.mjtObj.mjOBJ_LIGHT, li.name)] = diffuse
+            m.geom_matid[mj.mj_name2id(m, mj.mjtObj.mjOBJ_GEOM, f"lamp/{li.name}")] = \
+                mj.mj_name2id(m, mj.mjtObj.mjOBJ_MATERIAL, material)
         m.vis.headlight.ambient[:] = spec.ambient
         self.spec = spec
 
