@@ -30,7 +30,12 @@ __all__ = ["GlobalDescriptorConfig", "global_descriptor", "global_descriptors"]
 @dataclass(frozen=True)
 class GlobalDescriptorConfig:
     """Grid of ``step``-pixel cells over the image resized to ``size`` (W, H);
-    each cell described by one SIFT descriptor of diameter ``step``."""
+    each cell centre described by one SIFT descriptor of keypoint size
+    ``step``. OpenCV's descriptor window for that size is four histogram
+    cells of ``3 * step / 2`` pixels, 6 x ``step`` (96 pixels) across, so
+    neighbouring descriptors overlap and each sees a large part of the
+    image; that window is also what the descriptor's time goes to (about
+    0.5 ms a grid point on this machine, 2026-12-16)."""
 
     size: tuple[int, int] = (160, 120)
     step: int = 16
