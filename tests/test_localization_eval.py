@@ -65,4 +65,8 @@ def test_bench_memory_small(tmp_path, gl_backend):
         row = res["sizes"][n]
         assert row["exact"]["recall@1"] >= row["hnsw"]["recall@1"] - 0.2
         assert row["exact"]["ms_per_query_median"] > 0 and row["hybrid_ms_per_query_median"] > 0
+        for kind in ("exact", "hnsw"):  # the latency's two parts
+            r = row[kind]
+            assert r["descriptor_ms_median"] > 0 and r["search_ms_median"] >= 0
+            assert r["descriptor_ms_median"] <= r["ms_per_query_median"]
     assert res["bytes_per_view"]["total"] > res["bytes_per_view"]["png"] > 1000

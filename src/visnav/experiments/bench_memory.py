@@ -6,7 +6,8 @@ placement, so 10 000 views take minutes, not hours); queries are rendered
 memory size (default 100, 1 000 and 10 000 views) it measures, per query:
 
 * ``exact`` / ``hnsw``: the whole-image descriptor plus the index search
-  (ms), and recall@1 against the rule of ``eval localization`` (the
+  (ms; ``descriptor_ms_median`` and ``search_ms_median`` are the two parts),
+  and recall@1 against the rule of ``eval localization`` (the
   retrieved view is the one nearest the query's true camera pose, 5 cm
   ties), with ``recall_difference`` = exact - hnsw;
 * ``hybrid_ms``: the full default localization (shortlist of 50 by the
@@ -112,13 +113,19 @@ def bench_memory(json_path, *, sizes=(100, 1000, 10000), queries: int = 200, see
             tb = time.perf_counter()
             index.add(D[:n])
             build = time.perf_counter() - tb
-            hits, times = 0, []
+            hits, times, desc_ms = 0, [], []
             for im, qc in zip(q_images, q_cams):
                 ts = time.perf_counter()
-                _, idx = index.search(global_descriptor(im, cfg.descriptor), 1)
+                v = global_descriptor(im, cfg.descriptor)
+                tm = time.perf_counter()
+                _, idx = index.search(v, 1)
                 times.append((time.perf_counter() - ts) * 1000)
+                desc_ms.append((tm - ts) * 1000)
                 hits += int(idx[0, 0]) in correct_views(qc, Cw)
+            # the query's latency is the descriptor plus the search; both parts are reported too
+            search_ms = np.array(times) - np.array(desc_ms)
             row[kind] = {"ms_per_query_median": float(np.median(times)), "ms_per_query_p95": float(np.percentile(times, 95)),
+                         "descriptor_ms_median": float(np.median(desc_ms)), "search_ms_median": float(np.median(search_ms)),
                          "recall@1": hits / len(q_images), "build_s": build}
             if kind == "hnsw":
                 hnsw = index
@@ -135,7 +142,8 @@ def bench_memory(json_path, *, sizes=(100, 1000, 10000), queries: int = 200, see
         row["hnsw_index_bytes_per_view"] = int(D.shape[1] * 4 + 2 * 32 * 4)
         results[str(n)] = row
         say(f"{n} views: exact {row['exact']['ms_per_query_median']:.2f} ms recall {row['exact']['recall@1']:.3f}; "
-            f"hnsw {row['hnsw']['ms_per_query_median']:.2f} ms recall {row['hnsw']['recall@1']:.3f}; "
+            f"hnsw {row['hnsw']['ms_per_query_median']:.2f} ms (search {row['hnsw']['search_ms_median']:.2f}) "
+            f"recall {row['hnsw']['recall@1']:.3f}; "
             f"hybrid {row['hybrid_ms_per_query_median']:.1f} ms")
     payload = {
         "sizes": results,
