@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 from skimage import data
 
+from visnav.appearance.global_descriptor import GlobalDescriptorConfig, global_descriptor
+from visnav.appearance.retrieval import HybridConfig
 from visnav.errors import InvalidInputError, LocalizationError, NoPathError, StoreError
 from visnav.geometry.camera import intrinsics_from_hfov
 from visnav.memory.experience import ExperienceConfig, VisualExperience
@@ -53,6 +55,29 @@ def test_localize_persist_and_reload(tmp_path):
         assert again.path(ids[0], ids[-1]) == ids
         e = again.edge_between(ids[3], ids[2])
         assert np.allclose(e["rel_pose"], [0.0, -0.3, 0.0], atol=1e-9)
+
+
+def test_a_memory_keeps_the_descriptor_grid_it_was_built_with(tmp_path):
+    # memories built before the grid moved to 80 x 60 store their 160 x 120 grid; views added
+    # after reopening must be described the same way, or the index would compare unlike vectors
+    old = GlobalDescriptorConfig(size=(160, 120), step=16, sigma=1.6)
+    assert old != GlobalDescriptorConfig() and old.dim == GlobalDescriptorConfig().dim
+    cfg = ExperienceConfig(retrieval=HybridConfig(descriptor=old))
+    stored_before_sigma = cfg.to_dict()
+    del stored_before_sigma["retrieval"]["descriptor"]["sigma"]
+    assert ExperienceConfig.from_dict(stored_before_sigma) == cfg  # such stores were built with SIFT's 1.6
+    exp = VisualExperience.create(tmp_path / "m.sqlite", K, cfg)
+    for i, name in enumerate(SOURCES[:3]):
+        exp.add_view(_scene(name), [i * 1.0, 0.0, 0.0])
+    exp.close()
+    with VisualExperience.open(tmp_path / "m.sqlite") as again:
+        assert again.config.retrieval.descriptor == old
+        img = _scene(SOURCES[3])
+        vid = again.add_view(img, [3.0, 0.0, 0.0])
+    with ImageDatabase.open(tmp_path / "m.sqlite") as stored:
+        g = stored.view_arrays(vid)["global"]
+    assert np.allclose(g, global_descriptor(img, old)) and not np.allclose(g, global_descriptor(img))
+    assert float(g @ global_descriptor(img)) > 0.99  # the new grid describes the scene as the old one did
 
 
 def test_graph_paths_and_unreachable_goal(tmp_path):

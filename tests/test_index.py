@@ -51,6 +51,10 @@ def test_global_descriptor_shape_and_invariance():
     assert d @ global_descriptor(brighter) > 0.95 > d @ global_descriptor(other)
     with pytest.raises(InvalidInputError, match="uint8"):
         global_descriptor(img.astype(np.float32))
+    with pytest.raises(InvalidInputError, match="sigma"):
+        global_descriptor(img, GlobalDescriptorConfig(sigma=0.0))
+    # 80 x 60 with half of SIFT's smoothing describes the image as 160 x 120 with the usual one did
+    assert d @ global_descriptor(img, GlobalDescriptorConfig(size=(160, 120), step=16, sigma=1.6)) > 0.99
 
 
 def test_hybrid_empty_memory_is_a_typed_error():

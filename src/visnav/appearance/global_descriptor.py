@@ -31,19 +31,35 @@ __all__ = ["GlobalDescriptorConfig", "global_descriptor", "global_descriptors"]
 class GlobalDescriptorConfig:
     """Grid of ``step``-pixel cells over the image resized to ``size`` (W, H);
     each cell centre described by one SIFT descriptor of keypoint size
-    ``step``. OpenCV's descriptor window for that size is four histogram
-    cells of ``3 * step / 2`` pixels, 6 x ``step`` (96 pixels) across, so
+    ``step``, on the image smoothed by SIFT's Gaussian of ``sigma`` pixels.
+    OpenCV's descriptor window for that size is four histogram cells of
+    ``3 * step / 2`` pixels, 6 x ``step`` across (48 of the 80 pixels), so
     neighbouring descriptors overlap and each sees a large part of the
-    image; that window is also what the descriptor's time goes to (about
-    0.5 ms a grid point on this machine, 2026-12-16)."""
+    image.
 
-    size: tuple[int, int] = (160, 120)
-    step: int = 16
+    The window's area is what the descriptor's time goes to, so the grid
+    works on 80 x 60 pixels, a quarter of the 160 x 120 it used before,
+    with half of SIFT's usual smoothing (``sigma`` 0.8 instead of
+    OpenCV's 1.6) so that it smooths the scene as much as before: it is the
+    descriptor of 160 x 120 with step 16 at about a quarter of the time.
+    Measured on 60 corridor images (2026-12-16): mean cosine 0.999 (lowest
+    0.997) to the 160 x 120 descriptor, against 0.977 with ``sigma`` 1.6;
+    4.7 against 17.3 ms with two threads, 10.5 against 39.7 ms with one.
+
+    Memories keep the grid they were built with (it is part of their stored
+    configuration); configurations stored without ``sigma`` were built
+    with 1.6."""
+
+    size: tuple[int, int] = (80, 60)
+    step: int = 8
+    sigma: float = 0.8
 
     def validate(self) -> None:
         w, h = self.size
         if self.step < 4 or w < self.step or h < self.step:
             raise InvalidInputError(f"descriptor grid step {self.step} does not fit the size {w}x{h}")
+        if not self.sigma > 0:
+            raise InvalidInputError(f"descriptor sigma must be > 0 pixels, got {self.sigma}")
 
     @property
     def grid(self) -> tuple[int, int]:
@@ -56,7 +72,7 @@ class GlobalDescriptorConfig:
         return c * r * 128
 
 
-_SIFT = None
+_SIFT: dict[float, cv2.SIFT] = {}  # one extractor per smoothing
 
 
 def global_descriptor(image: np.ndarray, cfg: GlobalDescriptorConfig | None = None) -> np.ndarray:
@@ -67,19 +83,19 @@ def global_descriptor(image: np.ndarray, cfg: GlobalDescriptorConfig | None = No
     float32 array, shape (cfg.dim,)
         Unit L2 norm (all zeros for a flat image).
     """
-    global _SIFT
     cfg = cfg or GlobalDescriptorConfig()
     cfg.validate()
     grey = to_grey(image)
     w, h = cfg.size
     area = grey.shape[1] > w
     small = cv2.resize(grey, (w, h), interpolation=cv2.INTER_AREA if area else cv2.INTER_LINEAR)
-    if _SIFT is None:
-        _SIFT = cv2.SIFT_create()
+    sift = _SIFT.get(cfg.sigma)
+    if sift is None:
+        sift = _SIFT[cfg.sigma] = cv2.SIFT_create(sigma=cfg.sigma)
     cols, rows = cfg.grid
     s = cfg.step
     kps = [cv2.KeyPoint(float(s // 2 + i * s), float(s // 2 + j * s), float(s)) for j in range(rows) for i in range(cols)]
-    _, d = _SIFT.compute(small, kps)
+    _, d = sift.compute(small, kps)
     if d is None or len(d) != len(kps):  # pragma: no cover - compute keeps grid points inside the image
         raise InvalidInputError("dense SIFT dropped grid points; the grid does not fit the image")
     d = d.astype(np.float32)

@@ -146,7 +146,9 @@ class ExperienceConfig:
             r["features"] = FeatureConfig(**r["features"])
             from visnav.appearance.global_descriptor import GlobalDescriptorConfig  # noqa: PLC0415
 
-            r["descriptor"] = GlobalDescriptorConfig(**{**r["descriptor"], "size": tuple(r["descriptor"]["size"])})
+            # stores written before the descriptor's smoothing was a setting were built with SIFT's 1.6
+            r["descriptor"] = GlobalDescriptorConfig(**{"sigma": 1.6, **r["descriptor"],
+                                                        "size": tuple(r["descriptor"]["size"])})
             if "vocabulary" in r:  # stores written before the visual words lack it: the defaults apply
                 from visnav.appearance.vocabulary import VocabularyConfig  # noqa: PLC0415
 
