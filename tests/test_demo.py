@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from visnav.experiments.teach import TeachConfig, run_teach
+from visnav.memory.experience import VisualExperience
 from visnav.memory.store import ImageDatabase
 
 
@@ -29,6 +30,15 @@ def test_demo_builds_the_image_database(tmp_path, gl_backend):
         assert [v.facing for v in views[:4]] == ["front", "rear", "front", "rear"]
         assert abs(abs(views[1].pan_rad) - math.pi) < 0.01
         assert db.intrinsics.width == 320 and views[0].image.shape == (240, 320, 3)
+    # the stored poses are loop-closed; the odometry's stay readable beside them
+    lc = summary["loop_closure"]
+    assert lc is not None and lc["accepted"] <= lc["registered"] <= lc["tried"]
+    with VisualExperience.open(tmp_path / "memory.sqlite") as exp:
+        assert exp.poses_loop_closed
+        odo = np.array([exp.odometry_pose(v) for v in exp.view_ids])
+        stored = np.array([exp.info(v)["odom_pose"] for v in exp.view_ids])
+        assert np.allclose(odo[0], 0.0, atol=0.02) and np.allclose(stored[0], odo[0])  # the first view anchors F
+        assert np.abs(stored[:, :2] - odo[:, :2]).max() <= lc["max_shift_m"] + 1e-9
 
 
 @pytest.mark.slow

@@ -2,9 +2,10 @@
 
 Protocol
 --------
-1. Memory: the teach route of :mod:`visnav.experiments.teach` (or a memory
-   folder given with ``memory_dir``, e.g. one built by exploration, with its
-   ``truth.json``) becomes a :class:`~visnav.memory.experience.VisualExperience`;
+1. Memory: the teach route of :mod:`visnav.experiments.teach`, its poses
+   loop-closed (or a memory folder given with ``memory_dir``, e.g. one built
+   by exploration, with its ``truth.json``) becomes a
+   :class:`~visnav.memory.experience.VisualExperience`;
    consecutive places are joined by edges, and the appearance models are fitted.
 2. Query sets, rendered by putting the robot at poses it never stored:
 
@@ -53,7 +54,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -232,7 +233,7 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
     if cfg.queries_on == "teach" and memory_dir is not None:
         route = prepare_out_dir(out / "teach-queries" if out else Path(json_path).with_suffix("").parent / "teach-queries")
         say(f"teach route on {cfg.layout} seed {cfg.seed}, for the query poses only")
-        run_teach(teach_cfg, route, progress=False)
+        run_teach(replace(teach_cfg, loop_closure=None), route, progress=False)  # its poses are not used
         route_truth = json.loads((route / "truth.json").read_text())
         q_traj, q_cams = np.array(route_truth["trajectory"]), np.array(route_truth["view_camera_pose"])
     base = _query_poses(q_traj, q_cams, n_pos, rng)

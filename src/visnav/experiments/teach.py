@@ -14,6 +14,14 @@ Outputs in the report folder: ``memory.sqlite`` (the image database),
 ``views.png`` (mosaic of the views), ``summary.json`` and ``truth.json``
 (ground truth for scoring: the true planar camera pose of every view and the
 driven trajectory; no algorithm reads it).
+
+When the route is driven, the stored poses are loop-closed as the explorer
+leaves its memory (:func:`~visnav.memory.posegraph.close_loops`): a teach
+route passes places more than once, and its odometry has drifted between the
+passes (views truly within 2.5 m of each other disagreed by 0.17-0.38 m at
+the 90th percentile on lab-cluttered seeds 10 and 5, 0.05-0.09 m after). The
+odometry's poses stay in the store; ``loop_closure=None`` keeps them as the
+stored poses.
 """
 
 from __future__ import annotations
@@ -31,6 +39,8 @@ from visnav.errors import NoPathError
 from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
 from visnav.experiments.figures import draw_floor_map, save_mosaic
 from visnav.geometry.pose import apply, compose, relative, wrap_angle
+from visnav.memory.experience import VisualExperience
+from visnav.memory.posegraph import PoseGraphConfig, close_loops
 from visnav.memory.store import ImageDatabase
 from visnav.sim.config import RobotConfig, WorldOptions, config_to_dict
 from visnav.sim.layouts import GRID_RESOLUTION
@@ -43,7 +53,9 @@ __all__ = ["grid_graph", "TeachConfig", "plan_teach_route", "run_teach"]
 
 @dataclass(frozen=True)
 class TeachConfig:
-    """Parameters of the teach run (the demo's defaults)."""
+    """Parameters of the teach run (the demo's defaults); ``loop_closure``:
+    the pose graph that corrects the stored poses when the route is driven
+    (None: the odometry's poses stay the stored ones)."""
 
     layout: str = "lab-cluttered"
     seed: int = 0
@@ -57,6 +69,7 @@ class TeachConfig:
     max_sim_time_s: float = 900.0
     options: WorldOptions = field(default_factory=WorldOptions)
     robot: RobotConfig = field(default_factory=RobotConfig)
+    loop_closure: PoseGraphConfig | None = field(default_factory=PoseGraphConfig)
 
 
 def _planning_grid(oracle: Oracle, clearance: float) -> np.ndarray:
@@ -296,6 +309,12 @@ def run_teach(cfg: TeachConfig, out_dir: str | Path, *, progress: bool = True) -
     pick = stored if len(stored) <= 24 else [stored[i] for i in np.linspace(0, len(stored) - 1, 24).astype(int)]
     save_mosaic([v.image for v in pick], [f"#{v.id} place {v.place} {v.facing}" for v in pick], out / "views.png")
     db.close()
+    loop_report = None
+    if cfg.loop_closure is not None and len(stored) > 1:
+        say("closing the loops of the stored poses")
+        with VisualExperience.open(out / "memory.sqlite") as exp:
+            _, rep = close_loops(exp, cfg.loop_closure)
+        loop_report = rep.to_dict()
 
     summary = {
         "stage": "teach",
@@ -312,6 +331,7 @@ def run_teach(cfg: TeachConfig, out_dir: str | Path, *, progress: bool = True) -
         "odometry_drift_max_m": float(drift.max()),
         "odometry_drift_fraction": float(drift[-1] / max(driven, 1e-9)),
         "odometry_heading_error_final_deg": float(np.degrees(heading_err[-1])),
+        "loop_closure": loop_report,
         "sim_time_s": world.time,
         "wall_time_s": time.perf_counter() - t_wall,
         "files": {"memory": "memory.sqlite", "map": "map.png", "views": "views.png"},
