@@ -18,10 +18,11 @@ driven trajectory; no algorithm reads it).
 When the route is driven, the stored poses are loop-closed as the explorer
 leaves its memory (:func:`~visnav.memory.posegraph.close_loops`): a teach
 route passes places more than once, and its odometry has drifted between the
-passes (views truly within 2.5 m of each other disagreed by 0.17-0.38 m at
-the 90th percentile on lab-cluttered seeds 10 and 5, 0.05-0.09 m after). The
-odometry's poses stay in the store; ``loop_closure=None`` keeps them as the
-stored poses.
+passes, while the floor check of the localization places a query's nearest
+view through the stored poses (views truly within 2.5 m of each other
+disagreed by 0.14-0.51 m at the 90th percentile on thirteen sim worlds,
+0.03-0.11 m after). The odometry's poses stay in the store;
+``loop_closure=None`` keeps them as the stored poses.
 """
 
 from __future__ import annotations
