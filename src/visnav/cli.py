@@ -184,7 +184,9 @@ def _run(args) -> int:
         options, robot = _configs(args)
         summary = run_teach(TeachConfig(layout=args.layout, seed=args.seed, options=options, robot=robot), args.out,
                             progress=progress)
-        print(f"teach: {summary['views']} views stored in {Path(args.out) / 'memory.sqlite'}")
+        lc = summary["loop_closure"]
+        closed = f", poses loop-closed by {lc['accepted']} floor edges" if lc else ""
+        print(f"teach: {summary['views']} views stored in {Path(args.out) / 'memory.sqlite'}{closed}")
         return 0
     if args.command == "explore":
         from visnav.experiments.explore import ExploreConfig, run_explore  # noqa: PLC0415
