@@ -7,7 +7,8 @@ import pytest
 
 from visnav.errors import InvalidInputError
 from visnav.experiments.bench_memory import bench_memory
-from visnav.experiments.eval_localization import LocalizationEvalConfig, correct_views, eval_localization
+from visnav.experiments.eval_localization import (LocalizationEvalConfig, correct_views, eval_localization,
+                                                  rate_by_nearest_view)
 from visnav.experiments.teach import TeachConfig
 
 
@@ -16,6 +17,17 @@ def test_correctness_rule():
     assert list(correct_views(np.array([0.1, 0.0, 0.0]), views)) == [0]
     assert list(correct_views(np.array([0.0, 0.0, 3.0]), views)) == [2]  # heading counts (0.5 m/rad)
     assert list(correct_views(np.array([0.26, 0.0, 0.0]), views)) == [0, 3]  # a tie within 5 cm
+
+
+def test_rate_by_nearest_view_bins_the_queries_by_how_far_their_nearest_view_is():
+    recs = [{"d_nearest_m": d, "correct": c} for d, c in
+            [(0.05, True), (0.19, False), (0.2, True), (0.7, True), (2.4, False), (1.5, False)]]
+    bins = rate_by_nearest_view(recs, edges_m=(0.0, 0.2, 1.0))
+    assert [(b["from_m"], b["to_m"], b["queries"], b["correct"]) for b in bins] == \
+        [(0.0, 0.2, 2, 1), (0.2, 1.0, 2, 2), (1.0, None, 2, 0)]
+    assert bins[0]["rate"] == 0.5 and bins[2]["rate"] == 0.0
+    assert rate_by_nearest_view(recs, edges_m=(0.0, 5.0))[1] == {"from_m": 5.0, "to_m": None, "queries": 0,
+                                                                 "correct": 0, "rate": None}
 
 
 @pytest.mark.slow
@@ -30,6 +42,10 @@ def test_localization_report(tmp_path, gl_backend):
     assert res["query_sets"]["route"]["hybrid"] >= 0.6  # far above chance (1 of ~40 views)
     reg = res["regret"]["route"]["hybrid"]
     assert reg["median_m"] >= 0.0 and reg["within_0.25_m"] >= res["query_sets"]["route"]["hybrid"]
+    by_near = res["by_nearest_view"]  # every query in one bin, the bins' hits adding up to the sets' rates
+    assert sum(b["queries"] for b in by_near) == sum(res["queries"].values())
+    assert sum(b["correct"] for b in by_near) == round(sum(res["query_sets"][k]["hybrid"] * n
+                                                          for k, n in res["queries"].items()))
     assert set(res["eigen_sweep"]) == {"kpca", "pca"} and set(res["eigen_sweep"]["kpca"]) == {"8", "10"}
     assert (tmp_path / "out" / "eigen_sweep.png").stat().st_size > 1000
     # one row per query of the default method, agreeing with its rate

@@ -70,11 +70,14 @@ from visnav.sim.config import LIGHTING_PRESETS
 from visnav.sim.oracle import Oracle
 from visnav.sim.world import SimWorld
 
-__all__ = ["LocalizationEvalConfig", "eval_localization", "correct_views", "view_distances", "join_route_graph"]
+__all__ = ["LocalizationEvalConfig", "eval_localization", "correct_views", "view_distances", "join_route_graph",
+           "rate_by_nearest_view"]
 
 HEADING_WEIGHT_M_PER_RAD = 0.5
 TIE_M = 0.05
 METHODS = ("hybrid", "kpca", "pca", "orb")
+#: bin edges (m, the rule's distance) of the rate against the query's distance to its nearest view
+NEAREST_VIEW_BINS_M = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.5)
 
 
 @dataclass(frozen=True)
@@ -178,6 +181,31 @@ def _score(exp: VisualExperience, method, images, cams, view_cams, ids_index) ->
                         "regret_m": float(d[got] - d[near]), "similarity": float(loc.similarity),
                         "floor_inliers": int(loc.floor_inliers)})
     return ok / max(len(images), 1), answers
+
+
+def rate_by_nearest_view(records: list[dict], edges_m=NEAREST_VIEW_BINS_M) -> list[dict]:
+    """The localization rate against the query's distance to its nearest view.
+
+    ``records``: answers as ``_score`` makes them (``d_nearest_m``, the
+    rule's distance ``||dp|| + 0.5 m/rad |dpsi|`` in m, and ``correct``);
+    ``edges_m``: increasing bin edges, the last bin open-ended. Returns one
+    dict per bin: ``from_m``, ``to_m`` (None for the last), ``queries``,
+    ``correct`` and ``rate`` (None for an empty bin). It separates what a
+    memory lacks (no view near where the robot stands) from what retrieval
+    gets wrong (a near view there, another answered), which the overall
+    rate mixes when two memories of different layouts are compared.
+    """
+    d = np.array([r["d_nearest_m"] for r in records], float)
+    ok = np.array([bool(r["correct"]) for r in records], bool)
+    edges = list(edges_m)
+    out = []
+    for i, lo in enumerate(edges):
+        hi = edges[i + 1] if i + 1 < len(edges) else None
+        m = (d >= lo) & (d < hi if hi is not None else True)
+        n = int(m.sum())
+        out.append({"from_m": float(lo), "to_m": None if hi is None else float(hi), "queries": n,
+                    "correct": int(ok[m].sum()), "rate": float(ok[m].mean()) if n else None})
+    return out
 
 
 def _write_answers(path: Path, answers: dict[str, list[dict]], cams: dict[str, np.ndarray]) -> None:
@@ -323,6 +351,8 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
         "eigen_sweep": sweep,
         # how much farther the retrieved view is than the nearest one (m, the rule's distance)
         "regret": regrets,
+        # the default method's rate against the query's distance to its nearest view (all sets together)
+        "by_nearest_view": rate_by_nearest_view([r for recs in answers.values() for r in recs]),
         "orb_all_sets": orb_all,
         "queries": {k: len(v[0]) for k, v in sets.items()},
         "ms_per_query": {m: float(np.mean(v)) for m, v in timing.items()},
