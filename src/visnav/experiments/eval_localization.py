@@ -43,6 +43,12 @@ scores below ``hybrid`` here, and is meant for a robot's query stream). The eige
 (Fig. 4.6) refits KPCA and PCA with 7-14 components and scores them on all
 query sets together.
 
+The JSON also gives, as ``by_nearest_view``, the default method's rate
+against the query's distance (the rule's) to its nearest view, all sets
+together (:func:`rate_by_nearest_view`): a memory that stored no view near
+where the robot stands and a retrieval that answers wrongly beside a near
+view both lower the rate, and only this tells them apart.
+
 Outputs besides the JSON (with ``out_dir``): ``eigen_sweep.png``,
 ``retrieval_examples.png`` (Fig. 4.7) and ``answers.csv``, one row per query
 of the default method: its set, true camera pose, the retrieved and the
