@@ -8,7 +8,7 @@ import pytest
 from visnav.errors import InvalidInputError
 from visnav.experiments.bench_memory import bench_memory
 from visnav.experiments.eval_localization import (LocalizationEvalConfig, correct_views, eval_localization,
-                                                  rate_by_nearest_view)
+                                                  format_by_nearest_view, rate_by_nearest_view)
 from visnav.experiments.teach import TeachConfig
 
 
@@ -26,6 +26,7 @@ def test_rate_by_nearest_view_bins_the_queries_by_how_far_their_nearest_view_is(
     assert [(b["from_m"], b["to_m"], b["queries"], b["correct"]) for b in bins] == \
         [(0.0, 0.2, 2, 1), (0.2, 1.0, 2, 2), (1.0, None, 2, 0)]
     assert bins[0]["rate"] == 0.5 and bins[2]["rate"] == 0.0
+    assert format_by_nearest_view(bins) == "0-0.2 m: 0.50 of 2; 0.2-1 m: 1.00 of 2; 1 m and farther: 0.00 of 2"
     assert rate_by_nearest_view(recs, edges_m=(0.0, 5.0))[1] == {"from_m": 5.0, "to_m": None, "queries": 0,
                                                                  "correct": 0, "rate": None}
 

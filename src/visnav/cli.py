@@ -287,7 +287,11 @@ def _run(args) -> int:
         print(f"eval vpr: default {res['default']} recall@1 {best['recall@1']:.3f}, recall@5 {best['recall@5']:.3f} -> {args.json}")
         return 0
     if args.command == "eval" and args.eval_command == "localization":
-        from visnav.experiments.eval_localization import LocalizationEvalConfig, eval_localization  # noqa: PLC0415
+        from visnav.experiments.eval_localization import (  # noqa: PLC0415
+            LocalizationEvalConfig,
+            eval_localization,
+            format_by_nearest_view,
+        )
         from visnav.sim.layouts import LAYOUTS  # noqa: PLC0415
 
         if args.layout not in LAYOUTS:
@@ -300,6 +304,7 @@ def _run(args) -> int:
         d = res["default"]
         print("eval localization: " + ", ".join(f"{k} {v[d]:.3f}" for k, v in res["query_sets"].items())
               + f" ({d}) -> {args.json}")
+        print("  by distance to the nearest view: " + format_by_nearest_view(res["by_nearest_view"]))
         return 0
     if args.command == "eval" and args.eval_command == "servo-sim":
         from visnav.experiments.servo_sim import eval_servo_sim  # noqa: PLC0415

@@ -77,7 +77,7 @@ from visnav.sim.oracle import Oracle
 from visnav.sim.world import SimWorld
 
 __all__ = ["LocalizationEvalConfig", "eval_localization", "correct_views", "view_distances", "join_route_graph",
-           "rate_by_nearest_view"]
+           "rate_by_nearest_view", "format_by_nearest_view"]
 
 HEADING_WEIGHT_M_PER_RAD = 0.5
 TIE_M = 0.05
@@ -212,6 +212,17 @@ def rate_by_nearest_view(records: list[dict], edges_m=NEAREST_VIEW_BINS_M) -> li
         out.append({"from_m": float(lo), "to_m": None if hi is None else float(hi), "queries": n,
                     "correct": int(ok[m].sum()), "rate": float(ok[m].mean()) if n else None})
     return out
+
+
+def format_by_nearest_view(bins: list[dict]) -> str:
+    """One line for :func:`rate_by_nearest_view`'s bins, the empty ones left
+    out, e.g. ``0-0.2 m: 0.98 of 170; 1.5 m and farther: 0.26 of 34``."""
+    parts = []
+    for b in bins:
+        if b["queries"]:
+            where = f"{b['from_m']:g}-{b['to_m']:g} m" if b["to_m"] is not None else f"{b['from_m']:g} m and farther"
+            parts.append(f"{where}: {b['rate']:.2f} of {b['queries']}")
+    return "; ".join(parts)
 
 
 def _write_answers(path: Path, answers: dict[str, list[dict]], cams: dict[str, np.ndarray]) -> None:
