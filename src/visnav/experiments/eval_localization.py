@@ -199,7 +199,8 @@ def rate_by_nearest_view(records: list[dict], edges_m=NEAREST_VIEW_BINS_M) -> li
     ``correct`` and ``rate`` (None for an empty bin). It separates what a
     memory lacks (no view near where the robot stands) from what retrieval
     gets wrong (a near view there, another answered), which the overall
-    rate mixes when two memories of different layouts are compared.
+    rate mixes when two memories whose views stand in different places are
+    compared (an explored and a teach memory).
     """
     d = np.array([r["d_nearest_m"] for r in records], float)
     ok = np.array([bool(r["correct"]) for r in records], bool)
