@@ -206,11 +206,10 @@ def rate_by_nearest_view(records: list[dict], edges_m=NEAREST_VIEW_BINS_M) -> li
     ok = np.array([bool(r["correct"]) for r in records], bool)
     edges = list(edges_m)
     out = []
-    for i, lo in enumerate(edges):
-        hi = edges[i + 1] if i + 1 < len(edges) else None
-        m = (d >= lo) & (d < hi if hi is not None else True)
+    for lo, hi in zip(edges, edges[1:] + [math.inf]):
+        m = (d >= lo) & (d < hi)
         n = int(m.sum())
-        out.append({"from_m": float(lo), "to_m": None if hi is None else float(hi), "queries": n,
+        out.append({"from_m": float(lo), "to_m": None if math.isinf(hi) else float(hi), "queries": n,
                     "correct": int(ok[m].sum()), "rate": float(ok[m].mean()) if n else None})
     return out
 
