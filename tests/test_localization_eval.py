@@ -8,8 +8,9 @@ import pytest
 from visnav.errors import InvalidInputError
 from visnav.experiments.bench_memory import bench_memory
 from visnav.experiments.eval_localization import (LocalizationEvalConfig, correct_views, eval_localization,
-                                                  format_by_nearest_view, rate_by_nearest_view)
+                                                  floor_query_poses, format_by_nearest_view, rate_by_nearest_view)
 from visnav.experiments.teach import TeachConfig
+from visnav.sim import Oracle, SimWorld
 
 
 def test_correctness_rule():
@@ -29,6 +30,22 @@ def test_rate_by_nearest_view_bins_the_queries_by_how_far_their_nearest_view_is(
     assert format_by_nearest_view(bins) == "0-0.2 m: 0.50 of 2; 0.2-1 m: 1.00 of 2; 1 m and farther: 0.00 of 2"
     assert rate_by_nearest_view(recs, edges_m=(0.0, 5.0))[1] == {"from_m": 5.0, "to_m": None, "queries": 0,
                                                                  "correct": 0, "rate": None}
+
+
+def test_floor_queries_cover_the_reachable_floor_with_the_clearance(gl_backend):
+    world = SimWorld("lab-open", 3, rendering=False)
+    oracle = Oracle(world)
+    poses = floor_query_poses(oracle, 200, 0.3, np.random.default_rng(1))
+    assert poses.shape == (200, 3)
+    r, c = world.spec.world_to_cell(poses[:, 0], poses[:, 1])
+    assert oracle.accessible_grid(0.3)[r, c].all()  # every base reachable, 0.3 m from every obstacle
+    assert np.all(np.abs(poses[:, 2]) <= np.pi)
+    xmin, ymin, xmax, ymax = world.spec.bounds  # spread over the room, not bunched near the start
+    for lo, hi, v in ((xmin, xmax, poses[:, 0]), (ymin, ymax, poses[:, 1])):
+        assert np.mean(v < (lo + hi) / 2) == pytest.approx(0.5, abs=0.15)
+    assert np.array_equal(poses, floor_query_poses(oracle, 200, 0.3, np.random.default_rng(1)))
+    with pytest.raises(InvalidInputError, match="no floor reachable"):
+        floor_query_poses(oracle, 5, 50.0, np.random.default_rng(1))
 
 
 @pytest.mark.slow
@@ -67,6 +84,15 @@ def test_localization_report(tmp_path, gl_backend):
     for name in ("route", "offset", "viewpoint"):
         assert again["queries"][name] == res["queries"][name]
         assert again["query_sets"][name]["hybrid"] == res["query_sets"][name]["hybrid"], name
+
+
+    # queries drawn over the reachable floor: the same for any memory of the world, in no driven order
+    floor = eval_localization(dataclasses.replace(cfg, queries_on="floor", lighting=(), eigen_sweep=()),
+                              tmp_path / "loc3.json", memory_dir=tmp_path / "out" / "memory",
+                              methods=("hybrid",), progress=False)
+    assert floor["queries_on"] == "floor" and "hybrid-sequence" not in floor["query_sets"]["route"]
+    within = floor["retrieved_within"]["route"]["hybrid"]
+    assert 0.0 <= within["0.5_m"] <= within["1.0_m"] <= 1.0
 
 
 def test_unknown_query_source_is_rejected(tmp_path):

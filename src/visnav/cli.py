@@ -102,9 +102,10 @@ def build_parser() -> argparse.ArgumentParser:
     el.add_argument("--out", help="folder for the memory and figures")
     el.add_argument("--memory", help="memory folder (memory.sqlite + truth.json) to use instead of a teach route")
     el.add_argument("--queries", type=int, default=60, help="queries per set (default 60)")
-    el.add_argument("--queries-on", choices=("memory", "teach"), default="memory",
-                    help="query poses along the memory's own trajectory (default) or along the teach route of the "
-                         "same world, to score two memories of one world on the same queries")
+    el.add_argument("--queries-on", choices=("memory", "teach", "floor"), default="memory",
+                    help="query poses along the memory's own trajectory (default), along the teach route of the "
+                         "same world, or uniformly over its reachable floor (both: to score two memories of one "
+                         "world on the same queries)")
 
     en = esub.add_parser("navigation", help="the Table 4.1 protocol (destinations x starts 80-100 cm away) and long missions")
     _world_args(en, required=True)
@@ -305,6 +306,8 @@ def _run(args) -> int:
         print("eval localization: " + ", ".join(f"{k} {v[d]:.3f}" for k, v in res["query_sets"].items())
               + f" ({d}) -> {args.json}")
         print("  by distance to the nearest view: " + format_by_nearest_view(res["by_nearest_view"]))
+        print("  retrieved view within 0.5 / 1.0 m of the query: " + ", ".join(
+            f"{k} {w[d]['0.5_m']:.2f} / {w[d]['1.0_m']:.2f}" for k, w in res["retrieved_within"].items()))
         return 0
     if args.command == "eval" and args.eval_command == "servo-sim":
         from visnav.experiments.servo_sim import eval_servo_sim  # noqa: PLC0415

@@ -30,7 +30,15 @@ The query poses come from the memory's own trajectory, or, with
 ``queries_on="teach"``, from the teach route of the same world (placed
 between the teach route's places), so that a memory built by exploration
 and a teach-route memory can be scored on the very same queries; the
-correct view is always the nearest view of the memory under test.
+correct view is always the nearest view of the memory under test. With
+``queries_on="floor"`` the base poses are drawn uniformly over the floor
+the robot can reach (the oracle's accessible cells with
+``floor_clearance_m``, headings uniform), the same for every memory of a
+world: the kidnapped-robot question, which favours neither a memory's own
+trajectory nor the teach route. Beside the rate, ``retrieved_within``
+reports the share of queries whose retrieved view lies within 0.5 and
+1.0 m of the query by the rule's distance, which, unlike the rate, also
+counts against a memory that stored no view near the query.
 
 Methods: ``hybrid`` (visnav's default), ``kpca`` and ``pca`` (landmark
 voting, Sect. 4.2), ``orb`` (match counting against every view, the
@@ -39,7 +47,8 @@ the graph, fed with hybrid's appearance ranking before its floor check, on
 the ordered route set only; the route queries are drawn at random places
 along the route, so consecutive queries are often more than one graph edge
 apart, which the filter's one-edge motion model only allows as a jump; it
-scores below ``hybrid`` here, and is meant for a robot's query stream). The eigenvalue sweep
+scores below ``hybrid`` here, and is meant for a robot's query stream; not
+run on ``floor`` queries, which follow no path). The eigenvalue sweep
 (Fig. 4.6) refits KPCA and PCA with 7-14 components and scores them on all
 query sets together.
 
@@ -73,17 +82,22 @@ from visnav.experiments.teach import TeachConfig, run_teach
 from visnav.geometry.pose import wrap_angle
 from visnav.memory.experience import VisualExperience
 from visnav.sim.config import LIGHTING_PRESETS
+from visnav.sim.layouts import GRID_RESOLUTION
 from visnav.sim.oracle import Oracle
 from visnav.sim.world import SimWorld
 
 __all__ = ["LocalizationEvalConfig", "eval_localization", "correct_views", "view_distances", "join_route_graph",
-           "rate_by_nearest_view", "format_by_nearest_view"]
+           "rate_by_nearest_view", "format_by_nearest_view", "floor_query_poses"]
 
 HEADING_WEIGHT_M_PER_RAD = 0.5
 TIE_M = 0.05
 METHODS = ("hybrid", "kpca", "pca", "orb")
 #: bin edges (m, the rule's distance) of the rate against the query's distance to its nearest view
 NEAREST_VIEW_BINS_M = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.5)
+#: where query poses can come from (LocalizationEvalConfig.queries_on)
+QUERY_SOURCES = ("memory", "teach", "floor")
+#: radii (m, the rule's distance) of ``retrieved_within``
+RETRIEVED_WITHIN_M = (0.5, 1.0)
 
 
 @dataclass(frozen=True)
@@ -96,9 +110,12 @@ class LocalizationEvalConfig:
     eigen_sweep: tuple[int, ...] = tuple(range(7, 15))
     lighting: tuple[str, ...] = tuple(p for p in LIGHTING_PRESETS if p != "normal")
     teach: TeachConfig = field(default_factory=TeachConfig)
-    #: where the query poses come from: "memory" (the memory's own trajectory) or "teach" (the teach
-    #: route of the same world, so that two memories of one world are scored on the same queries)
+    #: where the query poses come from: "memory" (the memory's own trajectory), "teach" (the teach
+    #: route of the same world, so that two memories of one world are scored on the same queries) or
+    #: "floor" (uniformly over the reachable floor, the same for every memory of the world)
     queries_on: str = "memory"
+    #: least distance (m) of a "floor" query's base from obstacles (the explorer plans with 0.28 m)
+    floor_clearance_m: float = 0.3
 
 
 def correct_views(query_cam: np.ndarray, view_cams: np.ndarray) -> np.ndarray:
@@ -150,6 +167,21 @@ def _query_poses(traj: np.ndarray, view_cams: np.ndarray, n: int, rng) -> np.nda
         i = int(round(a + rng.uniform(0.25, 0.75) * (b - a)))
         out.append(traj[i])
     return np.array(out)
+
+
+def floor_query_poses(oracle: Oracle, n: int, clearance_m: float, rng) -> np.ndarray:
+    """``n`` base poses (x, y, theta) (n, 3), world frame (m, rad), drawn
+    uniformly over the floor the robot reaches from its start with
+    ``clearance_m`` from every obstacle (:meth:`Oracle.accessible_grid`),
+    each uniformly within its 5 cm cell, headings uniform in [-pi, pi)."""
+    cells = np.flatnonzero(oracle.accessible_grid(clearance_m))
+    if len(cells) == 0:
+        raise InvalidInputError(f"no floor reachable with {clearance_m} m clearance to place queries on")
+    k = rng.choice(cells, size=n, replace=len(cells) < n)
+    X, Y = oracle.spec.cell_centers()
+    x = X.flat[k] + rng.uniform(-0.5, 0.5, n) * GRID_RESOLUTION
+    y = Y.flat[k] + rng.uniform(-0.5, 0.5, n) * GRID_RESOLUTION
+    return np.column_stack([x, y, rng.uniform(-math.pi, math.pi, n)])
 
 
 def _render_queries(world: SimWorld, poses: np.ndarray, pans) -> tuple[list[np.ndarray], np.ndarray]:
@@ -245,8 +277,8 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
     """Run the protocol of the module docstring and write the JSON report."""
     t0 = time.perf_counter()
     say = Progress("localization", progress)
-    if cfg.queries_on not in ("memory", "teach"):
-        raise InvalidInputError(f"queries_on must be 'memory' or 'teach', got {cfg.queries_on!r}")
+    if cfg.queries_on not in QUERY_SOURCES:
+        raise InvalidInputError(f"queries_on must be one of {', '.join(QUERY_SOURCES)}, got {cfg.queries_on!r}")
     teach_cfg = TeachConfig(**{**cfg.teach.__dict__, "layout": cfg.layout, "seed": cfg.seed})
     out = prepare_out_dir(out_dir) if out_dir is not None else None
     if memory_dir is None:
@@ -281,12 +313,15 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
         run_teach(replace(teach_cfg, loop_closure=None), route, progress=False)  # its poses are not used
         route_truth = json.loads((route / "truth.json").read_text())
         q_traj, q_cams = np.array(route_truth["trajectory"]), np.array(route_truth["view_camera_pose"])
-    base = _query_poses(q_traj, q_cams, n_pos, rng)
+    world = SimWorld(cfg.layout, cfg.seed)
+    oracle = Oracle(world)
+    if cfg.queries_on == "floor":
+        base = floor_query_poses(oracle, n_pos, cfg.floor_clearance_m, rng)
+    else:
+        base = _query_poses(q_traj, q_cams, n_pos, rng)
     front_rear = np.repeat(base, 2, axis=0)
     pans = np.tile([0.0, math.pi], len(base))
 
-    world = SimWorld(cfg.layout, cfg.seed)
-    oracle = Oracle(world)
     sets: dict[str, tuple[list, np.ndarray]] = {}
     sets["route"] = _render_queries(world, front_rear, pans)
     # offset: 0.5 m to the left, else to the right
@@ -314,6 +349,7 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
 
     results: dict[str, dict[str, float]] = {}
     regrets: dict[str, dict[str, dict]] = {}
+    within: dict[str, dict[str, dict]] = {}
     answers: dict[str, list[dict]] = {}  # the default method's answer to each query
     timing = {}
     for name, (ims, cams) in sets.items():
@@ -326,20 +362,25 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
                 answers[name] = recs
             regrets.setdefault(name, {})[m] = {"median_m": float(np.median(reg)) if reg else None,
                                                "within_0.25_m": float(np.mean(np.array(reg) <= 0.25)) if reg else None}
+            got = np.array([r["d_retrieved_m"] for r in recs])
+            within.setdefault(name, {})[m] = {f"{r}_m": float(np.mean(got <= r)) if len(got) else None
+                                              for r in RETRIEVED_WITHIN_M}
             timing.setdefault(m, []).append((time.perf_counter() - t) * 1000 / max(len(ims), 1))
         say(f"{name}: " + ", ".join(f"{m} {r:.3f}" for m, r in results[name].items()))
-    # sequence consistency on the ordered route queries (front and rear streams separately)
-    A = np.zeros((len(exp), len(exp)))
-    for a, b in exp.graph.edges():
-        A[ids_index[a], ids_index[b]] = A[ids_index[b], ids_index[a]] = 1.0
-    ok = 0
-    ims, cams = sets["route"]
-    for stream in (0, 1):
-        filt = SequenceFilter(A)
-        for im, c in zip(ims[stream::2], cams[stream::2]):
-            post = filt.update(exp.rank(im, "hybrid"))
-            ok += int(np.argmax(post)) in correct_views(c, view_cams)
-    results["route"]["hybrid-sequence"] = ok / max(len(ims), 1)
+    # sequence consistency on the ordered route queries (front and rear streams separately); floor
+    # queries are in no order a robot could have driven
+    if cfg.queries_on != "floor":
+        A = np.zeros((len(exp), len(exp)))
+        for a, b in exp.graph.edges():
+            A[ids_index[a], ids_index[b]] = A[ids_index[b], ids_index[a]] = 1.0
+        ok = 0
+        ims, cams = sets["route"]
+        for stream in (0, 1):
+            filt = SequenceFilter(A)
+            for im, c in zip(ims[stream::2], cams[stream::2]):
+                post = filt.update(exp.rank(im, "hybrid"))
+                ok += int(np.argmax(post)) in correct_views(c, view_cams)
+        results["route"]["hybrid-sequence"] = ok / max(len(ims), 1)
 
     # eigenvalue sweep (Fig. 4.6) over all query sets together
     all_ims = [im for ims, _ in sets.values() for im in ims]
@@ -368,6 +409,8 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
         "eigen_sweep": sweep,
         # how much farther the retrieved view is than the nearest one (m, the rule's distance)
         "regret": regrets,
+        # share of queries whose retrieved view lies within 0.5 / 1.0 m of the query (the rule's distance)
+        "retrieved_within": within,
         # the default method's rate against the query's distance to its nearest view (all sets together)
         "by_nearest_view": rate_by_nearest_view([r for recs in answers.values() for r in recs]),
         "orb_all_sets": orb_all,
@@ -375,7 +418,7 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
         "ms_per_query": {m: float(np.mean(v)) for m, v in timing.items()},
         "memory": {**exp.stats(), "folder": str(mem)},
         "world": {"layout": cfg.layout, "seed": cfg.seed},
-        "queries_on": cfg.queries_on if memory_dir is not None else "teach",
+        "queries_on": cfg.queries_on if memory_dir is not None or cfg.queries_on == "floor" else "teach",
         "rule": {"distance": "||dp|| + 0.5 m/rad * |dpsi| between true planar camera poses",
                  "tie_m": TIE_M, "heading_weight_m_per_rad": HEADING_WEIGHT_M_PER_RAD},
         "wall_time_s": time.perf_counter() - t0,
