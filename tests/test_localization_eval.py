@@ -88,9 +88,10 @@ def test_localization_report(tmp_path, gl_backend):
 
     # queries drawn over the reachable floor: the same for any memory of the world, in no driven order
     floor = eval_localization(dataclasses.replace(cfg, queries_on="floor", lighting=(), eigen_sweep=()),
-                              tmp_path / "loc3.json", memory_dir=tmp_path / "out" / "memory",
+                              tmp_path / "loc3.json", tmp_path / "out3", memory_dir=tmp_path / "out" / "memory",
                               methods=("hybrid",), progress=False)
     assert floor["queries_on"] == "floor" and "hybrid-sequence" not in floor["query_sets"]["route"]
+    assert (tmp_path / "out3" / "query_map.png").stat().st_size > 10_000
     within = floor["retrieved_within"]["route"]["hybrid"]
     assert 0.0 <= within["0.5_m"] <= within["1.0_m"] <= 1.0
 

@@ -59,7 +59,9 @@ where the robot stands and a retrieval that answers wrongly beside a near
 view both lower the rate, and only this tells them apart.
 
 Outputs besides the JSON (with ``out_dir``): ``eigen_sweep.png``,
-``retrieval_examples.png`` (Fig. 4.7) and ``answers.csv``, one row per query
+``retrieval_examples.png`` (Fig. 4.7), ``query_map.png`` (every query on
+the floor map, right or wrong, a far miss joined to the view it retrieved)
+and ``answers.csv``, one row per query
 of the default method: its set, true camera pose, the retrieved and the
 nearest view, the rule's distances, the regret, the similarity and the floor
 registration's inliers (0: the floor check did not place the query).
@@ -402,6 +404,10 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
 
     if out is not None:
         _figures(exp, sets, view_cams, sweep, orb_all, out, ids_index)
+        _query_map(world.spec, answers, {k: v[1] for k, v in sets.items()}, view_cams, ids_index,
+                   f"{cfg.layout} seed {cfg.seed}, {len(exp)} views, queries on "
+                   f"{cfg.queries_on if memory_dir is not None or cfg.queries_on == 'floor' else 'teach'}",
+                   out / "query_map.png")
         _write_answers(out / "answers.csv", answers, {k: v[1] for k, v in sets.items()})
     payload = {
         "query_sets": results,
@@ -427,6 +433,38 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
     exp.close()
     write_json(json_path, payload)
     return payload
+
+
+def _query_map(spec, answers: dict[str, list[dict]], cams: dict[str, np.ndarray], view_cams: np.ndarray,
+               ids_index: dict[int, int], title: str, path: Path) -> None:
+    """Floor map with the stored views (grey) and every query of the default
+    method at its true camera position: right (green), wrong but retrieved
+    within 1 m of the query (orange), wrong and farther (red, with a line to
+    where the retrieved view truly stands)."""
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    from visnav.experiments.figures import draw_floor_map  # noqa: PLC0415
+
+    fig, ax = plt.subplots(figsize=(7, 7))
+    draw_floor_map(spec, ax)
+    ax.plot(view_cams[:, 0], view_cams[:, 1], ".", color="0.45", ms=3, label="stored views")
+    groups = {"right": ([], "#2a9d3a"), "wrong, within 1 m": ([], "#f08c00"), "wrong, farther": ([], "#d62828")}
+    for name, recs in answers.items():
+        for r, c in zip(recs, cams[name]):
+            key = "right" if r["correct"] else "wrong, within 1 m" if r["d_retrieved_m"] <= 1.0 else "wrong, farther"
+            groups[key][0].append(c[:2])
+            if key == "wrong, farther":
+                v = view_cams[ids_index[r["retrieved"]]]
+                ax.plot([c[0], v[0]], [c[1], v[1]], "-", color="#d62828", lw=0.5, alpha=0.5)
+    for name, (pts, col) in groups.items():
+        if pts:
+            P = np.array(pts)
+            ax.plot(P[:, 0], P[:, 1], "o", color=col, ms=3.5, mfc="none", label=f"{name} ({len(P)})")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def _figures(exp, sets, view_cams, sweep, orb_all, out: Path, ids_index) -> None:
