@@ -315,6 +315,8 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
         run_teach(replace(teach_cfg, loop_closure=None), route, progress=False)  # its poses are not used
         route_truth = json.loads((route / "truth.json").read_text())
         q_traj, q_cams = np.array(route_truth["trajectory"]), np.array(route_truth["view_camera_pose"])
+    # where the queries truly lie: a teach memory's own trajectory is the teach route
+    query_source = cfg.queries_on if memory_dir is not None or cfg.queries_on == "floor" else "teach"
     world = SimWorld(cfg.layout, cfg.seed)
     oracle = Oracle(world)
     if cfg.queries_on == "floor":
@@ -405,9 +407,7 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
     if out is not None:
         _figures(exp, sets, view_cams, sweep, orb_all, out, ids_index)
         _query_map(world.spec, answers, {k: v[1] for k, v in sets.items()}, view_cams, ids_index,
-                   f"{cfg.layout} seed {cfg.seed}, {len(exp)} views, queries on "
-                   f"{cfg.queries_on if memory_dir is not None or cfg.queries_on == 'floor' else 'teach'}",
-                   out / "query_map.png")
+                   f"{cfg.layout} seed {cfg.seed}, {len(exp)} views, queries on {query_source}", out / "query_map.png")
         _write_answers(out / "answers.csv", answers, {k: v[1] for k, v in sets.items()})
     payload = {
         "query_sets": results,
@@ -424,7 +424,7 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
         "ms_per_query": {m: float(np.mean(v)) for m, v in timing.items()},
         "memory": {**exp.stats(), "folder": str(mem)},
         "world": {"layout": cfg.layout, "seed": cfg.seed},
-        "queries_on": cfg.queries_on if memory_dir is not None or cfg.queries_on == "floor" else "teach",
+        "queries_on": query_source,
         "rule": {"distance": "||dp|| + 0.5 m/rad * |dpsi| between true planar camera poses",
                  "tie_m": TIE_M, "heading_weight_m_per_rad": HEADING_WEIGHT_M_PER_RAD},
         "wall_time_s": time.perf_counter() - t0,
