@@ -84,8 +84,6 @@ def test_localization_report(tmp_path, gl_backend):
     for name in ("route", "offset", "viewpoint"):
         assert again["queries"][name] == res["queries"][name]
         assert again["query_sets"][name]["hybrid"] == res["query_sets"][name]["hybrid"], name
-
-
     # queries drawn over the reachable floor: the same for any memory of the world, in no driven order
     floor = eval_localization(dataclasses.replace(cfg, queries_on="floor", lighting=(), eigen_sweep=()),
                               tmp_path / "loc3.json", tmp_path / "out3", memory_dir=tmp_path / "out" / "memory",

@@ -306,8 +306,10 @@ def _run(args) -> int:
         print("eval localization: " + ", ".join(f"{k} {v[d]:.3f}" for k, v in res["query_sets"].items())
               + f" ({d}) -> {args.json}")
         print("  by distance to the nearest view: " + format_by_nearest_view(res["by_nearest_view"]))
-        print("  retrieved view within 0.5 / 1.0 m of the query: " + ", ".join(
-            f"{k} {w[d]['0.5_m']:.2f} / {w[d]['1.0_m']:.2f}" for k, w in res["retrieved_within"].items()))
+        within = res["retrieved_within"]
+        radii = " / ".join(k.removesuffix("_m") for k in next(iter(within.values()))[d])
+        print(f"  retrieved view within {radii} m of the query: " + ", ".join(
+            f"{k} " + " / ".join(f"{x:.2f}" for x in w[d].values()) for k, w in within.items()))
         return 0
     if args.command == "eval" and args.eval_command == "servo-sim":
         from visnav.experiments.servo_sim import eval_servo_sim  # noqa: PLC0415

@@ -406,9 +406,10 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
 
     if out is not None:
         _figures(exp, sets, view_cams, sweep, orb_all, out, ids_index)
-        _query_map(world.spec, answers, {k: v[1] for k, v in sets.items()}, view_cams, ids_index,
+        query_cams = {k: v[1] for k, v in sets.items()}
+        _query_map(world.spec, answers, query_cams, view_cams, ids_index,
                    f"{cfg.layout} seed {cfg.seed}, {len(exp)} views, queries on {query_source}", out / "query_map.png")
-        _write_answers(out / "answers.csv", answers, {k: v[1] for k, v in sets.items()})
+        _write_answers(out / "answers.csv", answers, query_cams)
     payload = {
         "query_sets": results,
         "default": exp.config.method,
@@ -439,8 +440,9 @@ def _query_map(spec, answers: dict[str, list[dict]], cams: dict[str, np.ndarray]
                ids_index: dict[int, int], title: str, path: Path) -> None:
     """Floor map with the stored views (grey) and every query of the default
     method at its true camera position: right (green), wrong but retrieved
-    within 1 m of the query (orange), wrong and farther (red, with a line to
-    where the retrieved view truly stands)."""
+    within the largest of :data:`RETRIEVED_WITHIN_M` (1 m) of the query
+    (orange), wrong and farther (red, with a line to where the retrieved
+    view truly stands)."""
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
     from visnav.experiments.figures import draw_floor_map  # noqa: PLC0415
@@ -448,10 +450,12 @@ def _query_map(spec, answers: dict[str, list[dict]], cams: dict[str, np.ndarray]
     fig, ax = plt.subplots(figsize=(7, 7))
     draw_floor_map(spec, ax)
     ax.plot(view_cams[:, 0], view_cams[:, 1], ".", color="0.45", ms=3, label="stored views")
-    groups = {"right": ([], "#2a9d3a"), "wrong, within 1 m": ([], "#f08c00"), "wrong, farther": ([], "#d62828")}
+    near_m = max(RETRIEVED_WITHIN_M)
+    near = f"wrong, within {near_m:g} m"
+    groups = {"right": ([], "#2a9d3a"), near: ([], "#f08c00"), "wrong, farther": ([], "#d62828")}
     for name, recs in answers.items():
         for r, c in zip(recs, cams[name]):
-            key = "right" if r["correct"] else "wrong, within 1 m" if r["d_retrieved_m"] <= 1.0 else "wrong, farther"
+            key = "right" if r["correct"] else near if r["d_retrieved_m"] <= near_m else "wrong, farther"
             groups[key][0].append(c[:2])
             if key == "wrong, farther":
                 v = view_cams[ids_index[r["retrieved"]]]
