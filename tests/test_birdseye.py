@@ -123,7 +123,8 @@ def test_floor_check_searches_every_view_when_no_candidate_registers(gl_backend,
     its measured pose. Without that search the shortlist's first view stands."""
     import dataclasses
 
-    from visnav.memory.experience import ExperienceConfig, Localization, VisualExperience
+    from visnav.localization import Localization, Localizer
+    from visnav.memory.experience import ExperienceConfig, VisualExperience
     from visnav.sim.oracle import Oracle
     from visnav.sim.robot import SimRobot
     from visnav.sim.world import SimWorld
@@ -142,9 +143,9 @@ def test_floor_check_searches_every_view_when_no_candidate_registers(gl_backend,
         query = robot.capture().image
         shortlist = Localization(ids[1], 0.9, np.array([ids[1], ids[2], ids[0]]), np.array([0.9, 0.8, 0.1]), None,
                                  "hybrid")
-        got = exp._floor_check(query, shortlist)
+        got = Localizer(exp).floor_check(query, shortlist)
         assert got.view_id == ids[0] and got.ground_pose is not None and got.floor_inliers >= 12
         assert np.hypot(*got.ground_pose[:2]) == pytest.approx(0.2, abs=0.05)
-        exp.config = dataclasses.replace(exp.config, floor_search_max=0)
-        assert exp._floor_check(query, shortlist).view_id == ids[1]
+        narrow = Localizer(exp, dataclasses.replace(exp.config, floor_search_max=0))
+        assert narrow.floor_check(query, shortlist).view_id == ids[1]
         exp.close()

@@ -13,7 +13,9 @@ from visnav.appearance.global_descriptor import GlobalDescriptorConfig, global_d
 from visnav.appearance.retrieval import HybridConfig
 from visnav.errors import InvalidInputError, LocalizationError, NoPathError, StoreError
 from visnav.geometry.camera import intrinsics_from_hfov
+from visnav.localization import Localizer
 from visnav.memory.experience import ExperienceConfig, VisualExperience
+from visnav.planning import edge_between, view_path
 from visnav.memory.store import ImageDatabase
 
 K = intrinsics_from_hfov(320, 240, np.radians(60))
@@ -39,21 +41,23 @@ def _build(path):
 
 def test_localize_persist_and_reload(tmp_path):
     exp, ids = _build(tmp_path / "m.sqlite")
-    exp.fit_appearance()
+    exp.build_index()
+    loc8r = Localizer(exp)
     for method in ("hybrid", "kpca", "pca", "orb"):
         for i, name in enumerate(SOURCES):
-            loc = exp.localize(_scene(name, 20, 8), method)
+            loc = loc8r.localize(_scene(name, 20, 8), method)
             assert loc.view_id in ids[2 * i: 2 * i + 2], (method, name)
             assert 0.0 <= loc.similarity <= 1.0 or method == "orb"
-    before = [exp.localize(_scene(n, -20, 5)).view_id for n in SOURCES]
-    kp_before = exp.model("kpca").transform(np.eye(225)[:3])
+    before = [loc8r.localize(_scene(n, -20, 5)).view_id for n in SOURCES]
+    kp_before = loc8r.model("kpca").transform(np.eye(225)[:3])
     exp.close()
-    with VisualExperience.open(tmp_path / "m.sqlite") as again:
+    with VisualExperience.open(tmp_path / "m.sqlite", read_only=True) as again:
         assert again.view_ids == ids and again.graph.number_of_edges() == len(ids) - 1
-        assert [again.localize(_scene(n, -20, 5)).view_id for n in SOURCES] == before
-        assert np.allclose(again.model("kpca").transform(np.eye(225)[:3]), kp_before)
-        assert again.path(ids[0], ids[-1]) == ids
-        e = again.edge_between(ids[3], ids[2])
+        loc8r = Localizer(again)
+        assert [loc8r.localize(_scene(n, -20, 5)).view_id for n in SOURCES] == before
+        assert np.allclose(again.stored_model("kpca").transform(np.eye(225)[:3]), kp_before)
+        assert view_path(again.graph, ids[0], ids[-1]) == ids
+        e = edge_between(again.graph, ids[3], ids[2])
         assert np.allclose(e["rel_pose"], [0.0, -0.3, 0.0], atol=1e-9)
 
 
@@ -83,10 +87,10 @@ def test_a_memory_keeps_the_descriptor_grid_it_was_built_with(tmp_path):
 def test_graph_paths_and_unreachable_goal(tmp_path):
     exp, ids = _build(tmp_path / "m.sqlite")
     exp.add_edge(ids[0], ids[4], length_m=0.5)  # a shortcut
-    assert exp.path(ids[0], ids[5]) == [ids[0], ids[4], ids[5]]
+    assert view_path(exp.graph, ids[0], ids[5]) == [ids[0], ids[4], ids[5]]
     lone = exp.add_view(_scene("coffee", 0, 10), [9.0, 9.0, 0.0], place=99)
     with pytest.raises(NoPathError, match=f"no path from view {ids[0]} to view {lone}"):
-        exp.path(ids[0], lone)
+        view_path(exp.graph, ids[0], lone)
     assert exp.neighbours(ids[0]) == [ids[1], ids[4]]
     exp.close()
 
@@ -94,13 +98,13 @@ def test_graph_paths_and_unreachable_goal(tmp_path):
 def test_bad_input(tmp_path):
     exp = VisualExperience.create(tmp_path / "e.sqlite", K)
     with pytest.raises(LocalizationError, match="empty"):
-        exp.localize(_scene("coffee"))
+        Localizer(exp).localize(_scene("coffee"))
     with pytest.raises(InvalidInputError, match="320x240"):
         exp.add_view(_scene("coffee")[:100], [0, 0, 0])
     with pytest.raises(InvalidInputError, match="uint8"):
         exp.add_view(_scene("coffee").astype(np.float32), [0, 0, 0])
     with pytest.raises(InvalidInputError, match="unknown localization method"):
-        exp.add_view(_scene("coffee"), [0, 0, 0]) and exp.localize(_scene("coffee"), "sift-magic")
+        exp.add_view(_scene("coffee"), [0, 0, 0]) and Localizer(exp).localize(_scene("coffee"), "sift-magic")
     assert len(exp) == 1
     exp.close()
     for bad in ({"floor_search_max": -1}, {"floor_cache_views": 0}, {"floor_consensus_m": -1.0}):
@@ -160,7 +164,7 @@ def test_killed_during_updates_keeps_the_previous_content(tmp_path):
             assert set(again.db.view_arrays(vid)) == {"landmarks", "landmark_xy", "kp_xy", "kp_desc", "global"}
         for e in again.db.edges():
             assert e.a in again.view_ids and e.b in again.view_ids
-        assert again.localize(_scene("rocket", 0, 0)).view_id in again.view_ids
+        assert Localizer(again).localize(_scene("rocket", 0, 0)).view_id in again.view_ids
     with ImageDatabase.open(path) as db:
         assert len(db) == n
 
@@ -171,7 +175,7 @@ def test_registrations_that_place_the_query_elsewhere_are_dropped():
     on a repeating floor) goes; the strongest decides, even against the sum
     of two weaker ones; a lone registration is kept as it is."""
     from visnav.geometry.pose import compose, inverse
-    from visnav.memory.experience import consistent_registrations
+    from visnav.localization import consistent_registrations
 
     query_M = np.array([1.0, 1.0, 0.3])
     cams = {1: np.array([1.5, 1.2, 0.0]), 2: np.array([0.2, 0.8, 2.0]), 3: np.array([2.0, 3.0, -1.0])}
@@ -183,3 +187,52 @@ def test_registrations_that_place_the_query_elsewhere_are_dropped():
     assert set(consistent_registrations({**fixes, 3: (fixes[3][0], 80)}, cams, 1.2)) == {3}  # 80 against 60 + 30
     assert set(consistent_registrations(fixes, cams, 0.0)) == {1, 2, 3}  # consensus off
     assert consistent_registrations({3: fixes[3]}, cams, 1.2) == {3: fixes[3]}
+
+
+def _sha(path):
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.mark.parametrize("read_only", [True, False])
+def test_localizing_leaves_the_store_byte_identical(tmp_path, read_only):
+    """Localizing reads: every method, the floor check, relative poses and a
+    localizer that has to fit its models itself leave memory.sqlite as it was,
+    whether the memory was opened read-only or for writing."""
+    path = tmp_path / "m.sqlite"
+    exp = VisualExperience.create(path, K, camera_height_m=0.5, camera_tilt_rad=np.radians(15), camera_forward_m=0.1)
+    for i, name in enumerate(SOURCES):
+        exp.add_view(_scene(name), [i * 1.0, 0.0, 0.0], place=i)
+    exp.close()  # no index built: the localizer must fit models and words in memory only
+    before = _sha(path)
+    with VisualExperience.open(path, read_only=read_only) as again:
+        loc8r = Localizer(again)
+        for method in ("hybrid", "kpca", "pca", "orb"):
+            assert loc8r.localize(_scene("chelsea", 10, 5), method).view_id == again.view_ids[2], method
+        rel = loc8r.relative_pose(again.view_ids[1], _scene("coffee", 8, 4))
+        assert rel.fit.inliers.sum() >= 8
+        assert again.stored_model("kpca") is None and again.db.model("vocabulary") is None
+    assert _sha(path) == before
+    assert not (tmp_path / "m.sqlite-wal").exists() or (tmp_path / "m.sqlite-wal").stat().st_size == 0
+
+
+def test_a_read_only_memory_refuses_writes_and_build_index_stores_the_models(tmp_path):
+    exp, ids = _build(tmp_path / "m.sqlite")
+    exp.close()
+    before = _sha(tmp_path / "m.sqlite")
+    with VisualExperience.open(tmp_path / "m.sqlite", read_only=True) as ro:
+        with pytest.raises(StoreError, match="read-only"):
+            ro.add_view(_scene("coffee"), [0, 0, 0])
+        with pytest.raises(StoreError, match="read-only"):
+            ro.build_index()
+        ro.add_edge(ids[0], ids[5], persist=False)  # a graph edge for this session only
+        assert ro.graph.number_of_edges() == len(ids)
+    assert _sha(tmp_path / "m.sqlite") == before
+    with VisualExperience.open(tmp_path / "m.sqlite") as rw:
+        built = rw.build_index()
+        assert built["models"] == ["kpca", "pca"] and built["vocabulary_words"] > 0 and built["views"] == len(ids)
+    with VisualExperience.open(tmp_path / "m.sqlite", read_only=True) as ro:
+        loc8r = Localizer(ro)
+        assert loc8r.model("kpca") is ro.stored_model("kpca")  # the stored model, not a new fit
+        assert loc8r.learned_vocabulary()[1] == len(ids)

@@ -8,6 +8,7 @@ import pytest
 from visnav.experiments.explore import ExploreConfig, run_explore
 from visnav.exploration.explorer import ExplorerConfig
 from visnav.memory.experience import VisualExperience
+from visnav.planning import view_path
 from visnav.sim.config import WorldOptions
 
 # both explorations train geometric context the same way (9 views a world, about 100 s); on one
@@ -40,7 +41,7 @@ def test_explores_a_lab_without_collisions(tmp_path, gl_backend):
     with VisualExperience.open(tmp_path / "memory.sqlite") as exp:
         assert len(exp) == s["views"] and exp.stats()["components"] == 1 and exp.poses_loop_closed
         first, last = exp.view_ids[0], exp.view_ids[-1]
-        assert len(exp.path(first, last)) >= 2  # the graph joins the first and the last place
+        assert len(view_path(exp.graph, first, last)) >= 2  # the graph joins the first and the last place
         facings = {exp.info(v)["facing"] for v in exp.view_ids}
         assert facings == {"front", "rear", "side"}
 

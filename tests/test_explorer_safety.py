@@ -109,17 +109,22 @@ class RecordingExperience:
     def info(self, vid):
         return self.views[vid]
 
-    def floor_relative_pose(self, vid, image):
-        return None, 0
-
     def __len__(self):
         return len(self.views)
+
+
+class NoFloorLocalizer:
+    """A localizer whose floor never registers (the edges keep their odometry)."""
+
+    def floor_relative_pose(self, vid, image):
+        return None, 0
 
 
 def test_a_leg_stores_front_and_rear_views_every_waystation_spacing():
     robot, exp = StubRobot(), RecordingExperience()
     cfg = ExplorerConfig()
     ex = _Explorer(robot, exp, lambda img: np.ones(img.shape[:2], bool), cfg, None)
+    ex._localizer = NoFloorLocalizer()
     ex.look_around(store=True)  # the start: a place with six views
     assert len(exp.views) == len(cfg.pans_deg)
     outcome = ex._drive_path(np.array([[0.0, 0.0], [1.9, 0.0]]))
@@ -143,6 +148,7 @@ def test_wide_horizons_given_up_on_are_retried_once_before_the_loop_stops():
     robot, exp = StubRobot(), RecordingExperience()
     cfg = ExplorerConfig()
     ex = _Explorer(robot, exp, lambda img: np.ones(img.shape[:2], bool), cfg, None)
+    ex._localizer = NoFloorLocalizer()
     wide_xy, sliver_xy = np.array([2.0, 0.0]), np.array([0.0, 2.0])
     ex.failed_goals = [wide_xy, sliver_xy]  # two horizons that failed legs gave up on
     horizons = [{"xy": wide_xy, "cells": cfg.retry_min_frontier_cells, "goal": (0, 0)},

@@ -7,6 +7,7 @@ import pytest
 
 from visnav.errors import InvalidInputError, NoPathError
 from visnav.geometry.pose import relative
+from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
 from visnav.navigation import Navigator
 
@@ -179,7 +180,7 @@ def test_localize_answers_the_view_nearest_the_registered_pose(line_world):
         q = oracle.camera_pose_2d()
         want = min(views, key=lambda v: np.hypot(*(cams[v][:2] - q[:2])) + 0.5 * abs(
             math.remainder(cams[v][2] - q[2], 2 * math.pi)))
-        loc = exp.localize(world.render("head"))
+        loc = Localizer(exp).localize(world.render("head"))
         assert loc.view_id == want, (along, pan, loc.view_id, want)
         err = relative(compose(inverse(q), cams[want]), loc.ground_pose)
         # (a view 0.65 m behind the query registers 3 cm short: its image was taken as the base settled)

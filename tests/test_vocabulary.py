@@ -10,6 +10,7 @@ from visnav.appearance.retrieval import HybridConfig, HybridRetrieval, local_fea
 from visnav.appearance.vocabulary import BagOfWords, Vocabulary, VocabularyConfig
 from visnav.errors import InvalidInputError, StoreError
 from visnav.geometry.camera import intrinsics_from_hfov
+from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
 
 
@@ -115,15 +116,21 @@ def test_a_memory_stores_its_words_and_relearns_them_when_it_has_doubled(tmp_pat
     exp = VisualExperience.create(tmp_path / "m.sqlite", K)
     for i, n in enumerate(names[:2]):
         exp.add_view(_photo(n, 0), [float(i), 0.0, 0.0], place=i)
-    exp.localize(_photo("coffee", 30))
+    loc8r = Localizer(exp)
+    loc8r.localize(_photo("coffee", 30))
+    assert exp.db.model("vocabulary") is None  # localizing never writes: the words live in the localizer
+    assert loc8r.learned_vocabulary()[1] == 2
+    exp.build_index(models=())
     words = exp.db.model("vocabulary")
     assert words is not None and words[0]["views"] == 2
     exp.add_view(_photo(names[2], 0), [2.0, 0.0, 0.0], place=2)
-    assert exp.localize(_photo("chelsea", 30)).view_id == exp.view_ids[2]
-    assert exp.db.model("vocabulary")[0]["views"] == 2  # grown by half: the same words
+    assert loc8r.localize(_photo("chelsea", 30)).view_id == exp.view_ids[2]
+    assert loc8r.learned_vocabulary()[1] == 2  # grown by half: the same words
     exp.close()
     with VisualExperience.open(tmp_path / "m.sqlite") as again:
-        assert np.array_equal(again._vocabulary[0].words, words[1]["words"])
+        loc8r = Localizer(again)
+        assert np.array_equal(loc8r.learned_vocabulary()[0].words, words[1]["words"])
         again.add_view(_photo(names[3], 0), [3.0, 0.0, 0.0], place=3)
-        assert again.localize(_photo("rocket", 30)).view_id == again.view_ids[3]
-        assert again.db.model("vocabulary")[0]["views"] == 4  # doubled: learned again from all four
+        assert loc8r.localize(_photo("rocket", 30)).view_id == again.view_ids[3]
+        assert loc8r.learned_vocabulary()[1] == 4  # doubled: learned again from all four
+        assert again.db.model("vocabulary")[0]["views"] == 2  # and the store still holds what was built

@@ -74,6 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
                                               "share (the odometry's poses are kept)")
     mcl.add_argument("--memory", required=True, help="memory.sqlite, or a folder holding it")
     mcl.add_argument("--json", default=None, help="write the loop-closure report here")
+    mbi = msub.add_parser("build-index", help="learn and store what retrieval needs beyond the views (appearance "
+                                              "models, visual words); explore and teach do it themselves")
+    mbi.add_argument("--memory", required=True, help="memory.sqlite, or a folder holding it")
 
     world = sub.add_parser("world", help="inspect simulated worlds")
     wsub = world.add_subparsers(dest="world_command", required=True, parser_class=_Parser)
@@ -164,6 +167,14 @@ def _configs(args):
     return options, RobotConfig(camera=camera)
 
 
+def _memory_path(arg: str) -> Path:
+    path = Path(arg)
+    path = path / "memory.sqlite" if path.is_dir() else path
+    if not path.is_file():
+        raise InvalidInputError(f"no memory at {path}")
+    return path
+
+
 def _run(args) -> int:
     progress = not args.quiet
     if args.command == "demo":
@@ -250,15 +261,21 @@ def _run(args) -> int:
             f"{k}: coverage min {v['coverage_min']:.3f} median {v['coverage_median']:.3f}, {v['collisions']} collisions, "
             f"{v['stalled_runs']} stalled of {v['runs']}" for k, v in res["summary"].items()) + f" -> {args.json}")
         return 0
+    if args.command == "memory" and args.memory_command == "build-index":
+        from visnav.memory.experience import VisualExperience  # noqa: PLC0415
+
+        path = _memory_path(args.memory)
+        with VisualExperience.open(path) as exp:
+            built = exp.build_index()
+        print(f"memory build-index: {', '.join(built['models'])} and {built['vocabulary_words']} visual words from "
+              f"{built['views']} views -> {path}")
+        return 0
     if args.command == "memory" and args.memory_command == "close-loops":
         from visnav.experiments.common import Progress, write_json  # noqa: PLC0415
         from visnav.memory.experience import VisualExperience  # noqa: PLC0415
         from visnav.memory.posegraph import close_loops  # noqa: PLC0415
 
-        path = Path(args.memory)
-        path = path / "memory.sqlite" if path.is_dir() else path
-        if not path.is_file():
-            raise InvalidInputError(f"no memory at {path}")
+        path = _memory_path(args.memory)
         with VisualExperience.open(path) as exp:
             _, rep = close_loops(exp, progress=Progress("close-loops", progress))
         if args.json:

@@ -56,7 +56,7 @@ def run_demo(layout: str, seed: int, out_dir, *, options: WorldOptions | None = 
     explored = run_explore(cfg, out, progress=progress)
     say = Progress("demo tour", progress)
     truth = json.loads((out / "truth.json").read_text())
-    exp = VisualExperience.open(out / "memory.sqlite")
+    exp = VisualExperience.open(out / "memory.sqlite", read_only=True)
     base_truth = {v: np.asarray(p, float) for v, p in zip(exp.view_ids, truth["view_base_pose"])}
     world = SimWorld(layout, seed, options, robot_config=robot)
     oracle = Oracle(world)

@@ -82,7 +82,8 @@ from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
 from visnav.experiments.teach import TeachConfig, run_teach
 from visnav.geometry.pose import wrap_angle
-from visnav.memory.experience import VisualExperience
+from visnav.localization import Localizer
+from visnav.memory.experience import VisualExperience, join_route_graph
 from visnav.sim.config import LIGHTING_PRESETS
 from visnav.sim.layouts import GRID_RESOLUTION
 from visnav.sim.oracle import Oracle
@@ -127,24 +128,6 @@ def correct_views(query_cam: np.ndarray, view_cams: np.ndarray) -> np.ndarray:
     """
     d = view_distances(query_cam, view_cams)
     return np.flatnonzero(d <= d.min() + TIE_M)
-
-
-def join_route_graph(exp: VisualExperience) -> None:
-    """Edges of a teach route: front-front and rear-rear between consecutive
-    places, and front-rear at each place (a turn on the spot)."""
-    by_place: dict[int, dict[str, int]] = {}
-    for vid in exp.view_ids:
-        inf = exp.info(vid)
-        by_place.setdefault(inf["place"], {})[inf["facing"]] = vid
-    places = sorted(by_place)
-    for p in places:
-        v = by_place[p]
-        if "front" in v and "rear" in v:
-            exp.add_edge(v["front"], v["rear"], [0.0, 0.0, 0.0], length_m=0.0, time_s=math.pi / 0.8, kind="turn")
-    for p, q in zip(places[:-1], places[1:]):
-        for facing in ("front", "rear"):
-            if facing in by_place[p] and facing in by_place[q]:
-                exp.add_edge(by_place[p][facing], by_place[q][facing])
 
 
 def _free(oracle: Oracle, xy: np.ndarray, clearance: float) -> bool:
@@ -202,15 +185,15 @@ def view_distances(query_cam: np.ndarray, view_cams: np.ndarray) -> np.ndarray:
         HEADING_WEIGHT_M_PER_RAD * np.abs(wrap_angle(view_cams[:, 2] - query_cam[2]))
 
 
-def _score(exp: VisualExperience, method, images, cams, view_cams, ids_index) -> tuple[float, list[dict]]:
+def _score(loc8r: Localizer, method, images, cams, view_cams, ids_index) -> tuple[float, list[dict]]:
     """Rate of correct answers, and one record per query: the retrieved and the
     nearest view (ids), the rule's distance to each (m), their difference (the
     regret, m), the similarity and whether the floor check placed the query
     (``floor_inliers`` > 0)."""
     ok, answers = 0, []
-    view_ids = exp.view_ids
+    view_ids = loc8r.memory.view_ids
     for im, c in zip(images, cams):
-        loc = exp.localize(im, method)
+        loc = loc8r.localize(im, method)
         got = ids_index[loc.view_id]
         right = got in correct_views(c, view_cams)
         ok += right
@@ -297,10 +280,10 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
     truth = json.loads(truth_file.read_text())
     view_cams = np.array(truth["view_camera_pose"])
     traj = np.array(truth["trajectory"])
-    exp = VisualExperience.open(mem / "memory.sqlite")
-    if exp.graph.number_of_edges() == 0:
-        join_route_graph(exp)
-    exp.fit_appearance()
+    exp = VisualExperience.open(mem / "memory.sqlite", read_only=True)  # scoring never changes the memory
+    if exp.graph.number_of_edges() == 0:  # a teach memory from before teach routes stored their graph
+        join_route_graph(exp, persist=False)
+    localizer = Localizer(exp)
     ids_index = {vid: i for i, vid in enumerate(exp.view_ids)}
     if len(view_cams) != len(exp):
         raise InvalidInputError(f"truth.json lists {len(view_cams)} views but the memory has {len(exp)}")
@@ -360,7 +343,7 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
         results[name] = {}
         for m in methods:
             t = time.perf_counter()
-            results[name][m], recs = _score(exp, m, ims, cams, view_cams, ids_index)
+            results[name][m], recs = _score(localizer, m, ims, cams, view_cams, ids_index)
             reg = [r["regret_m"] for r in recs]
             if m == exp.config.method and recs:
                 answers[name] = recs
@@ -382,7 +365,7 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
         for stream in (0, 1):
             filt = SequenceFilter(A)
             for im, c in zip(ims[stream::2], cams[stream::2]):
-                post = filt.update(exp.rank(im, "hybrid"))
+                post = filt.update(localizer.rank(im, "hybrid"))
                 ok += int(np.argmax(post)) in correct_views(c, view_cams)
         results["route"]["hybrid-sequence"] = ok / max(len(ims), 1)
 
@@ -390,7 +373,7 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
     all_ims = [im for ims, _ in sets.values() for im in ims]
     all_cams = np.vstack([c for _, c in sets.values() if len(c)])
     sweep: dict[str, dict[str, float]] = {"kpca": {}, "pca": {}}
-    vectors = [exp._landmarks[i] for i in exp.view_ids]
+    vectors = [exp.landmarks(i) for i in exp.view_ids]
     V = np.vstack(vectors)
     n_fit = exp.config.max_fit_samples
     sample = V if len(V) <= n_fit else V[np.random.default_rng(0).choice(len(V), n_fit, replace=False)]
@@ -405,7 +388,7 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
     orb_all = float(np.mean([results[s]["orb"] for s in sets])) if "orb" in methods else None
 
     if out is not None:
-        _figures(exp, sets, view_cams, sweep, orb_all, out, ids_index)
+        _figures(localizer, sets, view_cams, sweep, orb_all, out, ids_index)
         query_cams = {k: v[1] for k, v in sets.items()}
         _query_map(world.spec, answers, query_cams, view_cams, ids_index,
                    f"{cfg.layout} seed {cfg.seed}, {len(exp)} views, queries on {query_source}", out / "query_map.png")
@@ -471,7 +454,7 @@ def _query_map(spec, answers: dict[str, list[dict]], cams: dict[str, np.ndarray]
     plt.close(fig)
 
 
-def _figures(exp, sets, view_cams, sweep, orb_all, out: Path, ids_index) -> None:
+def _figures(localizer: Localizer, sets, view_cams, sweep, orb_all, out: Path, ids_index) -> None:
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -492,11 +475,11 @@ def _figures(exp, sets, view_cams, sweep, orb_all, out: Path, ids_index) -> None
     pick = np.linspace(0, len(ims) - 1, min(4, len(ims))).astype(int)
     fig, axes = plt.subplots(len(pick), 2, figsize=(6, 2.2 * len(pick)), squeeze=False)
     for row, i in zip(axes, pick):
-        loc = exp.localize(ims[i])
+        loc = localizer.localize(ims[i])
         ok = ids_index[loc.view_id] in correct_views(cams[i], view_cams)
         row[0].imshow(ims[i])
         row[0].set_title("query", fontsize=8)
-        row[1].imshow(exp.view(loc.view_id).image)
+        row[1].imshow(localizer.memory.view(loc.view_id).image)
         row[1].set_title(f"retrieved #{loc.view_id}, similarity {loc.similarity:.2f} ({'correct' if ok else 'wrong'})",
                          fontsize=8)
         for a in row:

@@ -41,8 +41,9 @@ import numpy as np
 
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, TruthRecorder, prepare_out_dir, versions, write_json
-from visnav.experiments.teach import grid_graph
+from visnav.planning.grid import shortest_free_path_m
 from visnav.geometry.pose import relative
+from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
 from visnav.navigation import NavigationConfig, Navigator
 from visnav.sim.config import RobotConfig, WorldOptions, config_to_dict
@@ -87,7 +88,7 @@ def pick_destinations(exp: VisualExperience, world: SimWorld, oracle: Oracle, ba
     ``min_features`` top-view features with the ``birdseye`` settings), in
     farthest-point order of their stored positions (the first few are
     spread over the places)."""
-    matcher = exp.floor_matcher(birdseye)
+    matcher = Localizer(exp).floor_matcher(birdseye)
     ok = []
     for vid in exp.view_ids:
         if abs(exp.info(vid)["tilt_rad"] - exp.camera_tilt_rad) >= 1e-3:
@@ -130,22 +131,6 @@ def pick_starts(world: SimWorld, oracle: Oracle, goal_base: np.ndarray, goal_cam
     return starts
 
 
-def _shortest_free_path_m(oracle: Oracle, spec, a_xy, b_xy, clearance_m: float) -> float | None:
-    """Length of the shortest 8-connected path on the oracle's grid with clearance (m)."""
-    step = 2  # a coarser grid keeps the graph small
-    G = grid_graph(oracle.accessible_grid(clearance_m)[::step, ::step])
-    nodes = np.array(list(G.nodes))
-
-    def node(xy):
-        r, c = spec.world_to_cell(*xy)
-        return tuple(nodes[int(np.argmin(np.hypot(nodes[:, 0] - r / step, nodes[:, 1] - c / step)))])
-
-    try:
-        return float(nx.astar_path_length(G, node(a_xy), node(b_xy), weight="weight") * GRID_RESOLUTION * step)
-    except nx.NetworkXNoPath:
-        return None
-
-
 def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_dir=None, progress: bool = True) -> dict:
     """Run the protocol; writes the JSON (and figures into ``out_dir``)."""
     t_wall = time.perf_counter()
@@ -162,7 +147,7 @@ def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_d
     if not (memory_dir / "memory.sqlite").is_file() or not (memory_dir / "truth.json").is_file():
         raise InvalidInputError(f"{memory_dir} needs memory.sqlite and truth.json (from visnav explore)")
     truth = json.loads((memory_dir / "truth.json").read_text())
-    exp = VisualExperience.open(memory_dir / "memory.sqlite")
+    exp = VisualExperience.open(memory_dir / "memory.sqlite", read_only=True)  # scoring never changes the memory
     meta = exp.db.metadata
     if meta.get("layout") not in (None, cfg.layout) or meta.get("seed") not in (None, cfg.seed):
         raise InvalidInputError(f"the memory in {memory_dir} was built in {meta.get('layout')} seed {meta.get('seed')}, "
@@ -226,7 +211,8 @@ def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_d
         goal_vid = dests[m % len(dests)] if exp.info(dests[m % len(dests)])["place"] != a else places[b]
         start = base_truth[places[a]]
         rec = run(tuple(start), goal_vid, f"mission {m}: place {a} -> view {goal_vid}")
-        shortest = _shortest_free_path_m(oracle, world.spec, start[:2], base_truth[goal_vid][:2], cfg.clearance_m)
+        shortest = shortest_free_path_m(oracle.accessible_grid(cfg.clearance_m), world.spec.world_to_cell(*start[:2]),
+                                        world.spec.world_to_cell(*base_truth[goal_vid][:2]), GRID_RESOLUTION)
         rec["shortest_path_m"] = shortest
         rec["true_path_length_m"] = float(np.sum(np.linalg.norm(np.diff(np.array(rec["true_path"]), axis=0), axis=1)))
         rec["path_ratio"] = rec["true_path_length_m"] / shortest if shortest else None

@@ -211,6 +211,9 @@ def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: 
                                     "view_camera_pose": [tv["camera"] for tv in truth_views],
                                     "view_base_pose": [tv["base"] for tv in truth_views],
                                     "trajectory": robot.track})
+    if len(exp):
+        say("building the retrieval index (appearance models, visual words)")
+        exp.build_index()
     if figures:
         _figures(world, oracle, exp, emap, res, robot, truth_views, seen, world_from_F, gc, template, out)
     exp.close()

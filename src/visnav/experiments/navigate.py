@@ -18,6 +18,7 @@ import numpy as np
 
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, TruthRecorder, prepare_out_dir, versions, write_json
+from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
 from visnav.navigation import NavigationConfig, Navigator
 from visnav.sim.config import RobotConfig, WorldOptions, config_to_dict
@@ -44,7 +45,7 @@ def resolve_goal(exp: VisualExperience, goal: str) -> tuple[int, dict]:
     if img is None:
         raise InvalidInputError(f"cannot read {p} as an image")
     img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    loc = exp.localize(img)
+    loc = Localizer(exp).localize(img)
     return loc.view_id, {"goal": "image", "image": str(p), "view_id": loc.view_id, "similarity": loc.similarity}
 
 
@@ -57,7 +58,7 @@ def run_navigate(memory_dir, layout: str, seed: int, goal: str, out_dir, *, star
     if not (memory_dir / "memory.sqlite").is_file():
         raise InvalidInputError(f"no memory.sqlite in {memory_dir} (make one with visnav explore)")
     out = prepare_out_dir(out_dir)
-    exp = VisualExperience.open(memory_dir / "memory.sqlite")
+    exp = VisualExperience.open(memory_dir / "memory.sqlite", read_only=True)  # a mission reads its memory
     meta = exp.db.metadata
     if meta.get("layout") not in (None, layout) or meta.get("seed") not in (None, seed):
         raise InvalidInputError(f"the memory in {memory_dir} was built in {meta.get('layout')} seed {meta.get('seed')}, "

@@ -40,16 +40,17 @@ from visnav.errors import NoPathError
 from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
 from visnav.experiments.figures import draw_floor_map, save_mosaic
 from visnav.geometry.pose import apply, compose, relative, wrap_angle
-from visnav.memory.experience import VisualExperience
+from visnav.memory.experience import VisualExperience, join_route_graph
 from visnav.memory.posegraph import PoseGraphConfig, close_loops
 from visnav.memory.store import ImageDatabase
+from visnav.planning.grid import spread_route
 from visnav.sim.config import RobotConfig, WorldOptions, config_to_dict
 from visnav.sim.layouts import GRID_RESOLUTION
 from visnav.sim.oracle import Oracle
 from visnav.sim.robot import SimRobot
 from visnav.sim.world import SimWorld
 
-__all__ = ["grid_graph", "TeachConfig", "plan_teach_route", "run_teach"]
+__all__ = ["TeachConfig", "plan_teach_route", "run_teach"]
 
 
 @dataclass(frozen=True)
@@ -85,126 +86,18 @@ def _planning_grid(oracle: Oracle, clearance: float) -> np.ndarray:
     return lab == lab[r, c]
 
 
-def grid_graph(ok: np.ndarray) -> nx.Graph:
-    """The 8-connected graph of the True cells of a (rows, cols) grid, edge
-    ``weight`` in cells (1 or sqrt 2); a diagonal step only where both cells
-    beside it are free too (no corner cutting)."""
-    G = nx.grid_2d_graph(*ok.shape)
-    G.remove_nodes_from([tuple(n) for n in np.argwhere(~ok)])
-    for (r, c) in list(G.nodes):
-        for dr, dc in ((1, 1), (1, -1)):
-            if (r + dr, c + dc) in G and (r + dr, c) in G and (r, c + dc) in G:
-                G.add_edge((r, c), (r + dr, c + dc), weight=math.sqrt(2))
-    nx.set_edge_attributes(G, {e: 1.0 for e in G.edges if "weight" not in G.edges[e]}, "weight")
-    return G
-
-
 def plan_teach_route(oracle: Oracle, n_waypoints: int, clearance_m: float, rng: np.random.Generator) -> np.ndarray:
-    """A route through the world that visits spread-out places.
-
-    Waypoints are chosen by farthest-point sampling on the floor that keeps
-    ``clearance_m`` to obstacles, visited greedily nearest-first, joined by
-    shortest grid paths (networkx A*) and shortened by line-of-sight.
-
-    Returns
-    -------
-    array, shape (M, 2)
-        World (x, y) points of the route, starting at the robot.
-
-    Raises
-    ------
-    NoPathError
-        When no free floor with that clearance is connected to the robot.
-    """
+    """A scripted route through the world that visits spread-out places
+    (:func:`visnav.planning.spread_route` on the oracle's floor with
+    ``clearance_m``, shortcuts keeping 8 cm more, since the follower cuts
+    corners). Returns world (x, y) points (M, 2) from the robot; raises
+    NoPathError when no free floor with that clearance joins the robot."""
     spec = oracle.spec
     ok = _planning_grid(oracle, clearance_m)
-    # shortcuts must keep a wider margin than the grid path: the follower cuts corners
-    ok_wide = ok & (ndimage.distance_transform_edt(oracle.spec.free_mask()) * GRID_RESOLUTION > clearance_m + 0.08)
-    cells = np.argwhere(ok)
-    if len(cells) < 4:
-        raise NoPathError(f"no free floor with {clearance_m} m clearance around the robot")
+    ok_wide = ok & (ndimage.distance_transform_edt(spec.free_mask()) * GRID_RESOLUTION > clearance_m + 0.08)
     X, Y = spec.cell_centers()
-    start = oracle.robot_pose()[:2]
-    pts = np.column_stack([X[ok], Y[ok]])
-    chosen = [start]
-    d = np.linalg.norm(pts - start, axis=1)
-    for _ in range(n_waypoints):
-        k = int(np.argmax(d + rng.uniform(0, 0.3, len(d))))
-        chosen.append(pts[k])
-        d = np.minimum(d, np.linalg.norm(pts - pts[k], axis=1))
-    # greedy nearest-neighbour order from the start
-    order = [0]
-    left = set(range(1, len(chosen)))
-    while left:
-        last = chosen[order[-1]]
-        nxt = min(left, key=lambda i: float(np.linalg.norm(chosen[i] - last)))
-        order.append(nxt)
-        left.remove(nxt)
-    G = grid_graph(ok)
-
-    def cell_of(p):
-        r, c = spec.world_to_cell(p[0], p[1])
-        if (int(r), int(c)) in G:
-            return int(r), int(c)
-        k = int(np.argmin(np.linalg.norm(cells - np.array([r, c]), axis=1)))
-        return int(cells[k, 0]), int(cells[k, 1])
-
-    def h(a, b):
-        return math.hypot(a[0] - b[0], a[1] - b[1])
-
-    legs = []
-    here = cell_of(chosen[order[0]])
-    for i in order[1:]:
-        goal = cell_of(chosen[i])
-        try:
-            path = nx.astar_path(G, here, goal, heuristic=h, weight="weight")
-        except nx.NetworkXNoPath:
-            continue
-        leg = np.array([[X[r, c], Y[r, c]] for r, c in path])
-        if not legs:
-            leg[0] = start
-        # shorten each leg on its own: shortcuts across legs would skip places
-        legs.append(_shortcut(leg, ok_wide, spec) if len(leg) > 1 else leg)
-        here = goal
-    if not legs:
-        raise NoPathError("no waypoint is reachable from the robot's start")
-    return np.vstack([legs[0]] + [leg[1:] for leg in legs[1:]])
-
-
-def _farthest_in_sight(xy: np.ndarray, i: int, ok, spec, steps: dict) -> int:
-    """The last route point ``j > i + 1`` joined to ``xy[i]`` by a straight
-    line over ``ok`` cells, else ``i + 1``.
-
-    A line is sampled every half grid cell (``n`` points, ends included);
-    all candidate lines are tested at once. ``steps`` caches
-    ``np.linspace(0, 1, n)`` by ``n``.
-    """
-    js = np.arange(i + 2, len(xy))
-    if len(js) == 0:
-        return i + 1
-    a = xy[i]
-    ns = [int(np.linalg.norm(xy[j] - a) / (GRID_RESOLUTION / 2)) + 2 for j in js]
-    for n in ns:
-        if n not in steps:
-            steps[n] = np.linspace(0, 1, n)
-    s = np.concatenate([steps[n] for n in ns])[:, None]
-    b = np.repeat(xy[js], ns, axis=0)
-    p = a[None] * (1 - s) + b * s
-    r, c = spec.world_to_cell(p[:, 0], p[:, 1])
-    starts = np.concatenate([[0], np.cumsum(ns)[:-1]])
-    free = np.logical_and.reduceat(ok[r, c], starts)
-    return int(js[free].max()) if free.any() else i + 1
-
-
-def _shortcut(xy: np.ndarray, ok, spec) -> np.ndarray:
-    """Route points ``xy`` (N, 2) thinned by line of sight over ``ok``: from
-    each kept point straight to the farthest later point it sees."""
-    out = [xy[0]]
-    i, steps = 0, {}
-    while i < len(xy) - 1:
-        i = _farthest_in_sight(xy, i, ok, spec, steps)
-        out.append(xy[i])
-    return np.array(out)
+    return spread_route(ok, ok_wide, X, Y, spec.world_to_cell, GRID_RESOLUTION, oracle.robot_pose()[:2], n_waypoints,
+                        rng)
 
 
 def _capture_place(robot: SimRobot, place: int, on_capture=None) -> list[dict]:
@@ -311,11 +204,15 @@ def run_teach(cfg: TeachConfig, out_dir: str | Path, *, progress: bool = True) -
     save_mosaic([v.image for v in pick], [f"#{v.id} place {v.place} {v.facing}" for v in pick], out / "views.png")
     db.close()
     loop_report = None
-    if cfg.loop_closure is not None and len(stored) > 1:
-        say("closing the loops of the stored poses")
-        with VisualExperience.open(out / "memory.sqlite") as exp:
+    with VisualExperience.open(out / "memory.sqlite") as exp:
+        if cfg.loop_closure is not None and len(stored) > 1:
+            say("closing the loops of the stored poses")
             _, rep = close_loops(exp, cfg.loop_closure)
-        loop_report = rep.to_dict()
+            loop_report = rep.to_dict()
+        join_route_graph(exp)  # the route as driven, so that the memory can be navigated
+        if len(stored):
+            say("building the retrieval index (appearance models, visual words)")
+            exp.build_index()
 
     summary = {
         "stage": "teach",

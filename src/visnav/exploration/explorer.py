@@ -41,6 +41,7 @@ from scipy import ndimage
 from visnav.errors import InvalidInputError
 from visnav.exploration.grid import FREE, UNKNOWN, ExplorationMap, MapConfig
 from visnav.geometry.pose import compose, inverse, wrap_angle
+from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
 from visnav.memory.posegraph import PoseGraphConfig, close_loops
 from visnav.robot import Robot, drive_checked
@@ -176,6 +177,12 @@ class _Explorer:
         self.guard = self._guard_region()
         self._clear_cache = None  # the map's obstacle clearance, recomputed when the map changes
         self._since_view_m = 0.0  # driven since views were last stored
+        self._localizer: Localizer | None = None  # measures an edge by the floor its two views share
+
+    def _floor_localizer(self) -> Localizer:
+        if self._localizer is None:
+            self._localizer = Localizer(self.exp)
+        return self._localizer
 
     def _guard_region(self) -> np.ndarray:
         """Pixels of the floor strip ahead of the robot (its width, ``guard_ahead_m`` from the camera)."""
@@ -238,7 +245,7 @@ class _Explorer:
                 info = {"source": "odometry", "via": via}
                 if pan == 0.0:
                     # relative pose of the new front view from the floor it shares with the previous one
-                    ground, n_in = self.exp.floor_relative_pose(prev, frames[pan].image)
+                    ground, n_in = self._floor_localizer().floor_relative_pose(prev, frames[pan].image)
                     if ground is not None:
                         # ground frame of the camera = base frame shifted by the camera's forward offset
                         cam_b = np.array([self.mount.forward_m, 0.0, 0.0])

@@ -55,6 +55,7 @@ import numpy as np
 
 from visnav.errors import InvalidInputError
 from visnav.geometry.pose import compose, inverse, relative, wrap_angle
+from visnav.vision.birdseye import FloorMatcher
 
 __all__ = ["PoseGraphConfig", "LoopClosureReport", "close_loops", "solve_pose_graph"]
 
@@ -223,7 +224,7 @@ def close_loops(exp, config: PoseGraphConfig | None = None, *, write: bool = Tru
     cam_off = np.array([[exp.camera_forward_m, 0.0, float(exp.info(v)["pan_rad"])] for v in ids])
     place = np.array([int(exp.info(v)["place"]) for v in ids])
     odom_edges = _odometry_edges(odo, cfg)
-    matcher = exp.floor_matcher()
+    matcher = FloorMatcher(exp.birdseye(), max_references=exp.config.floor_cache_views)
     x = odo.copy()
     closures: list[tuple] = []  # (ia=query, ib=reference, inliers, z)
     max_head = math.radians(cfg.max_heading_deg)

@@ -162,15 +162,19 @@ class ImageDatabase:
     writes into one (all of them land, or none).
     """
 
-    def __init__(self, conn: sqlite3.Connection, path: Path):
+    def __init__(self, conn: sqlite3.Connection, path: Path, *, read_only: bool = False):
         self._conn = conn
         self.path = path
+        #: opened with ``read_only=True``: SQLite refuses every write, and so do the methods here
+        self.read_only = read_only
         self._depth = 0
         conn.execute("PRAGMA foreign_keys=ON")
 
     @contextlib.contextmanager
     def transaction(self):
         """``with db.transaction(): ...`` commits at the end, rolls back on any error."""
+        if self.read_only:
+            raise StoreError(f"{self.path} was opened read-only; open it for writing to change it")
         if self._depth:
             self._depth += 1
             try:
@@ -230,15 +234,18 @@ class ImageDatabase:
         return cls(conn, p)
 
     @classmethod
-    def open(cls, path: str | os.PathLike) -> "ImageDatabase":
-        """Open an existing store; raises :class:`StoreError` for anything else."""
+    def open(cls, path: str | os.PathLike, *, read_only: bool = False) -> "ImageDatabase":
+        """Open an existing store; raises :class:`StoreError` for anything else.
+
+        ``read_only``: SQLite's read-only mode; the store file's bytes stay as
+        they are, whatever is done with the returned database."""
         p = Path(path)
         if not p.is_file():
             raise StoreError(f"no memory store at {p}")
         with open(p, "rb") as fh:
             if fh.read(16) != b"SQLite format 3\x00":
                 raise StoreError(f"{p} is not a visnav memory store (not an SQLite file)")
-        conn = sqlite3.connect(f"file:{p}?mode=rw", uri=True, isolation_level=None)
+        conn = sqlite3.connect(f"file:{p}?mode={'ro' if read_only else 'rw'}", uri=True, isolation_level=None)
         try:
             rows = dict(conn.execute("SELECT key, value FROM meta").fetchall())
         except sqlite3.DatabaseError as exc:
@@ -259,7 +266,7 @@ class ImageDatabase:
         if ok != "ok":
             conn.close()
             raise StoreError(f"{p} is corrupt: {ok}")
-        return cls(conn, p)
+        return cls(conn, p, read_only=read_only)
 
     def close(self) -> None:
         self._conn.close()

@@ -4,13 +4,13 @@ Given a goal view of the memory, :func:`navigate` drives a :class:`Robot`
 there with its camera, its encoders and its sonar only:
 
 1. **Localize** (Sect. 4.2). The current image retrieves candidate views
-   (:meth:`VisualExperience.localize`); each of the first candidates is
+   (:meth:`visnav.localization.Localizer.localize`); each of the first candidates is
    registered metrically on the floor (:mod:`visnav.vision.birdseye`), and
    the best registration places the robot in the memory's frame ``M`` (the
    odometry frame the memory's poses were stored in). If nothing registers,
    the head looks around and tries again.
 2. **Plan** (Sect. 4.3). Dijkstra over the view graph from the localized
-   view to the goal view (:meth:`VisualExperience.path`, edge cost
+   view to the goal view (:func:`visnav.planning.view_path`, edge cost
    ``length_m`` or ``time_s``); the places along the path become
    checkpoints.
 3. **Feed forward** (Sect. 4.4). The robot drives through the checkpoints
@@ -60,7 +60,10 @@ from visnav.geometry.epipolar import sampson_distance
 from visnav.geometry.ground import camera_motion_from_ground_pose
 from visnav.geometry.pose import compose, inverse, relative, wrap_angle
 from visnav.geometry.rotation import skew
+from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
+from visnav.planning import checkpoints as plan_checkpoints
+from visnav.planning import view_path
 from visnav.robot import Frame, Robot, drive_checked
 from visnav.vision.birdseye import BirdsEye, BirdsEyeConfig, FloorMatcher, FloorRegistration
 
@@ -204,10 +207,12 @@ class Navigator:
     """Runs missions for one robot over one memory (see the module docs)."""
 
     def __init__(self, robot: Robot, experience: VisualExperience, config: NavigationConfig | None = None,
-                 progress=None):
+                 progress=None, localizer: Localizer | None = None):
         self.cfg = cfg = config or NavigationConfig()
         cfg.validate()
         self.robot, self.exp, self.say = robot, experience, progress
+        #: reads the memory; the navigator never writes to it
+        self.localizer = localizer if localizer is not None else Localizer(experience)
         m = robot.camera_mount
         K = robot.intrinsics
         if (K.width, K.height) != (experience.intrinsics.width, experience.intrinsics.height):
@@ -218,7 +223,7 @@ class Navigator:
                        and abs(experience.camera_height_m - m.height_m) < 1e-6
                        and abs(experience.camera_tilt_rad - m.tilt_rad) < 1e-6)
         # the memory's matcher when it is this camera: its views' top views are then shared with localize()
-        self.matcher = (experience.floor_matcher(cfg.birdseye) if same_camera else
+        self.matcher = (self.localizer.floor_matcher(cfg.birdseye) if same_camera else
                         FloorMatcher(BirdsEye(K.K, K.width, K.height, m.height_m, m.tilt_rad, cfg.birdseye)))
         self.T_M_F: np.ndarray | None = None  # memory frame from the robot's odometry frame
         self._last_odom = None
@@ -300,12 +305,12 @@ class Navigator:
         for pan_deg in cfg.look_around_deg:
             self.robot.set_pan_tilt(math.radians(pan_deg), tilt)
             frame = self.robot.capture()
-            loc = self.exp.localize(frame.image)
+            loc = self.localizer.localize(frame.image)
             qf = None
             for vid in loc.candidates[: cfg.candidates]:
                 fix = self.register(int(vid), frame)
                 if fix is not None:
-                    qf = qf if qf is not None else self.exp.query_features(frame.image)
+                    qf = qf if qf is not None else self.localizer.query_features(frame.image)
                     fixes.append((pan_deg, fix, self.epipolar_support(fix, frame.image, qf)))
             best, sure = self._best_fix(fixes)
             if sure:
@@ -329,7 +334,7 @@ class Navigator:
         ``epipolar_px`` and, triangulated with the fix's metric motion, in
         front of both cameras at 0.1-20 m (a chance epipolar agreement
         usually triangulates behind a camera)."""
-        pv, pq = self.exp.matched_pixels(fix.view_id, image, query_features)
+        pv, pq = self.localizer.matched_pixels(fix.view_id, image, query_features)
         if len(pv) < 8:
             return 0
         K = self.exp.intrinsics.K
@@ -365,16 +370,8 @@ class Navigator:
     def plan(self, start_view: int, goal_view: int) -> tuple[list[int], list[int]]:
         """Dijkstra path of views and its checkpoints (one view per place,
         the goal view last). Raises NoPathError when the graph does not join them."""
-        views = self.exp.path(start_view, goal_view, self.cfg.weight)
-        places = [self.exp.info(v)["place"] for v in views]
-        checkpoints = []
-        for v, p in zip(views[:-1], places[:-1]):
-            if p != places[0] and (not checkpoints or self.exp.info(checkpoints[-1])["place"] != p):
-                checkpoints.append(v)
-        # drop a checkpoint at the goal's own place: the goal view comes last anyway
-        goal_place = places[-1]
-        checkpoints = [v for v in checkpoints if self.exp.info(v)["place"] != goal_place] + [goal_view]
-        return views, checkpoints
+        views = view_path(self.exp.graph, start_view, goal_view, self.cfg.weight)
+        return views, plan_checkpoints(self.exp.graph, views)
 
     def waypoints(self, views: list[int], checkpoints: list[int]) -> list[tuple[np.ndarray, int | None]]:
         """The positions (frame ``M``) to drive through: each checkpoint's
