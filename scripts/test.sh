@@ -5,6 +5,8 @@ set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$here/scripts/setup.sh"
 cd "$here"
+# the lint configuration of pyproject.toml ([tool.ruff]) over the code, the tests and the examples
+.venv/bin/ruff check --quiet src tests $( [ -d examples ] && echo examples )
 # --dist loadgroup hands the tests out one by one, but keeps the tests of one xdist_group on one worker
 # (the explorations share a trained classifier); conftest.py puts the whole-mission tests first, so
 # the workers start on them together and the short ones fill in around them

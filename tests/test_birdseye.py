@@ -3,11 +3,10 @@ import math
 import numpy as np
 import pytest
 
+from conftest import assert_pose_close
 from visnav.errors import InvalidInputError
 from visnav.geometry.pose import relative
 from visnav.vision.birdseye import BirdsEye, BirdsEyeConfig, FloorMatcher, rigid_2d
-
-from conftest import assert_pose_close
 
 
 def test_rigid_2d_recovers_a_known_motion():
@@ -130,7 +129,7 @@ def test_floor_check_searches_every_view_when_no_candidate_registers(gl_backend,
     from visnav.sim.world import SimWorld
 
     with SimWorld("lab-open", 0) as world:
-        oracle, robot = Oracle(world), SimRobot(world, 0)
+        _oracle, robot = Oracle(world), SimRobot(world, 0)
         m = robot.camera_mount
         exp = VisualExperience.create(tmp_path / "m.sqlite", robot.intrinsics, ExperienceConfig(floor_candidates=2),
                                       camera_height_m=m.height_m, camera_tilt_rad=m.tilt_rad,

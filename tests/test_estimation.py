@@ -18,7 +18,6 @@ GRAF = Path(__file__).resolve().parents[2] / "shared" / "data" / "oxford_affine"
 
 def _photo(name="astronaut"):
     import skimage
-
     from PIL import Image
 
     p = Path(skimage.__file__).parent / "data" / f"{name}.png"

@@ -15,8 +15,8 @@ from visnav.errors import InvalidInputError, LocalizationError, NoPathError, Sto
 from visnav.geometry.camera import intrinsics_from_hfov
 from visnav.localization import Localizer
 from visnav.memory.experience import ExperienceConfig, VisualExperience
-from visnav.planning import edge_between, view_path
 from visnav.memory.store import ImageDatabase
+from visnav.planning import edge_between, view_path
 
 K = intrinsics_from_hfov(320, 240, np.radians(60))
 SOURCES = ("astronaut", "coffee", "chelsea", "rocket", "immunohistochemistry")

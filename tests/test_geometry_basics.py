@@ -3,10 +3,10 @@ import math
 import numpy as np
 import pytest
 
+from conftest import assert_pose_close
 from visnav.errors import InvalidInputError
 from visnav.geometry import pose
 from visnav.geometry.camera import intrinsics_from_hfov, pixel_to_ray, project, transform_points
-from conftest import assert_pose_close
 
 
 def test_compose_inverse_round_trip_seeded():

@@ -100,8 +100,20 @@ def test_bad_shapes_and_nan():
 
 
 def test_second_plane_picks_the_compatible_pair_and_refines():
-    from visnav.experiments.bench_geometry import _K, _observe, _plane_points_in_view, _random_normal_facing, random_configuration, solution_correct
-    from visnav.geometry.homography import refine_two_planes, select_by_normal_prior, select_by_previous, select_by_second_plane
+    from visnav.experiments.bench_geometry import (
+        _K,
+        _observe,
+        _plane_points_in_view,
+        _random_normal_facing,
+        random_configuration,
+        solution_correct,
+    )
+    from visnav.geometry.homography import (
+        refine_two_planes,
+        select_by_normal_prior,
+        select_by_previous,
+        select_by_second_plane,
+    )
 
     rng = np.random.default_rng(5)
     good = total = 0

@@ -7,8 +7,14 @@ import pytest
 
 from visnav.errors import InvalidInputError
 from visnav.experiments.bench_memory import bench_memory
-from visnav.experiments.eval_localization import (LocalizationEvalConfig, correct_views, eval_localization,
-                                                  floor_query_poses, format_by_nearest_view, rate_by_nearest_view)
+from visnav.experiments.eval_localization import (
+    LocalizationEvalConfig,
+    correct_views,
+    eval_localization,
+    floor_query_poses,
+    format_by_nearest_view,
+    rate_by_nearest_view,
+)
 from visnav.experiments.teach import TeachConfig
 from visnav.sim import Oracle, SimWorld
 

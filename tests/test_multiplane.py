@@ -3,7 +3,13 @@ import pytest
 
 from visnav.errors import DegenerateGeometryError
 from visnav.geometry.homography import decompose, homography_from_pose
-from visnav.geometry.multiplane import PlaneObservation, one_sided_normal, plane_weights, rank4_project, robust_homography
+from visnav.geometry.multiplane import (
+    PlaneObservation,
+    one_sided_normal,
+    plane_weights,
+    rank4_project,
+    robust_homography,
+)
 from visnav.geometry.rotation import matrix_from_angle_axis
 
 

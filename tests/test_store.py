@@ -3,8 +3,8 @@ import signal
 import sqlite3
 import subprocess
 import sys
-import time
 import textwrap
+import time
 
 import numpy as np
 import pytest

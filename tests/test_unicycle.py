@@ -90,20 +90,22 @@ def test_planar_solution_is_preferred():
 
 
 def _servo_runs(cfg, distance_m, rng_seed, n):
-    from visnav.experiments.servo_robot import pick_goal_and_starts, servo_robot_to_view
+    from visnav.experiments.servo_robot import pick_goal_and_starts
+    from visnav.navigation.view_servo import servo_robot_to_view
     from visnav.sim import CameraConfig, Oracle, RobotConfig, SimRobot, SimWorld
 
     world = SimWorld("lab-open", 0, robot_config=RobotConfig(camera=CameraConfig(width=640, height=480)))
     oracle = Oracle(world)
     rng = np.random.default_rng([rng_seed, 31])
-    goal, starts = pick_goal_and_starts(world, oracle, rng, n, cfg.features, cfg.min_goal_features, distance_m=distance_m)
+    goal, starts = pick_goal_and_starts(world, oracle, rng, n, cfg.servo.features, cfg.min_goal_features,
+                                        distance_m=distance_m)
     world.reset(goal)
     goal_image = SimRobot(world, 0).capture().image
     goal_true = oracle.robot_pose()
     out = []
     for k, start in enumerate(starts):
         world.reset(start)
-        res = servo_robot_to_view(SimRobot(world, 5 + k), goal_image, cfg)
+        res = servo_robot_to_view(SimRobot(world, 5 + k), goal_image, cfg.servo)
         out.append((res, relative(goal_true, oracle.robot_pose())))
     world.close()
     return out
@@ -115,8 +117,9 @@ def test_robot_servos_on_the_floor_from_80_to_100_cm(gl_backend):
     from starts 80-100 cm behind a goal view (a goal the eval does not use)
     the loop converges within 30 mm and 1 degree of the goal pose."""
     from visnav.experiments.servo_robot import RobotServoConfig
+    from visnav.navigation.view_servo import ViewServoConfig
 
-    for k, (res, err) in enumerate(_servo_runs(RobotServoConfig(plane="floor"), (0.8, 1.0), 1, 2)):
+    for k, (res, err) in enumerate(_servo_runs(RobotServoConfig(servo=ViewServoConfig(plane="floor")), (0.8, 1.0), 1, 2)):
         assert res["stop_reason"] == "converged", (k, res)
         assert np.linalg.norm(err[:2]) < 0.03 and abs(math.degrees(err[2])) < 1.0, (k, err)
 
@@ -128,15 +131,16 @@ def test_robot_servos_on_the_wall_from_40_to_50_cm(gl_backend):
     (From 80-100 cm it loses the wall's features in some runs; ``visnav
     eval servo-sim`` reports the rate.)"""
     from visnav.experiments.servo_robot import RobotServoConfig
+    from visnav.navigation.view_servo import ViewServoConfig
 
-    for k, (res, err) in enumerate(_servo_runs(RobotServoConfig(plane="wall"), (0.4, 0.5), 0, 3)):
+    for k, (res, err) in enumerate(_servo_runs(RobotServoConfig(servo=ViewServoConfig(plane="wall")), (0.4, 0.5), 0, 3)):
         assert res["stop_reason"] == "converged", (k, res)
         assert np.linalg.norm(err[:2]) < 0.1 and abs(math.degrees(err[2])) < 10.0, (k, err)
 
 
 def test_robot_servo_rejects_an_unknown_plane():
     from visnav.errors import InvalidInputError
-    from visnav.experiments.servo_robot import RobotServoConfig, servo_robot_to_view
+    from visnav.navigation.view_servo import ViewServoConfig, servo_robot_to_view
 
     class _Mount:
         tilt_rad = 0.26
@@ -145,7 +149,7 @@ def test_robot_servo_rejects_an_unknown_plane():
         camera_mount = _Mount()
 
     with pytest.raises(InvalidInputError, match="plane"):
-        servo_robot_to_view(_Robot(), np.zeros((4, 4, 3), np.uint8), RobotServoConfig(plane="ceiling"))
+        servo_robot_to_view(_Robot(), np.zeros((4, 4, 3), np.uint8), ViewServoConfig(plane="ceiling"))
 
 
 def test_wall_plane_is_found_among_the_floors_outliers_and_gives_the_goal_pose():
@@ -153,9 +157,9 @@ def test_wall_plane_is_found_among_the_floors_outliers_and_gives_the_goal_pose()
     floor, the wall servo refits on its outliers and finds the wall, whose
     decomposition with the wall's true distance gives the goal pose."""
     from visnav.control.unicycle import is_floor_plane
-    from visnav.experiments.servo_robot import _wall_fit
     from visnav.geometry.estimation import estimate_homography
     from visnav.geometry.homography import decompose
+    from visnav.navigation.view_servo import _wall_fit
 
     rng = np.random.default_rng(4)
     K = np.array([[554.0, 0, 319.5], [0, 554.0, 239.5], [0, 0, 1]])
@@ -192,3 +196,28 @@ def test_wall_plane_is_found_among_the_floors_outliers_and_gives_the_goal_pose()
     only = np.arange(300)
     f2 = estimate_homography(a[only], b[only], threshold_px=2.0)
     assert _wall_fit(a[only], b[only], f2, K, T_bc, T_goal, 2.0, 12) is None
+
+
+def test_plane_distance_is_measured_from_the_cameras_motion():
+    """Camera centres known in metres (odometry) and in units of d* (the
+    homography's p = -R^T t/d*): the ratio of their distances gives d*, the
+    prior stands until enough motion was seen, and a new plane starts afresh."""
+    from visnav.control.unicycle import PlaneDistance
+    from visnav.geometry.homography import HomographySolution
+    from visnav.geometry.rotation import matrix_from_angle_axis
+
+    rng = np.random.default_rng(3)
+    d_true, n = 2.7, np.array([0.0, 0.0, 1.0])
+    est = PlaneDistance(2.0)
+    assert est.distance_m == 2.0
+    for k in range(12):
+        c = np.array([0.02 * k, 0.0, -0.5 + 0.04 * k])  # the camera centre in the goal camera's frame (m)
+        R = matrix_from_angle_axis(np.array([0.0, 0.02 * k, 0.0]))
+        t_over_d = -R @ c / d_true * (1 + 1e-3 * rng.standard_normal())
+        odo = np.array([c[2], -c[0]]) + np.array([5.0, -1.0])  # the same motion in the odometry frame
+        d = est.update(HomographySolution(R, t_over_d, n), odo)
+        if k == 0:
+            assert d == 2.0  # nothing measured yet: the prior
+    assert d == pytest.approx(d_true, rel=0.01)
+    other = HomographySolution(np.eye(3), np.zeros(3), np.array([1.0, 0.0, 0.0]))  # another plane
+    assert est.update(other, np.zeros(2)) == 2.0

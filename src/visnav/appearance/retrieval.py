@@ -32,10 +32,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from sklearn.neighbors import NearestNeighbors
-
-import cv2
 
 from visnav.appearance.global_descriptor import GlobalDescriptorConfig, global_descriptor, global_descriptors
 from visnav.appearance.index import make_index

@@ -45,8 +45,8 @@ from visnav.errors import DegenerateGeometryError
 from visnav.geometry.homography import HomographySolution
 from visnav.geometry.rotation import angle_axis_from_matrix
 
-__all__ = ["UnicycleGains", "UnicycleServo", "base_from_camera", "goal_pose_in_base", "is_floor_plane",
-           "select_planar_solution", "polar_law", "unicycle_command"]
+__all__ = ["UnicycleGains", "UnicycleServo", "PlaneDistance", "base_from_camera", "goal_pose_in_base",
+           "is_floor_plane", "select_planar_solution", "polar_law", "unicycle_command"]
 
 
 @dataclass(frozen=True)
@@ -133,6 +133,59 @@ def goal_pose_in_base(sol: HomographySolution, d_goal_hat: float, base_from_cam:
     Tb = base_from_cam @ T @ np.linalg.inv(goal_mount)
     yaw = math.atan2(Tb[1, 0], Tb[0, 0])
     return np.array([Tb[0, 3], Tb[1, 3], yaw])
+
+
+class PlaneDistance:
+    """The distance ``d*`` of the servoed plane from the goal camera, from
+    the camera's motion: the homography measures where the camera is in the
+    goal camera's frame in units of ``d*`` (``p = -R^T t/d*``), the wheel
+    odometry measures in metres how far the camera moved, and distances agree
+    in both, so ``|o_i - o_j| = d* |p_i - p_j|`` for any two frames ``i, j``.
+
+    ``update`` takes each frame's solution and the camera centre's position
+    ``(x, y)`` in the odometry frame (m) and returns the median of that ratio
+    over the pairs of frames at least ``min_baseline_m`` apart (on the same
+    plane: a normal more than ``same_plane_deg`` from the first one's starts
+    afresh), or ``prior_m`` until ``min_pairs`` such pairs exist; clipped to
+    ``bounds_m``. Without it, the guessed ``d*`` scales the camera's metric
+    lever arm (the head sits ahead of the wheel axis) differently from the
+    measured translation, and a base turned on the goal's spot reads as a
+    goal some centimetres away.
+    """
+
+    def __init__(self, prior_m: float, *, min_baseline_m: float = 0.05, min_pairs: int = 3,
+                 same_plane_deg: float = 15.0, bounds_m: tuple[float, float] = (0.2, 20.0)):
+        if prior_m <= 0:
+            raise DegenerateGeometryError(f"the plane's prior distance must be positive, got {prior_m}")
+        self.prior_m, self.min_baseline_m, self.min_pairs = float(prior_m), min_baseline_m, min_pairs
+        self.same_plane_cos, self.bounds_m = math.cos(math.radians(same_plane_deg)), bounds_m
+        self._o: list[np.ndarray] = []
+        self._p: list[np.ndarray] = []
+        self._ratios: list[float] = []
+        self._normal: np.ndarray | None = None
+
+    def update(self, sol: HomographySolution, camera_xy_odom) -> float:
+        """Add one frame (``sol``: ``cur_from_goal``; the camera's position in
+        the odometry frame, (2,) m); returns the distance (m) to use now."""
+        if sol.n is not None:
+            n = np.asarray(sol.n, float)
+            if self._normal is None or float(n @ self._normal) < self.same_plane_cos:
+                self._o, self._p, self._ratios, self._normal = [], [], [], n
+        o = np.asarray(camera_xy_odom, float)[:2]
+        p = -np.asarray(sol.R, float).T @ np.asarray(sol.t_over_d, float)
+        for oj, pj in zip(self._o, self._p):
+            do, dp = float(np.linalg.norm(o - oj)), float(np.linalg.norm(p - pj))
+            if do >= self.min_baseline_m and dp > 1e-9:
+                self._ratios.append(do / dp)
+        self._o.append(o)
+        self._p.append(p)
+        return self.distance_m
+
+    @property
+    def distance_m(self) -> float:
+        if len(self._ratios) < self.min_pairs:
+            return self.prior_m
+        return float(np.clip(np.median(self._ratios), *self.bounds_m))
 
 
 def polar_law(goal_in_base: np.ndarray, gains: UnicycleGains = UnicycleGains()) -> tuple[float, float]:

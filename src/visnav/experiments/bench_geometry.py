@@ -30,7 +30,7 @@
     view's stored features, robust homography (MAGSAC++ and refinement),
     decomposition, solution choice, the 3-D control law. The features are
     ``servo_features``; by default the ORB settings of the robot's wall-plane
-    servo loop (:class:`~visnav.experiments.servo_robot.RobotServoConfig`,
+    servo loop (:class:`~visnav.navigation.view_servo.ViewServoConfig`,
     FAST threshold 20) with 500 features for the quarter of its pixels. The
     JSON also has the 90th percentiles.
 ``opencv_pipeline_ms_median``
@@ -51,6 +51,7 @@ import numpy as np
 from visnav.control.laws import law_3d
 from visnav.errors import DegenerateGeometryError
 from visnav.experiments.common import Progress, versions, write_json
+from visnav.geometry.estimation import estimate_homography
 from visnav.geometry.homography import (
     decompose,
     refine_two_planes,
@@ -59,7 +60,6 @@ from visnav.geometry.homography import (
     select_by_previous,
     select_by_second_plane,
 )
-from visnav.geometry.estimation import estimate_homography
 from visnav.geometry.rotation import matrix_from_angle_axis
 from visnav.sim.camera_sim import look_at
 from visnav.vision.features import FeatureConfig, detect, match, orb_detector
@@ -271,9 +271,9 @@ def bench_geometry(json_path: str | Path, *, configs: int = 1000, seed: int = 20
         f"(normal prior); {unbounded['second_plane']:.3f} with no least baseline")
     if servo_features is None:
         # the robot's wall-servo ORB settings, with 500 features for a quarter of its 640x480 pixels
-        from visnav.experiments.servo_robot import RobotServoConfig  # noqa: PLC0415
+        from visnav.navigation.view_servo import ViewServoConfig  # noqa: PLC0415
 
-        servo_features = replace(RobotServoConfig().features, max_features=500)
+        servo_features = replace(ViewServoConfig().features, max_features=500)
     timing = _servo_timings(servo_frames, repeats, servo_features)
     say(f"servo iteration {timing['servo_iteration_ms_median']:.2f} ms, OpenCV pipeline {timing['opencv_pipeline_ms_median']:.2f} ms")
     payload = {

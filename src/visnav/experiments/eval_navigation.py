@@ -36,16 +36,15 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import networkx as nx
 import numpy as np
 
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, TruthRecorder, prepare_out_dir, versions, write_json
-from visnav.planning.grid import shortest_free_path_m
 from visnav.geometry.pose import relative
 from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
 from visnav.navigation import NavigationConfig, Navigator
+from visnav.planning.grid import shortest_free_path_m
 from visnav.sim.config import RobotConfig, WorldOptions, config_to_dict
 from visnav.sim.layouts import GRID_RESOLUTION
 from visnav.sim.oracle import Oracle

@@ -34,10 +34,15 @@ import numpy as np
 from sklearn.decomposition import PCA
 from sklearn.metrics import average_precision_score
 
-from visnav.appearance.kpca import KernelPCA
 from visnav.appearance.global_descriptor import global_descriptors
-from visnav.appearance.retrieval import (FeatureMatchRetrieval, HybridConfig, HybridRetrieval, LandmarkVoting,
-                                         SequenceFilter)
+from visnav.appearance.kpca import KernelPCA
+from visnav.appearance.retrieval import (
+    FeatureMatchRetrieval,
+    HybridConfig,
+    HybridRetrieval,
+    LandmarkVoting,
+    SequenceFilter,
+)
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, versions, write_json
 

@@ -43,7 +43,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from visnav.control.laws import law_2half_d, law_3d, law_ibvs, law_visibility, depth_from_homography
+from visnav.control.laws import depth_from_homography, law_2half_d, law_3d, law_ibvs, law_visibility
 from visnav.errors import DegenerateGeometryError
 from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
 from visnav.geometry.homography import (
@@ -315,11 +315,12 @@ def eval_servo_sim(out_dir: str | Path, json_path: str | Path | None = None, *, 
     robot_summary = None
     if robot:
         from visnav.experiments.servo_robot import RobotServoConfig, eval_servo_robot, plot_robot_runs  # noqa: PLC0415
+        from visnav.navigation.view_servo import ViewServoConfig  # noqa: PLC0415
 
         robot_summary = {}
         for plane in ("floor", "wall"):
             say(f"unicycle law on the MuJoCo robot ({plane} homography): 3 goal views x 3 starts 80-100 cm away")
-            rr = eval_servo_robot(RobotServoConfig(plane=plane), progress=say)
+            rr = eval_servo_robot(RobotServoConfig(servo=ViewServoConfig(plane=plane)), progress=say)
             plot_robot_runs(rr, out / f"unicycle_robot_{plane}.png", title=f"{plane} homography")
             rs = {k: v for k, v in rr.items() if k != "_spec"}
             for run in rs["runs"]:

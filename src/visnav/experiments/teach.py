@@ -32,11 +32,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import networkx as nx
 import numpy as np
 from scipy import ndimage
 
-from visnav.errors import NoPathError
 from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
 from visnav.experiments.figures import draw_floor_map, save_mosaic
 from visnav.geometry.pose import apply, compose, relative, wrap_angle

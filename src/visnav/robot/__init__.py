@@ -15,7 +15,6 @@ The base frame has x forward, y left, z up.
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 

@@ -103,7 +103,6 @@ def _load_photo(name: str) -> np.ndarray:
     import os  # noqa: PLC0415
 
     import skimage  # noqa: PLC0415  (only when a world is built)
-
     from PIL import Image  # noqa: PLC0415
 
     path = os.path.join(os.path.dirname(skimage.__file__), "data", _FILES[name])
