@@ -287,5 +287,6 @@ def bench_geometry(json_path: str | Path, *, configs: int = 1000, seed: int = 20
         "servo": timing | {"image": "320x240 rendered, lab-open seed 0", "threads": 1},
         "versions": versions(),
     }
-    write_json(json_path, payload)
+    if json_path is not None:
+        write_json(json_path, payload)
     return payload

@@ -153,5 +153,6 @@ def bench_memory(json_path, *, sizes=(100, 1000, 10000), queries: int = 200, see
         "wall_time_s": time.perf_counter() - t0,
         "versions": versions(),
     }
-    write_json(json_path, payload)
+    if json_path is not None:
+        write_json(json_path, payload)
     return payload

@@ -61,5 +61,6 @@ def bench_sim(json_path: str | Path, *, layout: str = "lab-cluttered", seed: int
         "cpu_count": os.cpu_count(),
         "versions": versions(),
     }
-    write_json(json_path, payload)
+    if json_path is not None:
+        write_json(json_path, payload)
     return payload

@@ -68,5 +68,6 @@ def eval_exploration(layouts: list[str], seeds: list[int], json_path, out_dir, *
                                      for m in rs[0]["floor_iou"]},
             }
     payload = {"runs": runs, "summary": summary, "floor_method": base.method, "versions": versions()}
-    write_json(json_path, payload)
+    if json_path is not None:
+        write_json(json_path, payload)
     return payload

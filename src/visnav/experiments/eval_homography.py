@@ -116,5 +116,6 @@ def eval_homography(dataset: str | Path, json_path: str | Path, *, detector: str
         "seconds": time.perf_counter() - t0,
         "versions": versions(),
     }
-    write_json(json_path, payload)
+    if json_path is not None:
+        write_json(json_path, payload)
     return payload

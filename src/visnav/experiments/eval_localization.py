@@ -119,6 +119,18 @@ class LocalizationEvalConfig:
     queries_on: str = "memory"
     #: least distance (m) of a "floor" query's base from obstacles (the explorer plans with 0.28 m)
     floor_clearance_m: float = 0.3
+    #: a memory folder (memory.sqlite + truth.json) to score; None: a teach route of the world is driven first
+    memory: str | None = None
+
+    def validate(self) -> None:
+        from visnav.sim.layouts import LAYOUTS  # noqa: PLC0415
+
+        if self.layout not in LAYOUTS:
+            raise InvalidInputError(f"unknown layout {self.layout!r}; choose one of {', '.join(LAYOUTS)}")
+        if self.seed < 0 or self.queries_per_set < 2:
+            raise InvalidInputError("seed must be >= 0 and queries per set >= 2")
+        if self.queries_on not in QUERY_SOURCES:
+            raise InvalidInputError(f"queries_on must be one of {', '.join(QUERY_SOURCES)}, got {self.queries_on!r}")
 
 
 def correct_views(query_cam: np.ndarray, view_cams: np.ndarray) -> np.ndarray:
@@ -267,6 +279,8 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
     teach_cfg = TeachConfig(**{**cfg.teach.__dict__, "layout": cfg.layout, "seed": cfg.seed})
     out = prepare_out_dir(out_dir) if out_dir is not None else None
     if memory_dir is None:
+        if out is None and json_path is None:
+            raise InvalidInputError("eval localization needs an output folder or a JSON path for the teach memory")
         mem = prepare_out_dir(out / "memory" if out else Path(json_path).with_suffix("").parent / "memory-teach")
         say(f"teach route on {cfg.layout} seed {cfg.seed}")
         run_teach(teach_cfg, mem, progress=False)
@@ -415,7 +429,8 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
         "versions": versions(),
     }
     exp.close()
-    write_json(json_path, payload)
+    if json_path is not None:
+        write_json(json_path, payload)
     return payload
 
 

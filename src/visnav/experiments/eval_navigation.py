@@ -70,6 +70,21 @@ class NavigationEvalConfig:
     options: WorldOptions = field(default_factory=WorldOptions)
     robot: RobotConfig = field(default_factory=RobotConfig)
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
+    #: a memory folder (memory.sqlite + truth.json) to navigate; None: the world is explored first
+    memory: str | None = None
+
+    def validate(self) -> None:
+        from visnav.sim.layouts import LAYOUTS  # noqa: PLC0415
+
+        if self.layout not in LAYOUTS:
+            raise InvalidInputError(f"unknown layout {self.layout!r}; choose one of {', '.join(LAYOUTS)}")
+        if self.seed < 0:
+            raise InvalidInputError(f"seed must be >= 0, got {self.seed}")
+        if min(self.destinations, self.starts_per_destination) < 1 or self.missions < 0:
+            raise InvalidInputError("destinations and starts must be >= 1, missions >= 0")
+        self.options.validate()
+        self.robot.camera.validate()
+        self.navigation.validate()
 
 
 def score_run(goal_true: np.ndarray, final_true: np.ndarray) -> dict:
@@ -138,6 +153,8 @@ def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_d
     if memory_dir is None:
         from visnav.experiments.explore import ExploreConfig, run_explore  # noqa: PLC0415
 
+        if out is None and json_path is None:
+            raise InvalidInputError("eval navigation needs an output folder or a JSON path for the memory it explores")
         memory_dir = (out or Path(json_path).parent) / "memory"
         say(f"no memory given: exploring {cfg.layout} seed {cfg.seed} first")
         run_explore(ExploreConfig(layout=cfg.layout, seed=cfg.seed, robot=cfg.robot), memory_dir, progress=progress,
@@ -239,7 +256,8 @@ def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_d
         "wall_time_s": time.perf_counter() - t_wall,
         "versions": versions(),
     }
-    write_json(json_path, result)
+    if json_path is not None:
+        write_json(json_path, result)
     if out is not None:
         from visnav.experiments.figures_navigation import plot_navigation  # noqa: PLC0415
 

@@ -171,5 +171,6 @@ def eval_vpr(ref_dir, query_dir, ground_truth_csv, json_path, *, methods=METHODS
     default = DEFAULT_METHOD if DEFAULT_METHOD in results else max(results, key=lambda k: results[k]["recall@1"])
     payload = {"methods": results, "default": default, "queries": len(queries), "references": len(refs),
                "dataset": str(Path(ground_truth_csv)), "versions": versions()}
-    write_json(json_path, payload)
+    if json_path is not None:
+        write_json(json_path, payload)
     return payload

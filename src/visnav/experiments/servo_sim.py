@@ -280,7 +280,7 @@ def _summary(res: dict) -> dict:
 
 def eval_servo_sim(out_dir: str | Path, json_path: str | Path | None = None, *, progress: bool = True,
                    robot: bool = True) -> dict:
-    """Run all simulated servo experiments; figures and ``result.json`` in ``out_dir``."""
+    """Run all simulated servo experiments; figures and ``servo_sim.json`` in ``out_dir``."""
     out = prepare_out_dir(out_dir)
     say = Progress("servo-sim", progress)
     t0 = time.perf_counter()
@@ -339,7 +339,7 @@ def eval_servo_sim(out_dir: str | Path, json_path: str | Path | None = None, *, 
         "wall_time_s": time.perf_counter() - t0,
         "versions": versions(),
     }
-    write_json(out / "result.json", payload)
+    write_json(out / "servo_sim.json", payload)
     if json_path is not None:
         write_json(json_path, payload)
     return payload

@@ -1,0 +1,450 @@
+"""The registered stages: every command of ``visnav`` that does work, each a
+config dataclass and a ``run(config, out_dir, progress) -> metrics``.
+
+Importing this module registers them in :data:`visnav.experiments.stage.STAGES`;
+the experiment modules themselves are imported only when a stage runs.
+Configs that the experiment modules do not define themselves (the demo's, a
+mission's, the benchmarks') are defined here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from visnav.errors import InvalidInputError
+from visnav.experiments.eval_localization import LocalizationEvalConfig
+from visnav.experiments.eval_navigation import NavigationEvalConfig
+from visnav.experiments.explore import ExploreConfig
+from visnav.experiments.stage import STAGES, Stage, register
+from visnav.experiments.teach import TeachConfig
+from visnav.exploration.explorer import ExplorerConfig
+from visnav.memory.posegraph import PoseGraphConfig
+from visnav.navigation import NavigationConfig
+from visnav.sim.config import RobotConfig, WorldOptions
+
+__all__ = ["STAGES", "DemoConfig", "NavigateConfig", "MemoryConfig", "CloseLoopsConfig", "WorldShowConfig",
+           "HomographyEvalConfig", "VprEvalConfig", "ExplorationEvalConfig", "ServoSimConfig", "BenchSimConfig",
+           "BenchGeometryConfig", "BenchMemoryConfig", "check_world"]
+
+
+def check_world(layout: str, seed: int, options: WorldOptions | None = None, robot: RobotConfig | None = None) -> None:
+    """InvalidInputError unless ``layout`` is known, ``seed >= 0`` and the options and camera are valid."""
+    from visnav.sim.layouts import LAYOUTS  # noqa: PLC0415
+
+    if layout not in LAYOUTS:
+        raise InvalidInputError(f"unknown layout {layout!r}; choose one of {', '.join(LAYOUTS)}")
+    if not isinstance(seed, int) or seed < 0:
+        raise InvalidInputError(f"seed must be an integer >= 0, got {seed!r}")
+    if options is not None:
+        options.validate()
+    if robot is not None:
+        robot.camera.validate()
+
+
+def _memory_file(memory: str) -> Path:
+    if not memory:
+        raise InvalidInputError("no memory given (--memory DIR)")
+    p = Path(memory)
+    p = p / "memory.sqlite" if p.is_dir() else p
+    if not p.is_file():
+        raise InvalidInputError(f"no memory at {p} (no memory.sqlite there; make one with visnav explore or teach)")
+    return p
+
+
+# ---------------------------------------------------------------- configs defined here
+@dataclass(frozen=True)
+class DemoConfig:
+    """The main job: explore ``layout``/``seed``, then navigate to ``goals`` stored views."""
+
+    layout: str = "lab-cluttered"
+    seed: int = 0
+    goals: int = 3
+    options: WorldOptions = field(default_factory=WorldOptions)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    explorer: ExplorerConfig = field(default_factory=ExplorerConfig)
+    training_views_per_world: int = 30
+
+    def validate(self) -> None:
+        check_world(self.layout, self.seed, self.options, self.robot)
+        if self.goals < 1:
+            raise InvalidInputError(f"goals must be >= 1, got {self.goals}")
+        self.explorer.validate()
+
+
+@dataclass(frozen=True)
+class NavigateConfig:
+    """One mission: drive to ``goal`` (a view id or an image file) of the memory in ``memory``."""
+
+    memory: str = ""
+    goal: str = ""
+    #: start pose (x m, y m, theta rad) in the world; None: the memory's first place
+    start: tuple[float, float, float] | None = None
+    layout: str = "lab-cluttered"
+    seed: int = 0
+    options: WorldOptions = field(default_factory=WorldOptions)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    navigation: NavigationConfig = field(default_factory=NavigationConfig)
+
+    def validate(self) -> None:
+        check_world(self.layout, self.seed, self.options, self.robot)
+        _memory_file(self.memory)
+        if not self.goal:
+            raise InvalidInputError("no goal given (--goal VIEW_ID or --goal image.png)")
+        if self.start is not None and not all(math.isfinite(v) for v in self.start):
+            raise InvalidInputError(f"start must be three finite numbers, got {self.start}")
+        self.navigation.validate()
+
+
+@dataclass(frozen=True)
+class MemoryConfig:
+    """A command on one stored memory (``memory``: a folder or its memory.sqlite)."""
+
+    memory: str = ""
+
+    def validate(self) -> None:
+        _memory_file(self.memory)
+
+
+@dataclass(frozen=True)
+class CloseLoopsConfig:
+    memory: str = ""
+    loop_closure: PoseGraphConfig = field(default_factory=PoseGraphConfig)
+
+    def validate(self) -> None:
+        _memory_file(self.memory)
+
+
+@dataclass(frozen=True)
+class WorldShowConfig:
+    layout: str = "lab-cluttered"
+    seed: int = 0
+    options: WorldOptions = field(default_factory=WorldOptions)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+
+    def validate(self) -> None:
+        check_world(self.layout, self.seed, self.options, self.robot)
+
+
+@dataclass(frozen=True)
+class HomographyEvalConfig:
+    dataset: str = ""
+    detector: str = "sift"
+    #: affine view synthesis (ASIFT); without it, faster, and wide baselines fail
+    affine: bool = True
+
+    def validate(self) -> None:
+        if not self.dataset:
+            raise InvalidInputError("no dataset given (--dataset DIR)")
+        if self.detector not in ("sift", "orb", "akaze"):
+            raise InvalidInputError(f"detector must be sift, orb or akaze, got {self.detector!r}")
+
+
+@dataclass(frozen=True)
+class VprEvalConfig:
+    ref: str = ""
+    query: str = ""
+    ground_truth: str = ""
+
+    def validate(self) -> None:
+        for name in ("ref", "query", "ground_truth"):
+            if not getattr(self, name):
+                raise InvalidInputError(f"no {name.replace('_', '-')} given (--{name.replace('_', '-')})")
+
+
+@dataclass(frozen=True)
+class ExplorationEvalConfig:
+    layouts: tuple[str, ...] = ("lab-cluttered", "lab-open")
+    seeds: tuple[int, ...] = (1, 2, 3, 4, 5)
+    strategies: tuple[str, ...] = ("nearest",)
+    floor: str = "geometric-context"
+
+    def validate(self) -> None:
+        for layout in self.layouts:
+            for seed in self.seeds:
+                check_world(layout, seed)
+        bad = [s for s in self.strategies if s not in ("nearest", "information-gain")]
+        if bad or not self.layouts or not self.seeds or not self.strategies:
+            raise InvalidInputError(f"need layouts, seeds and strategies (nearest, information-gain); got {bad}")
+
+
+@dataclass(frozen=True)
+class ServoSimConfig:
+    #: also run the differential-drive law on the MuJoCo robot (floor and wall)
+    robot_runs: bool = True
+
+
+@dataclass(frozen=True)
+class BenchSimConfig:
+    frames: int = 300
+
+    def validate(self) -> None:
+        if self.frames < 1:
+            raise InvalidInputError(f"frames must be >= 1, got {self.frames}")
+
+
+@dataclass(frozen=True)
+class BenchGeometryConfig:
+    configs: int = 1000
+    #: least camera displacement |t|/d of the configurations (the result also scores the same seed with no bound)
+    min_baseline: float = 0.15
+
+    def validate(self) -> None:
+        if self.configs < 1:
+            raise InvalidInputError(f"configs must be >= 1, got {self.configs}")
+        if not 0.0 <= self.min_baseline < 1.0:
+            raise InvalidInputError(f"min_baseline must be in [0, 1), got {self.min_baseline}")
+
+
+@dataclass(frozen=True)
+class BenchMemoryConfig:
+    sizes: tuple[int, ...] = (100, 1000, 10000)
+    queries: int = 200
+
+    def validate(self) -> None:
+        if not self.sizes or min(self.sizes) < 2 or max(self.sizes) > 1_000_000:
+            raise InvalidInputError(f"sizes must be between 2 and 1000000 views, got {self.sizes}")
+        if self.queries < 1:
+            raise InvalidInputError(f"queries must be >= 1, got {self.queries}")
+
+
+# ---------------------------------------------------------------- runs
+def _demo(cfg: DemoConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.demo import run_demo  # noqa: PLC0415
+
+    return run_demo(cfg.layout, cfg.seed, out, options=cfg.options, robot=cfg.robot, goals=cfg.goals,
+                    progress=progress, explorer=cfg.explorer, training_views_per_world=cfg.training_views_per_world)
+
+
+def _demo_line(s: dict) -> str:
+    e = s["exploration"]
+    legs = "; ".join(f"view {g['goal_view']} {g['translational_error_mm']:.0f} mm/{g['rotational_error_deg']:.1f} deg"
+                     for g in s["tour"])
+    return (f"demo: explored {e['world']['layout']} seed {e['world']['seed']}: coverage {e['coverage']:.3f}, "
+            f"{e['collisions']} collisions, {e['views']} views at {e['places']} places ({e['reason']}); then "
+            f"navigated to {s['reached']}/{len(s['tour'])} goal views within 100 mm and 10 deg ({legs}), "
+            f"{s['collisions']} collisions")
+
+
+def _teach(cfg: TeachConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.teach import run_teach  # noqa: PLC0415
+
+    return run_teach(cfg, out, progress=progress)
+
+
+def _teach_line(s: dict) -> str:
+    lc = s["loop_closure"]
+    closed = f", poses loop-closed by {lc['accepted']} floor edges" if lc else ""
+    return f"teach: {s['views']} views stored{closed}"
+
+
+def _explore(cfg: ExploreConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.explore import run_explore  # noqa: PLC0415
+
+    return run_explore(cfg, out, progress=progress)
+
+
+def _explore_line(s: dict) -> str:
+    lc = s.get("loop_closure") or {}
+    closed = (f"; loop closure: {lc['accepted']} floor edges, poses moved by up to {lc['max_shift_m']:.2f} m"
+              if lc else "")
+    return (f"explore: coverage {s['coverage']:.3f}, {s['collisions']} collisions, {s['views']} views, "
+            f"{s['path_length_m']:.1f} m, {s['sim_time_s']:.0f} s simulated ({s['reason']}){closed}")
+
+
+def _navigate(cfg: NavigateConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.navigate import run_navigate  # noqa: PLC0415
+
+    return run_navigate(cfg.memory, cfg.layout, cfg.seed, cfg.goal, out, start=cfg.start, options=cfg.options,
+                        robot=cfg.robot, config=cfg.navigation, progress=progress)
+
+
+def _navigate_line(s: dict) -> str:
+    sc = s.get("score")
+    at = f", {sc['translational_error_mm']:.1f} mm and {sc['rotational_error_deg']:.2f} deg from the goal" if sc else ""
+    return f"navigate: {s['result']['reason']}{at}, {s['collisions']} collisions"
+
+
+def _close_loops(cfg: CloseLoopsConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.common import Progress  # noqa: PLC0415
+    from visnav.memory.experience import VisualExperience  # noqa: PLC0415
+    from visnav.memory.posegraph import close_loops  # noqa: PLC0415
+
+    path = _memory_file(cfg.memory)
+    with VisualExperience.open(path) as exp:
+        _, rep = close_loops(exp, cfg.loop_closure, progress=Progress("close-loops", progress))
+    return {**rep.to_dict(), "memory": str(path)}
+
+
+def _close_loops_line(r: dict) -> str:
+    return (f"memory close-loops: {r['accepted']} floor edges of {r['tried']} registrations tried ({r['gated']} "
+            f"gated, {r['rejected']} rejected); stored poses moved by up to {r['max_shift_m']:.2f} m -> {r['memory']}")
+
+
+def _build_index(cfg: MemoryConfig, out: Path, progress: bool) -> dict:
+    from visnav.memory.experience import VisualExperience  # noqa: PLC0415
+
+    path = _memory_file(cfg.memory)
+    with VisualExperience.open(path) as exp:
+        return {**exp.build_index(), "memory": str(path)}
+
+
+def _build_index_line(r: dict) -> str:
+    return (f"memory build-index: {', '.join(r['models'])} and {r['vocabulary_words']} visual words from "
+            f"{r['views']} views -> {r['memory']}")
+
+
+def _world_show(cfg: WorldShowConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.world_show import show_world  # noqa: PLC0415
+
+    return show_world(cfg.layout, cfg.seed, out, options=cfg.options, robot=cfg.robot, progress=progress)
+
+
+def _homography(cfg: HomographyEvalConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.eval_homography import eval_homography  # noqa: PLC0415
+
+    return eval_homography(cfg.dataset, None, detector=cfg.detector, affine=cfg.affine, progress=progress)
+
+
+def _homography_line(r: dict) -> str:
+    return (f"eval homography: {sum(p['success'] for p in r['pairs'])}/{len(r['pairs'])} pairs under "
+            f"{r['success_threshold_px']:.0f} px, median corner error {r['median_corner_error_px']:.2f} px")
+
+
+def _vpr(cfg: VprEvalConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.eval_vpr import eval_vpr  # noqa: PLC0415
+
+    return eval_vpr(cfg.ref, cfg.query, cfg.ground_truth, None, progress=progress)
+
+
+def _vpr_line(r: dict) -> str:
+    best = r["methods"][r["default"]]
+    return f"eval vpr: default {r['default']} recall@1 {best['recall@1']:.3f}, recall@5 {best['recall@5']:.3f}"
+
+
+def _localization(cfg: LocalizationEvalConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.eval_localization import eval_localization  # noqa: PLC0415
+
+    return eval_localization(cfg, None, out, memory_dir=cfg.memory, progress=progress)
+
+
+def _localization_line(r: dict) -> str:
+    from visnav.experiments.eval_localization import format_by_nearest_view  # noqa: PLC0415
+
+    d = r["default"]
+    lines = ["eval localization: " + ", ".join(f"{k} {v[d]:.3f}" for k, v in r["query_sets"].items()) + f" ({d})",
+             "  by distance to the nearest view: " + format_by_nearest_view(r["by_nearest_view"])]
+    within = r["retrieved_within"]
+    radii = " / ".join(k.removesuffix("_m") for k in next(iter(within.values()))[d])
+    lines.append(f"  retrieved view within {radii} m of the query: " + ", ".join(
+        f"{k} " + " / ".join(f"{x:.2f}" for x in w[d].values()) for k, w in within.items()))
+    return "\n".join(lines)
+
+
+def _navigation(cfg: NavigationEvalConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.eval_navigation import eval_navigation  # noqa: PLC0415
+
+    return eval_navigation(cfg, None, out, memory_dir=cfg.memory, progress=progress)
+
+
+def _navigation_line(r: dict) -> str:
+    return (f"eval navigation: success {r['success_rate']:.3f}, median {r['translational_error_mm_median']:.1f} mm "
+            f"and {r['rotational_error_deg_median']:.2f} deg, {r['collisions']} collisions")
+
+
+def _exploration(cfg: ExplorationEvalConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.eval_exploration import eval_exploration  # noqa: PLC0415
+
+    return eval_exploration(list(cfg.layouts), list(cfg.seeds), None, out, strategies=cfg.strategies,
+                            base=ExploreConfig(method=cfg.floor), progress=progress)
+
+
+def _exploration_line(r: dict) -> str:
+    return "eval exploration: " + "; ".join(
+        f"{k}: coverage min {v['coverage_min']:.3f} median {v['coverage_median']:.3f}, {v['collisions']} collisions, "
+        f"{v['stalled_runs']} stalled of {v['runs']}" for k, v in r["summary"].items())
+
+
+def _servo_sim(cfg: ServoSimConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.servo_sim import eval_servo_sim  # noqa: PLC0415
+
+    return eval_servo_sim(out, None, progress=progress, robot=cfg.robot_runs)
+
+
+def _servo_sim_line(r: dict) -> str:
+    ok = sum(e["converged"] for e in r["experiments"].values())
+    uni = "".join(f"; unicycle robot ({p}) {v['success_rate']:.2f} within 100 mm, median "
+                  f"{v['translational_error_mm_median']:.1f} mm" for p, v in (r["unicycle_robot"] or {}).items())
+    return f"eval servo-sim: {ok}/{len(r['experiments'])} camera runs converged{uni}"
+
+
+def _bench_sim(cfg: BenchSimConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.bench_sim import bench_sim  # noqa: PLC0415
+
+    return bench_sim(None, frames=cfg.frames, progress=progress)
+
+
+def _bench_sim_line(r: dict) -> str:
+    return (f"bench sim: render {r['render_fps_320x240']:.0f} fps at 320x240, {r['render_fps_640x480']:.0f} fps at "
+            f"640x480, physics {r['physics_steps_per_s']:.0f} steps/s")
+
+
+def _bench_geometry(cfg: BenchGeometryConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.bench_geometry import bench_geometry  # noqa: PLC0415
+
+    return bench_geometry(None, configs=cfg.configs, min_baseline=cfg.min_baseline, progress=progress)
+
+
+def _bench_geometry_line(r: dict) -> str:
+    return (f"bench geometry: decomposition correct {r['decomposition_correct_rate']:.3f}, servo iteration "
+            f"{r['servo_iteration_ms_median']:.2f} ms vs OpenCV {r['opencv_pipeline_ms_median']:.2f} ms")
+
+
+def _bench_memory(cfg: BenchMemoryConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.bench_memory import bench_memory  # noqa: PLC0415
+
+    return bench_memory(None, sizes=cfg.sizes, queries=cfg.queries, progress=progress)
+
+
+def _bench_memory_line(r: dict) -> str:
+    big_n = max(int(k) for k in r["sizes"])
+    big = r["sizes"][str(big_n)]
+    return (f"bench memory: {big_n} views, hnsw {big['hnsw']['ms_per_query_median']:.2f} ms "
+            f"(exact {big['exact']['ms_per_query_median']:.2f} ms), recall difference "
+            f"{big['recall_difference']:+.3f}")
+
+
+def _check_teach(cfg: TeachConfig) -> None:
+    check_world(cfg.layout, cfg.seed, cfg.options, cfg.robot)
+
+
+def _check_explore(cfg: ExploreConfig) -> None:
+    check_world(cfg.layout, cfg.seed, cfg.options, cfg.robot)
+    if cfg.method not in ("geometric-context", "template"):
+        raise InvalidInputError(f"floor method must be geometric-context or template, got {cfg.method!r}")
+    cfg.explorer.validate()
+
+
+for _stage in (
+    Stage("demo", DemoConfig, _demo, _demo_line, "explore the default world, then navigate to goal views"),
+    Stage("teach", TeachConfig, _teach, _teach_line, "a scripted teach route and its memory", check=_check_teach),
+    Stage("explore", ExploreConfig, _explore, _explore_line, "explore a world from images and build its memory",
+          check=_check_explore),
+    Stage("navigate", NavigateConfig, _navigate, _navigate_line, "drive to a goal view of a memory"),
+    Stage("memory close-loops", CloseLoopsConfig, _close_loops, _close_loops_line, "correct a memory's poses",
+          writes_memory=True),
+    Stage("memory build-index", MemoryConfig, _build_index, _build_index_line,
+          "store a memory's appearance models and visual words", writes_memory=True),
+    Stage("world show", WorldShowConfig, _world_show, lambda r: "world: pictures written", "pictures of one world"),
+    Stage("eval homography", HomographyEvalConfig, _homography, _homography_line, "homography corner error"),
+    Stage("eval vpr", VprEvalConfig, _vpr, _vpr_line, "place recognition on a real image set"),
+    Stage("eval localization", LocalizationEvalConfig, _localization, _localization_line, "localization in a world"),
+    Stage("eval navigation", NavigationEvalConfig, _navigation, _navigation_line, "Table 4.1 and long missions"),
+    Stage("eval exploration", ExplorationEvalConfig, _exploration, _exploration_line, "exploration over worlds"),
+    Stage("eval servo-sim", ServoSimConfig, _servo_sim, _servo_sim_line, "the thesis's servo figures"),
+    Stage("bench sim", BenchSimConfig, _bench_sim, _bench_sim_line, "rendering and physics speed"),
+    Stage("bench geometry", BenchGeometryConfig, _bench_geometry, _bench_geometry_line, "decomposition, servo time"),
+    Stage("bench memory", BenchMemoryConfig, _bench_memory, _bench_memory_line, "retrieval latency and size"),
+):
+    register(_stage)
