@@ -115,3 +115,27 @@ def test_config_files_flags_and_set_for_explore_navigate_and_the_evals(tmp_path)
         _config(["explore", "--out", "x"])
     with pytest.raises(InvalidInputError, match="seeds.1.: expected an integer"):
         _config(["eval", "exploration", "--set", 'seeds=[1, "two"]'])
+
+
+def test_the_results_page_is_generated_from_result_files(tmp_path, pair_dataset):
+    results = tmp_path / "results"
+    assert _cli("eval", "homography", "--dataset", str(pair_dataset), "--no-affine",
+                "--out", str(results / "homography")).returncode == 0
+    page = tmp_path / "results.md"
+    proc = _cli("docs", "results", "--results", str(results), "--out", str(page))
+    assert proc.returncode == 0, proc.stderr
+    text = page.read_text()
+    env = json.loads((results / "homography" / "result.json").read_text())
+    assert "## eval homography" in text and "From `homography/result.json`." in text
+    assert f"{env['metrics']['median_corner_error_px']:.2f} px" in text
+    assert "do not edit by hand" in text
+
+
+def test_the_results_page_refuses_an_empty_folder_or_a_foreign_file(tmp_path):
+    assert "no result.json" in _one_error_line(_cli("docs", "results", "--results", str(tmp_path),
+                                                    "--out", str(tmp_path / "r.md")))
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "result.json").write_text(json.dumps({"stage": "x", "metrics": {}, "envelope_version": 0}))
+    assert "result format 0" in _one_error_line(_cli("docs", "results", "--results", str(tmp_path),
+                                                     "--out", str(tmp_path / "r.md")))
+    assert not (tmp_path / "r.md").exists()

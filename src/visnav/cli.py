@@ -223,6 +223,15 @@ def _add_benches(sub) -> None:
     bmem.set_defaults(stage="bench memory")
 
 
+def _add_docs(sub) -> None:
+    docs = sub.add_parser("docs", help="documents generated from result files")
+    dsub = docs.add_subparsers(dest="docs_command", required=True, parser_class=_Parser)
+    res = dsub.add_parser("results", help="docs/results.md from every result.json under a folder")
+    res.add_argument("--results", default="results", help="folder of result folders (default results)")
+    res.add_argument("--out", default="docs/results.md", help="the page to write (default docs/results.md)")
+    res.set_defaults(stage=None)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="visnav", description="Vision-based robot navigation from an online visual experience.")
     parser.add_argument("--quiet", action="store_true", help="no progress messages")
@@ -231,6 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_memory(sub)
     _add_evals(sub)
     _add_benches(sub)
+    _add_docs(sub)
     return parser
 
 
@@ -286,6 +296,12 @@ def _out_dir(args, cfg) -> Path:
 
 
 def _run(args) -> int:
+    if args.command == "docs":
+        from visnav.experiments.results_doc import collect_results, write_results_doc  # noqa: PLC0415
+
+        path = write_results_doc(args.results, args.out)
+        print(f"docs results: {len(collect_results(args.results))} results -> {path}")
+        return 0
     from visnav.experiments.stage import run_stage  # noqa: PLC0415
     from visnav.experiments.stages import STAGES  # noqa: PLC0415
 

@@ -221,7 +221,7 @@ def _demo_line(s: dict) -> str:
     e = s["exploration"]
     legs = "; ".join(f"view {g['goal_view']} {g['translational_error_mm']:.0f} mm/{g['rotational_error_deg']:.1f} deg"
                      for g in s["tour"])
-    return (f"demo: explored {e['world']['layout']} seed {e['world']['seed']}: coverage {e['coverage']:.3f}, "
+    return (f"demo: explored: coverage {e['coverage']:.3f}, "
             f"{e['collisions']} collisions, {e['views']} views at {e['places']} places ({e['reason']}); then "
             f"navigated to {s['reached']}/{len(s['tour'])} goal views within 100 mm and 10 deg ({legs}), "
             f"{s['collisions']} collisions")

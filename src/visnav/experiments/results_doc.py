@@ -1,0 +1,191 @@
+"""``docs/results.md`` from result files, never typed by hand.
+
+:func:`write_results_doc` reads every ``result.json`` under a folder (the
+envelopes :func:`~visnav.experiments.stage.run_stage` writes), and writes one
+Markdown page: a section per result with the world and seeds it ran on, its
+headline numbers beside the thesis's where the thesis has one, and the
+versions and commit it was measured with.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+from visnav.errors import InvalidInputError
+from visnav.experiments.stage import ENVELOPE_VERSION, RESULT_FILE, check_output_path
+
+__all__ = ["collect_results", "render_results", "write_results_doc"]
+
+Row = tuple[str, str, str]  # quantity, visnav's value, the thesis's value
+
+
+def _f(x, digits: int = 3) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def _demo(m: dict) -> list[Row]:
+    e = m["exploration"]
+    legs = ", ".join(f"{g['translational_error_mm']:.0f} mm / {g['rotational_error_deg']:.2f} deg" for g in m["tour"])
+    return [("coverage of the reachable floor", _f(e["coverage"]), "entire workspace"),
+            ("collisions (exploration, tour)", f"{e['collisions']}, {m['collisions']}", "-"),
+            ("views, places", f"{e['views']}, {e['places']}", "-"),
+            ("goal views reached within 100 mm and 10 deg", f"{m['reached']} of {len(m['tour'])}", "-"),
+            ("error at each goal", legs, "74-102 mm, 4-7 deg (Table 4.1)")]
+
+
+def _explore(m: dict) -> list[Row]:
+    return [("coverage of the reachable floor", _f(m["coverage"]), "entire workspace"),
+            ("collisions", str(m["collisions"]), "-"),
+            ("views, path driven", f"{m['views']}, {m['path_length_m']:.1f} m", "-"),
+            ("simulated time", f"{m['sim_time_s'] / 60:.1f} min ({m['reason']})", "15-30 min (Sect. 3.4)")]
+
+
+def _navigation(m: dict) -> list[Row]:
+    mis = m.get("missions") or {}
+    rows = [("Table 4.1 runs, success (100 mm, 10 deg, no collision)", f"{len(m['runs'])}, {_f(m['success_rate'])}", "-"),
+            ("median error at arrival", f"{m['translational_error_mm_median']:.1f} mm, "
+                                        f"{m['rotational_error_deg_median']:.2f} deg", "74-102 mm, 4-7 deg"),
+            ("collisions", str(m["collisions"]), "-")]
+    if mis.get("runs"):
+        rows.append(("long missions: success, median path ratio", f"{_f(mis['success_rate'])}, "
+                                                                  f"{_f(mis.get('path_ratio_median'), 2)}", "-"))
+    return rows
+
+
+def _localization(m: dict) -> list[Row]:
+    d = m["default"]
+    rows = [(f"{name} ({d})", _f(rates[d]), "81-83 % (KPCA, Sect. 4.5)" if name == "route" else "-")
+            for name, rates in m["query_sets"].items()]
+    for kind in ("kpca", "pca"):
+        sweep = (m.get("eigen_sweep") or {}).get(kind)
+        if sweep:
+            rows.append((f"{kind.upper()} voting, 7-14 eigenvalues (Fig. 4.6)",
+                         f"{min(sweep.values()):.3f}-{max(sweep.values()):.3f}", "KPCA above PCA"))
+    return rows
+
+
+def _vpr(m: dict) -> list[Row]:
+    return [(f"{name} recall@1 / @5", f"{_f(r.get('recall@1'))} / {_f(r.get('recall@5'))}",
+             "SIFT matching ahead of KPCA (Sect. 5.5)" if name == m["default"] else "-")
+            for name, r in m["methods"].items()]
+
+
+def _geometry(m: dict) -> list[Row]:
+    return [("decomposition correct (R, n within 1 deg, t/d within 2 %)", _f(m["decomposition_correct_rate"]), "-"),
+            ("servo iteration, visnav / OpenCV pipeline", f"{m['servo_iteration_ms_median']:.1f} / "
+                                                          f"{m['opencv_pipeline_ms_median']:.1f} ms", "-")]
+
+
+def _servo_sim(m: dict) -> list[Row]:
+    runs = m["experiments"]
+    rows = [("free-flying camera runs converged below 1 px", f"{sum(e['converged'] for e in runs.values())} of "
+                                                              f"{len(runs)}", "all (Figs. 4.9-4.12, App. B)")]
+    for plane, v in (m.get("unicycle_robot") or {}).items():
+        rows.append((f"robot servo on the {plane}: success, median error", f"{_f(v['success_rate'], 2)}, "
+                                                                             f"{v['translational_error_mm_median']:.1f} mm",
+                     "-"))
+    return rows
+
+
+def _homography(m: dict) -> list[Row]:
+    return [("pairs under the threshold, median corner error",
+             f"{_f(m['success_rate'], 2)}, {m['median_corner_error_px']:.2f} px", "-")]
+
+
+def _bench_memory(m: dict) -> list[Row]:
+    return [(f"{n} views: HNSW / exact, ms per query (median)", f"{v['hnsw']['ms_per_query_median']:.1f} / "
+                                                                 f"{v['exact']['ms_per_query_median']:.1f}", "-")
+            for n, v in m["sizes"].items()]
+
+
+def _generic(m: dict) -> list[Row]:
+    return [(k, _f(v) if isinstance(v, float) else str(v), "-") for k, v in m.items()
+            if isinstance(v, (int, float, str)) and not isinstance(v, bool) and k != "wall_time_s"][:12]
+
+
+FORMATS: dict[str, Callable[[dict], list[Row]]] = {
+    "demo": _demo, "explore": _explore, "eval navigation": _navigation, "eval localization": _localization,
+    "eval vpr": _vpr, "bench geometry": _geometry, "eval servo-sim": _servo_sim, "eval homography": _homography,
+    "bench memory": _bench_memory,
+}
+
+
+def collect_results(folder: str | Path) -> list[tuple[Path, dict]]:
+    """Every ``result.json`` envelope under ``folder`` (sorted by path);
+    InvalidInputError when there is none, or one is not an envelope of this
+    version."""
+    root = Path(folder)
+    if not root.is_dir():
+        raise InvalidInputError(f"{root} is not a folder of results")
+    found = []
+    for p in sorted(root.rglob(RESULT_FILE)):
+        try:
+            env = json.loads(p.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InvalidInputError(f"{p} is not JSON: {exc}") from exc
+        if not isinstance(env, dict) or "stage" not in env or "metrics" not in env:
+            raise InvalidInputError(f"{p} is not a visnav result file (no stage and metrics)")
+        if env.get("envelope_version") != ENVELOPE_VERSION:
+            raise InvalidInputError(f"{p} has result format {env.get('envelope_version')!r}; this visnav reads "
+                                    f"{ENVELOPE_VERSION} (run its stage again)")
+        found.append((p, env))
+    if not found:
+        raise InvalidInputError(f"no {RESULT_FILE} under {root}")
+    return found
+
+
+def _where(cfg: dict) -> str:
+    parts = []
+    if "layout" in cfg:
+        parts.append(f"{cfg['layout']} seed {cfg.get('seed')}")
+    if "layouts" in cfg:
+        parts.append(f"{', '.join(cfg['layouts'])}, seeds {', '.join(map(str, cfg.get('seeds', [])))}")
+    from visnav.experiments.configs import config_dict  # noqa: PLC0415
+    from visnav.sim.config import WorldOptions  # noqa: PLC0415
+
+    default = config_dict(WorldOptions())
+    opts = {k: v for k, v in (cfg.get("options") or {}).items() if default.get(k) != v}
+    if opts:
+        parts.append(", ".join(f"{k} {v}" for k, v in opts.items()))
+    return "; ".join(parts)
+
+
+def render_results(results: list[tuple[Path, dict]], root: Path) -> str:
+    """The Markdown page for ``results`` (paths relative to ``root``)."""
+    lines = ["# Results", "",
+             "Generated by `visnav docs results` from the result files under "
+             f"`{root.as_posix()}`; do not edit by hand. Each section is one run: the command's "
+             "stage, the world it ran on, its numbers beside the thesis's, and what it ran with. "
+             "The full config of a run is in its `result.json`; `visnav <stage> --config "
+             "<that file> --out DIR` repeats it.", ""]
+    for p, env in results:
+        rel = p.relative_to(root).parent.as_posix()
+        cfg, m = env.get("config") or {}, env["metrics"]
+        where = _where(cfg)
+        lines += [f"## {env['stage']}" + (f": {where}" if where else ""), "", f"From `{rel}/{RESULT_FILE}`.", "",
+                  "| quantity | visnav | the thesis |", "|---|---|---|"]
+        try:
+            rows = FORMATS.get(env["stage"], _generic)(m)
+        except (KeyError, TypeError, ValueError):
+            rows = _generic(m)
+        lines += [f"| {q} | {v} | {t} |" for q, v, t in rows]
+        vers = env.get("versions") or {}
+        lib = ", ".join(f"{k} {vers[k]}" for k in ("visnav", "mujoco", "cv2", "numpy") if k in vers)
+        commit = (env.get("git_commit") or "no git checkout")[:12]
+        lines += ["", f"Measured with {lib}; commit {commit}; {env.get('wall_time_s', 0) / 60:.1f} min of wall time.",
+                  ""]
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def write_results_doc(results_dir: str | Path, out_path: str | Path) -> Path:
+    """Write the page for every result under ``results_dir`` to ``out_path``."""
+    root = Path(results_dir)
+    out = check_output_path(out_path, kind="file")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    text = render_results(collect_results(root), root)
+    tmp = out.with_suffix(out.suffix + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(out)
+    return out
