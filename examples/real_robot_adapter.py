@@ -1,7 +1,7 @@
 """A skeleton for plugging a real robot into visnav: implement the Robot protocol.
 
 Replace ``FakeHardware`` by your robot's drivers (wheel encoders, sonar ring,
-bumper, camera on a pan-tilt head). Everything visnav needs is in the nine
+bumper, camera on a pan-tilt head). Everything visnav needs is in the ten
 members of :class:`visnav.robot.Robot`; nothing there reports ground truth.
 Run this file to check an adapter: it drives a square and prints what the
 odometry integrated. The test suite runs it too.
@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from visnav.geometry.camera import intrinsics_from_hfov
-from visnav.robot import CameraMount, DriveReport, Frame, Robot, SonarReading
+from visnav.robot import CameraMount, DriveReport, Frame, Robot, RobotSpec, SonarReading
 
 
 class FakeHardware:
@@ -51,6 +51,9 @@ class MyRobot:
         self.intrinsics = intrinsics_from_hfov(320, 240, math.radians(60))  # from your calibration
         self.camera_mount = CameraMount(height_m=0.5, forward_m=0.1, tilt_rad=math.radians(15),
                                         pan_limits_rad=(-math.pi, math.pi), tilt_limits_rad=(-0.5, 1.0))
+        # the chassis facts missions plan with: footprint, speed limits, camera
+        self.spec = RobotSpec(body_radius_m=0.2, max_speed_m_s=self.max_speed[0],
+                              max_turn_rate_rad_s=self.max_speed[1], camera_mount=self.camera_mount)
         self._pan, self._tilt = 0.0, self.camera_mount.tilt_rad
         self._pose = np.zeros(3)
         self._last_ticks = hw.ticks.copy()

@@ -10,7 +10,7 @@ import numpy as np
 from visnav.exploration.explorer import ExplorerConfig, _Explorer
 from visnav.exploration.grid import OBSTACLE
 from visnav.geometry.camera import intrinsics_from_hfov
-from visnav.robot import CameraMount, DriveReport, Frame, SonarReading
+from visnav.robot import CameraMount, DriveReport, Frame, RobotSpec, SonarReading
 
 
 class StubRobot:
@@ -21,6 +21,7 @@ class StubRobot:
         self.intrinsics = intrinsics_from_hfov(320, 240, math.radians(60))
         self.camera_mount = CameraMount(0.5, 0.1, math.radians(15), (-2.8, 2.8), (-0.5, 1.0))
         self.max_speed = (0.3, 1.0)
+        self.spec = RobotSpec(0.17, 0.3, 1.0, self.camera_mount)
         self.pose = np.zeros(3)
         self.t = 0.0
         self.echoes = {}  # bearing (rad) -> range (m) from the base origin
@@ -72,7 +73,7 @@ def test_only_the_echoes_in_the_chassis_way_go_into_the_map_and_the_back_off_sto
     ex = _explorer(robot)
     cfg = ex.cfg
     robot.echoes = {0.0: 0.45, math.pi: 0.32}  # a box 0.45 m ahead, a wall 0.32 m behind the base origin
-    ex._obstacle_ahead(robot.sonar(), 0.45 - cfg.body_radius_m)
+    ex._obstacle_ahead(robot.sonar(), 0.45 - robot.spec.body_radius_m)
     r, c = ex.map.cell(np.array([[0.45, 0.0], [-0.32, 0.0]]))
     state = ex.map.state()
     assert state[r[0], c[0]] == OBSTACLE  # the echo that stopped it
@@ -80,7 +81,7 @@ def test_only_the_echoes_in_the_chassis_way_go_into_the_map_and_the_back_off_sto
     # it backed off until the rear corridor had less than reverse_stop_m free, not the whole backoff_m
     backed = -robot.pose[0]
     assert backed < cfg.backoff_m
-    assert 0.32 - cfg.body_radius_m - backed < cfg.reverse_stop_m + 0.15 * 0.2 + 1e-9
+    assert 0.32 - robot.spec.body_radius_m - backed < cfg.reverse_stop_m + 0.15 * 0.2 + 1e-9
     assert math.isclose(ex.res.path_length_m, backed)
 
 

@@ -205,7 +205,7 @@ def test_clearance_counts_only_echoes_in_the_path_of_the_body(line_world):
 
     world, exp, truth, fronts = line_world
     nav = Navigator(SimRobot(world, 0), exp)
-    r, half = nav.cfg.body_radius_m, nav.cfg.body_radius_m + nav.cfg.corridor_margin_m
+    r, half = nav.body_radius_m, nav.body_radius_m + nav.cfg.corridor_margin_m
     b = math.radians(50.0)
     origin = (r * math.cos(b), r * math.sin(b))
 

@@ -97,8 +97,8 @@ def test_config_files_flags_and_set_for_explore_navigate_and_the_evals(tmp_path)
     assert (cfg.layout, cfg.seed, cfg.robot.camera.width, cfg.options.lighting) == ("lab-open", 7, 640, "dim")
     assert cfg.explorer.strategy == "information-gain" and cfg.explorer.max_leg_m == 1.5
     cfg = _config(["navigate", "--config", str(toml), "--memory", "m", "--goal", "3", "--start", "1,2,0.5",
-                   "--set", "navigation.cruise_speed_m_s=0.2"])
-    assert cfg.start == (1.0, 2.0, 0.5) and cfg.navigation.cruise_speed_m_s == 0.2 and cfg.robot.camera.height == 480
+                   "--set", "navigation.follow.cruise_speed_m_s=0.2"])
+    assert cfg.start == (1.0, 2.0, 0.5) and cfg.navigation.follow.cruise_speed_m_s == 0.2 and cfg.robot.camera.height == 480
     nav = tmp_path / "n.toml"
     nav.write_text('layout = "corridor"\ndestinations = 2\n[navigation]\nweight = "time_s"\n')
     cfg = _config(["eval", "navigation", "--config", str(nav), "--starts", "3"])

@@ -83,7 +83,7 @@ from visnav.experiments.common import Progress, prepare_out_dir, versions, write
 from visnav.experiments.teach import TeachConfig, run_teach
 from visnav.geometry.pose import wrap_angle
 from visnav.localization import Localizer
-from visnav.memory.experience import VisualExperience, join_route_graph
+from visnav.memory.experience import HEADING_WEIGHT_M_PER_RAD, VisualExperience, join_route_graph
 from visnav.sim.config import LIGHTING_PRESETS
 from visnav.sim.layouts import GRID_RESOLUTION
 from visnav.sim.oracle import Oracle
@@ -92,7 +92,6 @@ from visnav.sim.world import SimWorld
 __all__ = ["LocalizationEvalConfig", "eval_localization", "correct_views", "view_distances", "join_route_graph",
            "rate_by_nearest_view", "format_by_nearest_view", "floor_query_poses"]
 
-HEADING_WEIGHT_M_PER_RAD = 0.5
 TIE_M = 0.05
 METHODS = ("hybrid", "kpca", "pca", "orb")
 #: bin edges (m, the rule's distance) of the rate against the query's distance to its nearest view

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
+from visnav.control.follow import FollowerGains, follow_command, heading_error, lookahead_point
 from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
 from visnav.experiments.figures import draw_floor_map, save_mosaic
 from visnav.geometry.pose import apply, compose, relative, wrap_angle
@@ -64,7 +65,8 @@ class TeachConfig:
     clearance_m: float = 0.33
     view_spacing_m: float = 0.6
     view_turn_deg: float = 40.0
-    cruise_speed: float = 0.25
+    #: the teacher's waypoint follower (visnav.control.follow): on the spot above 35 deg
+    follow: FollowerGains = FollowerGains(turn_in_place_deg=35.0, approach_gain=0.6)
     lookahead_m: float = 0.35
     max_sim_time_s: float = 900.0
     options: WorldOptions = field(default_factory=WorldOptions)
@@ -162,13 +164,9 @@ def run_teach(cfg: TeachConfig, out_dir: str | Path, *, progress: bool = True) -
         if dist < 0.12:
             target += 1
             continue
-        aim = goal if dist < cfg.lookahead_m or target == len(route) - 1 else pose[:2] + (goal - pose[:2]) / dist * cfg.lookahead_m
-        err = float(wrap_angle(math.atan2(aim[1] - pose[1], aim[0] - pose[0]) - pose[2]))
-        if abs(err) > math.radians(35):
-            rep = robot.drive(0.0, float(np.clip(1.5 * err, -wmax, wmax)), 0.2)
-        else:
-            v = min(cfg.cruise_speed, vmax, 0.6 * dist + 0.05)
-            rep = robot.drive(v, float(np.clip(2.0 * err, -wmax, wmax)), 0.25)
+        aim = lookahead_point(pose[:2], goal, cfg.lookahead_m, target == len(route) - 1)
+        v, omega, turning = follow_command(heading_error(pose, aim), dist, cfg.follow, (vmax, wmax))
+        rep = robot.drive(v, omega, 0.2 if turning else 0.25)
         if rep.bumped:
             # the teacher backs off and gives up on this route point
             bumps += 1

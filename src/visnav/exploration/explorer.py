@@ -38,13 +38,15 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage
 
+from visnav.control.avoid import drive_checked
+from visnav.control.follow import FollowerGains, advance, follow_command, heading_error
 from visnav.errors import InvalidInputError
 from visnav.exploration.grid import FREE, UNKNOWN, ExplorationMap, MapConfig
-from visnav.geometry.pose import compose, inverse, wrap_angle
+from visnav.geometry.pose import compose, inverse
 from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
 from visnav.memory.posegraph import PoseGraphConfig, close_loops
-from visnav.robot import Robot, drive_checked
+from visnav.robot import Robot
 
 __all__ = ["ExplorerConfig", "ExplorationResult", "explore", "STRATEGIES"]
 
@@ -85,12 +87,13 @@ class ExplorerConfig:
     strategy: str = "nearest"
     pans_deg: tuple[float, ...] = (0.0, 60.0, 120.0, 180.0, -120.0, -60.0)
     clearance_m: float = 0.28
-    cruise_speed_m_s: float = 0.25
+    #: the waypoint follower of a leg (visnav.control.follow): turn on the spot above 30 deg, slow down
+    #: over the last few decimetres
+    follow: FollowerGains = field(default_factory=FollowerGains)
     turn_speed_rad_s: float = 0.8
     lookahead_m: float = 0.3
     goal_tolerance_m: float = 0.12
     sonar_stop_m: float = 0.32
-    body_radius_m: float = 0.17
     corridor_margin_m: float = 0.03
     reverse_stop_m: float = 0.1
     backoff_m: float = 0.25
@@ -118,8 +121,8 @@ class ExplorerConfig:
             self.loop_closure.validate()
         if self.strategy not in STRATEGIES:
             raise InvalidInputError(f"unknown strategy {self.strategy!r}; choose one of {', '.join(STRATEGIES)}")
-        if not 0 < self.cruise_speed_m_s <= 0.3:
-            raise InvalidInputError(f"cruise speed must be in (0, 0.3] m/s, got {self.cruise_speed_m_s}")
+        if not 0 < self.follow.cruise_speed_m_s <= 0.3:
+            raise InvalidInputError(f"cruise speed must be in (0, 0.3] m/s, got {self.follow.cruise_speed_m_s}")
         if self.waystation_spacing_m < 0 or self.waystation_min_gap_m < 0:
             raise InvalidInputError("waystation spacing and gap must be >= 0 m")
 
@@ -164,6 +167,7 @@ class _Explorer:
         self.robot, self.exp, self.segment, self.cfg, self.say = robot, experience, segment, cfg, say
         self.map = ExplorationMap(cfg.map)
         self.mount = robot.camera_mount
+        self.body_radius_m = robot.spec.body_radius_m
         self.K = robot.intrinsics.K
         self.blacklist: list[np.ndarray] = []  # horizons reached that stayed horizons
         self.failed_goals: list[np.ndarray] = []  # horizons given up after a failed leg (retried, see config)
@@ -394,10 +398,9 @@ class _Explorer:
             pose = self.robot.odometry()
             if self.robot.time() - t0 > cfg.leg_timeout_s:
                 return "timeout"
-            while k < len(wps) - 1 and np.linalg.norm(wps[k] - pose[:2]) < cfg.lookahead_m:
-                k += 1
+            k = advance(wps, k, pose[:2], cfg.lookahead_m)
             goal = wps[k]
-            err = float(wrap_angle(math.atan2(goal[1] - pose[1], goal[0] - pose[0]) - pose[2]))
+            err = heading_error(pose, goal)
             if self.robot.time() >= next_check:
                 # keep looking ahead while driving: a new obstacle on the rest of the path ends the leg
                 next_check = self.robot.time() + cfg.recheck_every_s
@@ -417,8 +420,9 @@ class _Explorer:
                 return "reached"
             if driven >= cfg.max_leg_m:
                 return "leg-length"
-            if abs(err) > math.radians(30):
-                rep = self.robot.drive(0.0, float(np.clip(1.5 * err, -wmax, wmax)), 0.2)
+            v, omega, turning = follow_command(err, float(np.linalg.norm(goal - pose[:2])), cfg.follow, (vmax, wmax))
+            if turning:
+                rep = self.robot.drive(0.0, omega, 0.2)
             else:
                 son = self.robot.sonar()
                 # the free run of the chassis straight on and toward the waypoint, by the sonar ring
@@ -427,15 +431,14 @@ class _Explorer:
                     self.res.sonar_stops += 1
                     self._obstacle_ahead(son, ahead)
                     return "obstacle"
-                v = min(cfg.cruise_speed_m_s, vmax, 0.8 * float(np.linalg.norm(goal - pose[:2])) + 0.05)
                 if math.isfinite(ahead):
                     v = min(v, max(0.05, 0.6 * (ahead - cfg.sonar_stop_m + 0.05)))
-                if self._too_close(pose, v, float(np.clip(2.0 * err, -wmax, wmax))):
+                if self._too_close(pose, v, omega):
                     # the map has an obstacle where the chassis is about to be (a chair's low base beside
                     # the path, below the sonars' beams): stop and plan again from here
                     self.res.path_blocked += 1
                     return "blocked"
-                rep = self.robot.drive(v, float(np.clip(2.0 * err, -wmax, wmax)), 0.2)
+                rep = self.robot.drive(v, omega, 0.2)
             now = self.robot.odometry()
             step = float(np.linalg.norm(now[:2] - last[:2]))
             driven += step
@@ -447,7 +450,7 @@ class _Explorer:
                 self.res.bumps += 1
                 self._obstacle_ahead(self.robot.sonar(), 0.0)
                 return "obstacle"
-            if abs(err) <= math.radians(30) and self._waystation_due(now, wps[-1]):
+            if not turning and self._waystation_due(now, wps[-1]):
                 self._waystation()
                 last = self.robot.odometry()
 
@@ -459,7 +462,7 @@ class _Explorer:
         th = pose[2] + omega * dt / 2
         nxt = pose[:2] + v * dt * np.array([math.cos(th), math.sin(th)])
         (r0, r1), (c0, c1) = self.map.cell(np.array([pose[:2], nxt]))
-        need = self.cfg.body_radius_m + self.cfg.corridor_margin_m
+        need = self.body_radius_m + self.cfg.corridor_margin_m
         now, then = clear[r0, c0], clear[r1, c1]
         return bool(then < need and then < now)
 
@@ -498,7 +501,7 @@ class _Explorer:
     def _clearance(self, reading, heading_rad: float) -> float:
         """Free distance (m) for the chassis driving along ``heading_rad``
         (base frame) by the sonar ring (:meth:`SonarReading.corridor_clearance`)."""
-        return reading.corridor_clearance(self.cfg.body_radius_m, self.cfg.corridor_margin_m, heading_rad)
+        return reading.corridor_clearance(self.body_radius_m, self.cfg.corridor_margin_m, heading_rad)
 
     def _obstacle_ahead(self, reading, ahead_m: float) -> None:
         """Sonar stop or bump (Sect. 3.4): put the obstacle in the map (the
@@ -511,19 +514,19 @@ class _Explorer:
         echoes = reading.echoes_base()
         if len(echoes):
             # the echoes in the chassis's way that stopped it (not every wall the ring sees around)
-            near = (echoes[:, 0] > 0) & (echoes[:, 0] < cfg.body_radius_m + cfg.sonar_stop_m + 0.1)
-            echoes = echoes[near & (np.abs(echoes[:, 1]) < cfg.body_radius_m + cfg.corridor_margin_m)]
+            near = (echoes[:, 0] > 0) & (echoes[:, 0] < self.body_radius_m + cfg.sonar_stop_m + 0.1)
+            echoes = echoes[near & (np.abs(echoes[:, 1]) < self.body_radius_m + cfg.corridor_margin_m)]
         if len(echoes):
             c, s = math.cos(pose[2]), math.sin(pose[2])
             pts = pose[:2] + echoes @ np.array([[c, s], [-s, c]])
         else:
-            hit = pose[:2] + (ahead_m + 0.05 + cfg.body_radius_m) * np.array([math.cos(pose[2]), math.sin(pose[2])])
+            hit = pose[:2] + (ahead_m + 0.05 + self.body_radius_m) * np.array([math.cos(pose[2]), math.sin(pose[2])])
             side = np.array([-math.sin(pose[2]), math.cos(pose[2])])
             pts = np.array([hit + k * side for k in np.linspace(-0.15, 0.15, 7)])
         self.map.mark_obstacle(pts, 10.0)
         self._clear_cache = None
         self.res.path_length_m += drive_checked(self.robot, -0.15, cfg.backoff_m, stop_m=cfg.reverse_stop_m,
-                                                body_radius_m=cfg.body_radius_m, margin_m=cfg.corridor_margin_m)
+                                                body_radius_m=self.body_radius_m, margin_m=cfg.corridor_margin_m)
 
     # ------------------------------------------------------------ loop
     def run(self) -> ExplorationResult:

@@ -49,9 +49,12 @@ from visnav.geometry.pose import compose, inverse
 from visnav.memory.store import ImageDatabase, StoredView
 from visnav.vision.features import FeatureConfig, Features
 
-__all__ = ["METHODS", "ExperienceConfig", "VisualExperience", "fit_appearance_models", "join_route_graph"]
+__all__ = ["METHODS", "HEADING_WEIGHT_M_PER_RAD", "ExperienceConfig", "VisualExperience", "fit_appearance_models", "join_route_graph"]
 
 METHODS = ("hybrid", "kpca", "pca", "orb")
+#: how much a turn of the camera counts against a displacement when telling which view is nearest a
+#: camera (m per rad): ``|dp| + 0.5 m/rad |dpsi|``, the rule that localization is scored by too
+HEADING_WEIGHT_M_PER_RAD = 0.5
 
 
 @dataclass(frozen=True)
@@ -77,7 +80,7 @@ class ExperienceConfig:
     floor_threshold_m: float = 0.04
     floor_max_range_m: float = 4.0
     floor_scale_tolerance: float = 0.15
-    heading_weight_m_per_rad: float = 0.5
+    heading_weight_m_per_rad: float = HEADING_WEIGHT_M_PER_RAD
     #: the floor check also registers this many views that the first registrations place nearest
     floor_probes: int = 4
     #: views this many graph edges from a registered one are placed through the stored poses, and count

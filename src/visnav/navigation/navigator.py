@@ -54,6 +54,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from visnav.control.avoid import drive_checked, free_heading
+from visnav.control.follow import FollowerGains, follow_command
 from visnav.control.unicycle import UnicycleGains, UnicycleServo
 from visnav.errors import InvalidInputError, LocalizationError, NoPathError
 from visnav.geometry.epipolar import sampson_distance
@@ -64,7 +66,7 @@ from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
 from visnav.planning import checkpoints as plan_checkpoints
 from visnav.planning import view_path
-from visnav.robot import Frame, Robot, drive_checked
+from visnav.robot import Frame, Robot
 from visnav.vision.birdseye import BirdsEye, BirdsEyeConfig, FloorMatcher, FloorRegistration
 
 __all__ = ["NavigationConfig", "NavigationResult", "Navigator", "navigate", "PoseFix"]
@@ -80,8 +82,10 @@ class NavigationConfig:
 
     weight: str = "length_m"
     period_s: float = 0.1
-    cruise_speed_m_s: float = 0.25
-    turn_gain: float = 1.5
+    #: feed-forward through the checkpoints (visnav.control.follow): no turning on the spot, the speed
+    #: falling with cos(heading error)^2
+    follow: FollowerGains = FollowerGains(turn_in_place_deg=None, steer_gain=1.5, approach_gain=None,
+                                          speed_cos_power=2.0)
     pass_radius_m: float = 0.3
     via_radius_m: float = 0.2
     approach_m: float = 1.2
@@ -126,7 +130,6 @@ class NavigationConfig:
     park_attempts: int = 3
     #: stop when the sonar array finds something this near in the body's path (m)
     sonar_stop_m: float = 0.3
-    body_radius_m: float = 0.17
     corridor_margin_m: float = 0.05
     #: backing off stops with this little room behind (m)
     reverse_stop_m: float = 0.1
@@ -219,6 +222,7 @@ class Navigator:
             raise InvalidInputError(f"the robot's camera is {K.width}x{K.height} but the memory's views are "
                                     f"{experience.intrinsics.width}x{experience.intrinsics.height}")
         self.mount = m
+        self.body_radius_m = robot.spec.body_radius_m
         same_camera = (experience.camera_height_m is not None
                        and abs(experience.camera_height_m - m.height_m) < 1e-6
                        and abs(experience.camera_tilt_rad - m.tilt_rad) < 1e-6)
@@ -450,18 +454,18 @@ class Navigator:
         (:meth:`SonarReading.corridor_clearance` with ``body_radius_m`` and
         ``corridor_margin_m``). A robot with only a forward sonar gives its
         range ahead and no knowledge (infinity) behind."""
-        return reading.corridor_clearance(self.cfg.body_radius_m, self.cfg.corridor_margin_m,
+        return reading.corridor_clearance(self.body_radius_m, self.cfg.corridor_margin_m,
                                           math.pi if behind else 0.0)
 
     def _drive_checked(self, v: float, distance_m: float) -> float:
         """Drive straight ``distance_m`` at speed ``v`` (negative: backwards)
-        with :func:`visnav.robot.drive_checked`: it stops where the sonar ring
+        with :func:`visnav.control.avoid.drive_checked`: it stops where the sonar ring
         finds less than ``reverse_stop_m`` (backwards) or ``sonar_stop_m``
         (forwards) free in the body's path, or on a bump. Returns the distance
         driven (m)."""
         cfg = self.cfg
         return drive_checked(self.robot, v, distance_m, stop_m=cfg.reverse_stop_m if v < 0 else cfg.sonar_stop_m,
-                             body_radius_m=cfg.body_radius_m, margin_m=cfg.corridor_margin_m, period_s=cfg.period_s)
+                             body_radius_m=self.body_radius_m, margin_m=cfg.corridor_margin_m, period_s=cfg.period_s)
 
     def _obstacle(self, res: NavigationResult, ahead_m: float = math.inf) -> bool:
         """Sonar safety (Sect. 3.4): something in the way less than
@@ -487,11 +491,8 @@ class Navigator:
         or None. A vector-field-histogram step (Borenstein & Koren 1991)
         over the sonars' echo points."""
         cfg = self.cfg
-        for b in sorted((math.radians(d) for d in cfg.detour_headings_deg),
-                        key=lambda b: abs(wrap_angle(b - target_rad))):
-            if reading.corridor_clearance(cfg.body_radius_m, cfg.corridor_margin_m, b) >= need_m:
-                return b
-        return None
+        return free_heading(reading, target_rad, need_m, [math.radians(d) for d in cfg.detour_headings_deg],
+                            body_radius_m=self.body_radius_m, margin_m=cfg.corridor_margin_m)
 
     def _avoid(self, res: NavigationResult, reverse_m: float) -> bool:
         """Go around something in the way: back off ``reverse_m`` (as far as
@@ -531,10 +532,9 @@ class Navigator:
     def _steer_through_rel(self, rel: np.ndarray) -> tuple[float, float]:
         """(v, omega) heading for the point ``rel[:2]`` of the base frame:
         turn toward it, moving forward only when it is nearly ahead."""
-        alpha = math.atan2(rel[1], rel[0])
-        v_max, w_max = self.robot.max_speed
-        v = min(self.cfg.cruise_speed_m_s, v_max) * max(0.0, math.cos(alpha)) ** 2
-        return v, float(np.clip(self.cfg.turn_gain * alpha, -w_max, w_max))
+        v, omega, _ = follow_command(math.atan2(rel[1], rel[0]), math.hypot(rel[0], rel[1]), self.cfg.follow,
+                                     self.robot.max_speed)
+        return v, omega
 
     def _correct(self, vid: int, res: NavigationResult, frame: Frame | None = None) -> PoseFix | None:
         """Register ``frame`` (default: a new capture) on view ``vid``; a fix
@@ -620,7 +620,8 @@ class Navigator:
                 continue
             inf = self.exp.info(v)
             vc = compose(np.asarray(inf["odom_pose"], float), _ground_in_base(fwd, inf["pan_rad"]))
-            d = math.hypot(vc[0] - cam[0], vc[1] - cam[1]) + 0.5 * abs(float(wrap_angle(vc[2] - cam[2])))
+            d = math.hypot(vc[0] - cam[0], vc[1] - cam[1]) + \
+                self.localizer.config.heading_weight_m_per_rad * abs(float(wrap_angle(vc[2] - cam[2])))
             if d < best_d:
                 best, best_d = v, d
         return best

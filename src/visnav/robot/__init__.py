@@ -22,7 +22,7 @@ import numpy as np
 
 from visnav.geometry.camera import CameraIntrinsics
 
-__all__ = ["Frame", "SonarReading", "DriveReport", "CameraMount", "Robot", "drive_checked"]
+__all__ = ["Frame", "SonarReading", "DriveReport", "CameraMount", "RobotSpec", "Robot"]
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,30 @@ class CameraMount:
     tilt_rad: float
     pan_limits_rad: tuple[float, float]
     tilt_limits_rad: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """The chassis facts that missions plan with; a robot states them once.
+
+    Attributes
+    ----------
+    body_radius_m : float
+        Radius of the round footprint that must stay clear of obstacles.
+    max_speed_m_s, max_turn_rate_rad_s : float
+        Speed limits of the base (commands beyond are clipped).
+    camera_mount : CameraMount
+        Where the camera sits (height, tilt, head limits).
+    max_accel_m_s2 : float or None
+        Acceleration limit of the base; None where the drive reaches a
+        commanded speed within one control period.
+    """
+
+    body_radius_m: float
+    max_speed_m_s: float
+    max_turn_rate_rad_s: float
+    camera_mount: CameraMount
+    max_accel_m_s2: float | None = None
 
 
 @dataclass(frozen=True)
@@ -161,6 +185,11 @@ class Robot(Protocol):
         ...
 
     @property
+    def spec(self) -> RobotSpec:
+        """The chassis: body radius, speed limits, camera mount (:class:`RobotSpec`)."""
+        ...
+
+    @property
     def max_speed(self) -> tuple[float, float]:
         """Speed limits ``(v_max m/s, omega_max rad/s)``."""
         ...
@@ -199,23 +228,3 @@ class Robot(Protocol):
     def time(self) -> float:
         """The robot's clock, seconds."""
         ...
-
-
-def drive_checked(robot: Robot, v: float, distance_m: float, *, stop_m: float, body_radius_m: float,
-                  margin_m: float = 0.0, period_s: float = 0.2) -> float:
-    """Drive ``robot`` straight ``distance_m`` (m) at ``v`` (m/s; negative:
-    backwards), one period of at most ``period_s`` at a time, stopping where
-    the sonar ring finds less than ``stop_m`` free in the corridor the body
-    sweeps (:meth:`SonarReading.corridor_clearance` along the direction of
-    travel) or on a bump. Returns the distance driven (m)."""
-    heading = math.pi if v < 0 else 0.0
-    done = 0.0
-    while done < distance_m - 1e-6:
-        if robot.sonar().corridor_clearance(body_radius_m, margin_m, heading) < stop_m:
-            break
-        dt = min(period_s, (distance_m - done) / abs(v))
-        rep = robot.drive(v, 0.0, dt, stop_on_bump=True)
-        done += abs(v) * rep.duration_s
-        if rep.bumped:
-            break
-    return done

@@ -14,7 +14,7 @@ import numpy as np
 from visnav.errors import InvalidInputError
 from visnav.geometry.camera import CameraIntrinsics, intrinsics_from_hfov
 from visnav.geometry.pose import wrap_angle
-from visnav.robot import CameraMount, DriveReport, Frame, SonarReading
+from visnav.robot import CameraMount, DriveReport, Frame, RobotSpec, SonarReading
 from visnav.sim.mjcf import sonar_ray_name
 from visnav.sim.world import SimWorld
 
@@ -70,6 +70,12 @@ class SimRobot:
     @property
     def max_speed(self) -> tuple[float, float]:
         return (self.config.v_max, self.config.omega_max)
+
+    @property
+    def spec(self) -> RobotSpec:
+        c = self.config
+        return RobotSpec(body_radius_m=c.base_radius_m, max_speed_m_s=c.v_max, max_turn_rate_rad_s=c.omega_max,
+                         camera_mount=self._mount)
 
     def time(self) -> float:
         return self.world.time
