@@ -47,19 +47,12 @@ def _sample_poses(oracle: Oracle, n: int, rng) -> np.ndarray:
     return np.column_stack([X[pick[:, 0], pick[:, 1]], Y[pick[:, 0], pick[:, 1]], rng.uniform(-math.pi, math.pi, n)])
 
 
-def bench_memory(json_path, *, sizes=(100, 1000, 10000), queries: int = 200, seed: int = 0,
-                 progress: bool = True) -> dict:
-    """Run the benchmark and write the JSON report."""
-    if not sizes or min(sizes) < 10:
-        raise InvalidInputError(f"memory sizes must be >= 10, got {sizes}")
-    say = Progress("bench memory", progress)
-    t0 = time.perf_counter()
-    rng = np.random.default_rng(seed)
-    n_max = max(sizes)
-    per_world = math.ceil(n_max / len(WORLDS))
+def _memory_views(per_world: int, cfg: HybridConfig, rng: np.random.Generator, say, t0: float):
+    """Views rendered at ``per_world`` random poses of each of :data:`WORLDS`:
+    their descriptors, camera poses, world indices and local features, and the
+    byte sizes of one view's PNG and arrays as the store keeps them."""
     descs, cams, owner = [], [], []
     sample_png = sample_arrays = None
-    cfg = HybridConfig()
     feats_all = []
     for w_i, (layout, wseed) in enumerate(WORLDS):
         world = SimWorld(layout, wseed)
@@ -82,53 +75,82 @@ def bench_memory(json_path, *, sizes=(100, 1000, 10000), queries: int = 200, see
             if (len(descs)) % 1000 == 0:
                 say(f"{len(descs)} views rendered ({time.perf_counter() - t0:.0f} s)")
         world.close()
+    return descs, cams, owner, feats_all, sample_png, sample_arrays
+
+
+def _query_images(C: np.ndarray, owner: np.ndarray, qi: np.ndarray, rng: np.random.Generator):
+    """Query images 5-20 cm and 3-10 degrees from the stored views ``qi``, and
+    their camera poses with the worlds set 1 km apart (so that no query of one
+    world counts as near a view of another)."""
+    q_images, q_cams = [], []
+    by_world: dict[int, list[int]] = {}
+    for i in qi:
+        by_world.setdefault(int(owner[i]), []).append(int(i))
+    for w_i, idx in by_world.items():
+        world = SimWorld(*WORLDS[w_i])
+        oracle = Oracle(world)
+        for i in idx:
+            # the stored view's base pose is not kept; perturb its camera pose and place the base behind it
+            x, y, psi = C[i]
+            r, a = rng.uniform(0.05, 0.2), rng.uniform(-math.pi, math.pi)
+            th = psi + math.radians(rng.uniform(3, 10)) * rng.choice([-1, 1])
+            fwd = world.robot_config.camera.forward_m
+            world.place_robot((x + r * math.cos(a) - fwd * math.cos(th), y + r * math.sin(a) - fwd * math.sin(th), th))
+            q_images.append(world.render("head"))
+            q_cams.append(oracle.camera_pose_2d() + np.array([w_i * 1000.0, 0.0, 0.0]))
+        world.close()
+    return q_images, q_cams
+
+
+def _time_indexes(D: np.ndarray, q_images: list, q_cams: list, Cw: np.ndarray, cfg: HybridConfig):
+    """Latency (the descriptor plus the search), recall@1 and build time of
+    the exact and the HNSW index over descriptors ``D`` (N, dim); returns the
+    row and the HNSW index."""
+    row = {}
+    for kind, index in (("exact", ExactIndex(D.shape[1])), ("hnsw", HNSWIndex(D.shape[1]))):
+        tb = time.perf_counter()
+        index.add(D)
+        build = time.perf_counter() - tb
+        hits, times, desc_ms = 0, [], []
+        for im, qc in zip(q_images, q_cams):
+            ts = time.perf_counter()
+            v = global_descriptor(im, cfg.descriptor)
+            tm = time.perf_counter()
+            _, idx = index.search(v, 1)
+            times.append((time.perf_counter() - ts) * 1000)
+            desc_ms.append((tm - ts) * 1000)
+            hits += int(idx[0, 0]) in correct_views(qc, Cw)
+        # the query's latency is the descriptor plus the search; both parts are reported too
+        search_ms = np.array(times) - np.array(desc_ms)
+        row[kind] = {"ms_per_query_median": float(np.median(times)), "ms_per_query_p95": float(np.percentile(times, 95)),
+                     "descriptor_ms_median": float(np.median(desc_ms)), "search_ms_median": float(np.median(search_ms)),
+                     "recall@1": hits / len(q_images), "build_s": build}
+        if kind == "hnsw":
+            hnsw = index
+    return row, hnsw
+
+
+def bench_memory(json_path, *, sizes=(100, 1000, 10000), queries: int = 200, seed: int = 0,
+                 progress: bool = True) -> dict:
+    """Run the benchmark and write the JSON report."""
+    if not sizes or min(sizes) < 10:
+        raise InvalidInputError(f"memory sizes must be >= 10, got {sizes}")
+    say = Progress("bench memory", progress)
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    n_max = max(sizes)
+    cfg = HybridConfig()
+    descs, cams, owner, feats_all, sample_png, sample_arrays = _memory_views(math.ceil(n_max / len(WORLDS)), cfg,
+                                                                              rng, say, t0)
     D = np.stack(descs)[:n_max]
     C = np.array(cams)[:n_max]
     owner = np.array(owner)[:n_max]
 
     results = {}
     for n in sorted(sizes):
-        # queries near random views of this memory
-        qi = rng.choice(n, size=min(queries, n), replace=False)
-        q_images, q_cams = [], []
-        by_world: dict[int, list[int]] = {}
-        for i in qi:
-            by_world.setdefault(int(owner[i]), []).append(int(i))
-        for w_i, idx in by_world.items():
-            world = SimWorld(*WORLDS[w_i])
-            oracle = Oracle(world)
-            for i in idx:
-                # the stored view's base pose is not kept; perturb its camera pose and place the base behind it
-                x, y, psi = C[i]
-                r, a = rng.uniform(0.05, 0.2), rng.uniform(-math.pi, math.pi)
-                th = psi + math.radians(rng.uniform(3, 10)) * rng.choice([-1, 1])
-                fwd = world.robot_config.camera.forward_m
-                world.place_robot((x + r * math.cos(a) - fwd * math.cos(th), y + r * math.sin(a) - fwd * math.sin(th), th))
-                q_images.append(world.render("head"))
-                q_cams.append(oracle.camera_pose_2d() + np.array([w_i * 1000.0, 0.0, 0.0]))
-            world.close()
+        q_images, q_cams = _query_images(C, owner, rng.choice(n, size=min(queries, n), replace=False), rng)
         Cw = C[:n] + np.column_stack([owner[:n] * 1000.0, np.zeros(n), np.zeros(n)])  # worlds far apart
-        row = {}
-        for kind, index in (("exact", ExactIndex(D.shape[1])), ("hnsw", HNSWIndex(D.shape[1]))):
-            tb = time.perf_counter()
-            index.add(D[:n])
-            build = time.perf_counter() - tb
-            hits, times, desc_ms = 0, [], []
-            for im, qc in zip(q_images, q_cams):
-                ts = time.perf_counter()
-                v = global_descriptor(im, cfg.descriptor)
-                tm = time.perf_counter()
-                _, idx = index.search(v, 1)
-                times.append((time.perf_counter() - ts) * 1000)
-                desc_ms.append((tm - ts) * 1000)
-                hits += int(idx[0, 0]) in correct_views(qc, Cw)
-            # the query's latency is the descriptor plus the search; both parts are reported too
-            search_ms = np.array(times) - np.array(desc_ms)
-            row[kind] = {"ms_per_query_median": float(np.median(times)), "ms_per_query_p95": float(np.percentile(times, 95)),
-                         "descriptor_ms_median": float(np.median(desc_ms)), "search_ms_median": float(np.median(search_ms)),
-                         "recall@1": hits / len(q_images), "build_s": build}
-            if kind == "hnsw":
-                hnsw = index
+        row, hnsw = _time_indexes(D[:n], q_images, q_cams, Cw, cfg)
         row["recall_difference"] = row["exact"]["recall@1"] - row["hnsw"]["recall@1"]
         # the full default localization with the HNSW index
         sub = HybridRetrieval.from_parts(HybridConfig(index="hnsw"), D[:n], feats_all[:n], index=hnsw)

@@ -69,6 +69,7 @@ registration's inliers (0: the floor check did not place the query).
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -268,60 +269,34 @@ def _write_answers(path: Path, answers: dict[str, list[dict]], cams: dict[str, n
                             *(f"{v:.3f}" if isinstance(v, float) else v for v in rec.values())])
 
 
-def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, memory_dir=None,
-                      methods=METHODS, progress: bool = True) -> dict:
-    """Run the protocol of the module docstring and write the JSON report."""
-    t0 = time.perf_counter()
-    say = Progress("localization", progress)
-    if cfg.queries_on not in QUERY_SOURCES:
-        raise InvalidInputError(f"queries_on must be one of {', '.join(QUERY_SOURCES)}, got {cfg.queries_on!r}")
-    teach_cfg = TeachConfig(**{**cfg.teach.__dict__, "layout": cfg.layout, "seed": cfg.seed})
-    out = prepare_out_dir(out_dir) if out_dir is not None else None
-    if memory_dir is None:
-        if out is None and json_path is None:
-            raise InvalidInputError("eval localization needs an output folder or a JSON path for the teach memory")
-        mem = prepare_out_dir(out / "memory" if out else Path(json_path).with_suffix("").parent / "memory-teach")
-        say(f"teach route on {cfg.layout} seed {cfg.seed}")
-        run_teach(teach_cfg, mem, progress=False)
-    else:
-        mem = Path(memory_dir)
-    truth_file = mem / "truth.json"
-    if not truth_file.is_file():
-        raise InvalidInputError(f"{mem} has no truth.json (the ground truth needed to score localization)")
-    import json  # noqa: PLC0415
+def _memory_folder(teach_cfg: TeachConfig, out: Path | None, json_path, memory_dir, say) -> Path:
+    """The memory to score: ``memory_dir``, or a teach route driven into the output folder."""
+    if memory_dir is not None:
+        return Path(memory_dir)
+    if out is None and json_path is None:
+        raise InvalidInputError("eval localization needs an output folder or a JSON path for the teach memory")
+    mem = prepare_out_dir(out / "memory" if out else Path(json_path).with_suffix("").parent / "memory-teach")
+    say(f"teach route on {teach_cfg.layout} seed {teach_cfg.seed}")
+    run_teach(teach_cfg, mem, progress=False)
+    return mem
 
-    truth = json.loads(truth_file.read_text())
-    view_cams = np.array(truth["view_camera_pose"])
-    traj = np.array(truth["trajectory"])
-    exp = VisualExperience.open(mem / "memory.sqlite", read_only=True)  # scoring never changes the memory
-    if exp.graph.number_of_edges() == 0:  # a teach memory from before teach routes stored their graph
-        join_route_graph(exp, persist=False)
-    localizer = Localizer(exp)
-    ids_index = {vid: i for i, vid in enumerate(exp.view_ids)}
-    if len(view_cams) != len(exp):
-        raise InvalidInputError(f"truth.json lists {len(view_cams)} views but the memory has {len(exp)}")
-    say(f"memory: {len(exp)} views, {exp.graph.number_of_edges()} edges")
 
-    rng = np.random.default_rng([cfg.seed, 77])
-    n_pos = max(1, cfg.queries_per_set // 2)
-    q_traj, q_cams = traj, view_cams
-    if cfg.queries_on == "teach" and memory_dir is not None:
-        route = prepare_out_dir(out / "teach-queries" if out else Path(json_path).with_suffix("").parent / "teach-queries")
-        say(f"teach route on {cfg.layout} seed {cfg.seed}, for the query poses only")
-        run_teach(replace(teach_cfg, loop_closure=None), route, progress=False)  # its poses are not used
-        route_truth = json.loads((route / "truth.json").read_text())
-        q_traj, q_cams = np.array(route_truth["trajectory"]), np.array(route_truth["view_camera_pose"])
-    # where the queries truly lie: a teach memory's own trajectory is the teach route
-    query_source = cfg.queries_on if memory_dir is not None or cfg.queries_on == "floor" else "teach"
-    world = SimWorld(cfg.layout, cfg.seed)
-    oracle = Oracle(world)
-    if cfg.queries_on == "floor":
-        base = floor_query_poses(oracle, n_pos, cfg.floor_clearance_m, rng)
-    else:
-        base = _query_poses(q_traj, q_cams, n_pos, rng)
-    front_rear = np.repeat(base, 2, axis=0)
-    pans = np.tile([0.0, math.pi], len(base))
+def _teach_route_poses(teach_cfg: TeachConfig, out: Path | None, json_path, say) -> tuple[np.ndarray, np.ndarray]:
+    """The trajectory (N, 3) and view camera poses (M, 3), world frame, of the
+    world's teach route, driven for its poses only (no loop closure)."""
+    route = prepare_out_dir(out / "teach-queries" if out else Path(json_path).with_suffix("").parent / "teach-queries")
+    say(f"teach route on {teach_cfg.layout} seed {teach_cfg.seed}, for the query poses only")
+    run_teach(replace(teach_cfg, loop_closure=None), route, progress=False)
+    route_truth = json.loads((route / "truth.json").read_text())
+    return np.array(route_truth["trajectory"]), np.array(route_truth["view_camera_pose"])
 
+
+def _query_sets(cfg: LocalizationEvalConfig, world: SimWorld, oracle: Oracle, front_rear: np.ndarray,
+                pans: np.ndarray) -> dict[str, tuple[list, np.ndarray]]:
+    """The rendered query images and their true camera poses, by set: on the
+    base poses (``route``), ``offset_m`` to the side where free (``offset``),
+    turned by +-``viewpoint_deg`` (``viewpoint``), under the other lighting
+    presets (``lighting``). Leaves the world at the last preset."""
     sets: dict[str, tuple[list, np.ndarray]] = {}
     sets["route"] = _render_queries(world, front_rear, pans)
     # offset: 0.5 m to the left, else to the right
@@ -343,10 +318,14 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
         ims, cams = _render_queries(world, front_rear, pans)
         light_imgs += ims
         light_cams.append(cams)
-    world.close()
     sets["lighting"] = (light_imgs, np.vstack(light_cams) if light_cams else np.zeros((0, 3)))
-    say("queries: " + ", ".join(f"{k} {len(v[0])}" for k, v in sets.items()))
+    return sets
 
+
+def _score_sets(localizer: Localizer, sets: dict, methods, view_cams: np.ndarray, ids_index: dict, say):
+    """Every method on every set: rates, regrets, the share retrieved within
+    :data:`RETRIEVED_WITHIN_M`, the default method's answers and the time per query."""
+    default = localizer.config.method
     results: dict[str, dict[str, float]] = {}
     regrets: dict[str, dict[str, dict]] = {}
     within: dict[str, dict[str, dict]] = {}
@@ -358,7 +337,7 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
             t = time.perf_counter()
             results[name][m], recs = _score(localizer, m, ims, cams, view_cams, ids_index)
             reg = [r["regret_m"] for r in recs]
-            if m == exp.config.method and recs:
+            if m == default and recs:
                 answers[name] = recs
             regrets.setdefault(name, {})[m] = {"median_m": float(np.median(reg)) if reg else None,
                                                "within_0.25_m": float(np.mean(np.array(reg) <= 0.25)) if reg else None}
@@ -367,22 +346,31 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
                                               for r in RETRIEVED_WITHIN_M}
             timing.setdefault(m, []).append((time.perf_counter() - t) * 1000 / max(len(ims), 1))
         say(f"{name}: " + ", ".join(f"{m} {r:.3f}" for m, r in results[name].items()))
-    # sequence consistency on the ordered route queries (front and rear streams separately); floor
-    # queries are in no order a robot could have driven
-    if cfg.queries_on != "floor":
-        A = np.zeros((len(exp), len(exp)))
-        for a, b in exp.graph.edges():
-            A[ids_index[a], ids_index[b]] = A[ids_index[b], ids_index[a]] = 1.0
-        ok = 0
-        ims, cams = sets["route"]
-        for stream in (0, 1):
-            filt = SequenceFilter(A)
-            for im, c in zip(ims[stream::2], cams[stream::2]):
-                post = filt.update(localizer.rank(im, "hybrid"))
-                ok += int(np.argmax(post)) in correct_views(c, view_cams)
-        results["route"]["hybrid-sequence"] = ok / max(len(ims), 1)
+    return results, regrets, within, answers, timing
 
-    # eigenvalue sweep (Fig. 4.6) over all query sets together
+
+def _sequence_rate(localizer: Localizer, route: tuple[list, np.ndarray], view_cams: np.ndarray,
+                   ids_index: dict) -> float:
+    """The route queries' rate with the graph's sequence filter over the
+    hybrid ranking, the front and the rear camera as two streams."""
+    exp = localizer.memory
+    A = np.zeros((len(exp), len(exp)))
+    for a, b in exp.graph.edges():
+        A[ids_index[a], ids_index[b]] = A[ids_index[b], ids_index[a]] = 1.0
+    ok = 0
+    ims, cams = route
+    for stream in (0, 1):
+        filt = SequenceFilter(A)
+        for im, c in zip(ims[stream::2], cams[stream::2]):
+            post = filt.update(localizer.rank(im, "hybrid"))
+            ok += int(np.argmax(post)) in correct_views(c, view_cams)
+    return ok / max(len(ims), 1)
+
+
+def _eigen_sweep(exp: VisualExperience, sets: dict, eigen_sweep, view_cams: np.ndarray, say) -> dict:
+    """Fig. 4.6: the rate of KPCA and PCA landmark voting against the number
+    of eigenvalues, over all query sets together (models fitted on the same
+    seeded sample of the stored landmarks)."""
     all_ims = [im for ims, _ in sets.values() for im in ims]
     all_cams = np.vstack([c for _, c in sets.values() if len(c)])
     sweep: dict[str, dict[str, float]] = {"kpca": {}, "pca": {}}
@@ -391,18 +379,73 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
     n_fit = exp.config.max_fit_samples
     sample = V if len(V) <= n_fit else V[np.random.default_rng(0).choice(len(V), n_fit, replace=False)]
     for kind in ("kpca", "pca"):
-        for k in cfg.eigen_sweep:
+        for k in eigen_sweep:
             vote = LandmarkVoting(make_model(kind, k), landmarks=exp.config.landmarks)
             vote.model.fit(sample)
             vote.fit_vectors(vectors, fit_model=False)
             hits = sum(int(vote.rank(im).best) in correct_views(c, view_cams) for im, c in zip(all_ims, all_cams))
             sweep[kind][str(k)] = hits / len(all_ims)
         say(f"eigen sweep {kind}: " + " ".join(f"{k}:{r:.2f}" for k, r in sweep[kind].items()))
+    return sweep
+
+
+def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, memory_dir=None,
+                      methods=METHODS, progress: bool = True) -> dict:
+    """Run the protocol of the module docstring and write the JSON report."""
+    t0 = time.perf_counter()
+    say = Progress("localization", progress)
+    if cfg.queries_on not in QUERY_SOURCES:
+        raise InvalidInputError(f"queries_on must be one of {', '.join(QUERY_SOURCES)}, got {cfg.queries_on!r}")
+    teach_cfg = TeachConfig(**{**cfg.teach.__dict__, "layout": cfg.layout, "seed": cfg.seed})
+    out = prepare_out_dir(out_dir) if out_dir is not None else None
+    mem = _memory_folder(teach_cfg, out, json_path, memory_dir, say)
+    truth_file = mem / "truth.json"
+    if not truth_file.is_file():
+        raise InvalidInputError(f"{mem} has no truth.json (the ground truth needed to score localization)")
+    truth = json.loads(truth_file.read_text())
+    view_cams = np.array(truth["view_camera_pose"])
+    traj = np.array(truth["trajectory"])
+    exp = VisualExperience.open(mem / "memory.sqlite", read_only=True)  # scoring never changes the memory
+    if exp.graph.number_of_edges() == 0:  # a teach memory from before teach routes stored their graph
+        join_route_graph(exp, persist=False)
+    localizer = Localizer(exp)
+    ids_index = {vid: i for i, vid in enumerate(exp.view_ids)}
+    if len(view_cams) != len(exp):
+        raise InvalidInputError(f"truth.json lists {len(view_cams)} views but the memory has {len(exp)}")
+    say(f"memory: {len(exp)} views, {exp.graph.number_of_edges()} edges")
+
+    rng = np.random.default_rng([cfg.seed, 77])
+    n_pos = max(1, cfg.queries_per_set // 2)
+    q_traj, q_cams = traj, view_cams
+    if cfg.queries_on == "teach" and memory_dir is not None:
+        q_traj, q_cams = _teach_route_poses(teach_cfg, out, json_path, say)
+    # where the queries truly lie: a teach memory's own trajectory is the teach route
+    query_source = cfg.queries_on if memory_dir is not None or cfg.queries_on == "floor" else "teach"
+    world = SimWorld(cfg.layout, cfg.seed)
+    oracle = Oracle(world)
+    if cfg.queries_on == "floor":
+        base = floor_query_poses(oracle, n_pos, cfg.floor_clearance_m, rng)
+    else:
+        base = _query_poses(q_traj, q_cams, n_pos, rng)
+    front_rear = np.repeat(base, 2, axis=0)
+    pans = np.tile([0.0, math.pi], len(base))
+
+    sets = _query_sets(cfg, world, oracle, front_rear, pans)
+    world.close()
+    say("queries: " + ", ".join(f"{k} {len(v[0])}" for k, v in sets.items()))
+
+    results, regrets, within, answers, timing = _score_sets(localizer, sets, methods, view_cams, ids_index, say)
+    # sequence consistency on the ordered route queries (front and rear streams separately); floor
+    # queries are in no order a robot could have driven
+    if cfg.queries_on != "floor":
+        results["route"]["hybrid-sequence"] = _sequence_rate(localizer, sets["route"], view_cams, ids_index)
+
+    sweep = _eigen_sweep(exp, sets, cfg.eigen_sweep, view_cams, say)  # Fig. 4.6, all query sets together
     orb_all = float(np.mean([results[s]["orb"] for s in sets])) if "orb" in methods else None
 
-    if out is not None:
-        _figures(localizer, sets, view_cams, sweep, orb_all, out, ids_index)
+    if out is not None:  # figures, the map of every query, and the default method's answers
         query_cams = {k: v[1] for k, v in sets.items()}
+        _figures(localizer, sets, view_cams, sweep, orb_all, out, ids_index)
         _query_map(world.spec, answers, query_cams, view_cams, ids_index,
                    f"{cfg.layout} seed {cfg.seed}, {len(exp)} views, queries on {query_source}", out / "query_map.png")
         _write_answers(out / "answers.csv", answers, query_cams)

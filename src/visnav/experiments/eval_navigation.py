@@ -145,6 +145,72 @@ def pick_starts(world: SimWorld, oracle: Oracle, goal_base: np.ndarray, goal_cam
     return starts
 
 
+def _destinations(world: SimWorld, oracle: Oracle, exp: VisualExperience, cfg: NavigationEvalConfig, base_truth: dict,
+                  cam_truth: dict, rng: np.random.Generator) -> tuple[list[int], list[int], list[list]]:
+    """The candidate views (:func:`pick_destinations`), then the first
+    ``cfg.destinations`` of them with room for all their starts behind them,
+    and those starts."""
+    candidates = pick_destinations(exp, world, oracle, base_truth, cfg.min_floor_features, cfg.min_floor_fraction,
+                                   cfg.navigation.birdseye)
+    dests, dest_starts = [], []
+    for vid in candidates:  # the first that have room for the starts behind them
+        starts = pick_starts(world, oracle, base_truth[vid], float(cam_truth[vid][2]), cfg.starts_per_destination, rng,
+                             cfg.start_distance_m, cfg.clearance_m)
+        if len(starts) == cfg.starts_per_destination:
+            dests.append(vid)
+            dest_starts.append(starts)
+        if len(dests) == cfg.destinations:
+            break
+    return candidates, dests, dest_starts
+
+
+def _run_mission(world: SimWorld, oracle: Oracle, exp: VisualExperience, cfg: NavigationEvalConfig, base_truth: dict,
+                 start, goal_vid: int, label: str, rng: np.random.Generator, say) -> dict:
+    """One mission from the true pose ``start`` to view ``goal_vid``, scored
+    by the oracle (the navigator sees only the robot and the memory)."""
+    world.reset(start)
+    sim_robot = SimRobot(world, int(rng.integers(1 << 30)))
+    robot = TruthRecorder(sim_robot, oracle)
+    nav = Navigator(robot, exp, cfg.navigation)
+    res = nav.navigate(goal_vid)
+    sc = score_run(base_truth[goal_vid], oracle.robot_pose())
+    bumps = len(robot.bumps)
+    ok = sc["translational_error_mm"] <= SUCCESS_MM and sc["rotational_error_deg"] <= SUCCESS_DEG and bumps == 0
+    rec = {"label": label, "goal_view": goal_vid, "start_pose": list(start), **sc, "success": bool(ok),
+           "collisions": bumps, "reason": res.reason, "believed_reached": res.reached,
+           "relocalizations": res.relocalizations, "corrections": res.corrections,
+           "rejected_corrections": res.rejected_corrections, "avoidances": res.avoidances,
+           "feedback_iterations": res.feedback_iterations, "plan": res.plan, "checkpoints": res.checkpoints,
+           "path_length_m": res.path_length_m, "sim_time_s": res.time_s, "wall_time_s": res.wall_time_s,
+           "true_path": robot.path}
+    say(f"{label}: {sc['translational_error_mm']:.1f} mm, {sc['rotational_error_deg']:.2f} deg, "
+        f"{bumps} bumps ({res.reason}; {res.time_s:.0f} s sim, {res.wall_time_s:.0f} s wall)")
+    return rec
+
+
+def _long_missions(world: SimWorld, oracle: Oracle, exp: VisualExperience, cfg: NavigationEvalConfig, base_truth: dict,
+                   dests: list[int], rng: np.random.Generator, run) -> list[dict]:
+    """``cfg.missions`` missions from a random stored place to a destination
+    (or another place), each with its path against the shortest free path."""
+    missions = []
+    places = {}
+    for vid in exp.view_ids:
+        places.setdefault(exp.info(vid)["place"], vid)
+    place_ids = sorted(places)
+    for m in range(cfg.missions if len(place_ids) > 1 else 0):
+        a, b = rng.choice(place_ids, 2, replace=False)
+        goal_vid = dests[m % len(dests)] if exp.info(dests[m % len(dests)])["place"] != a else places[b]
+        start = base_truth[places[a]]
+        rec = run(tuple(start), goal_vid, f"mission {m}: place {a} -> view {goal_vid}")
+        shortest = shortest_free_path_m(oracle.accessible_grid(cfg.clearance_m), world.spec.world_to_cell(*start[:2]),
+                                        world.spec.world_to_cell(*base_truth[goal_vid][:2]), GRID_RESOLUTION)
+        rec["shortest_path_m"] = shortest
+        rec["true_path_length_m"] = float(np.sum(np.linalg.norm(np.diff(np.array(rec["true_path"]), axis=0), axis=1)))
+        rec["path_ratio"] = rec["true_path_length_m"] / shortest if shortest else None
+        missions.append(rec)
+    return missions
+
+
 def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_dir=None, progress: bool = True) -> dict:
     """Run the protocol; writes the JSON (and figures into ``out_dir``)."""
     t_wall = time.perf_counter()
@@ -174,38 +240,11 @@ def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_d
     world = SimWorld(cfg.layout, cfg.seed, cfg.options, robot_config=cfg.robot)
     oracle = Oracle(world)
     rng = np.random.default_rng([cfg.seed, 41])
-    candidates = pick_destinations(exp, world, oracle, base_truth, cfg.min_floor_features, cfg.min_floor_fraction,
-                                   cfg.navigation.birdseye)
-    dests, dest_starts = [], []
-    for vid in candidates:  # the first that have room for the starts behind them
-        starts = pick_starts(world, oracle, base_truth[vid], float(cam_truth[vid][2]), cfg.starts_per_destination, rng,
-                             cfg.start_distance_m, cfg.clearance_m)
-        if len(starts) == cfg.starts_per_destination:
-            dests.append(vid)
-            dest_starts.append(starts)
-        if len(dests) == cfg.destinations:
-            break
+    candidates, dests, dest_starts = _destinations(world, oracle, exp, cfg, base_truth, cam_truth, rng)
     say(f"{len(dests)} destinations among {len(exp)} views ({len(candidates)} with floor texture): {dests}")
 
     def run(start, goal_vid, label):
-        world.reset(start)
-        sim_robot = SimRobot(world, int(rng.integers(1 << 30)))
-        robot = TruthRecorder(sim_robot, oracle)
-        nav = Navigator(robot, exp, cfg.navigation)
-        res = nav.navigate(goal_vid)
-        sc = score_run(base_truth[goal_vid], oracle.robot_pose())
-        bumps = len(robot.bumps)
-        ok = sc["translational_error_mm"] <= SUCCESS_MM and sc["rotational_error_deg"] <= SUCCESS_DEG and bumps == 0
-        rec = {"label": label, "goal_view": goal_vid, "start_pose": list(start), **sc, "success": bool(ok),
-               "collisions": bumps, "reason": res.reason, "believed_reached": res.reached,
-               "relocalizations": res.relocalizations, "corrections": res.corrections,
-               "rejected_corrections": res.rejected_corrections, "avoidances": res.avoidances,
-               "feedback_iterations": res.feedback_iterations, "plan": res.plan, "checkpoints": res.checkpoints,
-               "path_length_m": res.path_length_m, "sim_time_s": res.time_s, "wall_time_s": res.wall_time_s,
-               "true_path": robot.path}
-        say(f"{label}: {sc['translational_error_mm']:.1f} mm, {sc['rotational_error_deg']:.2f} deg, "
-            f"{bumps} bumps ({res.reason}; {res.time_s:.0f} s sim, {res.wall_time_s:.0f} s wall)")
-        return rec
+        return _run_mission(world, oracle, exp, cfg, base_truth, start, goal_vid, label, rng, say)
 
     cases, runs = [], []
     for i, (vid, starts) in enumerate(zip(dests, dest_starts)):
@@ -216,23 +255,7 @@ def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_d
                       "rotational_error_deg_mean": float(np.mean([r["rotational_error_deg"] for r in rs])) if rs else None,
                       "goal_pose": base_truth[vid].tolist()})
 
-    # long missions: from one stored place to a far one
-    missions = []
-    places = {}
-    for vid in exp.view_ids:
-        places.setdefault(exp.info(vid)["place"], vid)
-    place_ids = sorted(places)
-    for m in range(cfg.missions if len(place_ids) > 1 else 0):
-        a, b = rng.choice(place_ids, 2, replace=False)
-        goal_vid = dests[m % len(dests)] if exp.info(dests[m % len(dests)])["place"] != a else places[b]
-        start = base_truth[places[a]]
-        rec = run(tuple(start), goal_vid, f"mission {m}: place {a} -> view {goal_vid}")
-        shortest = shortest_free_path_m(oracle.accessible_grid(cfg.clearance_m), world.spec.world_to_cell(*start[:2]),
-                                        world.spec.world_to_cell(*base_truth[goal_vid][:2]), GRID_RESOLUTION)
-        rec["shortest_path_m"] = shortest
-        rec["true_path_length_m"] = float(np.sum(np.linalg.norm(np.diff(np.array(rec["true_path"]), axis=0), axis=1)))
-        rec["path_ratio"] = rec["true_path_length_m"] / shortest if shortest else None
-        missions.append(rec)
+    missions = _long_missions(world, oracle, exp, cfg, base_truth, dests, rng, run)  # place to far place
 
     t_err = [r["translational_error_mm"] for r in runs]
     r_err = [r["rotational_error_deg"] for r in runs]

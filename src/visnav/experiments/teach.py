@@ -118,32 +118,25 @@ def _capture_place(robot: SimRobot, place: int, on_capture=None) -> list[dict]:
     return out
 
 
-def run_teach(cfg: TeachConfig, out_dir: str | Path, *, progress: bool = True) -> dict:
-    """Drive the teach route, save the image database and the report.
+@dataclass
+class _Drive:
+    """What driving the route gave: places stored, bumps, route points skipped,
+    the last route point aimed at, and the true, odometry and camera tracks."""
 
-    Returns the summary dict (also written to ``summary.json``).
-    """
-    t_wall = time.perf_counter()
-    out = prepare_out_dir(out_dir)
-    say = Progress("teach", progress)
-    say(f"building world {cfg.layout} seed {cfg.seed}")
-    world = SimWorld(cfg.layout, cfg.seed, cfg.options, robot_config=cfg.robot)
-    oracle = Oracle(world)
-    robot = SimRobot(world, cfg.robot_seed)
-    rng = np.random.default_rng([cfg.seed, cfg.robot_seed, 5])
-    route = plan_teach_route(oracle, cfg.waypoints, cfg.clearance_m, rng)
-    route_len = float(np.linalg.norm(np.diff(route, axis=0), axis=1).sum())
-    say(f"route of {len(route)} points, {route_len:.1f} m; driving")
+    place: int
+    bumps: int
+    skipped: int
+    target: int
+    truth_track: list
+    odom_track: list
+    camera_truth: list
 
-    world_from_F = oracle.robot_pose()  # frame F = initial base pose (for scoring only)
-    db = ImageDatabase.create(
-        out / "memory.sqlite",
-        intrinsics=robot.intrinsics,
-        metadata={"layout": cfg.layout, "seed": cfg.seed, "camera_height_m": robot.camera_mount.height_m,
-                  "camera_tilt_rad": robot.camera_mount.tilt_rad, "camera_forward_m": robot.camera_mount.forward_m,
-                  "source": "teach route"},
-        overwrite=True,
-    )
+
+def _drive_route(robot: SimRobot, world: SimWorld, oracle: Oracle, route: np.ndarray, cfg: TeachConfig,
+                 db: ImageDatabase, say) -> _Drive:
+    """The teacher drives ``route`` by the true pose (pure pursuit with the
+    shared follower), storing a place (front and rear view) every
+    ``view_spacing_m`` or ``view_turn_deg``; a bump skips a route point."""
     truth_track, odom_track, camera_truth = [oracle.robot_pose()], [robot.odometry()], []
 
     def record():
@@ -187,6 +180,55 @@ def run_teach(cfg: TeachConfig, out_dir: str | Path, *, progress: bool = True) -
     db.add_views(_capture_place(robot, place, record))
     place += 1
 
+    return _Drive(place, bumps, skipped, target, truth_track, odom_track, camera_truth)
+
+
+def _finish_memory(path: Path, cfg: TeachConfig, n_views: int, say) -> dict | None:
+    """Loop-close the stored poses (unless ``cfg.loop_closure`` is None), store
+    the route graph and build the retrieval index; returns the loop report."""
+    loop_report = None
+    with VisualExperience.open(path) as exp:
+        if cfg.loop_closure is not None and n_views > 1:
+            say("closing the loops of the stored poses")
+            _, rep = close_loops(exp, cfg.loop_closure)
+            loop_report = rep.to_dict()
+        join_route_graph(exp)  # the route as driven, so that the memory can be navigated
+        if n_views:
+            say("building the retrieval index (appearance models, visual words)")
+            exp.build_index()
+    return loop_report
+
+
+def run_teach(cfg: TeachConfig, out_dir: str | Path, *, progress: bool = True) -> dict:
+    """Drive the teach route, save the image database and the report.
+
+    Returns the summary dict (also written to ``summary.json``).
+    """
+    t_wall = time.perf_counter()
+    out = prepare_out_dir(out_dir)
+    say = Progress("teach", progress)
+    say(f"building world {cfg.layout} seed {cfg.seed}")
+    world = SimWorld(cfg.layout, cfg.seed, cfg.options, robot_config=cfg.robot)
+    oracle = Oracle(world)
+    robot = SimRobot(world, cfg.robot_seed)
+    rng = np.random.default_rng([cfg.seed, cfg.robot_seed, 5])
+    route = plan_teach_route(oracle, cfg.waypoints, cfg.clearance_m, rng)
+    route_len = float(np.linalg.norm(np.diff(route, axis=0), axis=1).sum())
+    say(f"route of {len(route)} points, {route_len:.1f} m; driving")
+
+    world_from_F = oracle.robot_pose()  # frame F = initial base pose (for scoring only)
+    db = ImageDatabase.create(
+        out / "memory.sqlite",
+        intrinsics=robot.intrinsics,
+        metadata={"layout": cfg.layout, "seed": cfg.seed, "camera_height_m": robot.camera_mount.height_m,
+                  "camera_tilt_rad": robot.camera_mount.tilt_rad, "camera_forward_m": robot.camera_mount.forward_m,
+                  "source": "teach route"},
+        overwrite=True,
+    )
+    drive = _drive_route(robot, world, oracle, route, cfg, db, say)
+    place, bumps, skipped, target = drive.place, drive.bumps, drive.skipped, drive.target
+    truth_track, odom_track, camera_truth = drive.truth_track, drive.odom_track, drive.camera_truth
+
     truth = np.array(truth_track)
     odom = np.array(odom_track)
     truth_in_F = np.array([relative(world_from_F, p) for p in truth])
@@ -199,16 +241,7 @@ def run_teach(cfg: TeachConfig, out_dir: str | Path, *, progress: bool = True) -
     pick = stored if len(stored) <= 24 else [stored[i] for i in np.linspace(0, len(stored) - 1, 24).astype(int)]
     save_mosaic([v.image for v in pick], [f"#{v.id} place {v.place} {v.facing}" for v in pick], out / "views.png")
     db.close()
-    loop_report = None
-    with VisualExperience.open(out / "memory.sqlite") as exp:
-        if cfg.loop_closure is not None and len(stored) > 1:
-            say("closing the loops of the stored poses")
-            _, rep = close_loops(exp, cfg.loop_closure)
-            loop_report = rep.to_dict()
-        join_route_graph(exp)  # the route as driven, so that the memory can be navigated
-        if len(stored):
-            say("building the retrieval index (appearance models, visual words)")
-            exp.build_index()
+    loop_report = _finish_memory(out / "memory.sqlite", cfg, len(stored), say)
 
     summary = {
         "stage": "teach",
