@@ -130,6 +130,33 @@ def _coverage(world: SimWorld, oracle: Oracle, truth_views: list[dict], K, h, ti
     return float((seen & reach).sum() / max(reach.sum(), 1)), seen & reach
 
 
+def _truth_of_views(exp: VisualExperience, robot: TruthRecorder) -> list[dict]:
+    """The true base and camera pose of every stored view, from what the
+    recorder noted at each capture (matched by time stamp and pan)."""
+    out = []
+    for vid in exp.view_ids:
+        inf = exp.info(vid)
+        rec = robot.captures.get((round(inf["timestamp_s"], 6), round(inf["pan_rad"], 3)))
+        if rec is None:
+            raise InvalidInputError(f"internal: no ground truth recorded for view {vid}")
+        out.append({"id": vid, "pan": inf["pan_rad"], **rec})
+    return out
+
+
+def _floor_ious(world: SimWorld, oracle: Oracle, truth_views: list[dict], gc, template) -> tuple[list, list]:
+    """Floor IoU of geometric context and of the template method against the
+    oracle's labels (floor connected to the image bottom), on at most about
+    40 of the stored views' poses."""
+    iou_gc, iou_tp = [], []
+    for tv in truth_views[:: max(1, len(truth_views) // 40)]:
+        world.place_robot(tv["base"], tv["pan"])
+        img = world.render("head")
+        truth = connected_to_bottom(oracle.pixel_labels() == 0)
+        iou_gc.append(floor_iou(gc.segment(img), truth))
+        iou_tp.append(floor_iou(template.segment(img, refresh=False), truth))
+    return iou_gc, iou_tp
+
+
 def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: bool = True) -> dict:
     """Explore one world and write the memory, figures and ``exploration.json``."""
     t_wall = time.perf_counter()
@@ -158,20 +185,9 @@ def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: 
         f"{res.sim_time_s:.0f} s simulated")
 
     # ---- scoring with ground truth
-    truth_views, iou_gc, iou_tp = [], [], []
-    for vid in exp.view_ids:
-        inf = exp.info(vid)
-        rec = robot.captures.get((round(inf["timestamp_s"], 6), round(inf["pan_rad"], 3)))
-        if rec is None:
-            raise InvalidInputError(f"internal: no ground truth recorded for view {vid}")
-        truth_views.append({"id": vid, "pan": inf["pan_rad"], **rec})
+    truth_views = _truth_of_views(exp, robot)
     cov, seen = _coverage(world, oracle, truth_views, K, mount.height_m, mount.tilt_rad, world_from_F[:2])
-    for tv in truth_views[:: max(1, len(truth_views) // 40)]:
-        world.place_robot(tv["base"], tv["pan"])
-        img = world.render("head")
-        truth = connected_to_bottom(oracle.pixel_labels() == 0)
-        iou_gc.append(floor_iou(gc.segment(img), truth))
-        iou_tp.append(floor_iou(template.segment(img, refresh=False), truth))
+    iou_gc, iou_tp = _floor_ious(world, oracle, truth_views, gc, template)
     stalled = cov < 0.95  # it stopped with more than 5 % of the reachable floor unseen
     summary = {
         "coverage": cov,

@@ -105,6 +105,30 @@ def _choose(sols: list[HomographySolution], previous: HomographySolution | None,
     return select_by_previous(sols, previous)
 
 
+def _velocity(cfg: "ServoConfig", sol, Hn: np.ndarray, m_cur: np.ndarray, m_goal: np.ndarray, vis: np.ndarray,
+              d_hat: float, n_prior: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The camera's velocity screw ``(nu, omega)`` by ``cfg.law`` from one
+    decomposition ``sol`` of the goal-to-current homography (``Hn`` its
+    normalised form), the normalised image points now and at the goal (N, 3)
+    and which are visible: 3-D (PBVS), the App. B visibility law, 2 1/2 D
+    (Malis et al. 1999, on the point nearest the centroid) or IBVS with
+    depths from the homography."""
+    if cfg.law == "3d":
+        return law_3d(sol.R, sol.t_over_d, d_hat, lambda_v=cfg.gain, lambda_w=cfg.gain)
+    n = sol.n if sol.n is not None else n_prior
+    if cfg.law == "visibility":
+        c_cur, c_goal = m_cur[vis, :2].mean(axis=0), m_goal[vis, :2].mean(axis=0)
+        return law_visibility(sol.R, sol.t_over_d, n, Hn, d_hat, c_cur, c_goal,
+                              lambda_v=cfg.gain, lambda_xy=cfg.gain, lambda_z=cfg.gain)
+    if cfg.law == "2half_d":
+        k = int(np.argmin(np.linalg.norm(m_goal[:, :2] - m_goal[:, :2].mean(axis=0), axis=1)))
+        rho = float((Hn @ m_goal[k])[2])
+        Zg = d_hat / float(n @ m_goal[k])
+        return law_2half_d(sol.R, m_cur[k, :2], m_goal[k, :2], math.log(max(rho, 1e-9)), rho * Zg, lam=cfg.gain)
+    Zs = np.array([depth_from_homography(Hn, sol.R, n, d_hat, m) for m in m_cur[vis]])
+    return law_ibvs(m_cur[vis, :2], m_goal[vis, :2], Zs, lam=cfg.gain)
+
+
 def run_servo(cfg: ServoConfig) -> dict:
     """Run one task; returns metrics and the trace (lists) for plotting."""
     if cfg.law not in LAWS:
@@ -148,22 +172,7 @@ def run_servo(cfg: ServoConfig) -> dict:
         prev = sol
         Hn = normalize_homography(Kinv @ G @ K_bel, positive_det=True)
         m_cur = np.c_[px, np.ones(len(px))] @ Kinv.T
-        if cfg.law == "3d":
-            nu, om = law_3d(sol.R, sol.t_over_d, d_hat, lambda_v=cfg.gain, lambda_w=cfg.gain)
-        elif cfg.law == "visibility":
-            c_cur, c_goal = m_cur[vis, :2].mean(axis=0), m_goal[vis, :2].mean(axis=0)
-            nu, om = law_visibility(sol.R, sol.t_over_d, sol.n if sol.n is not None else n_prior, Hn, d_hat, c_cur, c_goal,
-                                    lambda_v=cfg.gain, lambda_xy=cfg.gain, lambda_z=cfg.gain)
-        elif cfg.law == "2half_d":
-            k = int(np.argmin(np.linalg.norm(m_goal[:, :2] - m_goal[:, :2].mean(axis=0), axis=1)))
-            n = sol.n if sol.n is not None else n_prior
-            rho = float((Hn @ m_goal[k])[2])
-            Zg = d_hat / float(n @ m_goal[k])
-            nu, om = law_2half_d(sol.R, m_cur[k, :2], m_goal[k, :2], math.log(max(rho, 1e-9)), rho * Zg, lam=cfg.gain)
-        else:
-            n = sol.n if sol.n is not None else n_prior
-            Zs = np.array([depth_from_homography(Hn, sol.R, n, d_hat, m) for m in m_cur[vis]])
-            nu, om = law_ibvs(m_cur[vis, :2], m_goal[vis, :2], Zs, lam=cfg.gain)
+        nu, om = _velocity(cfg, sol, Hn, m_cur, m_goal, vis, d_hat, n_prior)
         tr.times.append(it * cam.dt)
         tr.error_px.append(err)
         tr.nu.append(nu.tolist())
@@ -361,6 +370,44 @@ def _multiplane_scene():
     }
 
 
+def _observe_planes(cam: FreeCamera, planes: dict, goal_px: dict, m_goal: dict, prev_area: dict):
+    """What the camera sees of each plane now: a
+    :class:`~visnav.geometry.multiplane.PlaneObservation` (its homography to
+    the goal view, the rate of change of its image area, its least distance to
+    the image border) for every plane with 6 or more visible points, the
+    visible pixels now and at the goal, and the visible counts by plane.
+    Updates ``prev_area`` (plane -> last image area, px^2)."""
+    from visnav.geometry.multiplane import PlaneObservation  # noqa: PLC0415
+
+    K = cam.intrinsics.K
+    Kinv = np.linalg.inv(K)
+    obs = []
+    px_all, goal_all = [], []
+    vis_count = {}
+    for n in planes:
+        px, _, vis = cam.observe(planes[n])
+        vis_count[n] = int(vis.sum())
+        px_all.append(px[vis])
+        goal_all.append(goal_px[n][vis])
+        if vis.sum() < 6:
+            continue
+        G, _ = cv2.findHomography(goal_px[n][vis], px[vis], 0)
+        if G is None:
+            continue
+        H = Kinv @ G @ K
+        hull = cv2.convexHull(px[vis].astype(np.float32))
+        area = float(cv2.contourArea(hull))
+        rate = 0.0 if prev_area[n] is None or prev_area[n] <= 0 else (area - prev_area[n]) / prev_area[n] / cam.dt
+        prev_area[n] = area
+        inside = px[vis]
+        margin = float(min(inside[:, 0].min(), inside[:, 1].min(), 511 - inside[:, 0].max(), 511 - inside[:, 1].max()))
+        if vis.sum() < len(vis):
+            margin = min(margin, 0.0)
+        m_cur = np.c_[px[vis], np.ones(int(vis.sum()))] @ Kinv.T
+        obs.append((n, PlaneObservation(H, m_goal[n][vis], m_cur, rate, margin)))
+    return obs, px_all, goal_all, vis_count
+
+
 def run_multiplane(mode: str, *, gain: float = 0.8, max_iterations: int = 1200) -> dict:
     """Servo on the three-plane scene with the 3-D law.
 
@@ -371,7 +418,7 @@ def run_multiplane(mode: str, *, gain: float = 0.8, max_iterations: int = 1200) 
     planes (App. B Fig. 4). Returns the trace, the weights and the largest
     discontinuity of the velocity screw (norm of its second difference).
     """
-    from visnav.geometry.multiplane import PlaneObservation, robust_homography  # noqa: PLC0415
+    from visnav.geometry.multiplane import robust_homography  # noqa: PLC0415
 
     planes = _multiplane_scene()
     names = list(planes)
@@ -395,30 +442,7 @@ def run_multiplane(mode: str, *, gain: float = 0.8, max_iterations: int = 1200) 
     it = 0
     converged = False
     for it in range(max_iterations):
-        obs = []
-        px_all, goal_all = [], []
-        vis_count = {}
-        for n in names:
-            px, _, vis = cam.observe(planes[n])
-            vis_count[n] = int(vis.sum())
-            px_all.append(px[vis])
-            goal_all.append(goal_px[n][vis])
-            if vis.sum() < 6:
-                continue
-            G, _ = cv2.findHomography(goal_px[n][vis], px[vis], 0)
-            if G is None:
-                continue
-            H = Kinv @ G @ K
-            hull = cv2.convexHull(px[vis].astype(np.float32))
-            area = float(cv2.contourArea(hull))
-            rate = 0.0 if prev_area[n] is None or prev_area[n] <= 0 else (area - prev_area[n]) / prev_area[n] / cam.dt
-            prev_area[n] = area
-            inside = px[vis]
-            margin = float(min(inside[:, 0].min(), inside[:, 1].min(), 511 - inside[:, 0].max(), 511 - inside[:, 1].max()))
-            if vis.sum() < len(vis):
-                margin = min(margin, 0.0)
-            m_cur = np.c_[px[vis], np.ones(int(vis.sum()))] @ Kinv.T
-            obs.append((n, PlaneObservation(H, m_goal[n][vis], m_cur, rate, margin)))
+        obs, px_all, goal_all, vis_count = _observe_planes(cam, planes, goal_px, m_goal, prev_area)
         px_all = np.vstack(px_all)
         goal_all = np.vstack(goal_all)
         err = float(np.linalg.norm(px_all - goal_all, axis=1).mean())
