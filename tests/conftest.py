@@ -31,10 +31,10 @@ def gl_backend() -> str:
 
 #: the longest tests (minutes each on two cores), longest first; the other ``slow`` tests follow them
 LONGEST_FIRST = (
-    "tests/test_explore.py::",  # two explorations sharing a classifier (xdist_group "explore")
-    "tests/test_demo.py::test_demo_explores_then_navigates_to_a_goal_view",
-    "tests/test_localization_eval.py::test_localization_report",
-    "tests/test_retrieval.py::test_corridor_vpr_report",
+    "tests/exploration/test_explore.py::",  # two explorations sharing a classifier (xdist_group "explore")
+    "tests/experiments/test_demo.py::test_demo_explores_then_navigates_to_a_goal_view",
+    "tests/experiments/test_localization_eval.py::test_localization_report",
+    "tests/appearance/test_retrieval.py::test_corridor_vpr_report",
 )
 
 

@@ -11,7 +11,7 @@ from visnav.appearance.retrieval import LandmarkVoting
 from visnav.errors import InvalidInputError, LocalizationError
 from visnav.experiments.eval_vpr import eval_vpr, load_vpr_set
 
-CORRIDOR = Path(__file__).resolve().parents[2] / "shared" / "data" / "corridor_vpr"
+CORRIDOR = Path(__file__).resolve().parents[3] / "shared" / "data" / "corridor_vpr"
 
 
 def _photos():

@@ -13,7 +13,7 @@ from visnav.geometry.estimation import estimate_homography, normalized_reproject
 from visnav.vision.features import FeatureConfig, detect, match, orb_detector
 from visnav.vision.pairs import PairConfig, homography_between
 
-GRAF = Path(__file__).resolve().parents[2] / "shared" / "data" / "oxford_affine" / "graf"
+GRAF = Path(__file__).resolve().parents[3] / "shared" / "data" / "oxford_affine" / "graf"
 
 
 def _photo(name="astronaut"):
