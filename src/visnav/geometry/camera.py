@@ -16,6 +16,7 @@ from visnav.errors import InvalidInputError
 
 __all__ = [
     "CameraIntrinsics",
+    "check_intrinsics",
     "intrinsics_from_hfov",
     "project",
     "pixel_to_ray",
@@ -71,6 +72,20 @@ class CameraIntrinsics:
             "cx": self.cx,
             "cy": self.cy,
         }
+
+
+def check_intrinsics(K) -> np.ndarray:
+    """``K`` as a float (3, 3) array, checked to be finite and invertible
+    (InvalidInputError otherwise, naming what is wrong)."""
+    K = np.asarray(K, dtype=float)
+    if K.shape != (3, 3):
+        raise InvalidInputError(f"expected K of shape (3, 3), got {K.shape}")
+    if not np.isfinite(K).all():
+        raise InvalidInputError("K has entries that are not finite")
+    cond = float(np.linalg.cond(K))
+    if not np.isfinite(cond) or cond > 1e12:
+        raise InvalidInputError(f"K is singular (condition number {cond:.3g}): not a camera's intrinsics")
+    return K
 
 
 def intrinsics_from_hfov(width: int, height: int, hfov_rad: float) -> CameraIntrinsics:

@@ -29,7 +29,8 @@ import cv2
 import numpy as np
 
 from visnav.errors import DegenerateGeometryError, InvalidInputError
-from visnav.geometry.estimation import estimate_homography, transfer_error
+from visnav.geometry.camera import check_intrinsics
+from visnav.geometry.estimation import _collinear, estimate_homography, transfer_error
 
 __all__ = ["EssentialFit", "estimate_essential", "sampson_distance", "gric", "ModelChoice", "choose_model"]
 
@@ -56,14 +57,21 @@ def _pts(p, name) -> np.ndarray:
 def estimate_essential(pts_ref, pts_cur, K, *, threshold_px: float = 1.0, confidence: float = 0.999) -> EssentialFit:
     """Robust essential matrix and the relative pose it implies (pixels in, same K for both views).
 
-    Raises DegenerateGeometryError for fewer than 8 matches or no model.
+    Raises DegenerateGeometryError for fewer than 8 matches, points that lie
+    on a line in either image (no epipolar geometry is determined by them) or
+    no model; InvalidInputError for a threshold or confidence out of range or
+    a K that is not a finite invertible (3, 3) matrix.
     """
     a, b = _pts(pts_ref, "pts_ref"), _pts(pts_cur, "pts_cur")
     if len(a) != len(b):
         raise InvalidInputError("pts_ref and pts_cur differ in length")
+    if not threshold_px > 0 or not 0 < confidence < 1:
+        raise InvalidInputError(f"threshold_px must be > 0 and confidence in (0, 1), got {threshold_px}, {confidence}")
     if len(a) < 8:
         raise DegenerateGeometryError(f"an essential matrix needs at least 8 matches here, got {len(a)}")
-    K = np.asarray(K, float)
+    if _collinear(a) or _collinear(b):
+        raise DegenerateGeometryError("the matched points lie on a line: they determine no essential matrix")
+    K = check_intrinsics(K)
     E, mask = cv2.findEssentialMat(a, b, K, method=cv2.USAC_MAGSAC, prob=confidence, threshold=threshold_px)
     if E is None or E.shape != (3, 3) or mask is None:
         raise DegenerateGeometryError("no essential matrix found for these matches")

@@ -81,6 +81,9 @@ def estimate_homography(pts_ref, pts_cur, *, method: str = "magsac", threshold_p
         raise DegenerateGeometryError(f"a homography needs at least 4 matches, got {len(a)}")
     if method not in METHODS:
         raise InvalidInputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    if not threshold_px > 0 or not 0 < confidence < 1 or max_iters < 1:
+        raise InvalidInputError(f"threshold_px must be > 0, confidence in (0, 1) and max_iters >= 1, got "
+                                f"{threshold_px}, {confidence}, {max_iters}")
     if _collinear(a) or _collinear(b):
         raise DegenerateGeometryError("the matched points are (nearly) collinear: no homography is defined")
     H, mask = cv2.findHomography(a, b, METHODS[method], threshold_px, maxIters=max_iters, confidence=confidence)
@@ -122,13 +125,20 @@ def normalized_reprojection_error(H, m_ref, m_cur) -> float:
     """The thesis's reprojection error (Appendix B, Sect. 3.1):
     ``e = sum_k || p*_k / ||p*_k|| - H p_k / ||H p_k|| ||`` on homogeneous
     normalised points (N, 3) (or (N, 2), then z = 1). Scale-free in H; the
-    sign of H is chosen to make it smallest."""
+    sign of H is chosen to make it smallest. DegenerateGeometryError for a
+    zero or non-finite H, or one that maps a point to zero."""
     def hom(p):
         p = np.asarray(p, float)
         return np.column_stack([p, np.ones(len(p))]) if p.shape[1] == 2 else p
 
     p, q = hom(m_ref), hom(m_cur)
-    Hp = p @ np.asarray(H, float).T
-    Hp /= np.linalg.norm(Hp, axis=1, keepdims=True)
+    H = np.asarray(H, float)
+    if H.shape != (3, 3) or not np.isfinite(H).all() or not np.abs(H).max() > 0:
+        raise DegenerateGeometryError("the reprojection error needs a finite, non-zero 3x3 homography")
+    Hp = p @ H.T
+    norms = np.linalg.norm(Hp, axis=1, keepdims=True)
+    if not (norms > 0).all():
+        raise DegenerateGeometryError("the homography maps a point to zero: it is singular there")
+    Hp /= norms
     q = q / np.linalg.norm(q, axis=1, keepdims=True)
     return float(min(np.linalg.norm(q - Hp, axis=1).sum(), np.linalg.norm(q + Hp, axis=1).sum()))

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from visnav.errors import DegenerateGeometryError, InvalidInputError
+from visnav.geometry.camera import check_intrinsics
 from visnav.geometry.rotation import check_rotation, skew
 
 __all__ = [
@@ -127,9 +128,7 @@ def decompose(H, K=None, points_ref=None) -> list[HomographySolution]:
     """
     G = np.asarray(H, dtype=float)
     if K is not None:
-        K = np.asarray(K, dtype=float)
-        if K.shape != (3, 3):
-            raise InvalidInputError(f"expected K of shape (3, 3), got {K.shape}")
+        K = check_intrinsics(K)
         G = np.linalg.inv(K) @ G @ K
     Hn = normalize_homography(G, positive_det=True)
     m_ref = None

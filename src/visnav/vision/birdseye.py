@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from visnav.errors import InvalidInputError
+from visnav.errors import DegenerateGeometryError, InvalidInputError
 from visnav.geometry.ground import floor_points, horizon_row
 from visnav.vision.features import FeatureConfig, Features, detect, match
 
@@ -113,7 +113,10 @@ def rigid_2d(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     (the 2-D case of Umeyama, IEEE TPAMI 13(4), 1991, without scale).
 
     src, dst: (N, 2), N >= 2. Returns R (2, 2) with det +1 and t (2,).
+    DegenerateGeometryError for fewer than 2 pairs.
     """
+    if len(src) < 2 or len(src) != len(dst):
+        raise DegenerateGeometryError(f"a rigid 2-D motion needs 2 or more point pairs, got {len(src)} and {len(dst)}")
     ms, md = src.mean(0), dst.mean(0)
     C = (dst - md).T @ (src - ms)
     U, _, Vt = np.linalg.svd(C)

@@ -16,7 +16,10 @@ import numpy as np
 
 from visnav.errors import InvalidInputError
 
-__all__ = ["FeatureConfig", "Features", "DETECTORS", "to_grey", "detect", "match", "orb_detector"]
+__all__ = ["FeatureConfig", "Features", "DETECTORS", "MIN_IMAGE_SIDE", "to_grey", "detect", "match", "orb_detector"]
+
+#: the least image side (px) features are detected on (ORB's pyramid and patch need room)
+MIN_IMAGE_SIDE = 16
 
 DETECTORS = ("orb", "sift", "akaze")
 #: Above this many float descriptors matching uses FLANN instead of brute force.
@@ -92,10 +95,14 @@ def _detector(cfg: FeatureConfig):
 
 
 def detect(image: np.ndarray, cfg: FeatureConfig | None = None) -> Features:
-    """Detect keypoints and compute descriptors on a uint8 image."""
+    """Detect keypoints and compute descriptors on a uint8 image of at least
+    :data:`MIN_IMAGE_SIDE` pixels a side (InvalidInputError for a smaller one)."""
     cfg = cfg or FeatureConfig()
     cfg.validate()
     grey = to_grey(image)
+    if min(grey.shape[:2]) < MIN_IMAGE_SIDE:
+        raise InvalidInputError(f"an image of {grey.shape[1]}x{grey.shape[0]} px is too small to detect features in "
+                                f"(need {MIN_IMAGE_SIDE} px a side)")
     det, norm = _detector(cfg)
     if cfg.affine:
         det = cv2.AffineFeature_create(det)
