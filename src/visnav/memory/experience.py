@@ -141,8 +141,9 @@ class ExperienceConfig:
                 r["vocabulary"] = VocabularyConfig(**r["vocabulary"])
             rest = {k: v for k, v in d.items() if k not in ("retrieval", "landmarks")}
             return cls(**rest, landmarks=LandmarkConfig(**d["landmarks"]), retrieval=HybridConfig(**r))
-        except (KeyError, TypeError) as exc:
-            raise InvalidInputError(f"stored experience configuration is incomplete: {exc}") from exc
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise StoreError(f"the stored experience configuration is incomplete or of the wrong kind: "
+                             f"{type(exc).__name__}: {exc}") from None
 
 
 def join_route_graph(memory: "VisualExperience", *, persist: bool = True) -> int:
@@ -203,6 +204,10 @@ class VisualExperience:
         self.config = config
         self.intrinsics: CameraIntrinsics = db.intrinsics
         meta = db.metadata
+        for key in ("camera_height_m", "camera_tilt_rad", "camera_forward_m"):
+            v = meta.get(key)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
+                raise StoreError(f"{db.path}: metadata {key!r} is {v!r}, not a finite number")
         #: camera height (m) and downward tilt (rad), None where unknown
         self.camera_height_m: float | None = meta.get("camera_height_m")
         self.camera_tilt_rad: float | None = meta.get("camera_tilt_rad")
@@ -257,7 +262,12 @@ class VisualExperience:
         db = ImageDatabase.open(path, read_only=read_only)
         try:
             stored = db.config.get("experience")
-            exp = cls(db, ExperienceConfig.from_dict(stored) if stored else ExperienceConfig())
+            config = ExperienceConfig.from_dict(stored) if stored else ExperienceConfig()
+            try:
+                config.validate()
+            except InvalidInputError as exc:
+                raise StoreError(f"{path}: the stored experience configuration is not valid: {exc}") from None
+            exp = cls(db, config)
             exp._load()
         except BaseException:
             db.close()
@@ -274,6 +284,7 @@ class VisualExperience:
             if v.id not in arrays["global"]:
                 missing.append(v)
                 continue
+            self._check_arrays(v.id, arrays)
             self._remember(v, arrays["landmarks"][v.id], arrays["landmark_xy"][v.id],
                            Features(arrays["kp_xy"][v.id], arrays["kp_desc"][v.id], self._norm()),
                            arrays["global"][v.id])
@@ -286,13 +297,36 @@ class VisualExperience:
             self._remember_derived(v, derived[v.id])
         for e in self.db.edges():
             self._add_graph_edge(e.id, e.a, e.b, e.rel_pose, e.length_m, e.time_s, e.kind, e.info)
-        for name in ("kpca", "pca"):
-            st = self.db.model(name)
+        try:
+            for name in ("kpca", "pca"):
+                st = self.db.model(name)
+                if st is not None:
+                    self._models[name] = model_from_state(*st)
+            st = self.db.model("vocabulary")
             if st is not None:
-                self._models[name] = model_from_state(*st)
-        st = self.db.model("vocabulary")
-        if st is not None:
-            self._vocabulary = (Vocabulary.from_state(*st), int(st[0].get("views", 0)))
+                self._vocabulary = (Vocabulary.from_state(*st), int(st[0].get("views", 0)))
+        except (KeyError, TypeError, ValueError, InvalidInputError) as exc:
+            raise StoreError(f"{self.db.path}: a stored model cannot be read ({type(exc).__name__}: {exc})") from None
+
+    def _check_arrays(self, vid: int, arrays: dict) -> None:
+        """The derived arrays of view ``vid`` are all there, numeric, finite
+        where they are measurements, and of shapes that agree (StoreError)."""
+        where = f"{self.db.path}: view {vid}"
+        got = {k: arrays[k].get(vid) for k in ("landmarks", "landmark_xy", "kp_xy", "kp_desc", "global")}
+        missing = [k for k, a in got.items() if a is None]
+        if missing:
+            raise StoreError(f"{where} lacks its derived arrays {', '.join(missing)}")
+        for k, a in got.items():
+            if a.dtype.kind not in "fiu":
+                raise StoreError(f"{where}: array {k!r} is of dtype {a.dtype}, not numbers")
+        lm, lxy, kxy, kd, g = (got[k] for k in ("landmarks", "landmark_xy", "kp_xy", "kp_desc", "global"))
+        dim = self.config.retrieval.descriptor.dim
+        if lm.ndim != 2 or lxy.shape != (len(lm), 2) or kxy.ndim != 2 or kxy.shape[1:] != (2,) or \
+                kd.ndim != 2 or len(kd) != len(kxy) or g.shape != (dim,):
+            raise StoreError(f"{where}: its arrays disagree in shape (landmarks {lm.shape}, landmark_xy {lxy.shape}, "
+                             f"kp_xy {kxy.shape}, kp_desc {kd.shape}, global {g.shape}; the descriptor has {dim})")
+        if not (np.isfinite(g).all() and np.isfinite(lm).all() and np.isfinite(kxy).all()):
+            raise StoreError(f"{where}: its descriptor, landmarks or keypoints are not finite")
 
     def close(self) -> None:
         self.db.close()

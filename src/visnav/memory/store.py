@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import math
 import os
 import sqlite3
 from dataclasses import dataclass
@@ -88,7 +89,10 @@ def encode_png(image: np.ndarray) -> bytes:
 
 
 def decode_png(data: bytes) -> np.ndarray:
-    """Inverse of :func:`encode_png` (RGB for colour images)."""
+    """Inverse of :func:`encode_png` (RGB for colour images); StoreError for
+    anything that is not a PNG."""
+    if not isinstance(data, (bytes, bytearray, memoryview)) or len(data) == 0:
+        raise StoreError("stored image is not PNG bytes")
     img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise StoreError("stored image is not a valid PNG")
@@ -106,10 +110,13 @@ def array_to_bytes(a: np.ndarray) -> bytes:
 
 
 def array_from_bytes(data: bytes) -> np.ndarray:
-    """Inverse of :func:`array_to_bytes`; never unpickles."""
+    """Inverse of :func:`array_to_bytes`; never unpickles. StoreError for
+    anything that is not a plain ``.npy`` array."""
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise StoreError(f"stored array is a {type(data).__name__}, not .npy bytes")
     try:
         return np.load(io.BytesIO(data), allow_pickle=False)
-    except ValueError as exc:
+    except (ValueError, OSError, EOFError) as exc:
         raise StoreError(f"stored array is not a plain .npy array: {exc}") from exc
 
 
@@ -266,7 +273,68 @@ class ImageDatabase:
         if ok != "ok":
             conn.close()
             raise StoreError(f"{p} is corrupt: {ok}")
-        return cls(conn, p, read_only=read_only)
+        db = cls(conn, p, read_only=read_only)
+        try:
+            db._validate(rows)
+        except StoreError:
+            conn.close()
+            raise
+        return db
+
+    # columns of the rows a store holds, and the SQL types each may have
+    _VIEW_COLUMNS = {"image_png": ("blob",), "x": ("real", "integer"), "y": ("real", "integer"),
+                     "theta": ("real", "integer"), "pan": ("real", "integer"), "tilt": ("real", "integer"),
+                     "timestamp": ("real", "integer"), "place": ("integer",), "facing": ("text",)}
+    _EDGE_COLUMNS = {"a": ("integer",), "b": ("integer",), "dx": ("real", "integer"), "dy": ("real", "integer"),
+                     "dtheta": ("real", "integer"), "length_m": ("real", "integer"), "time_s": ("real", "integer"),
+                     "kind": ("text",), "info": ("text",)}
+
+    def _validate(self, meta: dict) -> None:
+        """Check what :meth:`open` will hand out: the meta values (JSON of the
+        right kinds, intrinsics of a real camera) and the types and ranges of
+        every view's and edge's columns; StoreError naming the field."""
+        where = self.path
+        for key in ("intrinsics", "metadata"):
+            if key not in meta:
+                raise StoreError(f"{where} has no {key!r} in its meta table")
+        for key in ("intrinsics", "metadata", "config"):
+            if key in meta:
+                try:
+                    value = json.loads(meta[key])
+                except (TypeError, ValueError) as exc:  # a JSONDecodeError or a UnicodeDecodeError of bytes
+                    raise StoreError(f"{where}: meta {key!r} is not JSON ({exc})") from None
+                if not isinstance(value, dict):
+                    raise StoreError(f"{where}: meta {key!r} is not a JSON object")
+        d = json.loads(meta["intrinsics"])
+        try:
+            self._intrinsics = CameraIntrinsics(**d)
+            ok = all(isinstance(d[k], int) and not isinstance(d[k], bool) and 1 <= d[k] <= 100_000
+                     for k in ("width", "height"))
+            ok = ok and all(isinstance(d[k], (int, float)) and math.isfinite(d[k]) for k in ("fx", "fy", "cx", "cy"))
+            ok = ok and d["fx"] > 0 and d["fy"] > 0
+        except TypeError as exc:
+            raise StoreError(f"{where}: meta 'intrinsics' is not a camera's ({exc})") from None
+        if not ok:
+            raise StoreError(f"{where}: meta 'intrinsics' {d} is not a camera's (sizes 1-100000 px, focal lengths > 0)")
+        self._metadata = json.loads(meta["metadata"])
+        for table, columns in (("views", self._VIEW_COLUMNS), ("edges", self._EDGE_COLUMNS)):
+            for col, types in columns.items():
+                allowed = ", ".join(f"'{t}'" for t in types)
+                bad = self._conn.execute(f"SELECT id, typeof({col}) FROM {table} WHERE typeof({col}) NOT IN ({allowed}) "
+                                         f"OR (typeof({col}) = 'real' AND abs({col}) > 1e12) LIMIT 1").fetchone()
+                if bad is not None:
+                    raise StoreError(f"{where}: {table[:-1]} {bad[0]} has a {col} of type {bad[1]} or out of range "
+                                     f"(expected {' or '.join(types)})")
+        bad = self._conn.execute("SELECT id, facing FROM views WHERE facing NOT IN ('front', 'rear', 'side') "
+                                 "LIMIT 1").fetchone()
+        if bad is not None:
+            raise StoreError(f"{where}: view {bad[0]} faces {bad[1]!r} (expected front, rear or side)")
+        for eid, info in self._conn.execute("SELECT id, info FROM edges"):
+            try:
+                if not isinstance(json.loads(info), dict):
+                    raise ValueError("not an object")
+            except ValueError as exc:
+                raise StoreError(f"{where}: edge {eid}'s info is not a JSON object ({exc})") from None
 
     def close(self) -> None:
         self._conn.close()
@@ -280,13 +348,17 @@ class ImageDatabase:
     # ------------------------------------------------------------ content
     @property
     def intrinsics(self) -> CameraIntrinsics:
-        row = self._conn.execute("SELECT value FROM meta WHERE key='intrinsics'").fetchone()
-        return CameraIntrinsics(**json.loads(row[0]))
+        if not hasattr(self, "_intrinsics"):  # a store being created
+            row = self._conn.execute("SELECT value FROM meta WHERE key='intrinsics'").fetchone()
+            self._intrinsics = CameraIntrinsics(**json.loads(row[0]))
+        return self._intrinsics
 
     @property
     def metadata(self) -> dict:
-        row = self._conn.execute("SELECT value FROM meta WHERE key='metadata'").fetchone()
-        return json.loads(row[0])
+        if not hasattr(self, "_metadata"):  # a store being created
+            row = self._conn.execute("SELECT value FROM meta WHERE key='metadata'").fetchone()
+            self._metadata = json.loads(row[0])
+        return dict(self._metadata)
 
     def add_views(self, views: list[dict]) -> list[int]:
         """Add views in one transaction; returns their ids.
@@ -339,7 +411,7 @@ class ImageDatabase:
         """What the stored poses are: ``"odometry"`` (as stored), or the
         ``source`` of the last :meth:`set_poses` (e.g. ``"loop closure"``)."""
         row = self._conn.execute("SELECT value FROM meta WHERE key='poses_source'").fetchone()
-        return "odometry" if row is None else row[0]
+        return "odometry" if row is None else str(row[0])
 
     def set_poses(self, poses: dict[int, np.ndarray], source: str = "edited") -> None:
         """Replace the base poses of views (``{view id: (x, y, theta)}``,
@@ -422,7 +494,13 @@ class ImageDatabase:
             return None
         arrays = {k: array_from_bytes(d) for k, d in
                   self._conn.execute("SELECT key, data FROM model_arrays WHERE model=?", (name,))}
-        return json.loads(row[0]), arrays
+        try:
+            params = json.loads(row[0])
+        except (TypeError, ValueError) as exc:
+            raise StoreError(f"{self.path}: the parameters of model {name!r} are not JSON ({exc})") from None
+        if not isinstance(params, dict):
+            raise StoreError(f"{self.path}: the parameters of model {name!r} are not a JSON object")
+        return params, arrays
 
     @property
     def config(self) -> dict:

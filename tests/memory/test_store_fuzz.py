@@ -1,0 +1,82 @@
+"""Stores that are valid SQLite but wrong inside: opening them gives StoreError or a usable memory, never
+another exception, and never changes the file."""
+
+import hashlib
+import shutil
+import sqlite3
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from skimage import data
+
+from visnav.errors import StoreError
+from visnav.geometry.camera import intrinsics_from_hfov
+from visnav.memory.experience import VisualExperience
+
+K = intrinsics_from_hfov(320, 240, np.radians(60))
+
+
+@pytest.fixture(scope="module")
+def good_store(tmp_path_factory):
+    path = tmp_path_factory.mktemp("fuzz") / "m.sqlite"
+    exp = VisualExperience.create(path, K, camera_height_m=0.5, camera_tilt_rad=0.26, camera_forward_m=0.1)
+    ids = [exp.add_view(np.ascontiguousarray(cv2.resize(getattr(data, n)(), (320, 240))), [i, 0.0, 0.0], place=i)
+           for i, n in enumerate(("astronaut", "coffee", "chelsea"))]
+    exp.add_edge(ids[0], ids[1])
+    exp.build_index()
+    exp.close()
+    return path
+
+
+VALUES = st.one_of(st.none(), st.integers(-10**6, 10**6), st.floats(allow_nan=True, allow_infinity=True),
+                   st.text(max_size=30), st.binary(max_size=40),
+                   st.sampled_from(["{}", "[]", "null", '{"width": "wide"}', '{"experience": 3}', "not json",
+                                    '{"fx": 1}', '{"experience": {"method": 7}}']))
+TARGETS = st.sampled_from([
+    ("meta", "value", "key='intrinsics'"), ("meta", "value", "key='metadata'"), ("meta", "value", "key='config'"),
+    ("views", "x", "id=1"), ("views", "theta", "id=2"), ("views", "place", "id=1"), ("views", "facing", "id=3"),
+    ("views", "image_png", "id=2"), ("edges", "dx", "id=1"), ("edges", "info", "id=1"), ("edges", "kind", "id=1"),
+    ("view_arrays", "data", "view_id=1 AND name='global'"), ("view_arrays", "data", "view_id=2 AND name='kp_xy'"),
+    ("models", "params", "name='kpca'"), ("model_arrays", "data", "model='vocabulary'"),
+])
+
+
+def _sha(p):
+    return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(target=TARGETS, value=VALUES)
+def test_a_store_with_a_wrong_value_opens_cleanly_or_is_refused_with_store_error(good_store, tmp_path, target, value):
+    path = tmp_path / f"m{abs(hash((target, repr(value)))) % 10**9}.sqlite"
+    shutil.copy(good_store, path)
+    table, column, where = target
+    con = sqlite3.connect(path)
+    try:
+        con.execute(f"UPDATE {table} SET {column}=? WHERE {where}", (value,))
+        con.commit()
+    except sqlite3.IntegrityError:  # NOT NULL and the like: SQLite itself keeps that value out
+        return
+    finally:
+        con.close()
+    before = _sha(path)
+    try:
+        with VisualExperience.open(path, read_only=True) as exp:
+            assert len(exp) == 3
+    except StoreError:
+        pass
+    assert _sha(path) == before
+
+
+def test_a_store_missing_its_intrinsics_is_refused_by_name(good_store, tmp_path):
+    path = tmp_path / "m.sqlite"
+    shutil.copy(good_store, path)
+    con = sqlite3.connect(path)
+    con.execute("DELETE FROM meta WHERE key='intrinsics'")
+    con.commit()
+    con.close()
+    with pytest.raises(StoreError, match="no 'intrinsics'"):
+        VisualExperience.open(path)
