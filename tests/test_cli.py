@@ -137,3 +137,25 @@ def test_versions_does_not_import_mujoco():
     code = "import sys; from visnav.experiments.common import versions; v = versions(); " \
            "assert 'mujoco' not in sys.modules; assert v['numpy'] and v['cv2'], v"
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_memory_check_passes_a_sound_memory_and_refuses_a_damaged_one(tmp_path):
+    import numpy as np
+
+    from visnav.geometry.camera import intrinsics_from_hfov
+    from visnav.memory.experience import VisualExperience
+
+    mem = tmp_path / "mem"
+    rng = np.random.default_rng(0)
+    with VisualExperience.create(mem / "memory.sqlite", intrinsics_from_hfov(320, 240, np.radians(60))) as exp:
+        for i in range(2):
+            exp.add_view(rng.integers(0, 255, (240, 320, 3), dtype=np.uint8), [float(i), 0.0, 0.0], place=i)
+    before = (mem / "memory.sqlite").read_bytes()
+    proc = _run("--quiet", "memory", "check", "--memory", str(mem))
+    assert proc.returncode == 0 and "is sound" in proc.stdout and "2 views" in proc.stdout, proc.stderr
+    assert (mem / "memory.sqlite").read_bytes() == before  # checking reads only
+    damaged = bytearray(before)
+    damaged[len(damaged) // 2: len(damaged) // 2 + 4096] = b"\xff" * 4096
+    (tmp_path / "bad.sqlite").write_bytes(bytes(damaged))
+    line = _one_error_line(_run("memory", "check", "--memory", str(tmp_path / "bad.sqlite"), "--out", str(tmp_path / "o")))
+    assert "damaged" in line or "corrupt" in line or "not" in line

@@ -28,7 +28,7 @@ REQUIRED = {
     "teach": ("layout",), "explore": ("layout",), "navigate": ("layout", "memory", "goal"),
     "world show": ("layout",), "eval navigation": ("layout",), "eval localization": ("layout", "seed"),
     "eval homography": ("dataset",), "eval vpr": ("ref", "query", "ground_truth"),
-    "memory close-loops": ("memory",), "memory build-index": ("memory",),
+    "memory close-loops": ("memory",), "memory build-index": ("memory",), "memory check": ("memory",),
 }
 #: where a stage writes when neither --out nor --json is given
 DEFAULT_OUT = {"demo": "out/demo"}
@@ -137,6 +137,10 @@ def _add_memory(sub) -> None:
     _cfg(mbi, "--memory", "memory", help="memory.sqlite, or a folder holding it")
     _common(mbi, out="output folder for result.json (default MEMORY/build-index)", json=False)
     mbi.set_defaults(stage="memory build-index")
+    mck = msub.add_parser("check", help="verify a memory: file integrity, schema, every value and array readable")
+    _cfg(mck, "--memory", "memory", help="memory.sqlite, or a folder holding it")
+    _common(mck, out="output folder for result.json (default MEMORY/check)", json=False)
+    mck.set_defaults(stage="memory check")
 
     world = sub.add_parser("world", help="inspect simulated worlds")
     wsub = world.add_subparsers(dest="world_command", required=True, parser_class=_Parser)
@@ -318,7 +322,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return _run(args)
     except VisnavError as exc:
-        print(f"visnav: error: {exc}", file=sys.stderr)
+        print(f"visnav: error: {' '.join(str(exc).split())}", file=sys.stderr)  # one line, whatever the message
         return 2
     except KeyboardInterrupt:
         print("visnav: interrupted", file=sys.stderr)

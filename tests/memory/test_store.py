@@ -159,3 +159,39 @@ def test_killed_writer_leaves_previous_content(tmp_path):
         assert n >= 1 + 3 * 7 and (n - 1) % 7 == 0
         for v in db.views():
             assert v.image.shape == (24, 32, 3)
+
+
+def test_a_reader_is_not_blocked_by_a_writer_and_a_second_writer_gets_store_error(tmp_path, monkeypatch):
+    from visnav.memory import store
+
+    path = tmp_path / "m.sqlite"
+    with ImageDatabase.create(path, intrinsics=K) as db:
+        db.add_views([_view(0, np.random.default_rng(0))])
+    writer = sqlite3.connect(path, isolation_level=None)
+    writer.execute("BEGIN IMMEDIATE")  # another process in the middle of a write
+    writer.execute("UPDATE views SET place = 7")
+    try:
+        with ImageDatabase.open(path, read_only=True) as reader:
+            assert len(reader) == 1 and reader.view(reader.view_ids()[0]).place == 0  # the committed state only
+        monkeypatch.setattr(store, "BUSY_TIMEOUT_S", 0.2)
+        with ImageDatabase.open(path) as second:
+            with pytest.raises(StoreError, match="being written by another process"):
+                second.add_views([_view(1, np.random.default_rng(1))])
+    finally:
+        writer.execute("COMMIT")
+        writer.close()
+    with ImageDatabase.open(path) as again:
+        assert len(again) == 1 and again.view(again.view_ids()[0]).place == 7
+
+
+def test_a_cleanly_closed_store_is_one_file_that_can_be_copied(tmp_path):
+    import shutil
+
+    path = tmp_path / "m.sqlite"
+    with ImageDatabase.create(path, intrinsics=K) as db:
+        db.add_views([_view(i, np.random.default_rng(i)) for i in range(3)])
+    wal = tmp_path / "m.sqlite-wal"
+    assert not wal.exists() or wal.stat().st_size == 0
+    shutil.copy(path, tmp_path / "copy.sqlite")
+    with ImageDatabase.open(tmp_path / "copy.sqlite") as copy:
+        assert len(copy) == 3 and copy.check()["views"] == 3

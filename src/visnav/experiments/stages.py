@@ -295,6 +295,22 @@ def _build_index_line(r: dict) -> str:
             f"{r['views']} views -> {r['memory']}")
 
 
+def _check_memory(cfg: MemoryConfig, out: Path, progress: bool) -> dict:
+    from visnav.memory.experience import VisualExperience  # noqa: PLC0415
+    from visnav.memory.store import ImageDatabase  # noqa: PLC0415
+
+    path = _memory_file(cfg.memory)
+    with ImageDatabase.open(path, read_only=True) as db:
+        counts = db.check()  # the file's integrity, and every array and image decodes
+    with VisualExperience.open(path, read_only=True) as exp:  # every value is of its kind and the arrays agree
+        return {**counts, **exp.stats(), "memory": str(path), "metadata": exp.db.metadata}
+
+
+def _check_memory_line(r: dict) -> str:
+    return (f"memory check: {r['memory']} is sound: schema {r['schema_version']}, {r['views']} views at "
+            f"{r['places']} places, {r['edges']} edges, models {', '.join(r['models']) or 'none'}, poses {r['poses']}")
+
+
 def _world_show(cfg: WorldShowConfig, out: Path, progress: bool) -> dict:
     from visnav.experiments.world_show import show_world  # noqa: PLC0415
 
@@ -436,6 +452,8 @@ for _stage in (
           writes_memory=True),
     Stage("memory build-index", MemoryConfig, _build_index, _build_index_line,
           "store a memory's appearance models and visual words", writes_memory=True),
+    Stage("memory check", MemoryConfig, _check_memory, _check_memory_line,
+          "verify a memory: file integrity, schema, every value and array readable"),
     Stage("world show", WorldShowConfig, _world_show, lambda r: "world: pictures written", "pictures of one world"),
     Stage("eval homography", HomographyEvalConfig, _homography, _homography_line, "homography corner error"),
     Stage("eval vpr", VprEvalConfig, _vpr, _vpr_line, "place recognition on a real image set"),

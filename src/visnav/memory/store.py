@@ -37,6 +37,9 @@ __all__ = ["SCHEMA_VERSION", "StoredView", "StoredEdge", "ImageDatabase", "encod
 
 SCHEMA_VERSION = 2
 APPLICATION = "visnav-memory"
+#: how long (s) a write waits for another process's write to finish before it gives up with StoreError
+#: (readers never wait: the store is in WAL mode)
+BUSY_TIMEOUT_S = 10.0
 
 _SCHEMA = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -189,10 +192,18 @@ class ImageDatabase:
             finally:
                 self._depth -= 1
             return
-        self._conn.execute("BEGIN IMMEDIATE")
+        try:
+            self._conn.execute("BEGIN IMMEDIATE")
+        except sqlite3.OperationalError as exc:  # another process holds the write lock beyond the busy timeout
+            raise StoreError(f"{self.path} is being written by another process ({exc}); wait for it to finish, "
+                             f"or work on a copy") from None
         self._depth = 1
         try:
             yield self
+        except sqlite3.OperationalError as exc:
+            self._depth = 0
+            self._conn.execute("ROLLBACK")
+            raise StoreError(f"could not write to {self.path}: {exc}") from None
         except BaseException:
             self._depth = 0
             self._conn.execute("ROLLBACK")
@@ -220,7 +231,7 @@ class ImageDatabase:
             cls.open(p).close()  # raises StoreError unless it is one of ours
             p.unlink()
         p.parent.mkdir(parents=True, exist_ok=True)
-        conn = sqlite3.connect(p, isolation_level=None)
+        conn = sqlite3.connect(p, isolation_level=None, timeout=BUSY_TIMEOUT_S)
         try:
             conn.execute("PRAGMA journal_mode=WAL")
             conn.execute("BEGIN")
@@ -252,7 +263,8 @@ class ImageDatabase:
         with open(p, "rb") as fh:
             if fh.read(16) != b"SQLite format 3\x00":
                 raise StoreError(f"{p} is not a visnav memory store (not an SQLite file)")
-        conn = sqlite3.connect(f"file:{p}?mode={'ro' if read_only else 'rw'}", uri=True, isolation_level=None)
+        conn = sqlite3.connect(f"file:{p}?mode={'ro' if read_only else 'rw'}", uri=True, isolation_level=None,
+                               timeout=BUSY_TIMEOUT_S)
         try:
             rows = dict(conn.execute("SELECT key, value FROM meta").fetchall())
         except sqlite3.DatabaseError as exc:
@@ -272,7 +284,7 @@ class ImageDatabase:
             raise StoreError(f"{p} is corrupt: {exc}") from exc
         if ok != "ok":
             conn.close()
-            raise StoreError(f"{p} is corrupt: {ok}")
+            raise StoreError(f"{p} is corrupt: {' '.join(str(ok).split())[:300]}")
         db = cls(conn, p, read_only=read_only)
         try:
             db._validate(rows)
@@ -337,7 +349,30 @@ class ImageDatabase:
                 raise StoreError(f"{where}: edge {eid}'s info is not a JSON object ({exc})") from None
 
     def close(self) -> None:
+        """Close the store; a writer first folds the write-ahead log into the
+        file, so that a cleanly closed store is one self-contained file."""
+        if not self.read_only:
+            try:
+                self._conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+            except sqlite3.Error:  # a reader elsewhere keeps the log: SQLite folds it in later
+                pass
         self._conn.close()
+
+    def check(self) -> dict:
+        """A full integrity check of the file (SQLite's ``integrity_check``)
+        and the counts of what it holds; StoreError when it is damaged."""
+        rows = [r[0] for r in self._conn.execute("PRAGMA integrity_check").fetchall()]
+        if rows != ["ok"]:
+            raise StoreError(f"{self.path} is damaged: {' '.join('; '.join(map(str, rows[:5])).split())[:300]}")
+        count = {t: int(self._conn.execute(f"SELECT COUNT(*) FROM {t}").fetchone()[0])
+                 for t in ("views", "view_arrays", "edges", "models", "model_arrays")}
+        for (data,) in self._conn.execute("SELECT data FROM view_arrays"):
+            array_from_bytes(data)
+        for (data,) in self._conn.execute("SELECT data FROM model_arrays"):
+            array_from_bytes(data)
+        for (png,) in self._conn.execute("SELECT image_png FROM views"):
+            decode_png(png)
+        return {"integrity": "ok", "schema_version": SCHEMA_VERSION, **count}
 
     def __enter__(self) -> "ImageDatabase":
         return self
