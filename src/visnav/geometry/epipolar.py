@@ -30,7 +30,7 @@ import numpy as np
 
 from visnav.errors import DegenerateGeometryError, InvalidInputError
 from visnav.geometry.camera import check_intrinsics
-from visnav.geometry.estimation import _collinear, estimate_homography, transfer_error
+from visnav.geometry.estimation import _collinear, estimate_homography, seed_robust_fit, transfer_error
 
 __all__ = ["EssentialFit", "estimate_essential", "sampson_distance", "gric", "ModelChoice", "choose_model"]
 
@@ -72,6 +72,7 @@ def estimate_essential(pts_ref, pts_cur, K, *, threshold_px: float = 1.0, confid
     if _collinear(a) or _collinear(b):
         raise DegenerateGeometryError("the matched points lie on a line: they determine no essential matrix")
     K = check_intrinsics(K)
+    seed_robust_fit()
     E, mask = cv2.findEssentialMat(a, b, K, method=cv2.USAC_MAGSAC, prob=confidence, threshold=threshold_px)
     if E is None or E.shape != (3, 3) or mask is None:
         raise DegenerateGeometryError("no essential matrix found for these matches")

@@ -16,7 +16,18 @@ import numpy as np
 
 from visnav.errors import DegenerateGeometryError, InvalidInputError
 
-__all__ = ["HomographyFit", "estimate_homography", "transfer_error", "normalized_reprojection_error", "METHODS"]
+__all__ = ["HomographyFit", "estimate_homography", "transfer_error", "normalized_reprojection_error", "METHODS",
+           "ROBUST_FIT_SEED", "seed_robust_fit"]
+
+#: OpenCV's random generator is seeded with this before every robust fit of visnav's, so that a fit is a
+#: function of its input alone, not of the fits made before it in the same thread (RANSAC draws from it)
+ROBUST_FIT_SEED = 0
+
+
+def seed_robust_fit() -> None:
+    """Seed OpenCV's (thread-local) random generator for the next robust fit
+    (``cv2.setRNGSeed(ROBUST_FIT_SEED)``)."""
+    cv2.setRNGSeed(ROBUST_FIT_SEED)
 
 METHODS = {
     "magsac": cv2.USAC_MAGSAC,
@@ -86,6 +97,7 @@ def estimate_homography(pts_ref, pts_cur, *, method: str = "magsac", threshold_p
                                 f"{threshold_px}, {confidence}, {max_iters}")
     if _collinear(a) or _collinear(b):
         raise DegenerateGeometryError("the matched points are (nearly) collinear: no homography is defined")
+    seed_robust_fit()
     H, mask = cv2.findHomography(a, b, METHODS[method], threshold_px, maxIters=max_iters, confidence=confidence)
     if H is None or mask is None:
         raise DegenerateGeometryError("no homography found for these matches")

@@ -38,7 +38,7 @@ import numpy as np
 
 from visnav.appearance.retrieval import FeatureMatchRetrieval, HybridRetrieval, LandmarkVoting, Ranking, local_features
 from visnav.errors import DegenerateGeometryError, InvalidInputError, LocalizationError
-from visnav.geometry.estimation import HomographyFit, estimate_homography
+from visnav.geometry.estimation import HomographyFit, estimate_homography, seed_robust_fit
 from visnav.geometry.homography import HomographySolution, decompose
 from visnav.geometry.pose import compose, inverse, wrap_angle
 from visnav.memory.experience import METHODS, ExperienceConfig, VisualExperience, fit_appearance_models
@@ -273,6 +273,7 @@ class Localizer:
         ok = okv & okq
         if ok.sum() < cfg.floor_min_inliers:
             return None, int(ok.sum())
+        seed_robust_fit()
         M, inl = cv2.estimateAffinePartial2D(gv[ok], gq[ok], method=cv2.RANSAC,
                                              ransacReprojThreshold=cfg.floor_threshold_m, maxIters=2000,
                                              confidence=0.999)

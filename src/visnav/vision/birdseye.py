@@ -37,6 +37,7 @@ import cv2
 import numpy as np
 
 from visnav.errors import DegenerateGeometryError, InvalidInputError
+from visnav.geometry.estimation import seed_robust_fit
 from visnav.geometry.ground import floor_points, horizon_row
 from visnav.vision.features import FeatureConfig, Features, detect, match
 
@@ -218,6 +219,7 @@ class BirdsEye:
             return FloorRegistration(None, 0, n, float("nan"), float("nan"), detector)
         a = reference.xy[pairs[:, 0]].astype(np.float64)
         b = query.xy[pairs[:, 1]].astype(np.float64)
+        seed_robust_fit()
         M, inl = cv2.estimateAffinePartial2D(a, b, method=cv2.RANSAC, ransacReprojThreshold=cfg.ransac_m,
                                              maxIters=3000, confidence=0.999)
         if M is None or inl is None:
