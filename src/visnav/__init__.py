@@ -72,11 +72,8 @@ def _register_envs() -> None:
     except ImportError:  # gymnasium is a hard dependency; stay importable without it
         return
     if "visnav/NavWorld-v0" not in registry:
-        register(
-            id="visnav/NavWorld-v0",
-            entry_point="visnav.sim.env:NavWorldEnv",
-            max_episode_steps=500,
-        )
+        # the environment truncates its episodes itself (max_episode_steps, and step after the end raises)
+        register(id="visnav/NavWorld-v0", entry_point="visnav.sim.env:NavWorldEnv")
 
 
 _register_envs()

@@ -31,3 +31,30 @@ def test_same_seed_same_episode(gl_backend):
     obs_other, _ = env.reset(seed=43)
     assert not np.array_equal(obs_other, runs[0][0][0])
     env.close()
+
+
+def test_bad_settings_and_steps_after_the_end_are_refused(gl_backend):
+
+    import pytest
+
+    from visnav.errors import InvalidInputError
+    from visnav.sim.env import NavWorldEnv
+
+    with pytest.raises(InvalidInputError, match="goal_radius_m > 0"):
+        NavWorldEnv(layout="corridor", goal_radius_m=-1.0)
+    env = NavWorldEnv(layout="corridor", world_seed=1, max_episode_steps=2)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(2, np.float32))
+    for seed in range(5):  # no start inside its goal
+        _, info = env.reset(seed=seed)
+        assert info["oracle"]["distance_m"] >= env.min_goal_distance_m - 1e-9 > env.goal_radius_m
+    *_, term, trunc, _ = env.step(np.zeros(2, np.float32))
+    assert not term and not trunc
+    *_, term, trunc, _ = env.step(np.zeros(2, np.float32))
+    assert trunc and not term
+    with pytest.raises(RuntimeError, match="truncated"):
+        env.step(np.zeros(2, np.float32))
+    env.reset(seed=9)
+    env.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        env.step(np.zeros(2, np.float32))
