@@ -45,12 +45,58 @@ def test_empty_memory_and_unfitted_index():
         LandmarkVoting(KernelPCA(5)).rank(np.zeros((50, 50), np.uint8))
 
 
+def _vpr_folder(tmp_path, n=3):
+    import cv2
+
+    for sub in ("ref", "query"):
+        (tmp_path / sub).mkdir(exist_ok=True)
+        for i in range(n):
+            cv2.imwrite(str(tmp_path / sub / f"{i:03d}.png"), np.full((32, 48), 40 * i, np.uint8))
+    return tmp_path / "ref", tmp_path / "query"
+
+
 def test_bad_ground_truth(tmp_path):
+    ref, query = _vpr_folder(tmp_path)
     with pytest.raises(InvalidInputError, match="does not exist"):
-        load_vpr_set(tmp_path / "nope.csv")
-    (tmp_path / "gt.csv").write_text("a,b\n1,2\n")
+        load_vpr_set(ref, query, tmp_path / "nope.csv")
+    gt = tmp_path / "gt.csv"
+    gt.write_text("a,b\n1,2\n")
     with pytest.raises(InvalidInputError, match="columns"):
-        load_vpr_set(tmp_path / "gt.csv")
+        load_vpr_set(ref, query, gt)
+    gt.write_bytes(bytes(range(256)) * 4)
+    with pytest.raises(InvalidInputError, match="not a CSV text file"):
+        load_vpr_set(ref, query, gt)
+    gt.write_text("query_file,matching_ref_files\nquery/000.png,../../etc/passwd\n")
+    with pytest.raises(InvalidInputError, match="not inside"):
+        load_vpr_set(ref, query, gt)
+    gt.write_text("query_file,matching_ref_files\nquery/000.png,ref/009.png\n")
+    with pytest.raises(InvalidInputError, match="does not exist"):
+        load_vpr_set(ref, query, gt)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    gt.write_text("query_file,matching_ref_files\nquery/000.png,ref/000.png\n")
+    with pytest.raises(InvalidInputError, match="holds no images"):
+        load_vpr_set(empty, query, gt)
+    gt.write_text("query_file,matching_ref_files\nquery/000.png,ref/001.png ref/002.png\nquery/001.png,\n")
+    refs, queries, truth, unmatched = load_vpr_set(ref, query, gt)
+    assert [p.name for p in refs] == ["000.png", "001.png", "002.png"] and truth == [{1, 2}] and unmatched == 1
+
+
+def test_unreadable_tiny_and_truncated_images_are_refused(tmp_path):
+    import cv2
+
+    from visnav.experiments.eval_vpr import read_grey
+
+    (tmp_path / "tiny.png").write_bytes(cv2.imencode(".png", np.zeros((1, 1), np.uint8))[1].tobytes())
+    with pytest.raises(InvalidInputError, match="need 16 px"):
+        read_grey(tmp_path / "tiny.png")
+    jpg = cv2.imencode(".jpg", np.random.default_rng(0).integers(0, 255, (64, 64), dtype=np.uint8))[1].tobytes()
+    (tmp_path / "cut.jpg").write_bytes(jpg[: len(jpg) // 2])
+    with pytest.raises(InvalidInputError, match="cannot read image"):
+        read_grey(tmp_path / "cut.jpg")
+    (tmp_path / "text.png").write_text("not an image")
+    with pytest.raises(InvalidInputError, match="cannot read image"):
+        read_grey(tmp_path / "text.png")
 
 
 @pytest.mark.slow

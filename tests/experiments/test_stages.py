@@ -139,3 +139,25 @@ def test_the_results_page_refuses_an_empty_folder_or_a_foreign_file(tmp_path):
     assert "result format 0" in _one_error_line(_cli("docs", "results", "--results", str(tmp_path),
                                                      "--out", str(tmp_path / "r.md")))
     assert not (tmp_path / "r.md").exists()
+
+
+@pytest.mark.parametrize("damage, says", [
+    ("folder", "is not a file"), ("nan", "not a homography"), ("zero", "not a homography"),
+    ("bytes", "not a 3x3 matrix"), ("tiny", "need 16 px"),
+])
+def test_a_damaged_homography_dataset_is_one_line(tmp_path, pair_dataset, damage, says):
+    h = pair_dataset / "H1to2p"
+    if damage == "folder":
+        h.unlink()
+        h.mkdir()
+    elif damage == "nan":
+        h.write_text("nan nan nan\nnan nan nan\nnan nan nan\n")
+    elif damage == "zero":
+        h.write_text("0 0 0\n0 0 0\n0 0 0\n")
+    elif damage == "bytes":
+        h.write_bytes(bytes(range(256)))
+    else:
+        cv2.imwrite(str(pair_dataset / "img2.png"), np.zeros((1, 1), np.uint8))
+    line = _one_error_line(_cli("eval", "homography", "--dataset", str(pair_dataset), "--no-affine",
+                                "--out", str(tmp_path / "o")))
+    assert says in line and not (tmp_path / "o").exists()

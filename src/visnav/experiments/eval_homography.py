@@ -54,10 +54,15 @@ def find_pairs(folder: str | Path) -> tuple[Path, list[tuple[str, Path, np.ndarr
         tgt = _image(d, f"img{m.group(1)}")
         if tgt is None:
             continue
+        if not h.is_file():
+            raise InvalidInputError(f"{h} is not a file of a 3x3 matrix")
         try:
             H = np.loadtxt(h).reshape(3, 3)
-        except ValueError as exc:
-            raise InvalidInputError(f"{h} is not a 3x3 matrix of numbers: {exc}") from exc
+        except (ValueError, OSError) as exc:  # a UnicodeDecodeError is a ValueError
+            raise InvalidInputError(f"{h} is not a 3x3 matrix of numbers: {exc}") from None
+        cond = np.linalg.cond(H) if np.isfinite(H).all() else np.inf
+        if not np.isfinite(cond) or cond > 1e12:
+            raise InvalidInputError(f"{h} is not a homography (entries not finite, or the matrix singular)")
         pairs.append((f"1-{m.group(1)}", tgt, H))
     if not pairs:
         raise InvalidInputError(f"{d} has no pair (img1 + imgN + H1toNp)")
@@ -73,10 +78,11 @@ def corner_error(H_est: np.ndarray, H_true: np.ndarray, width: int, height: int)
 
 
 def _read_grey(p: Path) -> np.ndarray:
-    img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        raise InvalidInputError(f"cannot read image {p}")
-    return img
+    """The dataset's image ``p`` as grey uint8, checked as every image set's are
+    (:func:`visnav.experiments.eval_vpr.read_grey`)."""
+    from visnav.experiments.eval_vpr import read_grey  # noqa: PLC0415
+
+    return read_grey(p)
 
 
 def eval_homography(dataset: str | Path, json_path: str | Path, *, detector: str = "sift", affine: bool = True,

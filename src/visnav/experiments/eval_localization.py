@@ -406,6 +406,11 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
     view_cams = np.array(truth["view_camera_pose"])
     traj = np.array(truth["trajectory"])
     exp = VisualExperience.open(mem / "memory.sqlite", read_only=True)  # scoring never changes the memory
+    meta = exp.db.metadata
+    if meta.get("layout") not in (None, cfg.layout) or meta.get("seed") not in (None, cfg.seed):
+        exp.close()
+        raise InvalidInputError(f"the memory in {mem} was built in {meta.get('layout')} seed {meta.get('seed')}, "
+                                f"not {cfg.layout} seed {cfg.seed}")
     if exp.graph.number_of_edges() == 0:  # a teach memory from before teach routes stored their graph
         join_route_graph(exp, persist=False)
     localizer = Localizer(exp)

@@ -26,6 +26,7 @@ numbers, so that the set being scored does not choose its own winner.
 from __future__ import annotations
 
 import csv
+import io
 import time
 from pathlib import Path
 
@@ -45,42 +46,88 @@ from visnav.appearance.retrieval import (
 )
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, versions, write_json
+from visnav.vision.features import MIN_IMAGE_SIDE
 
-__all__ = ["load_vpr_set", "eval_vpr", "METHODS", "DEFAULT_METHOD"]
+__all__ = ["load_vpr_set", "read_grey", "eval_vpr", "METHODS", "DEFAULT_METHOD"]
 
 METHODS = ("kpca", "pca", "orb", "correlation", "global", "hybrid", "hybrid-verified", "hybrid-sequence")
 DEFAULT_METHOD = "hybrid"
 
 
-def _read(p: Path) -> np.ndarray:
+#: image files an image folder holds
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".ppm", ".pgm", ".bmp", ".tif", ".tiff")
+
+
+def read_grey(p: Path, min_side: int = MIN_IMAGE_SIDE) -> np.ndarray:
+    """A grey uint8 image (H, W) from ``p``; InvalidInputError for a file that
+    is not an image, is truncated (Pillow decodes it fully to tell) or is
+    smaller than ``min_side`` px a side. The pixels are OpenCV's decoding."""
+    from PIL import Image, UnidentifiedImageError  # noqa: PLC0415
+
+    try:
+        with Image.open(p) as im:
+            im.load()  # raises for a truncated file, which OpenCV decodes with a warning only
+    except (OSError, UnidentifiedImageError, ValueError) as exc:
+        raise InvalidInputError(f"cannot read image {p}: {exc}") from None
     img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise InvalidInputError(f"cannot read image {p}")
+    if min(img.shape) < min_side:
+        raise InvalidInputError(f"image {p} is {img.shape[1]}x{img.shape[0]} px; need {min_side} px a side")
     return img
 
 
-def load_vpr_set(ground_truth_csv: str | Path):
-    """(reference paths, query paths, list of sets of matching reference indices)."""
-    csv_path = Path(ground_truth_csv)
+def _inside(path: Path, folder: Path, what: str, csv_path: Path, row: int) -> Path:
+    """``path`` resolved, which must lie inside ``folder`` (a CSV may not point elsewhere)."""
+    p = path.resolve()
+    try:
+        p.relative_to(folder.resolve())
+    except ValueError:
+        raise InvalidInputError(f"{csv_path} row {row} names {what} {path}, which is not inside {folder}") from None
+    if not p.is_file():
+        raise InvalidInputError(f"{csv_path} row {row} names {what} {path}, which does not exist")
+    return p
+
+
+def load_vpr_set(ref_dir, query_dir, ground_truth_csv) -> tuple[list[Path], list[Path], list[set[int]], int]:
+    """The references (every image of ``ref_dir``, by name), the queries of
+    the ground-truth CSV (columns ``query_file`` and ``matching_ref_files``,
+    paths relative to the CSV's folder, which must lie inside ``query_dir``
+    and ``ref_dir``) and, per query, the indices of its matching references;
+    queries with no matching reference are left out (their count is the
+    fourth value). InvalidInputError for anything else."""
+    csv_path, refs_dir, queries_dir = Path(ground_truth_csv), Path(ref_dir), Path(query_dir)
     if not csv_path.is_file():
         raise InvalidInputError(f"ground-truth file {csv_path} does not exist")
-    base = csv_path.parent
-    with open(csv_path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    for d, name in ((refs_dir, "--ref"), (queries_dir, "--query")):
+        if not d.is_dir():
+            raise InvalidInputError(f"{name} folder {d} does not exist")
+    ref_paths = sorted((p.resolve() for p in refs_dir.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES),
+                       key=lambda p: p.name)
+    if not ref_paths:
+        raise InvalidInputError(f"the --ref folder {refs_dir} holds no images ({', '.join(IMAGE_SUFFIXES)})")
+    index = {p: i for i, p in enumerate(ref_paths)}
+    try:
+        rows = list(csv.DictReader(io.StringIO(csv_path.read_bytes().decode("utf-8"))))
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise InvalidInputError(f"{csv_path} is not a CSV text file: {exc}") from None
     if not rows or "query_file" not in rows[0] or "matching_ref_files" not in rows[0]:
         raise InvalidInputError(f"{csv_path} needs the columns query_file and matching_ref_files")
-    refs: dict[str, int] = {}
-    queries, truth = [], []
-    for r in rows:
-        ms = r["matching_ref_files"].split()
-        for m in ms:
-            refs.setdefault(m, len(refs))
-        queries.append(base / r["query_file"])
-        truth.append({refs[m] for m in ms})
-    ref_paths = [None] * len(refs)
-    for name, i in refs.items():
-        ref_paths[i] = base / name
-    return ref_paths, queries, truth
+    base = csv_path.parent
+    queries, truth, unmatched = [], [], 0
+    for k, r in enumerate(rows, start=2):  # row 1 is the header
+        if not r.get("query_file"):
+            raise InvalidInputError(f"{csv_path} row {k} has no query_file")
+        q = _inside(base / r["query_file"], queries_dir, "the query", csv_path, k)
+        ms = [_inside(base / m, refs_dir, "the reference", csv_path, k) for m in (r["matching_ref_files"] or "").split()]
+        if not ms:
+            unmatched += 1  # no place of the map matches it: it scores no method
+            continue
+        queries.append(q)
+        truth.append({index[m] for m in ms})
+    if not queries:
+        raise InvalidInputError(f"{csv_path} has no query with a matching reference")
+    return ref_paths, queries, truth, unmatched
 
 
 def _scores_ranking(retriever, refs, queries, sequence: bool = False):
@@ -132,12 +179,9 @@ def _scores_voting(model, refs, queries):
 def eval_vpr(ref_dir, query_dir, ground_truth_csv, json_path, *, methods=METHODS, progress: bool = True) -> dict:
     """Score every method and write the JSON report."""
     say = Progress("vpr", progress)
-    ref_paths, query_paths, truth = load_vpr_set(ground_truth_csv)
-    for d, name in ((ref_dir, "--ref"), (query_dir, "--query")):
-        if not Path(d).is_dir():
-            raise InvalidInputError(f"{name} folder {d} does not exist")
-    refs = [_read(p) for p in ref_paths]
-    queries = [_read(p) for p in query_paths]
+    ref_paths, query_paths, truth, unmatched = load_vpr_set(ref_dir, query_dir, ground_truth_csv)
+    refs = [read_grey(p) for p in ref_paths]
+    queries = [read_grey(p) for p in query_paths]
     results = {}
     for m in methods:
         t0 = time.perf_counter()
@@ -170,6 +214,7 @@ def eval_vpr(ref_dir, query_dir, ground_truth_csv, json_path, *, methods=METHODS
         say(f"{m}: recall@1 {r1.mean():.3f}, recall@5 {r5.mean():.3f}, {ms:.1f} ms/query")
     default = DEFAULT_METHOD if DEFAULT_METHOD in results else max(results, key=lambda k: results[k]["recall@1"])
     payload = {"methods": results, "default": default, "queries": len(queries), "references": len(refs),
+               "queries_without_match": unmatched,
                "dataset": str(Path(ground_truth_csv)), "versions": versions()}
     if json_path is not None:
         write_json(json_path, payload)
