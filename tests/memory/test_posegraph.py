@@ -119,6 +119,12 @@ def test_loop_closure_corrects_a_drifted_memory_of_sim_views(gl_backend, tmp_pat
         after = np.array([np.hypot(*(poses[v][:2] - true_of[v][:2])) for v in ids])
         assert after.max() < 0.15, (before.max(), after.max(), rep)
         assert all(np.allclose(exp.info(v)["odom_pose"], poses[v]) for v in ids)
+        # the closures between the lanes (0.25 m apart) became traversable edges, the return lane's way
+        # back to the outbound one without retracing the route
+        loops = [(a, b, d) for a, b, d in exp.graph.edges(data=True) if d["kind"] == "loop"]
+        assert rep.loop_edges == len(loops) >= 2
+        assert all(np.hypot(*(poses[a][:2] - poses[b][:2])) <= 1.0 for a, b, _ in loops)
+        assert close_loops(exp)[1].loop_edges == 0  # closing again adds no edge twice
         exp.close()
     with VisualExperience.open(tmp_path / "m.sqlite") as again:
         assert again.poses_loop_closed

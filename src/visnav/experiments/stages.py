@@ -279,7 +279,8 @@ def _close_loops(cfg: CloseLoopsConfig, out: Path, progress: bool) -> dict:
 
 def _close_loops_line(r: dict) -> str:
     return (f"memory close-loops: {r['accepted']} floor edges of {r['tried']} registrations tried ({r['gated']} "
-            f"gated, {r['rejected']} rejected); stored poses moved by up to {r['max_shift_m']:.2f} m -> {r['memory']}")
+            f"gated, {r['rejected']} rejected); stored poses moved by up to {r['max_shift_m']:.2f} m, {r['loop_edges']} "
+            f"traversable loop edges added to {r['memory']}")
 
 
 def _build_index(cfg: MemoryConfig, out: Path, progress: bool) -> dict:

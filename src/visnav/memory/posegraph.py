@@ -89,6 +89,10 @@ class PoseGraphConfig:
     floor_sigma_rad: float = 0.01
     robust_scale: float = 3.0
     reject_sigma: float = 6.0
+    #: an accepted closure whose two bases lie within this distance (m, corrected poses) also becomes a
+    #: traversable graph edge (kind "loop"): the views share floor, so the robot can drive between them,
+    #: and the planner finds the way back to a place without retracing the whole exploration; 0: none
+    loop_edge_max_m: float = 1.0
 
     def validate(self) -> None:
         if self.search_radius_m <= 0 or self.gate_m <= 0 or self.candidates_per_view < 1:
@@ -114,6 +118,8 @@ class LoopClosureReport:
     max_shift_m: float = 0.0
     max_turn_rad: float = 0.0
     wall_time_s: float = 0.0
+    #: traversable edges the closures added to the graph (PoseGraphConfig.loop_edge_max_m)
+    loop_edges: int = 0
     closures: list = field(default_factory=list)  # (query view, reference view, inliers)
 
     def to_dict(self) -> dict:
@@ -275,8 +281,26 @@ def close_loops(exp, config: PoseGraphConfig | None = None, *, write: bool = Tru
     poses = {v: x[idx[v]] for v in ids}
     if write:
         exp.set_poses(poses, source="loop closure")
+        rep.loop_edges = _add_loop_edges(exp, poses, rep.closures, cfg.loop_edge_max_m)
     rep.wall_time_s = time.perf_counter() - t0
     return poses, rep
+
+
+def _add_loop_edges(exp, poses: dict, closures: list, max_m: float) -> int:
+    """Traversable edges (kind ``"loop"``) between the views of accepted
+    closures whose bases lie within ``max_m`` of each other in the corrected
+    poses ``{view id: (3,)}``, where the graph has no edge between them yet;
+    the relative pose is the corrected poses'. Returns how many were added."""
+    added = 0
+    if max_m <= 0:
+        return added
+    for q, r, inliers in closures:
+        rel = compose(inverse(poses[q]), poses[r])
+        if math.hypot(rel[0], rel[1]) > max_m or exp.graph.has_edge(q, r):
+            continue
+        exp.add_edge(q, r, rel, kind="loop", info={"source": "floor registration", "inliers": int(inliers)})
+        added += 1
+    return added
 
 
 def _solve_rejecting(x0: np.ndarray, odom_edges: tuple, closures: list, cam_off: np.ndarray,
