@@ -298,3 +298,32 @@ def test_recorded_routes_move_with_loop_closed_poses(tmp_path):
     exp.set_poses({a: [1.0, 0.0, 0.0], b: [3.0, 0.5, 0.0]}, source="loop closure")  # ends moved apart: blended
     assert np.allclose(Navigator._via_in_M(stub, edge), [[1.5, 0.2], [2.0, 0.55], [2.5, 0.7]], atol=1e-9)
     exp.close()
+
+
+@pytest.mark.slow
+def test_the_navigate_command_reads_its_memory_and_never_writes_it(line_world, tmp_path):
+    """visnav navigate on a memory: the mission succeeds, and memory.sqlite
+    and its write-ahead log are byte for byte what they were; memory check
+    reads it too."""
+    import hashlib
+    import subprocess
+    import sys
+
+    world, exp, truth, fronts = line_world
+    mem = exp.db.path.parent
+
+    def digest():  # the data: the file and its write-ahead log (readers update SQLite's -shm index)
+        return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(mem.glob("memory.sqlite*"))
+                if not p.name.endswith("-shm")}
+
+    before = digest()
+    start = ",".join(str(v) for v in START)
+    proc = subprocess.run([sys.executable, "-m", "visnav.cli", "--quiet", "navigate", "--layout", "lab-open", "--seed",
+                           "0", "--memory", str(mem), "--goal", str(fronts[-1]), "--start", start,
+                           "--out", str(tmp_path / "nav")], capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "navigate: reached" in proc.stdout
+    check = subprocess.run([sys.executable, "-m", "visnav.cli", "--quiet", "memory", "check", "--memory", str(mem),
+                            "--out", str(tmp_path / "check")], capture_output=True, text=True, timeout=300)
+    assert check.returncode == 0 and "is sound" in check.stdout, check.stderr
+    assert digest() == before
