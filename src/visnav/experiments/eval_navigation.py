@@ -164,14 +164,15 @@ def _destinations(world: SimWorld, oracle: Oracle, exp: VisualExperience, cfg: N
     return candidates, dests, dest_starts
 
 
-def _run_mission(world: SimWorld, oracle: Oracle, exp: VisualExperience, cfg: NavigationEvalConfig, base_truth: dict,
+def _run_mission(world: SimWorld, oracle: Oracle, localizer: Localizer, cfg: NavigationEvalConfig, base_truth: dict,
                  start, goal_vid: int, label: str, rng: np.random.Generator, say) -> dict:
     """One mission from the true pose ``start`` to view ``goal_vid``, scored
-    by the oracle (the navigator sees only the robot and the memory)."""
+    by the oracle (the navigator sees only the robot and the memory). The
+    missions share ``localizer``, whose index and top views are built once."""
     world.reset(start)
     sim_robot = SimRobot(world, int(rng.integers(1 << 30)))
     robot = TruthRecorder(sim_robot, oracle)
-    nav = Navigator(robot, exp, cfg.navigation)
+    nav = Navigator(robot, localizer.memory, cfg.navigation, localizer=localizer)
     res = nav.navigate(goal_vid)
     sc = score_run(base_truth[goal_vid], oracle.robot_pose())
     bumps = len(robot.bumps)
@@ -243,8 +244,10 @@ def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_d
     candidates, dests, dest_starts = _destinations(world, oracle, exp, cfg, base_truth, cam_truth, rng)
     say(f"{len(dests)} destinations among {len(exp)} views ({len(candidates)} with floor texture): {dests}")
 
+    localizer = Localizer(exp)
+
     def run(start, goal_vid, label):
-        return _run_mission(world, oracle, exp, cfg, base_truth, start, goal_vid, label, rng, say)
+        return _run_mission(world, oracle, localizer, cfg, base_truth, start, goal_vid, label, rng, say)
 
     cases, runs = [], []
     for i, (vid, starts) in enumerate(zip(dests, dest_starts)):
