@@ -121,6 +121,10 @@ def test_navigation_commands_refuse_bad_input(tmp_path):
     assert "cannot read" in _one_error_line(_run(*nav, "--memory", str(mem), "--goal", str(notes)))
     assert "neither a view id" in _one_error_line(_run(*nav, "--memory", str(mem), "--goal", "nowhere.png"))
     assert "--start" in _one_error_line(_run(*nav, "--memory", str(mem), "--goal", "1", "--start", "1,2"))
+    assert "finite" in _one_error_line(_run(*nav, "--memory", str(mem), "--goal", "1", "--start", "nan,0,0"))
+    assert "not on the free floor" in _one_error_line(_run(*nav, "--memory", str(mem), "--goal", "1",
+                                                           "--start", "1e6,1e6,0"))
+    assert not (tmp_path / "o").exists()  # a failed run leaves no empty folder
     assert "no memory.sqlite" in _one_error_line(_run(*nav, "--memory", str(tmp_path / "o"), "--goal", "1"))
     line = _one_error_line(_run("navigate", "--layout", "corridor", "--seed", "2", "--out", str(tmp_path / "o"),
                                 "--memory", str(mem), "--goal", "1"))

@@ -49,6 +49,13 @@ def resolve_goal(exp: VisualExperience, goal: str) -> tuple[int, dict]:
     return loc.view_id, {"goal": "image", "image": str(p), "view_id": loc.view_id, "similarity": loc.similarity}
 
 
+def _on_free_floor(oracle: Oracle, pose, clearance_m: float = 0.2) -> bool:
+    """Whether the base at planar ``pose`` stands on reachable free floor with ``clearance_m`` to obstacles."""
+    grid = oracle.accessible_grid(clearance_m)
+    r, c = oracle.spec.world_to_cell(float(pose[0]), float(pose[1]))
+    return bool(0 <= r < grid.shape[0] and 0 <= c < grid.shape[1] and grid[r, c])
+
+
 def run_navigate(memory_dir, layout: str, seed: int, goal: str, out_dir, *, start=None,
                  options: WorldOptions | None = None, robot: RobotConfig | None = None,
                  config: NavigationConfig | None = None, progress: bool = True) -> dict:
@@ -70,6 +77,11 @@ def run_navigate(memory_dir, layout: str, seed: int, goal: str, out_dir, *, star
         start = tuple(base_truth[exp.view_ids[0]]) if truth else None
     world = SimWorld(layout, seed, options or WorldOptions(), robot_config=robot or RobotConfig())
     oracle = Oracle(world)
+    if start is not None and not _on_free_floor(oracle, start):
+        x0, y0, x1, y1 = world.spec.bounds
+        world.close()
+        raise InvalidInputError(f"start {tuple(start)} is not on the free floor of {layout} seed {seed} "
+                                f"(its rooms span x {x0:.1f}-{x1:.1f} m, y {y0:.1f}-{y1:.1f} m)")
     world.reset(start)
     from visnav.experiments.eval_navigation import score_run  # noqa: PLC0415
 
