@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 
@@ -163,3 +164,27 @@ def test_memory_check_passes_a_sound_memory_and_refuses_a_damaged_one(tmp_path):
     (tmp_path / "bad.sqlite").write_bytes(bytes(damaged))
     line = _one_error_line(_run("memory", "check", "--memory", str(tmp_path / "bad.sqlite"), "--out", str(tmp_path / "o")))
     assert "damaged" in line or "corrupt" in line or "not" in line
+
+
+@pytest.mark.slow
+def test_a_long_command_is_never_silent_for_20_seconds(tmp_path, gl_backend):
+    """A short exploration from the command line: the time between two lines
+    on stderr (and from the start to the first, from the last to the end)
+    stays under 20 s, and its lines say what is being done."""
+    import time
+
+    cmd = [sys.executable, "-m", "visnav.cli", "explore", "--layout", "lab-open", "--seed", "2", "--set",
+           "explorer.max_sim_time_s=40", "--set", "training_views_per_world=6", "--out", str(tmp_path / "ex")]
+    t0 = time.monotonic()
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    stamps, lines = [t0], []
+    for line in proc.stderr:
+        stamps.append(time.monotonic())
+        lines.append(line.strip())
+    proc.wait(timeout=900)
+    stamps.append(time.monotonic())
+    assert proc.returncode == 0, "\n".join(lines[-20:])
+    gaps = np.diff(stamps)
+    assert gaps.max() < 20.0, (gaps.max(), lines)
+    text = "\n".join(lines)
+    assert "floor classifier" in text and "exploring lab-open seed 2" in text and "coverage" in text

@@ -14,7 +14,7 @@ import numpy as np
 
 from visnav.errors import InvalidInputError
 
-__all__ = ["prepare_out_dir", "write_json", "versions", "Progress", "jsonable", "TruthRecorder"]
+__all__ = ["prepare_out_dir", "write_json", "versions", "Progress", "Heartbeat", "jsonable", "TruthRecorder"]
 
 
 def prepare_out_dir(path: str | Path) -> Path:
@@ -84,6 +84,10 @@ def write_json(path: str | Path, payload: dict) -> Path:
     return p
 
 
+#: when a progress line was last printed (time.monotonic) and what it said, for the Heartbeat
+_LAST_LINE = {"t": time.monotonic(), "text": ""}
+
+
 class Progress:
     """One-line progress messages on stderr, with elapsed wall time."""
 
@@ -95,6 +99,42 @@ class Progress:
     def __call__(self, message: str) -> None:
         if self.enabled:
             print(f"[{self.stage} {time.perf_counter() - self.t0:6.1f}s] {message}", file=sys.stderr, flush=True)
+            _LAST_LINE["t"], _LAST_LINE["text"] = time.monotonic(), message
+
+
+class Heartbeat:
+    """While a long run works, a line on stderr whenever ``every_s`` passed
+    without one (``with Heartbeat("explore"): ...``): what it last said and
+    for how long it has been at it, so that no command is silent for long.
+    A daemon thread; nothing when ``enabled`` is False."""
+
+    def __init__(self, stage: str, enabled: bool = True, every_s: float = 15.0):
+        import threading  # noqa: PLC0415
+
+        self.stage, self.enabled, self.every_s = stage, enabled, every_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._beat, daemon=True)
+        self.t0 = time.perf_counter()
+
+    def _beat(self) -> None:
+        while not self._stop.wait(1.0):
+            quiet = time.monotonic() - _LAST_LINE["t"]
+            if quiet >= self.every_s:
+                last = _LAST_LINE["text"] or "starting"
+                print(f"[{self.stage} {time.perf_counter() - self.t0:6.1f}s] still working ({last}; "
+                      f"{quiet:.0f} s since)", file=sys.stderr, flush=True)
+                _LAST_LINE["t"] = time.monotonic()
+
+    def __enter__(self) -> "Heartbeat":
+        if self.enabled:
+            _LAST_LINE["t"] = time.monotonic()
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.enabled:
+            self._stop.set()
+            self._thread.join(timeout=2.0)
 
 
 class TruthRecorder:

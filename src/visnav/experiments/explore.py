@@ -83,7 +83,10 @@ def train_floor_classifier(robot_cfg: RobotConfig, views_per_world: int = 30, pr
         return _GC_CACHE[key]
     rng = np.random.default_rng(12345)
     imgs, labs = [], []
-    for layout, seed in TRAINING_WORLDS:
+    for k, (layout, seed) in enumerate(TRAINING_WORLDS):
+        if progress:
+            progress(f"floor classifier: labelling views of training world {k + 1}/{len(TRAINING_WORLDS)} "
+                     f"({layout} seed {seed})")
         w = SimWorld(layout, seed, robot_config=robot_cfg)
         oracle = Oracle(w)
         for light in ("normal", "dim", "warm"):

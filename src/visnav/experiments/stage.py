@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from visnav.errors import InvalidInputError
-from visnav.experiments.common import prepare_out_dir, versions, write_json
+from visnav.experiments.common import Heartbeat, prepare_out_dir, versions, write_json
 from visnav.experiments.configs import config_dict
 
 __all__ = ["ENVELOPE_VERSION", "RESULT_FILE", "STAGES", "Result", "Stage", "register", "run_stage", "check_output_path"]
@@ -160,7 +160,8 @@ def run_stage(name: str, config, out_dir: str | Path, *, progress: bool = True,
     created = not Path(out_dir).exists()
     out = prepare_out_dir(out_dir)
     try:
-        metrics = st.run(config, out, progress)
+        with Heartbeat(name, enabled=progress):
+            metrics = st.run(config, out, progress)
     except BaseException:
         if created and not any(out.iterdir()):
             out.rmdir()  # a failed run leaves no empty folder behind

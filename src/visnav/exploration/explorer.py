@@ -564,6 +564,10 @@ class _Explorer:
             wps = self._waypoints(mcp, t["goal"])
             self.res.legs += 1
             outcome = self._drive_path(wps)
+            if self.say is not None and self.res.legs % 5 == 0:  # what it has done so far, every few legs
+                self.say(f"{self.res.legs} legs, {self.place} places, {len(self.exp)} views, "
+                         f"{self.map.free_area_m2():.1f} m2 free seen, {self.robot.time() - self.t_start:.0f} s "
+                         f"simulated")
             moved = float(np.linalg.norm(self.robot.odometry()[:2] - pose[:2]))
             if outcome == "blocked" and moved > 0.1:
                 # the camera found the path blocked on the way: plan again from here, nothing is blacklisted
@@ -587,8 +591,6 @@ class _Explorer:
             if failures >= cfg.max_failures_in_row:
                 self.res.reason = f"{failures} failed legs in a row"
                 break
-            if self.place > 0 and self.say is not None and self.res.legs % 10 == 0:
-                self.say(f"{self.res.legs} legs, {self.place} places, {self.map.free_area_m2():.1f} m2 free seen")
         self.res.sim_time_s = self.robot.time() - self.t_start
         self.res.segment_ms = 1000.0 * self.seg_time / max(self.seg_count, 1)
         return self.res
