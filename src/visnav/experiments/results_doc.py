@@ -56,7 +56,7 @@ def _navigation(m: dict) -> list[Row]:
 
 def _localization(m: dict) -> list[Row]:
     d = m["default"]
-    rows = [(f"{name} ({d})", _f(rates[d]), "81-83 % (KPCA, Sect. 4.5)" if name == "route" else "-")
+    rows = [(f"{name} ({d})", _f(rates[d]), "81 / 83 % in its two labs (KPCA)" if name == "route" else "-")
             for name, rates in m["query_sets"].items()]
     for kind in ("kpca", "pca"):
         sweep = (m.get("eigen_sweep") or {}).get(kind)
@@ -67,9 +67,8 @@ def _localization(m: dict) -> list[Row]:
 
 
 def _vpr(m: dict) -> list[Row]:
-    return [(f"{name} recall@1 / @5", f"{_f(r.get('recall@1'))} / {_f(r.get('recall@5'))}",
-             "SIFT matching ahead of KPCA (Sect. 5.5)" if name == m["default"] else "-")
-            for name, r in m["methods"].items()]
+    return [(f"{name} recall@1 / @5" + (" (the default)" if name == m["default"] else ""),
+             f"{_f(r.get('recall@1'))} / {_f(r.get('recall@5'))}", "-") for name, r in m["methods"].items()]
 
 
 def _geometry(m: dict) -> list[Row]:

@@ -94,14 +94,19 @@ def register(stage: Stage) -> Stage:
 
 
 def _git_commit() -> str | None:
-    """The commit of the source tree visnav runs from, when it is a git checkout."""
-    here = Path(__file__).resolve().parent
+    """The commit of the source tree visnav runs from, when it is a git
+    checkout, with ``+changes`` when the tree differs from it."""
+    here = str(Path(__file__).resolve().parent)
     try:
-        out = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True,
-                             timeout=5, check=False)
+        head = subprocess.run(["git", "-C", here, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                              check=False)
+        if head.returncode != 0 or not head.stdout.strip():
+            return None
+        dirty = subprocess.run(["git", "-C", here, "status", "--porcelain", "--untracked-files=no", "--", "."],
+                               capture_output=True, text=True, timeout=10, check=False)
     except (OSError, subprocess.SubprocessError):
         return None
-    return out.stdout.strip() or None if out.returncode == 0 else None
+    return head.stdout.strip() + ("+changes" if dirty.stdout.strip() else "")
 
 
 def _seeds(config) -> dict:
@@ -156,7 +161,7 @@ def run_stage(name: str, config, out_dir: str | Path, *, progress: bool = True,
     check_output_path(out_dir, kind="folder")
     if json_path is not None:
         check_output_path(json_path, kind="file")
-    started, t0, wall0 = _utc(), time.perf_counter(), time.time()
+    started, t0, wall0, commit = _utc(), time.perf_counter(), time.time(), _git_commit()  # the code that runs
     created = not Path(out_dir).exists()
     out = prepare_out_dir(out_dir)
     try:
@@ -174,7 +179,7 @@ def run_stage(name: str, config, out_dir: str | Path, *, progress: bool = True,
         "config": config_dict(config),
         "seeds": _seeds(config),
         "versions": versions(),
-        "git_commit": _git_commit(),
+        "git_commit": commit,
         "started_utc": started,
         "finished_utc": _utc(),
         "wall_time_s": time.perf_counter() - t0,
