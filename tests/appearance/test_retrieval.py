@@ -114,4 +114,4 @@ def test_corridor_vpr_report(tmp_path):
         assert r["recall@1"] > 5 / 111 * 3, name  # well above chance (5 matches among 111)
         assert r["recall@5"] >= r["recall@1"]
     assert m["global"]["recall@1"] > m["correlation"]["recall@1"]
-    assert m["hybrid"]["recall@1"] >= 0.70  # issue 4's target on real images (measured: 0.802)
+    assert m["hybrid"]["recall@1"] >= 0.70  # the target on real images (measured: 0.802)
