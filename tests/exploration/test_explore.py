@@ -25,7 +25,7 @@ def test_explores_a_lab_without_collisions(tmp_path, gl_backend):
     s = run_explore(cfg, tmp_path, progress=False)
     assert s["collisions"] == 0
     assert s["reason"] in ("no horizons left", "time limit") or s["reason"].endswith("failed legs in a row")
-    # the target is coverage >= 0.95 and no stall (met on lab seeds 1-5, see docs/results.md); this run uses a
+    # the target is coverage >= 0.95 and no stall (met on lab seeds 1-5, see CHANGELOG.md); this run uses a
     # classifier trained on fewer views, so it guards less: it leaves the start and sees most of the floor
     assert s["path_length_m"] >= 1.0 and s["coverage"] >= 0.4
     assert s["stalled"] == (s["coverage"] < 0.95)
