@@ -327,3 +327,31 @@ def test_the_navigate_command_reads_its_memory_and_never_writes_it(line_world, t
                             "--out", str(tmp_path / "check")], capture_output=True, text=True, timeout=300)
     assert check.returncode == 0 and "is sound" in check.stdout, check.stderr
     assert digest() == before
+
+
+@pytest.mark.slow
+def test_a_goal_image_must_come_from_the_memorys_world(line_world, tmp_path):
+    """A goal given as an image: one taken 27 cm and 8 degrees from a stored
+    view is resolved to a view of that place; one of another world, or noise, is refused with
+    'no stored view matches', whatever its appearance similarity."""
+    import cv2
+
+    from visnav.errors import InvalidInputError
+    from visnav.experiments.navigate import resolve_goal
+    from visnav.sim.world import SimWorld
+
+    world, exp, truth, fronts = line_world
+    near = truth[fronts[1]] + np.array([0.25, 0.1, math.radians(8.0)])  # not where any view was taken
+    world.place_robot(near, 0.0)
+    cv2.imwrite(str(tmp_path / "here.png"), cv2.cvtColor(world.render("head"), cv2.COLOR_RGB2BGR))
+    vid, how = resolve_goal(exp, str(tmp_path / "here.png"))
+    assert exp.info(vid)["place"] == exp.info(fronts[1])["place"] and how["floor_inliers"] >= 40 and how["epipolar_support"] >= 8
+    with SimWorld("corridor", 1) as other:
+        other.place_robot((2.0, 1.0, 0.3), 0.0)
+        cv2.imwrite(str(tmp_path / "elsewhere.png"), cv2.cvtColor(other.render("head"), cv2.COLOR_RGB2BGR))
+    with pytest.raises(InvalidInputError, match="no stored view matches"):  # its floor alone registers
+        resolve_goal(exp, str(tmp_path / "elsewhere.png"))
+    noise = np.random.default_rng(0).integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    cv2.imwrite(str(tmp_path / "noise.png"), noise)
+    with pytest.raises(InvalidInputError, match="no stored view matches"):
+        resolve_goal(exp, str(tmp_path / "noise.png"))

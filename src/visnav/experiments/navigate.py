@@ -18,6 +18,7 @@ import numpy as np
 
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, TruthRecorder, prepare_out_dir, versions, write_json
+from visnav.geometry.epipolar import epipolar_support
 from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
 from visnav.navigation import NavigationConfig, Navigator
@@ -29,8 +30,17 @@ from visnav.sim.world import SimWorld
 __all__ = ["resolve_goal", "run_navigate"]
 
 
-def resolve_goal(exp: VisualExperience, goal: str) -> tuple[int, dict]:
-    """A goal given as a view id or an image path -> (view id, how it was found)."""
+def resolve_goal(exp: VisualExperience, goal: str, *, min_floor_inliers: int = 40, min_support: int = 8,
+                 epipolar_px: float = 1.5) -> tuple[int, dict]:
+    """A goal given as a view id or an image path -> (view id, how it was found).
+
+    An image must be of this memory's world: the view it retrieves must
+    register on its floor with at least ``min_floor_inliers`` inliers, and at
+    least ``min_support`` of the whole image's matches with that view must
+    agree with the motion the registration implies
+    (:func:`~visnav.geometry.epipolar.epipolar_support`; floors look alike,
+    walls and furniture less so, and the whole-image similarity alone is high
+    for any indoor image). Else InvalidInputError: no stored view matches."""
     if goal.strip().lstrip("-").isdigit():
         vid = int(goal)
         if vid not in exp.view_ids:
@@ -45,8 +55,20 @@ def resolve_goal(exp: VisualExperience, goal: str) -> tuple[int, dict]:
     if img is None:
         raise InvalidInputError(f"cannot read {p} as an image")
     img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    loc = Localizer(exp).localize(img)
-    return loc.view_id, {"goal": "image", "image": str(p), "view_id": loc.view_id, "similarity": loc.similarity}
+    localizer = Localizer(exp)
+    loc = localizer.localize(img)
+    support = 0
+    if loc.ground_pose is not None and loc.floor_inliers >= min_floor_inliers:
+        pv, pq = localizer.matched_pixels(loc.view_id, img)
+        support = epipolar_support(pv, pq, exp.intrinsics.K, loc.ground_pose, exp.camera_height_m,
+                                   exp.camera_tilt_rad, epipolar_px)
+    if support < min_support:
+        raise InvalidInputError(f"no stored view matches the goal image {p}: the nearest in appearance, view "
+                                f"{loc.view_id} (similarity {loc.similarity:.2f}), shares {loc.floor_inliers} floor "
+                                f"inliers and {support} consistent image matches with it ({min_floor_inliers} and "
+                                f"{min_support} needed)")
+    return loc.view_id, {"goal": "image", "image": str(p), "view_id": loc.view_id, "similarity": loc.similarity,
+                         "floor_inliers": loc.floor_inliers, "epipolar_support": support}
 
 
 def _on_free_floor(oracle: Oracle, pose, clearance_m: float = 0.2) -> bool:

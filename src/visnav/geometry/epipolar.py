@@ -31,8 +31,11 @@ import numpy as np
 from visnav.errors import DegenerateGeometryError, InvalidInputError
 from visnav.geometry.camera import check_intrinsics
 from visnav.geometry.estimation import _collinear, estimate_homography, seed_robust_fit, transfer_error
+from visnav.geometry.ground import camera_motion_from_ground_pose
+from visnav.geometry.rotation import skew
 
-__all__ = ["EssentialFit", "estimate_essential", "sampson_distance", "gric", "ModelChoice", "choose_model"]
+__all__ = ["EssentialFit", "estimate_essential", "sampson_distance", "epipolar_support", "gric", "ModelChoice",
+           "choose_model"]
 
 
 @dataclass(frozen=True)
@@ -91,6 +94,39 @@ def sampson_distance(F, pts_ref, pts_cur) -> np.ndarray:
     num = np.sum(x2 * Fx1, axis=1)
     den = Fx1[:, 0] ** 2 + Fx1[:, 1] ** 2 + Ftx2[:, 0] ** 2 + Ftx2[:, 1] ** 2
     return np.abs(num) / np.sqrt(np.maximum(den, 1e-300))
+
+
+def epipolar_support(pts_view, pts_query, K, ground_pose, height_m: float, tilt_rad: float,
+                     threshold_px: float) -> int:
+    """How many matches ``pts_view`` (N, 2) -> ``pts_query`` (N, 2), pixels of
+    one camera ``K`` at ``height_m`` and ``tilt_rad``, agree with the camera
+    motion that a floor registration implies (``ground_pose``: the view
+    camera's ground frame in the query's, x, y, theta): Sampson distance
+    (Hartley and Zisserman, eq. 11.9) under ``threshold_px`` to the essential
+    matrix ``[t]x R`` of that metric motion, and, triangulated with it, in
+    front of both cameras at 0.1-20 m (a chance epipolar agreement usually
+    triangulates behind a camera). With (almost) no baseline (< 2 cm) the
+    matches must map by the rotation alone, within twice the threshold. A
+    floor that repeats can register falsely; the walls and furniture of the
+    whole image then rarely agree."""
+    pv, pq = _pts(pts_view, "pts_view"), _pts(pts_query, "pts_query")
+    if len(pv) < 8:
+        return 0
+    K = np.asarray(K, float)
+    R, t = camera_motion_from_ground_pose(np.asarray(ground_pose, float), height_m, tilt_rad)
+    n = float(np.linalg.norm(t))
+    if n < 0.02:
+        p = np.column_stack([pv, np.ones(len(pv))]) @ (K @ R @ np.linalg.inv(K)).T
+        return int((np.linalg.norm(p[:, :2] / p[:, 2:] - pq, axis=1) < 2 * threshold_px).sum())
+    Kinv = np.linalg.inv(K)
+    ok = sampson_distance(Kinv.T @ skew(t / n) @ R @ Kinv, pv, pq) < threshold_px
+    if not ok.any():
+        return 0
+    # view camera b = reference (identity), query camera a: X_a = R X_b + t
+    Xh = cv2.triangulatePoints(K @ np.eye(3, 4), K @ np.column_stack([R, t]), pv[ok].T, pq[ok].T)
+    Xb = (Xh[:3] / np.where(np.abs(Xh[3]) < 1e-12, 1e-12, Xh[3])).T
+    za, zb = (Xb @ R.T + t)[:, 2], Xb[:, 2]
+    return int(((za > 0.1) & (za < 20) & (zb > 0.1) & (zb < 20)).sum())
 
 
 def gric(residuals_px: np.ndarray, sigma_px: float, model_dim: int, n_params: int, data_dim: int = 4) -> float:

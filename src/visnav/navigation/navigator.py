@@ -51,17 +51,14 @@ import math
 import time
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 
 from visnav.control.avoid import drive_checked, free_heading
 from visnav.control.follow import FollowerGains, follow_command
 from visnav.control.unicycle import UnicycleGains, UnicycleServo
 from visnav.errors import InvalidInputError, LocalizationError, NoPathError
-from visnav.geometry.epipolar import sampson_distance
-from visnav.geometry.ground import camera_motion_from_ground_pose
+from visnav.geometry.epipolar import epipolar_support
 from visnav.geometry.pose import compose, inverse, relative, wrap_angle
-from visnav.geometry.rotation import skew
 from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
 from visnav.planning import checkpoints as plan_checkpoints
@@ -339,23 +336,8 @@ class Navigator:
         front of both cameras at 0.1-20 m (a chance epipolar agreement
         usually triangulates behind a camera)."""
         pv, pq = self.localizer.matched_pixels(fix.view_id, image, query_features)
-        if len(pv) < 8:
-            return 0
-        K = self.exp.intrinsics.K
-        R, t = camera_motion_from_ground_pose(fix.registration.pose, self.mount.height_m, self.mount.tilt_rad)
-        n = float(np.linalg.norm(t))
-        if n < 0.02:  # (almost) no baseline: the matches must map by the rotation alone
-            p = np.column_stack([pv, np.ones(len(pv))]) @ (K @ R @ np.linalg.inv(K)).T
-            return int((np.linalg.norm(p[:, :2] / p[:, 2:] - pq, axis=1) < 2 * self.cfg.epipolar_px).sum())
-        Kinv = np.linalg.inv(K)
-        ok = sampson_distance(Kinv.T @ skew(t / n) @ R @ Kinv, pv, pq) < self.cfg.epipolar_px
-        if not ok.any():
-            return 0
-        # view camera b = reference (identity), query camera a: X_a = R X_b + t
-        Xh = cv2.triangulatePoints(K @ np.eye(3, 4), K @ np.column_stack([R, t]), pv[ok].T, pq[ok].T)
-        Xb = (Xh[:3] / np.where(np.abs(Xh[3]) < 1e-12, 1e-12, Xh[3])).T
-        za, zb = (Xb @ R.T + t)[:, 2], Xb[:, 2]
-        return int(((za > 0.1) & (za < 20) & (zb > 0.1) & (zb < 20)).sum())
+        return epipolar_support(pv, pq, self.exp.intrinsics.K, fix.registration.pose, self.mount.height_m,
+                                self.mount.tilt_rad, self.cfg.epipolar_px)
 
     def _best_fix(self, fixes: list[tuple[float, PoseFix, int]]) -> tuple[PoseFix | None, bool]:
         """(best fix that counts or None, whether it is sure: support and agreement both)."""
