@@ -188,3 +188,19 @@ def test_a_long_command_is_never_silent_for_20_seconds(tmp_path, gl_backend):
     assert gaps.max() < 20.0, (gaps.max(), lines)
     text = "\n".join(lines)
     assert "floor classifier" in text and "exploring lab-open seed 2" in text and "coverage" in text
+
+
+def test_output_paths_are_checked_before_any_work(tmp_path):
+    """--out under a file, --json naming a folder, an unwritable folder: one line each, before any work
+    (bench geometry would take a while), and nothing is left behind."""
+    afile = tmp_path / "a-file"
+    afile.write_text("keep me")
+    assert "not a folder" in _one_error_line(_run("bench", "geometry", "--configs", "5", "--out", str(afile / "sub")))
+    (tmp_path / "adir").mkdir()
+    assert "is a folder" in _one_error_line(_run("bench", "geometry", "--configs", "5", "--json", str(tmp_path / "adir"),
+                                                 "--out", str(tmp_path / "o")))
+    if os.geteuid() != 0:  # root writes anywhere
+        ro = tmp_path / "ro"
+        ro.mkdir(mode=0o500)
+        assert "not writable" in _one_error_line(_run("bench", "geometry", "--out", str(ro / "x")))
+    assert afile.read_text() == "keep me" and not (tmp_path / "o").exists()
