@@ -355,3 +355,37 @@ def test_a_goal_image_must_come_from_the_memorys_world(line_world, tmp_path):
     cv2.imwrite(str(tmp_path / "noise.png"), noise)
     with pytest.raises(InvalidInputError, match="no stored view matches"):
         resolve_goal(exp, str(tmp_path / "noise.png"))
+
+
+def test_a_blocked_edge_is_planned_around_and_the_last_way_stops_safely():
+    """view_path leaves out blocked edges: around them where the graph has
+    another way, NoPathError (saying so) where it has none."""
+    import networkx as nx
+
+    from visnav.planning import view_path
+
+    g = nx.MultiGraph()
+    for v in range(4):
+        g.add_node(v, place=v)
+    for a, b, m in ((0, 1, 1.0), (1, 3, 1.0), (0, 2, 1.5), (2, 3, 1.5)):
+        g.add_edge(a, b, a=a, b=b, length_m=m, time_s=m)
+    assert view_path(g, 0, 3) == [0, 1, 3]
+    assert view_path(g, 0, 3, blocked=[(3, 1)]) == [0, 2, 3]  # either direction names the edge
+    with pytest.raises(NoPathError, match="without the 2 blocked edges"):
+        view_path(g, 0, 3, blocked=[(1, 3), (2, 3)])
+
+
+@pytest.mark.slow
+def test_a_mission_whose_only_way_is_blocked_stops_and_says_why(line_world, monkeypatch):
+    """The first leg reports its way blocked (as when the detours give up):
+    the navigator leaves that edge out and plans again; the line memory has no
+    other way, so it stops with 'the goal cannot be reached now'."""
+    from visnav.sim.robot import SimRobot
+
+    world, exp, truth, fronts = line_world
+    world.reset(START)
+    nav = Navigator(SimRobot(world, 4), exp)
+    monkeypatch.setattr(nav, "_run_plan", lambda checkpoints, res, t_end: "blocked on the way")
+    res = nav.navigate(fronts[-1])
+    assert not res.reached and res.reason.startswith("the goal cannot be reached now")
+    assert len(res.blocked_edges) == 1 and set(res.blocked_edges[0]) == {fronts[0], fronts[1]}

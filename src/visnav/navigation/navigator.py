@@ -37,7 +37,10 @@ there with its camera, its encoders and its sonar only:
    around too. When registrations
    keep failing or keep disagreeing with the prediction (the robot is
    lost, or was carried away) it stops, localizes again from scratch and
-   replans.
+   replans. When the way stays blocked on a leg (the detours gave up), the
+   edge it was on is left out for the rest of the mission and the robot
+   plans around it (``max_replans``); with no way left it stops and says
+   the goal cannot be reached now.
 
 Frames: ``M`` the memory's odometry frame, ``F`` the robot's odometry frame
 now (:meth:`Robot.reset_odometry`), base x forward, y left. A camera's
@@ -96,6 +99,9 @@ class NavigationConfig:
     lost_blind_m: float = 2.0
     lost_after_s: float = 20.0
     max_relocalizations: int = 3
+    #: when the way along an edge stays blocked (the detours gave up), that edge is left out of the plan for
+    #: the rest of the mission and the robot plans again, at most this many times
+    max_replans: int = 3
     candidates: int = 6
     #: a global fix needs this epipolar support (Sampson distance under epipolar_px), or agreement
     #: with another head angle's fix within confirm_m and confirm_deg (see Navigator.localize)
@@ -174,6 +180,8 @@ class NavigationResult:
     #: positions (frame M) driven through: recorded routes and checkpoints, the goal last
     waypoints: list = field(default_factory=list)
     relocalizations: int = 0
+    #: view pairs whose edge was found blocked on the way and left out of the plan, in order
+    blocked_edges: list = field(default_factory=list)
     corrections: int = 0
     rejected_corrections: int = 0
     avoidances: int = 0
@@ -235,6 +243,7 @@ class Navigator:
         self._path_m = 0.0  # odometry path driven (m)
         self._fix_time, self._fix_path = 0.0, 0.0
         self._rejected_since_fix = 0
+        self._blocked: set[frozenset] = set()  # view pairs whose edge plan() leaves out (blocked on the way)
 
     # ------------------------------------------------------------ estimates
     def pose_M(self, odom=None) -> np.ndarray:
@@ -356,7 +365,7 @@ class Navigator:
     def plan(self, start_view: int, goal_view: int) -> tuple[list[int], list[int]]:
         """Dijkstra path of views and its checkpoints (one view per place,
         the goal view last). Raises NoPathError when the graph does not join them."""
-        views = view_path(self.exp.graph, start_view, goal_view, self.cfg.weight)
+        views = view_path(self.exp.graph, start_view, goal_view, self.cfg.weight, self._blocked)
         return views, plan_checkpoints(self.exp.graph, views)
 
     def waypoints(self, views: list[int], checkpoints: list[int]) -> list[tuple[np.ndarray, int | None]]:
@@ -546,16 +555,29 @@ class Navigator:
         t_wall = time.perf_counter()
         t_end = self.robot.time() + cfg.max_time_s
         self._last_odom = self.robot.odometry()
+        self._blocked = set()  # edges found blocked in this mission
         try:
             while True:
                 fix = self.localize()
                 res.start_view = res.start_view if res.start_view >= 0 else fix.view_id
                 self._say(f"localized at view {fix.view_id} ({fix.registration.inliers} floor inliers)")
-                views, checkpoints = self.plan(self.nearest_view(fix.pose_M), goal_view)
+                try:
+                    views, checkpoints = self.plan(self.nearest_view(fix.pose_M), goal_view)
+                except NoPathError as exc:
+                    if not self._blocked:
+                        raise
+                    res.reason = f"the goal cannot be reached now: every way found is blocked ({exc})"
+                    break
                 res.plan, res.checkpoints = views, checkpoints
                 outcome = self._run_plan(checkpoints, res, t_end)
+                if outcome == "blocked on the way" and len(res.blocked_edges) < cfg.max_replans:
+                    edge = self._edge_at_robot(views)
+                    res.blocked_edges.append(list(edge))
+                    self._blocked.add(frozenset(edge))
+                    self._say(f"the way from view {edge[0]} to view {edge[1]} is blocked: planning around it")
+                    continue
                 if outcome != "lost":
-                    res.reason = outcome
+                    res.reason = "blocked by an obstacle" if outcome == "blocked on the way" else outcome
                     break
                 res.relocalizations += 1
                 if res.relocalizations > cfg.max_relocalizations:
@@ -616,6 +638,23 @@ class Navigator:
         p = self.pose_M()
         res.trace.append([self.robot.time(), float(p[0]), float(p[1]), float(p[2]), phase])
 
+    def _edge_at_robot(self, views: list[int]) -> tuple[int, int]:
+        """The edge of the view path ``views`` that the robot is on: the pair
+        of consecutive views of different places whose stored positions
+        (frame M) make the segment nearest the robot's estimated position."""
+        here = self.pose_M()[:2]
+        best, best_d = (views[0], views[1]), math.inf
+        for u, v in zip(views[:-1], views[1:]):
+            if self.exp.info(u)["place"] == self.exp.info(v)["place"]:
+                continue
+            a, b = self._view_pose(u)[:2], self._view_pose(v)[:2]
+            ab = b - a
+            s = float(np.clip(np.dot(here - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
+            d = float(np.linalg.norm(here - (a + s * ab)))
+            if d < best_d:
+                best, best_d = (u, v), d
+        return best
+
     def _run_plan(self, checkpoints: list[int], res: NavigationResult, t_end: float) -> str:
         cfg = self.cfg
         goal = checkpoints[-1]
@@ -658,9 +697,9 @@ class Navigator:
                 if self._lost():
                     return "lost"
             if v > 0 and not self._obstacle(res):
-                return "blocked by an obstacle"
+                return "blocked on the way"
             if not self._drive(v, w, res):
-                return "blocked by an obstacle"
+                return "blocked on the way"
             self._trace(res, "feed-forward")
         # ---- to within reach of the goal, then feedback on it
         return self._feedback(goal, goal_M, res, t_end)

@@ -8,6 +8,8 @@ The graph is the memory's networkx ``MultiGraph`` (nodes: view ids with a
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import networkx as nx
 
 from visnav.errors import InvalidInputError, NoPathError
@@ -19,14 +21,19 @@ __all__ = ["WEIGHTS", "checkpoints", "edge_between", "view_path"]
 WEIGHTS = ("length_m", "time_s")
 
 
-def view_path(graph: nx.MultiGraph, start: int, goal: int, weight: str = "length_m") -> list[int]:
+def view_path(graph: nx.MultiGraph, start: int, goal: int, weight: str = "length_m",
+              blocked: Iterable[tuple[int, int]] = ()) -> list[int]:
     """Cheapest sequence of view ids from ``start`` to ``goal`` (Dijkstra,
     ``networkx.dijkstra_path``; on a multigraph the cheapest parallel edge
-    counts).
+    counts), never along an edge between a pair of views in ``blocked``.
 
     ``weight`` is one of :data:`WEIGHTS`. Raises InvalidInputError for an
-    unknown view or weight, NoPathError when the graph does not join them.
+    unknown view or weight, NoPathError when the graph (without the blocked
+    edges) does not join them.
     """
+    cut = {frozenset(e) for e in blocked}
+    if cut:
+        graph = nx.subgraph_view(graph, filter_edge=lambda u, v, *k: frozenset((u, v)) not in cut)
     if weight not in WEIGHTS:
         raise InvalidInputError(f"weight must be 'length_m' or 'time_s', got {weight!r}")
     for v in (start, goal):
@@ -36,7 +43,8 @@ def view_path(graph: nx.MultiGraph, start: int, goal: int, weight: str = "length
         return [int(v) for v in nx.dijkstra_path(graph, start, goal, weight=weight)]
     except nx.NetworkXNoPath:
         comp = nx.node_connected_component(graph, start)
-        raise NoPathError(f"no path from view {start} to view {goal}: the graph joins view {start} "
+        why = f" without the {len(cut)} blocked edges" if cut else ""
+        raise NoPathError(f"no path from view {start} to view {goal}: the graph{why} joins view {start} "
                           f"to {len(comp) - 1} other views, none of them {goal}") from None
 
 
