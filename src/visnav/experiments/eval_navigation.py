@@ -179,7 +179,7 @@ def _run_mission(world: SimWorld, oracle: Oracle, localizer: Localizer, cfg: Nav
     ok = sc["translational_error_mm"] <= SUCCESS_MM and sc["rotational_error_deg"] <= SUCCESS_DEG and bumps == 0
     rec = {"label": label, "goal_view": goal_vid, "start_pose": list(start), **sc, "success": bool(ok),
            "collisions": bumps, "reason": res.reason, "believed_reached": res.reached,
-           "relocalizations": res.relocalizations, "corrections": res.corrections,
+           "relocalizations": res.relocalizations, "blocked_edges": res.blocked_edges, "corrections": res.corrections,
            "rejected_corrections": res.rejected_corrections, "avoidances": res.avoidances,
            "feedback_iterations": res.feedback_iterations, "plan": res.plan, "checkpoints": res.checkpoints,
            "path_length_m": res.path_length_m, "sim_time_s": res.time_s, "wall_time_s": res.wall_time_s,
