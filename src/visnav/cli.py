@@ -310,8 +310,7 @@ def _run(args) -> int:
     from visnav.experiments.stages import STAGES  # noqa: PLC0415
 
     cfg = stage_config(args)
-    STAGES[args.stage].validate(cfg)
-    out = _out_dir(args, cfg)
+    out = _out_dir(args, cfg)  # run_stage checks the config, then the output paths, before any work
     res = run_stage(args.stage, cfg, out, progress=not args.quiet, json_path=getattr(args, "json", None))
     print(f"{STAGES[args.stage].summary(res.metrics)} -> {res.path}")
     return 0
