@@ -26,6 +26,7 @@ from visnav.experiments.common import Progress, TruthRecorder, versions, write_j
 from visnav.experiments.eval_navigation import pick_destinations, score_run
 from visnav.experiments.explore import ExploreConfig, run_explore
 from visnav.exploration.explorer import ExplorerConfig
+from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
 from visnav.navigation import NavigationConfig, Navigator
 from visnav.sim.config import RobotConfig, WorldOptions
@@ -60,11 +61,12 @@ def run_demo(layout: str, seed: int, out_dir, *, options: WorldOptions | None = 
     base_truth = {v: np.asarray(p, float) for v, p in zip(exp.view_ids, truth["view_base_pose"])}
     world = SimWorld(layout, seed, options, robot_config=robot)
     oracle = Oracle(world)
-    candidates = pick_destinations(exp, world, oracle, base_truth, 250, 0.35)
+    localizer = Localizer(exp)  # picks the goals and then navigates: the views' top views are computed once
+    candidates = pick_destinations(exp, world, oracle, base_truth, 250, 0.35, localizer=localizer)
     tour = candidates[1: goals + 1] if len(candidates) > goals else candidates[:goals]
     world.reset(tuple(truth["trajectory"][0]))
     tracked = TruthRecorder(SimRobot(world, seed + 1), oracle)
-    navigator = Navigator(tracked, exp, NavigationConfig(), progress=say)
+    navigator = Navigator(tracked, exp, NavigationConfig(), progress=say, localizer=localizer)
     legs = []
     for k, vid in enumerate(tour):
         say(f"goal {k + 1}/{len(tour)}: view {vid}")

@@ -96,13 +96,14 @@ def score_run(goal_true: np.ndarray, final_true: np.ndarray) -> dict:
 
 
 def pick_destinations(exp: VisualExperience, world: SimWorld, oracle: Oracle, base_truth: dict, min_features: int,
-                      min_floor_fraction: float, birdseye=None) -> list[int]:
+                      min_floor_fraction: float, birdseye=None, localizer: Localizer | None = None) -> list[int]:
     """Views taken at the memory's camera tilt that show floor (at least
     ``min_floor_fraction`` of the image by the oracle's labels, and
     ``min_features`` top-view features with the ``birdseye`` settings), in
     farthest-point order of their stored positions (the first few are
-    spread over the places)."""
-    matcher = Localizer(exp).floor_matcher(birdseye)
+    spread over the places). ``localizer``: the one the missions will use,
+    so that the views' top views are computed once."""
+    matcher = (localizer or Localizer(exp)).floor_matcher(birdseye)
     ok = []
     for vid in exp.view_ids:
         if abs(exp.info(vid)["tilt_rad"] - exp.camera_tilt_rad) >= 1e-3:
@@ -145,13 +146,13 @@ def pick_starts(world: SimWorld, oracle: Oracle, goal_base: np.ndarray, goal_cam
     return starts
 
 
-def _destinations(world: SimWorld, oracle: Oracle, exp: VisualExperience, cfg: NavigationEvalConfig, base_truth: dict,
+def _destinations(world: SimWorld, oracle: Oracle, localizer: Localizer, cfg: NavigationEvalConfig, base_truth: dict,
                   cam_truth: dict, rng: np.random.Generator) -> tuple[list[int], list[int], list[list]]:
     """The candidate views (:func:`pick_destinations`), then the first
     ``cfg.destinations`` of them with room for all their starts behind them,
     and those starts."""
-    candidates = pick_destinations(exp, world, oracle, base_truth, cfg.min_floor_features, cfg.min_floor_fraction,
-                                   cfg.navigation.birdseye)
+    candidates = pick_destinations(localizer.memory, world, oracle, base_truth, cfg.min_floor_features,
+                                   cfg.min_floor_fraction, cfg.navigation.birdseye, localizer=localizer)
     dests, dest_starts = [], []
     for vid in candidates:  # the first that have room for the starts behind them
         starts = pick_starts(world, oracle, base_truth[vid], float(cam_truth[vid][2]), cfg.starts_per_destination, rng,
@@ -241,10 +242,9 @@ def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_d
     world = SimWorld(cfg.layout, cfg.seed, cfg.options, robot_config=cfg.robot)
     oracle = Oracle(world)
     rng = np.random.default_rng([cfg.seed, 41])
-    candidates, dests, dest_starts = _destinations(world, oracle, exp, cfg, base_truth, cam_truth, rng)
+    localizer = Localizer(exp)  # one for the destinations and every mission: its index and top views are built once
+    candidates, dests, dest_starts = _destinations(world, oracle, localizer, cfg, base_truth, cam_truth, rng)
     say(f"{len(dests)} destinations among {len(exp)} views ({len(candidates)} with floor texture): {dests}")
-
-    localizer = Localizer(exp)
 
     def run(start, goal_vid, label):
         return _run_mission(world, oracle, localizer, cfg, base_truth, start, goal_vid, label, rng, say)
