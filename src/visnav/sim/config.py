@@ -166,6 +166,8 @@ class WorldOptions:
     floor_like_walls: bool = False
     #: fault: width of the corridor layout's doorways (m); None for the usual 0.95-1.1 m
     door_width_m: float | None = None
+    #: fault: new obstacles, cardboard boxes BLOCKER_SIZE_M wide standing at these floor points (x, y), m
+    blockers: tuple[tuple[float, float], ...] = ()
 
     def validate(self) -> None:
         if self.lighting not in LIGHTING_PRESETS:
@@ -174,6 +176,9 @@ class WorldOptions:
             )
         if self.door_width_m is not None and not 0.1 <= self.door_width_m <= 1.5:
             raise InvalidInputError(f"door width must be in [0.1, 1.5] m, got {self.door_width_m}")
+        for point in self.blockers:
+            if len(point) != 2 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in point):
+                raise InvalidInputError(f"a blocker is a finite floor point (x, y) in metres, got {point!r}")
 
 
 def config_to_dict(cfg) -> dict:

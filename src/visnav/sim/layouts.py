@@ -61,6 +61,8 @@ BLOCKING_HEIGHT = 0.6
 #: Free space is checked with obstacles inflated by this much (robot radius
 #: 0.17 m plus margin).
 ROBOT_CLEARANCE = 0.25
+#: Side of the boxes that WorldOptions.blockers puts on the floor (m).
+BLOCKER_SIZE_M = 0.4
 
 
 @dataclass(frozen=True)
@@ -960,4 +962,17 @@ def make_world(layout: str, seed: int = 0, options: WorldOptions | None = None) 
         spec = replace(spec, person_path=_pick_person_path(spec, reachable, np.random.default_rng([int(seed), 77])))
     if options.scene_change:
         spec = _move_furniture(spec, np.random.default_rng([int(seed), 99]))
+    if options.blockers:
+        spec = _add_blockers(spec, options.blockers)
     return _apply_lighting(spec)
+
+
+def _add_blockers(spec: WorldSpec, points) -> WorldSpec:
+    """Fault: a cardboard box of :data:`BLOCKER_SIZE_M` (0.55 m high: the
+    sonars see it) standing at each floor point, a new obstacle no stored
+    view has seen."""
+    s = BLOCKER_SIZE_M
+    items = [Item(f"blocker{k}", "box", (float(x), float(y), 0.0),
+                  _place(f"blocker{k}", (float(x), float(y), 0.0), box_parts(s, 0.55), "cardboard"), False)
+             for k, (x, y) in enumerate(points)]
+    return replace(spec, items=spec.items + tuple(items), _cache={})

@@ -109,6 +109,14 @@ class Oracle:
             return ok & False
         return lab == lab[r, col]
 
+    def clearance_at(self, x: float, y: float) -> float:
+        """Distance (m) from the world point (x, y) to the nearest wall or
+        obstacle of the (possibly changed) world, on the occupancy grid
+        (good to a cell, GRID_RESOLUTION); 0 inside one."""
+        free = self.spec.free_mask()
+        r, c = self.spec.world_to_cell(x, y)
+        return float(ndimage.distance_transform_edt(free)[r, c] * GRID_RESOLUTION)
+
     # ---------------------------------------------------------------- views
     def pixel_labels(self, camera="head", width: int | None = None, height: int | None = None) -> np.ndarray:
         """Class of each pixel of a view, uint8 ``(H, W)``: see :data:`LABELS`."""
