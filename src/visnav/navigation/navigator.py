@@ -39,8 +39,9 @@ there with its camera, its encoders and its sonar only:
    lost, or was carried away) it stops, localizes again from scratch and
    replans. When the way stays blocked on a leg (the detours gave up), the
    edge it was on is left out for the rest of the mission and the robot
-   plans around it (``max_replans``); with no way left it stops and says
-   the goal cannot be reached now.
+   plans around it (``max_replans``); with no way left, or with something
+   standing at the goal's place that does not move, it stops and says the
+   goal cannot be reached now (:data:`UNREACHABLE`).
 
 Frames: ``M`` the memory's odometry frame, ``F`` the robot's odometry frame
 now (:meth:`Robot.reset_odometry`), base x forward, y left. A camera's
@@ -69,7 +70,10 @@ from visnav.planning import view_path
 from visnav.robot import Frame, Robot
 from visnav.vision.birdseye import BirdsEye, BirdsEyeConfig, FloorMatcher, FloorRegistration
 
-__all__ = ["NavigationConfig", "NavigationResult", "Navigator", "navigate", "PoseFix"]
+__all__ = ["NavigationConfig", "NavigationResult", "Navigator", "navigate", "PoseFix", "UNREACHABLE"]
+
+#: how a mission's reason begins when no way to the goal is left (the robot stops where it is)
+UNREACHABLE = "the goal cannot be reached now"
 
 
 @dataclass(frozen=True)
@@ -566,7 +570,7 @@ class Navigator:
                 except NoPathError as exc:
                     if not self._blocked:
                         raise
-                    res.reason = f"the goal cannot be reached now: every way found is blocked ({exc})"
+                    res.reason = f"{UNREACHABLE}: every way found is blocked ({exc})"
                     break
                 res.plan, res.checkpoints = views, checkpoints
                 outcome = self._run_plan(checkpoints, res, t_end)
@@ -577,7 +581,10 @@ class Navigator:
                     self._say(f"the way from view {edge[0]} to view {edge[1]} is blocked: planning around it")
                     continue
                 if outcome != "lost":
-                    res.reason = "blocked by an obstacle" if outcome == "blocked on the way" else outcome
+                    res.reason = {"blocked on the way": f"{UNREACHABLE}: the way is still blocked after "
+                                                        f"{len(res.blocked_edges)} other ways were tried",
+                                  "blocked at the goal": f"{UNREACHABLE}: something stands at the goal's place "
+                                                         f"and will not move"}.get(outcome, outcome)
                     break
                 res.relocalizations += 1
                 if res.relocalizations > cfg.max_relocalizations:
@@ -770,9 +777,9 @@ class Navigator:
             pan = th + float(self.exp.info(anchors[k])["pan_rad"])
             self.robot.set_pan_tilt(self._pan_toward(pan, frame.pan_rad), tilt, wait=False)
             if v > 0 and not self._obstacle(res, ahead_m=e):
-                return "blocked by an obstacle"
+                return "blocked at the goal"
             if not self._drive(v, w, res):
-                return "blocked by an obstacle"
+                return "blocked at the goal"
             self._trace(res, "feedback")
 
     def _feedback_command(self, g: np.ndarray, steer: UnicycleServo) -> tuple[float, float]:
