@@ -93,10 +93,9 @@ def run_navigate(memory_dir, layout: str, seed: int, goal: str, out_dir, *, star
         raise InvalidInputError(f"the memory in {memory_dir} was built in {meta.get('layout')} seed {meta.get('seed')}, "
                                 f"not {layout} seed {seed}")
     goal_vid, how = resolve_goal(exp, goal)
-    truth = json.loads((memory_dir / "truth.json").read_text()) if (memory_dir / "truth.json").is_file() else None
-    base_truth = {v: np.asarray(p, float) for v, p in zip(exp.view_ids, truth["view_base_pose"])} if truth else {}
+    base_truth = _base_truth(memory_dir, exp)
     if start is None:
-        start = tuple(base_truth[exp.view_ids[0]]) if truth else None
+        start = tuple(base_truth[exp.view_ids[0]]) if base_truth else None
     world = SimWorld(layout, seed, options or WorldOptions(), robot_config=robot or RobotConfig())
     oracle = Oracle(world)
     if start is not None and not _on_free_floor(oracle, start):
@@ -114,7 +113,7 @@ def run_navigate(memory_dir, layout: str, seed: int, goal: str, out_dir, *, star
     summary = {"goal": how, "result": res.to_dict(), "collisions": len(tracked.bumps), "true_path": tracked.path,
                "world": {"layout": layout, "seed": seed, "options": config_to_dict(options or WorldOptions())},
                "versions": versions()}
-    if truth:
+    if base_truth:
         summary["score"] = score_run(base_truth[goal_vid], oracle.robot_pose())
     write_json(out / "navigation.json", summary)
     _figure(world, exp, summary, base_truth, goal_vid, out / "navigation.png")
@@ -124,6 +123,22 @@ def run_navigate(memory_dir, layout: str, seed: int, goal: str, out_dir, *, star
     say(f"{res.reason}" + (f": {sc['translational_error_mm']:.1f} mm, {sc['rotational_error_deg']:.2f} deg from the goal"
                            if sc else "") + f" -> {out / 'navigation.json'}")
     return summary
+
+
+def _base_truth(memory_dir: Path, exp: VisualExperience) -> dict:
+    """The true base pose of each view ((3,), world frame) from the memory's
+    ``truth.json``, for scoring; empty when there is none (a real robot's
+    memory, or an older one that stored camera poses only)."""
+    path = memory_dir / "truth.json"
+    if not path.is_file():
+        return {}
+    try:
+        poses = json.loads(path.read_text()).get("view_base_pose")
+        if poses is None:
+            return {}
+        return {v: np.asarray(p, float).reshape(3) for v, p in zip(exp.view_ids, poses, strict=True)}
+    except (OSError, UnicodeDecodeError, ValueError, TypeError, AttributeError) as exc:
+        raise InvalidInputError(f"{path} does not give a true base pose for each view ({exc})") from None
 
 
 def _figure(world, exp, summary, base_truth, goal_vid, path) -> None:

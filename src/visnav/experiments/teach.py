@@ -130,6 +130,7 @@ class _Drive:
     truth_track: list
     odom_track: list
     camera_truth: list
+    base_truth: list
 
 
 def _drive_route(robot: SimRobot, world: SimWorld, oracle: Oracle, route: np.ndarray, cfg: TeachConfig,
@@ -137,10 +138,11 @@ def _drive_route(robot: SimRobot, world: SimWorld, oracle: Oracle, route: np.nda
     """The teacher drives ``route`` by the true pose (pure pursuit with the
     shared follower), storing a place (front and rear view) every
     ``view_spacing_m`` or ``view_turn_deg``; a bump skips a route point."""
-    truth_track, odom_track, camera_truth = [oracle.robot_pose()], [robot.odometry()], []
+    truth_track, odom_track, camera_truth, base_truth = [oracle.robot_pose()], [robot.odometry()], [], []
 
     def record():
         camera_truth.append(oracle.camera_pose_2d().tolist())
+        base_truth.append(oracle.robot_pose().tolist())
 
     db.add_views(_capture_place(robot, 0, record))
     place = 1
@@ -180,7 +182,7 @@ def _drive_route(robot: SimRobot, world: SimWorld, oracle: Oracle, route: np.nda
     db.add_views(_capture_place(robot, place, record))
     place += 1
 
-    return _Drive(place, bumps, skipped, target, truth_track, odom_track, camera_truth)
+    return _Drive(place, bumps, skipped, target, truth_track, odom_track, camera_truth, base_truth)
 
 
 def _finish_memory(path: Path, cfg: TeachConfig, n_views: int, say) -> dict | None:
@@ -269,7 +271,7 @@ def run_teach(cfg: TeachConfig, out_dir: str | Path, *, progress: bool = True) -
     write_json(out / "summary.json", summary)
     # ground truth for scoring only (never read by an algorithm): planar camera pose of every view, in id order
     write_json(out / "truth.json", {"frame": "world", "world_from_F": world_from_F.tolist(),
-                                    "view_camera_pose": camera_truth,
+                                    "view_camera_pose": camera_truth, "view_base_pose": drive.base_truth,
                                     "trajectory": truth.tolist()})
     world.close()
     say(f"{len(stored)} views in {out / 'memory.sqlite'}; odometry drift {drift[-1]:.3f} m over {driven:.1f} m")
