@@ -195,3 +195,40 @@ def test_a_cleanly_closed_store_is_one_file_that_can_be_copied(tmp_path):
     shutil.copy(path, tmp_path / "copy.sqlite")
     with ImageDatabase.open(tmp_path / "copy.sqlite") as copy:
         assert len(copy) == 3 and copy.check()["views"] == 3
+
+
+def test_a_reader_in_one_process_sees_only_whole_updates_while_another_process_writes(tmp_path):
+    """Another process adds 30 batches of 4 views (one transaction each,
+    every view of a batch with the batch's place number) while this one
+    opens the store read-only again and again: both finish, and every
+    reading shows whole batches only, with every image decoding."""
+    path = tmp_path / "m.sqlite"
+    with ImageDatabase.create(path, intrinsics=K) as db:
+        db.add_views([{**_view(0, np.random.default_rng(0)), "place": 0} for _ in range(4)])
+    writer = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import time
+        import numpy as np
+        from visnav.geometry.camera import intrinsics_from_hfov
+        from visnav.memory.store import ImageDatabase
+        rng = np.random.default_rng(1)
+        with ImageDatabase.open({str(path)!r}) as db:
+            for batch in range(1, 31):
+                db.add_views([{{"image": rng.integers(0, 256, (24, 32, 3), dtype=np.uint8),
+                               "odom_pose": [0.0, 0.0, 0.0], "pan_rad": 0.0, "tilt_rad": 0.26,
+                               "timestamp_s": float(batch), "place": batch, "facing": "front"}} for _ in range(4)])
+                time.sleep(0.03)  # the reader gets its turns in the middle of the writing
+        """)])
+    readings = []
+    try:
+        while writer.poll() is None or not readings:
+            with ImageDatabase.open(path, read_only=True) as reader:
+                places = [v.place for v in reader.views()]  # every image decodes
+            readings.append(len(places))
+            assert len(places) % 4 == 0
+            assert all(places.count(p) == 4 for p in set(places)), "a batch seen half written"
+    finally:
+        writer.wait(timeout=60)
+    assert writer.returncode == 0
+    assert any(4 < n < 124 for n in readings), "no reading fell between the writer's first and last update"
+    with ImageDatabase.open(path, read_only=True) as db:
+        assert len(db) == 124 and db.check()["views"] == 124
