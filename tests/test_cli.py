@@ -133,6 +133,12 @@ def test_navigation_commands_refuse_bad_input(tmp_path):
     ev = ("eval", "navigation", "--layout", "lab-open", "--seed", "0", "--json", str(tmp_path / "n.json"))
     assert "truth.json" in _one_error_line(_run(*ev, "--memory", str(mem)))
     assert ">= 1" in _one_error_line(_run(*ev, "--memory", str(mem), "--starts", "0"))
+    ef = ("eval", "faults", "--layout", "lab-open", "--seed", "0", "--memory", str(mem), "--json", str(tmp_path / "f.json"))
+    assert "unknown fault lightning" in _one_error_line(_run(*ef, "--faults", "none", "lightning"))
+    assert "runs_per_fault" in _one_error_line(_run(*ef, "--runs", "0"))
+    assert "blocker" in _one_error_line(_run(*ef, "--set", "options.blockers=[[1.0]]"))
+    assert "truth.json" in _one_error_line(_run(*ef))
+    assert not (tmp_path / "f.json").exists()
     assert (mem / "memory.sqlite").read_bytes() == before and notes.read_text() == "not an image"
 
 

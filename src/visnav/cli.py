@@ -26,7 +26,7 @@ SUPPRESS = argparse.SUPPRESS
 #: config fields that must be given (by a flag, --config or --set), per stage
 REQUIRED = {
     "teach": ("layout",), "explore": ("layout",), "navigate": ("layout", "memory", "goal"),
-    "world show": ("layout",), "eval navigation": ("layout",), "eval localization": ("layout", "seed"),
+    "world show": ("layout",), "eval navigation": ("layout",), "eval faults": ("layout",), "eval localization": ("layout", "seed"),
     "eval homography": ("dataset",), "eval vpr": ("ref", "query", "ground_truth"),
     "memory close-loops": ("memory",), "memory build-index": ("memory",), "memory check": ("memory",),
 }
@@ -189,6 +189,17 @@ def _add_evals(sub) -> None:
     _cfg(en, "--missions", "missions", type=int, help="long missions between places (default 4)")
     _common(en, out="folder for result.json, figures (and the memory when exploring)", json=True)
     en.set_defaults(stage="eval navigation")
+
+    ef = esub.add_parser("faults", help="navigation missions with a camera, odometry or sonar fault injected on the "
+                                        "way, a kidnap, or a box on the goal")
+    _world_args(ef)
+    _cfg(ef, "--memory", "memory", help="memory folder (memory.sqlite + truth.json) instead of exploring first")
+    _cfg(ef, "--faults", "faults", nargs="+", help="faults to inject (default all: none blackout frozen blur "
+                                                    "features slip encoder sonar-dead sonar-phantom kidnap "
+                                                    "goal-blocked)")
+    _cfg(ef, "--runs", "runs_per_fault", type=int, help="missions per fault (default 10)")
+    _common(ef, out="folder for result.json, faults.png (and the memory when exploring)", json=True)
+    ef.set_defaults(stage="eval faults")
 
     ee = esub.add_parser("exploration", help="explore several worlds and report every run (coverage, collisions, "
                                              "stalls)")

@@ -389,3 +389,33 @@ def test_a_mission_whose_only_way_is_blocked_stops_and_says_why(line_world, monk
     res = nav.navigate(fronts[-1])
     assert not res.reached and res.reason.startswith("the goal cannot be reached now")
     assert len(res.blocked_edges) == 1 and set(res.blocked_edges[0]) == {fronts[0], fronts[1]}
+
+
+@pytest.mark.slow
+def test_eval_faults_reaches_the_goal_says_when_it_is_blocked_and_keeps_the_memory(line_world, tmp_path):
+    """``eval faults`` on the line memory: with no fault the robot arrives;
+    a kidnap is recovered or ends in a safe stop; with a box where the goal
+    view was taken it stops, without touching the box, saying the goal
+    cannot be reached now. The memory's bytes are unchanged and it checks sound."""
+    import json
+
+    from visnav.experiments.eval_faults import FaultEvalConfig, eval_faults
+    from visnav.geometry.pose import compose
+
+    world, exp, truth, fronts = line_world
+    mem = exp.db.path.parent
+    fwd = exp.camera_forward_m
+    cams = [compose(truth[v], [fwd, 0.0, exp.info(v)["pan_rad"]]).tolist() for v in exp.view_ids]
+    (mem / "truth.json").write_text(json.dumps({"view_base_pose": [truth[v].tolist() for v in exp.view_ids],
+                                                "view_camera_pose": cams}))
+    cfg = FaultEvalConfig(layout="lab-open", seed=0, faults=("none", "kidnap", "goal-blocked"), runs_per_fault=1,
+                          start_distance_m=(2.0, 3.0), kidnap_distance_m=(0.4, 0.6))
+    r = eval_faults(cfg, tmp_path / "faults.json", tmp_path, memory_dir=mem, progress=False)
+    f = r["faults"]
+    assert f["none"]["success_rate"] == 1.0
+    assert f["kidnap"]["collisions"] == 0 and f["kidnap"]["reached_goal"] + f["kidnap"]["safe_stops"] == 1
+    blocked = [run for run in r["runs"] if run["fault"] == "goal-blocked"][0]
+    assert blocked["success"] and blocked["collisions"] == 0, blocked
+    assert blocked["reason"].startswith("the goal cannot be reached now")
+    assert r["memory_unchanged"] and r["memory_check"]["views"] == len(exp)
+    assert (tmp_path / "faults.png").is_file() and json.loads((tmp_path / "faults.json").read_text())["runs"]

@@ -51,7 +51,7 @@ from visnav.sim.oracle import Oracle
 from visnav.sim.robot import SimRobot
 from visnav.sim.world import SimWorld
 
-__all__ = ["NavigationEvalConfig", "eval_navigation", "pick_destinations", "pick_starts", "score_run"]
+__all__ = ["NavigationEvalConfig", "eval_navigation", "open_eval_memory", "goal_reachability", "pick_destinations", "pick_starts", "score_run"]
 
 SUCCESS_MM, SUCCESS_DEG = 100.0, 10.0
 
@@ -93,6 +93,18 @@ def score_run(goal_true: np.ndarray, final_true: np.ndarray) -> dict:
     t_mm = float(np.hypot(err[0], err[1]) * 1000)
     r_deg = float(abs(math.degrees(err[2])))
     return {"translational_error_mm": t_mm, "rotational_error_deg": r_deg}
+
+
+def goal_reachability(oracle: Oracle, goal_base: np.ndarray, need_m: float) -> dict:
+    """Whether the robot can stand at a goal in the world as it is now
+    (oracle; furniture may have moved onto it): ``goal_clearance_m``, the
+    distance from the goal's base position to the nearest obstacle, and
+    ``goal_reachable``, that clearance above ``need_m`` (the body's radius
+    and the navigator's safety margin) on floor joined to the rest."""
+    clear = oracle.clearance_at(goal_base[0], goal_base[1])
+    r, c = oracle.spec.world_to_cell(goal_base[0], goal_base[1])
+    joined = bool(oracle.accessible_grid(need_m)[r, c])
+    return {"goal_clearance_m": clear, "goal_reachable": bool(clear > need_m and joined)}
 
 
 def pick_destinations(exp: VisualExperience, world: SimWorld, oracle: Oracle, base_truth: dict, min_features: int,
@@ -177,9 +189,10 @@ def _run_mission(world: SimWorld, oracle: Oracle, localizer: Localizer, cfg: Nav
     res = nav.navigate(goal_vid)
     sc = score_run(base_truth[goal_vid], oracle.robot_pose())
     bumps = len(robot.bumps)
+    reach = goal_reachability(oracle, base_truth[goal_vid], cfg.robot.base_radius_m + cfg.navigation.corridor_margin_m)
     ok = sc["translational_error_mm"] <= SUCCESS_MM and sc["rotational_error_deg"] <= SUCCESS_DEG and bumps == 0
     rec = {"label": label, "goal_view": goal_vid, "start_pose": list(start), **sc, "success": bool(ok),
-           "collisions": bumps, "reason": res.reason, "believed_reached": res.reached,
+           "collisions": bumps, "reason": res.reason, "believed_reached": res.reached, **reach,
            "relocalizations": res.relocalizations, "blocked_edges": res.blocked_edges, "corrections": res.corrections,
            "rejected_corrections": res.rejected_corrections, "avoidances": res.avoidances,
            "feedback_iterations": res.feedback_iterations, "plan": res.plan, "checkpoints": res.checkpoints,
@@ -213,31 +226,52 @@ def _long_missions(world: SimWorld, oracle: Oracle, exp: VisualExperience, cfg: 
     return missions
 
 
+def open_eval_memory(layout: str, seed: int, robot: RobotConfig, memory_dir, work_dir: Path, say, progress: bool,
+                     figures: bool = False) -> tuple[Path, VisualExperience, dict, dict]:
+    """The memory an evaluation navigates, opened read-only: ``memory_dir``
+    (memory.sqlite + truth.json from ``visnav explore``) or, when None, a
+    fresh exploration of the world into ``work_dir/memory``. Refuses a memory
+    of another world. Returns the folder, the memory and the true base and
+    camera poses of its views (world frame, (3,) each, keyed by view id)."""
+    if memory_dir is None:
+        from visnav.experiments.explore import ExploreConfig, run_explore  # noqa: PLC0415
+
+        memory_dir = Path(work_dir) / "memory"
+        say(f"no memory given: exploring {layout} seed {seed} first")
+        run_explore(ExploreConfig(layout=layout, seed=seed, robot=robot), memory_dir, progress=progress, figures=figures)
+    memory_dir = Path(memory_dir)
+    if not (memory_dir / "memory.sqlite").is_file() or not (memory_dir / "truth.json").is_file():
+        raise InvalidInputError(f"{memory_dir} needs memory.sqlite and truth.json (from visnav explore)")
+    try:
+        truth = json.loads((memory_dir / "truth.json").read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InvalidInputError(f"{memory_dir / 'truth.json'} is not readable JSON ({exc})") from None
+    exp = VisualExperience.open(memory_dir / "memory.sqlite", read_only=True)  # scoring never changes the memory
+    meta = exp.db.metadata
+    if meta.get("layout") not in (None, layout) or meta.get("seed") not in (None, seed):
+        exp.close()
+        raise InvalidInputError(f"the memory in {memory_dir} was built in {meta.get('layout')} seed {meta.get('seed')}, "
+                                f"not {layout} seed {seed}")
+    try:
+        base_truth = {vid: np.asarray(p, float) for vid, p in zip(exp.view_ids, truth["view_base_pose"], strict=True)}
+        cam_truth = {vid: np.asarray(p, float) for vid, p in zip(exp.view_ids, truth["view_camera_pose"], strict=True)}
+    except (KeyError, TypeError, ValueError) as exc:
+        exp.close()
+        raise InvalidInputError(f"{memory_dir / 'truth.json'} does not give a true pose for each of the memory's "
+                                f"{len(exp)} views ({exc})") from None
+    return memory_dir, exp, base_truth, cam_truth
+
+
 def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_dir=None, progress: bool = True) -> dict:
     """Run the protocol; writes the JSON (and figures into ``out_dir``)."""
     t_wall = time.perf_counter()
     say = Progress("eval navigation", progress)
     out = prepare_out_dir(out_dir) if out_dir is not None else None
-    if memory_dir is None:
-        from visnav.experiments.explore import ExploreConfig, run_explore  # noqa: PLC0415
-
-        if out is None and json_path is None:
-            raise InvalidInputError("eval navigation needs an output folder or a JSON path for the memory it explores")
-        memory_dir = (out or Path(json_path).parent) / "memory"
-        say(f"no memory given: exploring {cfg.layout} seed {cfg.seed} first")
-        run_explore(ExploreConfig(layout=cfg.layout, seed=cfg.seed, robot=cfg.robot), memory_dir, progress=progress,
-                    figures=out is not None)
-    memory_dir = Path(memory_dir)
-    if not (memory_dir / "memory.sqlite").is_file() or not (memory_dir / "truth.json").is_file():
-        raise InvalidInputError(f"{memory_dir} needs memory.sqlite and truth.json (from visnav explore)")
-    truth = json.loads((memory_dir / "truth.json").read_text())
-    exp = VisualExperience.open(memory_dir / "memory.sqlite", read_only=True)  # scoring never changes the memory
-    meta = exp.db.metadata
-    if meta.get("layout") not in (None, cfg.layout) or meta.get("seed") not in (None, cfg.seed):
-        raise InvalidInputError(f"the memory in {memory_dir} was built in {meta.get('layout')} seed {meta.get('seed')}, "
-                                f"not {cfg.layout} seed {cfg.seed}")
-    base_truth = {vid: np.asarray(p, float) for vid, p in zip(exp.view_ids, truth["view_base_pose"])}
-    cam_truth = {vid: np.asarray(p, float) for vid, p in zip(exp.view_ids, truth["view_camera_pose"])}
+    if memory_dir is None and out is None and json_path is None:
+        raise InvalidInputError("eval navigation needs an output folder or a JSON path for the memory it explores")
+    memory_dir, exp, base_truth, cam_truth = open_eval_memory(cfg.layout, cfg.seed, cfg.robot, memory_dir,
+                                                              out or Path(json_path or ".").parent, say, progress,
+                                                              figures=out is not None)
 
     world = SimWorld(cfg.layout, cfg.seed, cfg.options, robot_config=cfg.robot)
     oracle = Oracle(world)
@@ -265,6 +299,11 @@ def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_d
     result = {
         "cases": cases,
         "success_rate": float(np.mean([r["success"] for r in runs])) if runs else 0.0,
+        #: every run that missed, with whether its goal could be reached at all (oracle) and what the robot said
+        "misses": [{k: r[k] for k in ("label", "goal_view", "reason", "goal_reachable", "goal_clearance_m",
+                                      "translational_error_mm", "collisions")} for r in runs if not r["success"]],
+        "success_rate_reachable_goals": float(np.mean([r["success"] for r in runs if r["goal_reachable"]]))
+        if any(r["goal_reachable"] for r in runs) else None,
         "translational_error_mm_median": float(np.median(t_err)) if runs else None,
         "rotational_error_deg_median": float(np.median(r_err)) if runs else None,
         "collisions": int(sum(r["collisions"] for r in runs + missions)),

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from visnav.errors import InvalidInputError
+from visnav.experiments.eval_faults import FaultEvalConfig
 from visnav.experiments.eval_localization import LocalizationEvalConfig
 from visnav.experiments.eval_navigation import NavigationEvalConfig
 from visnav.experiments.explore import ExploreConfig
@@ -370,6 +371,19 @@ def _navigation_line(r: dict) -> str:
             f"and {r['rotational_error_deg_median']:.2f} deg, {r['collisions']} collisions")
 
 
+def _faults(cfg: FaultEvalConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.eval_faults import eval_faults  # noqa: PLC0415
+
+    return eval_faults(cfg, None, out, memory_dir=cfg.memory, progress=progress)
+
+
+def _faults_line(r: dict) -> str:
+    worst = min(r["faults"].items(), key=lambda kv: kv[1]["success_rate"])
+    return (f"eval faults: {len(r['faults'])} faults x {next(iter(r['faults'].values()))['runs']} missions, "
+            f"lowest success {worst[1]['success_rate']:.2f} ({worst[0]}), {r['collisions']} collisions, "
+            f"{r['false_arrivals']} false arrivals, memory {'unchanged' if r['memory_unchanged'] else 'CHANGED'}")
+
+
 def _exploration(cfg: ExplorationEvalConfig, out: Path, progress: bool) -> dict:
     from visnav.experiments.eval_exploration import eval_exploration  # noqa: PLC0415
 
@@ -460,6 +474,7 @@ for _stage in (
     Stage("eval vpr", VprEvalConfig, _vpr, _vpr_line, "place recognition on a real image set"),
     Stage("eval localization", LocalizationEvalConfig, _localization, _localization_line, "localization in a world"),
     Stage("eval navigation", NavigationEvalConfig, _navigation, _navigation_line, "Table 4.1 and long missions"),
+    Stage("eval faults", FaultEvalConfig, _faults, _faults_line, "navigation with sensors failing on the way"),
     Stage("eval exploration", ExplorationEvalConfig, _exploration, _exploration_line, "exploration over worlds"),
     Stage("eval servo-sim", ServoSimConfig, _servo_sim, _servo_sim_line, "the thesis's servo figures"),
     Stage("bench sim", BenchSimConfig, _bench_sim, _bench_sim_line, "rendering and physics speed"),
