@@ -287,7 +287,7 @@ def stage_config(args):
     from visnav.experiments.stages import STAGES  # noqa: PLC0415
 
     st = STAGES[args.stage]
-    tree = load_config_file(args.config) if args.config else {}
+    tree = load_config_file(args.config, args.stage) if args.config else {}
     tree = merge(merge(tree, _flag_overrides(args)), parse_assignments(args.set))
     missing = [k for k in REQUIRED.get(args.stage, ()) if not _has(tree, k)]
     if missing:

@@ -114,9 +114,10 @@ def apply_overrides(cfg, overrides: dict, *, prefix: str = ""):
     return dataclasses.replace(cfg, **changes)
 
 
-def load_config_file(path: str | Path) -> dict:
+def load_config_file(path: str | Path, stage: str | None = None) -> dict:
     """The nested mapping of a ``.toml`` config file, or the ``config`` of a
-    stage's ``result.json`` (so that a run can be repeated from its result)."""
+    stage's ``result.json`` (so that a run can be repeated from its result);
+    with ``stage``, a result file of another stage is refused."""
     p = Path(path)
     if not p.is_file():
         raise InvalidInputError(f"config file {p} does not exist")
@@ -125,6 +126,8 @@ def load_config_file(path: str | Path) -> dict:
             data = json.loads(p.read_text())
             if not isinstance(data, dict) or not isinstance(data.get("config"), dict):
                 raise InvalidInputError(f"{p} is not a visnav result file (it has no 'config' table)")
+            if stage is not None and data.get("stage") not in (None, stage):
+                raise InvalidInputError(f"{p} is the result of '{data.get('stage')}', not of '{stage}'")
             return data["config"]
         return tomllib.loads(p.read_text())
     except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as exc:

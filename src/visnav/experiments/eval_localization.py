@@ -402,15 +402,20 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
     truth_file = mem / "truth.json"
     if not truth_file.is_file():
         raise InvalidInputError(f"{mem} has no truth.json (the ground truth needed to score localization)")
-    truth = json.loads(truth_file.read_text())
-    view_cams = np.array(truth["view_camera_pose"])
-    traj = np.array(truth["trajectory"])
     exp = VisualExperience.open(mem / "memory.sqlite", read_only=True)  # scoring never changes the memory
     meta = exp.db.metadata
     if meta.get("layout") not in (None, cfg.layout) or meta.get("seed") not in (None, cfg.seed):
         exp.close()
         raise InvalidInputError(f"the memory in {mem} was built in {meta.get('layout')} seed {meta.get('seed')}, "
                                 f"not {cfg.layout} seed {cfg.seed}")
+    try:
+        truth = json.loads(truth_file.read_text())
+        view_cams = np.asarray(truth["view_camera_pose"], float).reshape(-1, 3)
+        traj = np.asarray(truth["trajectory"], float).reshape(-1, 3)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        exp.close()
+        raise InvalidInputError(f"{truth_file} does not give the views' camera poses and the trajectory "
+                                f"({type(exc).__name__}: {exc})") from None
     if exp.graph.number_of_edges() == 0:  # a teach memory from before teach routes stored their graph
         join_route_graph(exp, persist=False)
     localizer = Localizer(exp)

@@ -182,8 +182,8 @@ def write_results_doc(results_dir: str | Path, out_path: str | Path) -> Path:
     """Write the page for every result under ``results_dir`` to ``out_path``."""
     root = Path(results_dir)
     out = check_output_path(out_path, kind="file")
+    text = render_results(collect_results(root), root)  # the results are read before anything is made
     out.parent.mkdir(parents=True, exist_ok=True)
-    text = render_results(collect_results(root), root)
     tmp = out.with_suffix(out.suffix + ".tmp")
     tmp.write_text(text)
     tmp.replace(out)
