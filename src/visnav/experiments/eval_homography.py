@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import re
 import time
+import warnings
 from pathlib import Path
 
 import cv2
@@ -57,8 +58,10 @@ def find_pairs(folder: str | Path) -> tuple[Path, list[tuple[str, Path, np.ndarr
         if not h.is_file():
             raise InvalidInputError(f"{h} is not a file of a 3x3 matrix")
         try:
-            H = np.loadtxt(h).reshape(3, 3)
-        except (ValueError, OSError) as exc:  # a UnicodeDecodeError is a ValueError
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")  # an empty file is a warning of loadtxt's: here an error
+                H = np.loadtxt(h).reshape(3, 3)
+        except (ValueError, OSError, UserWarning) as exc:  # a UnicodeDecodeError is a ValueError
             raise InvalidInputError(f"{h} is not a 3x3 matrix of numbers: {exc}") from None
         cond = np.linalg.cond(H) if np.isfinite(H).all() else np.inf
         if not np.isfinite(cond) or cond > 1e12:
