@@ -79,7 +79,10 @@ def read_grey(p: Path, min_side: int = MIN_IMAGE_SIDE) -> np.ndarray:
 
 def _inside(path: Path, folder: Path, what: str, csv_path: Path, row: int) -> Path:
     """``path`` resolved, which must lie inside ``folder`` (a CSV may not point elsewhere)."""
-    p = path.resolve()
+    try:
+        p = path.resolve()
+    except (ValueError, OSError) as exc:  # a NUL byte in the name, a loop of links
+        raise InvalidInputError(f"{csv_path} row {row} names {what} that is not a usable path ({exc})") from None
     try:
         p.relative_to(folder.resolve())
     except ValueError:
