@@ -39,6 +39,15 @@ def test_demo_builds_the_image_database(tmp_path, gl_backend):
         stored = np.array([exp.info(v)["odom_pose"] for v in exp.view_ids])
         assert np.allclose(odo[0], 0.0, atol=0.02) and np.allclose(stored[0], odo[0])  # the first view anchors F
         assert np.abs(stored[:, :2] - odo[:, :2]).max() <= lc["max_shift_m"] + 1e-9
+        assert exp.graph.number_of_edges() >= len(exp) - 1  # the route joins the places
+        goal = [v for v in exp.view_ids if exp.info(v)["facing"] == "front"][-1]
+    truth = json.loads((tmp_path / "truth.json").read_text())
+    assert len(truth["view_base_pose"]) == len(truth["view_camera_pose"]) == summary["views"]
+    # a teach memory navigates like an explored one: from where the route began to its last place
+    from visnav.experiments.navigate import run_navigate
+
+    nav = run_navigate(tmp_path, "lab-open", 4, str(goal), tmp_path / "nav", progress=False)
+    assert nav["result"]["reached"] and nav["score"]["translational_error_mm"] < 100, nav["result"]["reason"]
 
 
 @pytest.mark.slow
