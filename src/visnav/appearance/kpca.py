@@ -28,13 +28,21 @@ import numpy as np
 
 from visnav.errors import InvalidInputError
 
-__all__ = ["KernelPCA", "gaussian_kernel"]
+__all__ = ["KernelPCA", "gaussian_kernel", "median_sigma"]
 
 
 def gaussian_kernel(A: np.ndarray, B: np.ndarray, sigma: float) -> np.ndarray:
     """``exp(-||a - b||^2 / (2 sigma^2))`` for all rows, shape (len(A), len(B))."""
     d2 = (A * A).sum(1)[:, None] + (B * B).sum(1)[None, :] - 2.0 * A @ B.T
     return np.exp(-np.maximum(d2, 0.0) / (2.0 * sigma * sigma))
+
+
+def median_sigma(X: np.ndarray) -> float:
+    """The kernel width of the median rule: the median distance between
+    two rows of ``X`` (N, D) (1.0 when they all coincide)."""
+    d2 = (X * X).sum(1)[:, None] + (X * X).sum(1)[None, :] - 2 * X @ X.T
+    iu = np.triu_indices(len(X), 1)
+    return float(np.sqrt(np.median(np.maximum(d2[iu], 0.0)))) or 1.0
 
 
 class KernelPCA:
@@ -66,12 +74,7 @@ class KernelPCA:
             raise InvalidInputError("kernel PCA needs at least 2 samples")
         if not (1 <= self.n_components <= N):
             raise InvalidInputError(f"n_components must be in [1, {N}], got {self.n_components}")
-        if self.sigma is None:
-            d2 = (X * X).sum(1)[:, None] + (X * X).sum(1)[None, :] - 2 * X @ X.T
-            iu = np.triu_indices(N, 1)
-            self.sigma_ = float(np.sqrt(np.median(np.maximum(d2[iu], 0.0)))) or 1.0
-        else:
-            self.sigma_ = float(self.sigma)
+        self.sigma_ = median_sigma(X) if self.sigma is None else float(self.sigma)
         K = gaussian_kernel(X, X, self.sigma_)
         self.K_fit_rows_ = K.mean(axis=0)
         self.K_fit_all_ = float(self.K_fit_rows_.mean())
