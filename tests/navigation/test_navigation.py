@@ -419,3 +419,26 @@ def test_eval_faults_reaches_the_goal_says_when_it_is_blocked_and_keeps_the_memo
     assert blocked["reason"].startswith("the goal cannot be reached now")
     assert r["memory_unchanged"] and r["memory_check"]["views"] == len(exp)
     assert (tmp_path / "faults.png").is_file() and json.loads((tmp_path / "faults.json").read_text())["runs"]
+
+
+def test_a_frame_that_repeats_the_last_image_after_the_robot_moved_is_not_registered(line_world):
+    """A frozen camera: the image of a moment ago stamped with the odometry
+    of now would fix the robot where it was. The navigator calls it stale
+    and does not register it; a new image after the same motion registers."""
+    from dataclasses import replace
+
+    from visnav.sim.robot import SimRobot
+
+    world, exp, truth, fronts = line_world
+    world.reset(tuple(truth[fronts[0]]))
+    robot = SimRobot(world, 3)
+    nav = Navigator(robot, exp)
+    first = robot.capture()
+    assert not nav.stale(first) and nav.register(fronts[0], first) is not None
+    robot.drive(0.2, 0.0, 0.5)
+    frozen = replace(first, timestamp_s=robot.time(), odom_pose=robot.odometry())
+    assert nav.stale(frozen) and nav.register(fronts[0], frozen) is None
+    assert not nav.stale(replace(first))  # standing still, the same image is no fault
+    fresh = robot.capture()
+    assert not nav.stale(fresh) and nav.register(fronts[0], fresh) is not None
+    assert nav.stale_frames == 1

@@ -166,7 +166,8 @@ def _run(kind: str, start: tuple, goal: int, run_seed: int, world: SimWorld, ora
            "schedule": None if fault is None else {"start_s": fault.start_s, "duration_s": fault.duration_s,
                                                   "sonar": fault.sonar},
            "injected": robot.log, "relocalizations": res.relocalizations, "blocked_edges": res.blocked_edges,
-           "avoidances": res.avoidances, "sim_time_s": res.time_s, "wall_time_s": res.wall_time_s}
+           "avoidances": res.avoidances, "stale_frames": res.stale_frames, "sim_time_s": res.time_s,
+           "wall_time_s": res.wall_time_s}
     # what counts as getting it right: the goal where a way is left; a safe stop saying so where none is
     rec["success"] = (rec["safe_stop"] and res.reason.startswith(UNREACHABLE)) if kind == "goal-blocked" \
         else rec["reached_goal"]

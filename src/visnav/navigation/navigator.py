@@ -188,6 +188,8 @@ class NavigationResult:
     blocked_edges: list = field(default_factory=list)
     corrections: int = 0
     rejected_corrections: int = 0
+    #: frames that repeated an earlier image although the robot moved (a frozen camera), not registered
+    stale_frames: int = 0
     avoidances: int = 0
     bumps: int = 0
     feedback_iterations: int = 0
@@ -248,6 +250,10 @@ class Navigator:
         self._fix_time, self._fix_path = 0.0, 0.0
         self._rejected_since_fix = 0
         self._blocked: set[frozenset] = set()  # view pairs whose edge plan() leaves out (blocked on the way)
+        self._good_frame: Frame | None = None  # the last frame that was not stale, and the last judged
+        self._judged: tuple = (None, False)
+        #: frames found stale (a frozen camera) and not registered
+        self.stale_frames = 0
 
     # ------------------------------------------------------------ estimates
     def pose_M(self, odom=None) -> np.ndarray:
@@ -263,9 +269,32 @@ class Navigator:
         """View ``vid`` was taken at this camera's tilt (its floor top view compares)."""
         return abs(self.exp.info(vid)["tilt_rad"] - self.mount.tilt_rad) < 1e-3
 
+    def stale(self, frame: Frame) -> bool:
+        """Whether ``frame`` repeats the last good frame's image bit for bit
+        although the base or the head moved since (more than 2 mm, or 0.2
+        degrees): a camera that stopped updating. A real sensor's noise never
+        repeats an image, and the simulator's rendering changes with any such
+        motion. A stale frame is not registered (it would fix the robot where
+        it was). Each frame is judged once."""
+        if frame is self._judged[0]:
+            return self._judged[1]
+        prev = self._good_frame
+        stale = False
+        if prev is not None and frame.image.shape == prev.image.shape:
+            d = relative(np.asarray(prev.odom_pose, float), np.asarray(frame.odom_pose, float))
+            moved = (math.hypot(d[0], d[1]) > 0.002 or abs(math.degrees(d[2])) > 0.2
+                     or abs(math.degrees(frame.pan_rad - prev.pan_rad)) > 0.2)
+            stale = moved and np.array_equal(frame.image, prev.image)
+        if not stale:
+            self._good_frame = frame
+        self._judged = (frame, stale)
+        self.stale_frames += int(stale)
+        return stale
+
     def register(self, vid: int, frame: Frame) -> PoseFix | None:
-        """Metric fix of the base from ``frame`` registered on view ``vid``'s floor, or None."""
-        if not self.registrable(vid):
+        """Metric fix of the base from ``frame`` registered on view ``vid``'s
+        floor, or None (also for a :meth:`stale` frame)."""
+        if not self.registrable(vid) or self.stale(frame):
             return None
         reg = self.matcher.register(vid, lambda: self.exp.view(vid).image, frame.image)
         if not reg.ok:
@@ -597,6 +626,7 @@ class Navigator:
             res.reason = str(exc)
             raise
         finally:
+            res.stale_frames = self.stale_frames
             res.time_s = self.robot.time() - (t_end - cfg.max_time_s)
             res.wall_time_s = time.perf_counter() - t_wall
             self.robot.drive(0.0, 0.0, cfg.period_s)
