@@ -236,6 +236,13 @@ def _add_benches(sub) -> None:
     _cfg(bmem, "--queries", "queries", type=int, help="queries per size (default 200)")
     _common(bmem, out=None, json=True)
     bmem.set_defaults(stage="bench memory")
+    blrn = bsub.add_parser("learning", help="incremental kernel PCA: one view's update against a batch refit at "
+                                            "500-10000 landmarks, and Fig. 5.5")
+    _cfg(blrn, "--sizes", "sizes", type=_ints, help="comma-separated model sizes in landmarks "
+                                                     "(default 500,1000,2000,5000,10000)")
+    _cfg(blrn, "--components", "n_components", type=int, help="components kept (default 10)")
+    _common(blrn, out=None, json=True)
+    blrn.set_defaults(stage="bench learning")
 
 
 def _add_docs(sub) -> None:

@@ -210,6 +210,24 @@ class BenchMemoryConfig:
             raise InvalidInputError(f"queries must be >= 1, got {self.queries}")
 
 
+@dataclass(frozen=True)
+class BenchLearningConfig:
+    #: model sizes, in landmarks (20 per view)
+    sizes: tuple[int, ...] = (500, 1000, 2000, 5000, 10000)
+    n_components: int = 10
+    #: view updates timed per size, and batch refits timed per size
+    updates: int = 10
+    refits: int = 1
+
+    def validate(self) -> None:
+        if not self.sizes or min(self.sizes) < 40 or max(self.sizes) > 50_000:
+            raise InvalidInputError(f"sizes must be between 40 and 50000 landmarks, got {self.sizes}")
+        if not 1 <= self.n_components <= min(self.sizes) - 1:
+            raise InvalidInputError(f"n_components must be in [1, {min(self.sizes) - 1}], got {self.n_components}")
+        if self.updates < 1 or self.refits < 1:
+            raise InvalidInputError("updates and refits must be >= 1")
+
+
 # ---------------------------------------------------------------- runs
 def _demo(cfg: DemoConfig, out: Path, progress: bool) -> dict:
     from visnav.experiments.demo import run_demo  # noqa: PLC0415
@@ -446,6 +464,21 @@ def _bench_memory_line(r: dict) -> str:
             f"{big['recall_difference']:+.3f}")
 
 
+def _bench_learning(cfg: BenchLearningConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.bench_learning import bench_learning  # noqa: PLC0415
+
+    return bench_learning(None, out, sizes=cfg.sizes, n_components=cfg.n_components, updates=cfg.updates,
+                          refits=cfg.refits, progress=progress)
+
+
+def _bench_learning_line(r: dict) -> str:
+    at = f", {r['ratio_at_2000']:.4f} x the refit at 2000" if r["ratio_at_2000"] is not None else ""
+    growth = f", cost growing as N^{r['growth_exponent']:.2f}" if r["growth_exponent"] is not None else ""
+    big = r["sizes"][-1]
+    return (f"bench learning: one view's update {big['update_ms_median']:.1f} ms at {big['landmarks']} landmarks"
+            f"{at}{growth}")
+
+
 def _check_teach(cfg: TeachConfig) -> None:
     check_world(cfg.layout, cfg.seed, cfg.options, cfg.robot)
 
@@ -479,6 +512,8 @@ for _stage in (
     Stage("eval servo-sim", ServoSimConfig, _servo_sim, _servo_sim_line, "the thesis's servo figures"),
     Stage("bench sim", BenchSimConfig, _bench_sim, _bench_sim_line, "rendering and physics speed"),
     Stage("bench geometry", BenchGeometryConfig, _bench_geometry, _bench_geometry_line, "decomposition, servo time"),
+    Stage("bench learning", BenchLearningConfig, _bench_learning, _bench_learning_line,
+          "incremental KPCA update against a refit"),
     Stage("bench memory", BenchMemoryConfig, _bench_memory, _bench_memory_line, "retrieval latency and size"),
 ):
     register(_stage)
