@@ -43,6 +43,8 @@ _EXPORTS = {
     "view_path": "visnav.planning",
     "Robot": "visnav.robot",
     "Frame": "visnav.robot",
+    "FaultyRobot": "visnav.robot.faults",
+    "IncrementalKernelPCA": "visnav.appearance.ikpca",
     "CameraMount": "visnav.robot",
     "TemplateFloor": "visnav.vision.floor",
     "SimWorld": "visnav.sim.world",

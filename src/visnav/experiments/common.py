@@ -168,5 +168,9 @@ class TruthRecorder:
         rep = self._r.drive(*a, **kw)
         self.track.append(self._o.robot_pose().tolist())
         if rep.bumped:
-            self.bumps.append({"pose": self.track[-1], "v": rep.v_mps, "omega": rep.omega_radps, "t": self._r.time()})
+            bump = {"pose": self.track[-1], "v": rep.v_mps, "omega": rep.omega_radps, "t": self._r.time()}
+            person = self._o.person_position()
+            if person is not None:  # was it the walking person? (centre distance, m)
+                bump["person_distance_m"] = float(np.hypot(*(person - np.asarray(self.track[-1][:2]))))
+            self.bumps.append(bump)
         return rep
