@@ -109,3 +109,19 @@ def test_bad_input_is_refused_and_changes_nothing():
         IncrementalKernelPCA(theta=1.5).fit(X)
     with pytest.raises(InvalidInputError, match="at least 2"):
         IncrementalKernelPCA().fit(X[:1])
+
+
+def test_the_state_goes_to_arrays_and_back_and_learning_goes_on_the_same():
+    from visnav.appearance.models import make_model, model_from_state, model_state
+    from visnav.errors import StoreError
+
+    X = _data(60, seed=4)
+    a = make_model("ikpca", 6, sigma=SIGMA).fit(X[:30])
+    params, arrays = model_state(a)
+    b = model_from_state(params, {k: v.copy() for k, v in arrays.items()})
+    a.partial_fit(X[30:45])
+    b.partial_fit(X[30:45])
+    assert np.allclose(a.transform(X), b.transform(X), atol=1e-12) and b.n_samples_seen_ == 45
+    broken = dict(arrays, coef=arrays["coef"][:-1])
+    with pytest.raises(StoreError, match="incomplete"):
+        model_from_state(params, broken)
