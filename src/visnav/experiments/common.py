@@ -14,7 +14,8 @@ import numpy as np
 
 from visnav.errors import InvalidInputError
 
-__all__ = ["prepare_out_dir", "write_json", "versions", "Progress", "Heartbeat", "jsonable", "TruthRecorder"]
+__all__ = ["prepare_out_dir", "write_json", "versions", "Progress", "Heartbeat", "jsonable", "TruthRecorder",
+           "check_world"]
 
 
 def prepare_out_dir(path: str | Path) -> Path:
@@ -135,6 +136,22 @@ class Heartbeat:
         if self.enabled:
             self._stop.set()
             self._thread.join(timeout=2.0)
+
+
+def check_world(layout: str, seed: int, options=None, robot=None) -> None:
+    """InvalidInputError unless ``layout`` is known, ``seed >= 0`` and the
+    options (a ``WorldOptions``) and the robot's camera (a ``RobotConfig``)
+    are valid."""
+    from visnav.sim.layouts import LAYOUTS  # noqa: PLC0415
+
+    if layout not in LAYOUTS:
+        raise InvalidInputError(f"unknown layout {layout!r}; choose one of {', '.join(LAYOUTS)}")
+    if not isinstance(seed, int) or seed < 0:
+        raise InvalidInputError(f"seed must be an integer >= 0, got {seed!r}")
+    if options is not None:
+        options.validate()
+    if robot is not None:
+        robot.camera.validate()
 
 
 class TruthRecorder:

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from visnav.errors import InvalidInputError
-from visnav.experiments.common import Progress, TruthRecorder, prepare_out_dir, versions, write_json
+from visnav.experiments.common import Progress, TruthRecorder, check_world, prepare_out_dir, versions, write_json
 from visnav.experiments.eval_navigation import SUCCESS_DEG, SUCCESS_MM, open_eval_memory, pick_destinations, score_run
 from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
@@ -75,12 +75,9 @@ class FaultEvalConfig:
     memory: str | None = None
 
     def validate(self) -> None:
-        from visnav.sim.layouts import LAYOUTS  # noqa: PLC0415
-
-        if self.layout not in LAYOUTS:
-            raise InvalidInputError(f"unknown layout {self.layout!r}; choose one of {', '.join(LAYOUTS)}")
-        if self.seed < 0 or self.runs_per_fault < 1:
-            raise InvalidInputError("seed must be >= 0 and runs_per_fault >= 1")
+        check_world(self.layout, self.seed, self.options, self.robot)
+        if self.runs_per_fault < 1:
+            raise InvalidInputError(f"runs_per_fault must be >= 1, got {self.runs_per_fault}")
         unknown = [f for f in self.faults if f not in ALL_FAULTS]
         if unknown or not self.faults:
             raise InvalidInputError(f"unknown fault {', '.join(unknown) or '(none given)'}; choose among "
@@ -90,8 +87,6 @@ class FaultEvalConfig:
             if not 0 < lo <= hi:
                 raise InvalidInputError(f"{name} must be a range 0 < lo <= hi, got {(lo, hi)}")
         self.fault.validate()
-        self.options.validate()
-        self.robot.camera.validate()
         self.navigation.validate()
 
 

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from visnav.errors import InvalidInputError
-from visnav.experiments.common import Progress, TruthRecorder, prepare_out_dir, versions, write_json
+from visnav.experiments.common import Progress, TruthRecorder, check_world, prepare_out_dir, versions, write_json
 from visnav.geometry.pose import relative
 from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
@@ -74,16 +74,9 @@ class NavigationEvalConfig:
     memory: str | None = None
 
     def validate(self) -> None:
-        from visnav.sim.layouts import LAYOUTS  # noqa: PLC0415
-
-        if self.layout not in LAYOUTS:
-            raise InvalidInputError(f"unknown layout {self.layout!r}; choose one of {', '.join(LAYOUTS)}")
-        if self.seed < 0:
-            raise InvalidInputError(f"seed must be >= 0, got {self.seed}")
+        check_world(self.layout, self.seed, self.options, self.robot)
         if min(self.destinations, self.starts_per_destination) < 1 or self.missions < 0:
             raise InvalidInputError("destinations and starts must be >= 1, missions >= 0")
-        self.options.validate()
-        self.robot.camera.validate()
         self.navigation.validate()
 
 

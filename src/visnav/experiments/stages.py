@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from visnav.errors import InvalidInputError
+from visnav.experiments.common import check_world
 from visnav.experiments.eval_faults import FaultEvalConfig
 from visnav.experiments.eval_localization import LocalizationEvalConfig
 from visnav.experiments.eval_navigation import NavigationEvalConfig
@@ -28,20 +29,6 @@ from visnav.sim.config import RobotConfig, WorldOptions
 __all__ = ["STAGES", "DemoConfig", "NavigateConfig", "MemoryConfig", "CloseLoopsConfig", "WorldShowConfig",
            "HomographyEvalConfig", "VprEvalConfig", "ExplorationEvalConfig", "ServoSimConfig", "BenchSimConfig",
            "BenchGeometryConfig", "BenchMemoryConfig", "check_world"]
-
-
-def check_world(layout: str, seed: int, options: WorldOptions | None = None, robot: RobotConfig | None = None) -> None:
-    """InvalidInputError unless ``layout`` is known, ``seed >= 0`` and the options and camera are valid."""
-    from visnav.sim.layouts import LAYOUTS  # noqa: PLC0415
-
-    if layout not in LAYOUTS:
-        raise InvalidInputError(f"unknown layout {layout!r}; choose one of {', '.join(LAYOUTS)}")
-    if not isinstance(seed, int) or seed < 0:
-        raise InvalidInputError(f"seed must be an integer >= 0, got {seed!r}")
-    if options is not None:
-        options.validate()
-    if robot is not None:
-        robot.camera.validate()
 
 
 def _memory_file(memory: str) -> Path:
