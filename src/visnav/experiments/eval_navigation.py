@@ -49,7 +49,7 @@ from visnav.sim.config import RobotConfig, WorldOptions, config_to_dict
 from visnav.sim.layouts import GRID_RESOLUTION
 from visnav.sim.oracle import Oracle
 from visnav.sim.robot import SimRobot
-from visnav.sim.world import SimWorld
+from visnav.sim.world import PERSON_RADIUS, SimWorld
 
 __all__ = ["NavigationEvalConfig", "eval_navigation", "open_eval_memory", "goal_reachability", "pick_destinations", "pick_starts", "score_run"]
 
@@ -134,14 +134,19 @@ def pick_destinations(exp: VisualExperience, world: SimWorld, oracle: Oracle, ba
 
 def pick_starts(world: SimWorld, oracle: Oracle, goal_base: np.ndarray, goal_cam_heading: float, n: int,
                 rng: np.random.Generator, distance_m=(0.8, 1.0), clearance_m: float = 0.35) -> list[tuple]:
-    """Start base poses for one destination (the protocol's item 3)."""
+    """Start base poses for one destination (the protocol's item 3). With a
+    walking person, a start is also ``clearance_m`` clear of where the
+    person stands when a run begins (the start of its walk)."""
     acc = oracle.accessible_grid(clearance_m)
     spec = world.spec
+    person = spec.person_path[0] if spec.person_path is not None else None
     starts = []
     for _ in range(2000):
         r, beta, delta = rng.uniform(*distance_m), rng.uniform(-1.05, 1.05), rng.uniform(-0.52, 0.52)
         a = goal_cam_heading + math.pi + beta
         sx, sy = goal_base[0] + r * math.cos(a), goal_base[1] + r * math.sin(a)
+        if person is not None and math.hypot(sx - person[0], sy - person[1]) < PERSON_RADIUS + clearance_m:
+            continue
         rr, cc = spec.world_to_cell(np.linspace(sx, goal_base[0], 25), np.linspace(sy, goal_base[1], 25))
         inside = (rr >= 0) & (rr < acc.shape[0]) & (cc >= 0) & (cc < acc.shape[1])
         if inside.all() and acc[rr, cc].all():
@@ -205,8 +210,13 @@ def _long_missions(world: SimWorld, oracle: Oracle, exp: VisualExperience, cfg: 
     for vid in exp.view_ids:
         places.setdefault(exp.info(vid)["place"], vid)
     place_ids = sorted(places)
-    for m in range(cfg.missions if len(place_ids) > 1 else 0):
-        a, b = rng.choice(place_ids, 2, replace=False)
+    person = world.spec.person_path[0] if world.spec.person_path is not None else None
+    clear = [p for p in place_ids if person is None or math.hypot(base_truth[places[p]][0] - person[0],
+                                                                  base_truth[places[p]][1] - person[1])
+             >= PERSON_RADIUS + cfg.clearance_m]  # a start not where the walking person stands at first
+    for m in range(cfg.missions if len(place_ids) > 1 and clear else 0):
+        a = rng.choice(clear)
+        b = rng.choice([p for p in place_ids if p != a])
         goal_vid = dests[m % len(dests)] if exp.info(dests[m % len(dests)])["place"] != a else places[b]
         start = base_truth[places[a]]
         rec = run(tuple(start), goal_vid, f"mission {m}: place {a} -> view {goal_vid}")
