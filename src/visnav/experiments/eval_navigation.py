@@ -215,8 +215,11 @@ def _long_missions(world: SimWorld, oracle: Oracle, exp: VisualExperience, cfg: 
                                                                   base_truth[places[p]][1] - person[1])
              >= PERSON_RADIUS + cfg.clearance_m]  # a start not where the walking person stands at first
     for m in range(cfg.missions if len(place_ids) > 1 and clear else 0):
-        a = rng.choice(clear)
-        b = rng.choice([p for p in place_ids if p != a])
+        if person is None:
+            a, b = rng.choice(place_ids, 2, replace=False)
+        else:
+            a = rng.choice(clear)
+            b = rng.choice([p for p in place_ids if p != a])
         goal_vid = dests[m % len(dests)] if exp.info(dests[m % len(dests)])["place"] != a else places[b]
         start = base_truth[places[a]]
         rec = run(tuple(start), goal_vid, f"mission {m}: place {a} -> view {goal_vid}")
