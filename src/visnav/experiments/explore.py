@@ -32,7 +32,7 @@ from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, TruthRecorder, prepare_out_dir, versions, write_json
 from visnav.exploration.explorer import ExplorerConfig, explore
 from visnav.geometry.ground import floor_points, horizon_row
-from visnav.geometry.pose import compose, inverse, relative, wrap_angle
+from visnav.geometry.pose import apply, compose, inverse, relative, wrap_angle
 from visnav.memory.experience import VisualExperience
 from visnav.sim.config import RobotConfig, WorldOptions, config_to_dict
 from visnav.sim.oracle import Oracle
@@ -267,25 +267,12 @@ def _pose_errors(exp, truth_views: list[dict], world_from_F: np.ndarray) -> dict
 def _figures(world, oracle, exp, emap, res, robot, truth_views, seen, world_from_F, gc, template, out: Path) -> None:
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    from visnav.experiments.figures import draw_floor_map  # noqa: PLC0415
+    from visnav.experiments.figures import draw_floor_map, floor_legend_handles  # noqa: PLC0415
 
-    # Fig. 3.5-like: original, correlated, segmented, floor (template) and geometric context
-    world.place_robot(truth_views[0]["base"], truth_views[0]["pan"])
-    img = world.render("head")
-    mask_t, corr, seg = template.segment(img, refresh=False, return_steps=True)
-    mask_gc = gc.segment(img)
-    fig, axes = plt.subplots(1, 5, figsize=(15, 2.6))
-    for a, (im, title) in zip(axes, [(img, "original"), (corr, "correlated (eq. 3.1)"), (seg % 20, "segmented"),
-                                     (mask_t, "floor (white): template"), (mask_gc, "floor (white): geometric context")]):
-        a.imshow(im, cmap="gray" if im.ndim == 2 and title != "segmented" else None)
-        a.set_title(title, fontsize=9)
-        a.axis("off")
-    fig.tight_layout()
-    fig.savefig(out / "horizons.png", dpi=110)
-    plt.close(fig)
+    _plot_horizons(world, exp, truth_views[0], gc, template, out / "horizons.png")
 
     # the explored map: oracle floor, seen floor, true trajectory, places and graph
-    fig, ax = plt.subplots(figsize=(8, 7))
+    fig, ax = plt.subplots(figsize=(10.5, 7))
     draw_floor_map(oracle.spec, ax)
     X, Y = oracle.spec.cell_centers()
     ax.scatter(X[seen], Y[seen], s=1, color="#9ecae1", label="floor seen by stored views")
@@ -299,24 +286,96 @@ def _figures(world, oracle, exp, emap, res, robot, truth_views, seen, world_from
     for tv in fronts:
         x, y, th = tv["base"]
         ax.plot(x, y, "^", color="#d62728", ms=5)
-    ax.plot([], [], "^", color="#d62728", label="places (front view)")
-    ax.plot([], [], "-", color="#2ca02c", label="graph edges")
-    ax.legend(loc="upper left", fontsize=7, framealpha=0.85)
-    ax.set_title(f"exploration: {oracle.spec.layout} seed {oracle.spec.seed}, {len(fronts)} places, {res.reason}")
+    ax.plot([], [], "^", color="#d62728", label="a place's front view (true pose)")
+    ax.plot([], [], "-", color="#2ca02c", label="graph edges between front views")
+    handles = ax.get_legend_handles_labels()[0] + floor_legend_handles()
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    ax.set_title(f"exploration: {oracle.spec.layout} seed {oracle.spec.seed}: {res.places} places, {res.views} views"
+                 f" ({res.reason}); world frame")
     fig.tight_layout()
     fig.savefig(out / "map.png", dpi=120)
     plt.close(fig)
 
-    # the explorer's own map (frame F)
+    _plot_explorer_map(oracle, emap, world_from_F, out / "frontier_map.png")
+
+
+def _plot_horizons(world, exp, view: dict, gc, template, path: Path) -> None:
+    """Figs. 3.4-3.5: what the explorer makes of one stored view -- the image
+    with the horizon, the free-space boundary and distances to it
+    (eqs. 3.2-3.3), the template correlation (eq. 3.1) with its scale, the
+    segmentation, and both floor masks."""
+    from visnav.experiments.figures import plt  # noqa: PLC0415
+    from visnav.geometry.ground import floor_distance_bearing, horizon_row  # noqa: PLC0415
+    from visnav.vision.floor import floor_boundary  # noqa: PLC0415
+
+    world.place_robot(view["base"], view["pan"])
+    img = world.render("head")
+    mask_t, corr, seg = template.segment(img, refresh=False, return_steps=True)
+    mask_gc = gc.segment(img)
+    K, h, tilt = exp.intrinsics.K, exp.camera_height_m, exp.camera_tilt_rad
+    fig, axes = plt.subplots(1, 5, figsize=(17, 3.3))
+    a = axes[0]
+    a.imshow(img)
+    hr = horizon_row(K, tilt)
+    if 0 <= hr < img.shape[0]:
+        a.axhline(hr, color="#ffd92f", ls="--", lw=1, label="horizon")
+    cols, rows = floor_boundary(mask_gc, step=4)
+    ok = rows >= 0
+    a.plot(cols[ok], rows[ok], "-", color="#e41a1c", lw=1.2, label="free-space boundary")
+    picks = np.flatnonzero(ok)[:: max(1, ok.sum() // 4)][:4]
+    d, _ = floor_distance_bearing(np.column_stack([cols[picks], rows[picks]]), K, h, tilt)
+    for c, r, dist in zip(cols[picks], rows[picks], d):
+        if np.isfinite(dist):
+            a.annotate(f"{dist:.1f} m", (c, r), xytext=(0, -12), textcoords="offset points", color="white",
+                       fontsize=7, ha="center", bbox={"boxstyle": "round", "fc": "#e41a1c", "ec": "none", "pad": 0.15})
+    a.legend(loc="lower left", fontsize=6, framealpha=0.8)
+    a.set_title("image; distances by eq. 3.2", fontsize=9)
+    im = axes[1].imshow(corr, cmap="viridis")
+    fig.colorbar(im, ax=axes[1], fraction=0.046, pad=0.02)
+    axes[1].set_title("correlation with the floor template (eq. 3.1)", fontsize=9)
+    axes[2].imshow(seg % 20, cmap="tab20")
+    axes[2].set_title("segmented", fontsize=9)
+    for a, m, title in ((axes[3], mask_t, "floor (white): template"), (axes[4], mask_gc, "floor (white): geometric context")):
+        a.imshow(m, cmap="gray", vmin=0, vmax=1)
+        a.set_title(title, fontsize=9)
+    for a in axes:  # frames, no ticks: every panel is an image of the same size
+        a.set_xticks([])
+        a.set_yticks([])
+    info = exp.info(view["id"])
+    fig.suptitle(f"view #{view['id']} (place {info['place']}, {info['facing']}, pan "
+                 f"{np.degrees(view['pan']):.0f} deg)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _plot_explorer_map(oracle, emap, world_from_F: np.ndarray, path: Path) -> None:
+    """The explorer's own evidence map (built in its odometry frame F from
+    images and sonar), drawn in the world frame through ``world_from_F`` over
+    the true walls: free and obstacle cells, and the frontiers left."""
+    from visnav.experiments.figures import draw_floor_map, floor_legend_handles, plt  # noqa: PLC0415
+    from visnav.exploration.grid import FREE, OBSTACLE  # noqa: PLC0415
+
     st = emap.state()
-    rows, cols = np.nonzero(st)
-    if len(rows):
-        sl = (slice(rows.min(), rows.max() + 1), slice(cols.min(), cols.max() + 1))
-        fig, ax = plt.subplots(figsize=(6, 6))
-        ax.imshow(st[sl], origin="lower", cmap="viridis")
-        ax.set_title("explorer's map (0 unknown, 1 free, 2 obstacle), frame F")
-        ax.axis("off")
-        fig.tight_layout()
-        fig.savefig(out / "frontier_map.png", dpi=110)
-        plt.close(fig)
+    fig, ax = plt.subplots(figsize=(10.5, 7))
+    draw_floor_map(oracle.spec, ax, items=False)
+    for value, colour, label in ((FREE, "#74c476", "free (explorer's map)"),
+                                 (OBSTACLE, "#252525", "obstacle (explorer's map)")):
+        r, c = np.nonzero(st == value)
+        if len(r):
+            P = apply(world_from_F, emap.center(r, c))
+            ax.scatter(P[:, 0], P[:, 1], s=2, marker="s", color=colour, label=label, linewidths=0)
+    fronts = emap.frontier_clusters()
+    if fronts:
+        P = apply(world_from_F, emap.center(*np.vstack(fronts).T))
+        ax.scatter(P[:, 0], P[:, 1], s=4, color="#fd8d3c", label="frontier left", linewidths=0)
+    handles = ax.get_legend_handles_labels()[0] + floor_legend_handles()[:3]
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False,
+              markerscale=4)
+    ax.set_title(f"explorer's map of {oracle.spec.layout} seed {oracle.spec.seed} "
+                 f"({emap.config.resolution_m * 100:.0f} cm cells, built in odometry frame F, drawn in the world frame)",
+                 fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 

@@ -55,6 +55,18 @@ def draw_floor_map(spec: WorldSpec, ax=None, *, items: bool = True):
     return ax
 
 
+def floor_legend_handles() -> list:
+    """Legend entries for what :func:`draw_floor_map` draws: free floor,
+    floor under furniture, walls and outside, furniture outlines."""
+    from matplotlib.lines import Line2D  # noqa: PLC0415
+    from matplotlib.patches import Patch  # noqa: PLC0415
+
+    return [Patch(facecolor="white", edgecolor="#999999", label="free floor"),
+            Patch(facecolor=plt.cm.gray(0.75), label="floor under furniture"),
+            Patch(facecolor=plt.cm.gray(0.35), label="walls, outside"),
+            Line2D([], [], color=_KIND_COLOURS.get("desk", "#888888"), lw=1, label="furniture outline")]
+
+
 def save_mosaic(images: list[np.ndarray], captions: list[str], path: str | Path, cols: int = 6) -> Path:
     """Save a grid of images with captions as a PNG."""
     n = max(1, len(images))
