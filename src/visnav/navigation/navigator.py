@@ -142,6 +142,7 @@ class NavigationConfig:
     reverse_stop_m: float = 0.1
     obstacle_wait_s: float = 4.0
     avoid_drive_m: float = 0.4
+    #: detours (backing off, a free heading) allowed on one plan before its way counts as blocked
     max_avoidances: int = 10
     #: headings (deg, base frame) a detour may take; the front sonars see them
     detour_headings_deg: tuple[float, ...] = tuple(range(-75, 76, 15))
@@ -249,6 +250,7 @@ class Navigator:
         self._path_m = 0.0  # odometry path driven (m)
         self._fix_time, self._fix_path = 0.0, 0.0
         self._rejected_since_fix = 0
+        self._plan_avoidances = 0  # detours on the current plan (max_avoidances)
         self._blocked: set[frozenset] = set()  # view pairs whose edge plan() leaves out (blocked on the way)
         self._good_frame: Frame | None = None  # the last frame that was not stale, and the last judged
         self._judged: tuple = (None, False)
@@ -524,10 +526,12 @@ class Navigator:
         direction of the current target (:meth:`free_heading`; if none, turn
         the body a quarter turn each way and look again) and drive
         ``avoid_drive_m`` along it; the steering then takes the robot on.
-        False after ``max_avoidances``."""
+        False after ``max_avoidances`` detours on one plan (each new plan,
+        after a blocked edge or a relocalization, has as many again)."""
         cfg = self.cfg
         res.avoidances += 1
-        if res.avoidances > cfg.max_avoidances:
+        self._plan_avoidances += 1
+        if self._plan_avoidances > cfg.max_avoidances:
             return False
         self._drive_checked(-0.15, reverse_m)
         need = cfg.sonar_stop_m + cfg.avoid_drive_m
@@ -694,6 +698,7 @@ class Navigator:
 
     def _run_plan(self, checkpoints: list[int], res: NavigationResult, t_end: float) -> str:
         cfg = self.cfg
+        self._plan_avoidances = 0
         goal = checkpoints[-1]
         goal_M = self._view_pose(goal)
         last_corr = self.robot.time()
