@@ -331,8 +331,8 @@ def _plot_horizons(world, exp, view: dict, gc, template, path: Path) -> None:
     a.legend(loc="lower left", fontsize=6, framealpha=0.8)
     a.set_title("image; distances by eq. 3.2", fontsize=9)
     im = axes[1].imshow(corr, cmap="viridis")
-    fig.colorbar(im, ax=axes[1], fraction=0.046, pad=0.02)
-    axes[1].set_title("correlation with the floor template (eq. 3.1)", fontsize=9)
+    fig.colorbar(im, ax=axes[1], fraction=0.046, pad=0.02, label="mean squared difference (Lab)")
+    axes[1].set_title("difference from the floor template (eq. 3.1)", fontsize=9)
     axes[2].imshow(seg % 20, cmap="tab20")
     axes[2].set_title("segmented", fontsize=9)
     for a, m, title in ((axes[3], mask_t, "floor (white): template"), (axes[4], mask_gc, "floor (white): geometric context")):
