@@ -31,6 +31,34 @@ def _save_rgb(path: Path, img: np.ndarray) -> None:
     cv2.imwrite(str(path), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
 
 
+def _plot_labels(image: np.ndarray, labels: np.ndarray, world: str, path: Path) -> None:
+    """The front view beside the oracle's class of each of its pixels
+    (:data:`visnav.sim.oracle.LABELS`), with a legend of the classes."""
+    from matplotlib.patches import Patch  # noqa: PLC0415
+
+    from visnav.experiments.figures import plt  # noqa: PLC0415
+    from visnav.sim.oracle import LABELS  # noqa: PLC0415
+
+    colour = np.zeros(labels.shape + (3,), np.uint8)
+    known = labels < len(_LABEL_COLOURS)
+    colour[known] = _LABEL_COLOURS[labels[known]]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), layout="constrained")
+    axes[0].imshow(image)
+    axes[0].set_title("front view", fontsize=9)
+    axes[1].imshow(colour)
+    axes[1].set_title("ground-truth class of each pixel (oracle)", fontsize=9)
+    for a in axes:
+        a.set_xticks([])
+        a.set_yticks([])
+    present = sorted(int(v) for v in np.unique(labels))
+    handles = [Patch(facecolor=(_LABEL_COLOURS[v] / 255.0) if v < len(_LABEL_COLOURS) else "black",
+                     label=LABELS.get(v, str(v))) for v in present]
+    fig.legend(handles=handles, loc="outside right center", fontsize=8, frameon=False)
+    fig.suptitle(world, fontsize=10)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def show_world(layout: str, seed: int, out_dir: str | Path, *, options: WorldOptions | None = None,
                robot: RobotConfig | None = None, progress: bool = True) -> dict:
     """Render and save the pictures of one world; returns the world summary."""
@@ -59,11 +87,7 @@ def show_world(layout: str, seed: int, out_dir: str | Path, *, options: WorldOpt
         bot.set_pan_tilt(pan, tilt)
         _save_rgb(out / f"view_pan{deg:03d}.png", bot.capture().image)
     bot.set_pan_tilt(0.0, tilt)
-    labels = oracle.pixel_labels()
-    colour = np.zeros(labels.shape + (3,), np.uint8)
-    known = labels < len(_LABEL_COLOURS)
-    colour[known] = _LABEL_COLOURS[labels[known]]
-    _save_rgb(out / "labels_front.png", colour)
+    _plot_labels(bot.capture().image, oracle.pixel_labels(), f"{layout} seed {seed}", out / "labels_front.png")
     summary = {
         "layout": layout,
         "seed": seed,
