@@ -110,13 +110,15 @@ def run_navigate(memory_dir, layout: str, seed: int, goal: str, out_dir, *, star
     say(f"goal: view {goal_vid} ({how['goal']}); start {np.round(oracle.robot_pose(), 2).tolist()}")
     nav = Navigator(tracked, exp, config, progress=say)
     res = nav.navigate(goal_vid)
+    tracked.set_pan_tilt(exp.info(goal_vid)["pan_rad"], exp.info(goal_vid)["tilt_rad"])  # look as the goal view did
+    arrival = tracked.capture().image
     summary = {"goal": how, "result": res.to_dict(), "collisions": len(tracked.bumps), "true_path": tracked.path,
                "world": {"layout": layout, "seed": seed, "options": config_to_dict(options or WorldOptions())},
                "versions": versions()}
     if base_truth:
         summary["score"] = score_run(base_truth[goal_vid], oracle.robot_pose())
     write_json(out / "navigation.json", summary)
-    _figure(world, exp, summary, base_truth, goal_vid, out / "navigation.png")
+    _figure(world, exp, summary, base_truth, goal_vid, arrival, out / "navigation.png")
     exp.close()
     world.close()
     sc = summary.get("score")
@@ -141,29 +143,38 @@ def _base_truth(memory_dir: Path, exp: VisualExperience) -> dict:
         raise InvalidInputError(f"{path} does not give a true base pose for each view ({exc})") from None
 
 
-def _figure(world, exp, summary, base_truth, goal_vid, path) -> None:
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+def _figure(world, exp, summary, base_truth, goal_vid, arrival, path) -> None:
+    """The mission on the floor map (world frame) and the goal view beside
+    what the robot saw on arrival, its head turned as the view's was."""
+    from matplotlib.lines import Line2D  # noqa: PLC0415
 
-    from visnav.experiments.figures import draw_floor_map  # noqa: PLC0415
+    from visnav.experiments.figures import draw_floor_map, floor_legend_handles, plt  # noqa: PLC0415
 
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 5.5), gridspec_kw={"width_ratios": [2, 1]})
+    fig = plt.figure(figsize=(13, 6), layout="constrained")
+    gs = fig.add_gridspec(2, 2, width_ratios=[2, 1])
+    ax = fig.add_subplot(gs[:, 0])
     draw_floor_map(world.spec, ax)
     P = np.array(summary["true_path"])
     ax.plot(P[:, 0], P[:, 1], "-", color="#1f77b4", lw=1.5, label="executed (ground truth)")
     cps = summary["result"]["checkpoints"]
+    handles = []
     if base_truth:
         C = np.array([base_truth[v][:2] for v in cps])
         ax.plot(C[:, 0], C[:, 1], "s--", color="#ff7f0e", ms=5, lw=0.8, label="planned checkpoints")
         gx, gy, gth = base_truth[goal_vid]
         ax.arrow(gx, gy, 0.3 * math.cos(gth), 0.3 * math.sin(gth), width=0.03, color="k", length_includes_head=True)
-    ax.plot(*P[0], "o", color="#1f77b4")
-    ax.legend(loc="upper left", fontsize=7)
+        handles.append(Line2D([], [], color="k", marker=">", lw=0, ms=8, label="goal view's base pose"))
+    ax.plot(*P[0], "o", color="#1f77b4", label="start")
+    ax.legend(handles=ax.get_legend_handles_labels()[0] + handles + floor_legend_handles(), loc="upper left",
+              fontsize=7, framealpha=0.85)
     sc = summary.get("score")
     ax.set_title(f"navigate to view {goal_vid}: {summary['result']['reason']}"
-                 + (f", {sc['translational_error_mm']:.0f} mm / {sc['rotational_error_deg']:.1f} deg" if sc else ""))
-    ax2.imshow(exp.view(goal_vid).image)
-    ax2.set_title(f"goal view {goal_vid}")
-    ax2.axis("off")
-    fig.tight_layout()
+                 + (f", {sc['translational_error_mm']:.0f} mm / {sc['rotational_error_deg']:.1f} deg" if sc else "")
+                 + " (world frame)", fontsize=10)
+    for row, (img, title) in enumerate(((exp.view(goal_vid).image, f"goal view {goal_vid}"), (arrival, "on arrival"))):
+        a = fig.add_subplot(gs[row, 1])
+        a.imshow(img)
+        a.set_title(title, fontsize=9)
+        a.axis("off")
     fig.savefig(path, dpi=110)
     plt.close(fig)
