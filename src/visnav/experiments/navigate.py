@@ -110,14 +110,14 @@ def run_navigate(memory_dir, layout: str, seed: int, goal: str, out_dir, *, star
     say(f"goal: view {goal_vid} ({how['goal']}); start {np.round(oracle.robot_pose(), 2).tolist()}")
     nav = Navigator(tracked, exp, config, progress=say)
     res = nav.navigate(goal_vid)
-    tracked.set_pan_tilt(exp.info(goal_vid)["pan_rad"], exp.info(goal_vid)["tilt_rad"])  # look as the goal view did
-    arrival = tracked.capture().image
     summary = {"goal": how, "result": res.to_dict(), "collisions": len(tracked.bumps), "true_path": tracked.path,
                "world": {"layout": layout, "seed": seed, "options": config_to_dict(options or WorldOptions())},
                "versions": versions()}
     if base_truth:
         summary["score"] = score_run(base_truth[goal_vid], oracle.robot_pose())
     write_json(out / "navigation.json", summary)
+    tracked.set_pan_tilt(exp.info(goal_vid)["pan_rad"], exp.info(goal_vid)["tilt_rad"])  # after scoring: look as
+    arrival = tracked.capture().image  # the goal view did, for the figure
     _figure(world, exp, summary, base_truth, goal_vid, arrival, out / "navigation.png")
     exp.close()
     world.close()
