@@ -14,7 +14,7 @@ import numpy as np
 
 from visnav.errors import InvalidInputError
 
-__all__ = ["prepare_out_dir", "write_json", "versions", "Progress", "Heartbeat", "jsonable", "TruthRecorder",
+__all__ = ["prepare_out_dir", "write_json", "versions", "Progress", "ProgressBar", "Heartbeat", "jsonable", "TruthRecorder",
            "check_world"]
 
 
@@ -90,17 +90,71 @@ _LAST_LINE = {"t": time.monotonic(), "text": ""}
 
 
 class Progress:
-    """One-line progress messages on stderr, with elapsed wall time."""
+    """One-line progress messages on stderr, with elapsed wall time; and,
+    for a run of known length, :meth:`bar`."""
 
     def __init__(self, stage: str, enabled: bool = True):
         self.stage = stage
         self.enabled = enabled
         self.t0 = time.perf_counter()
+        self._bar = None  # the tqdm bar lines are written above, while one is open
 
     def __call__(self, message: str) -> None:
         if self.enabled:
-            print(f"[{self.stage} {time.perf_counter() - self.t0:6.1f}s] {message}", file=sys.stderr, flush=True)
+            line = f"[{self.stage} {time.perf_counter() - self.t0:6.1f}s] {message}"
+            if self._bar is not None:
+                self._bar.write(line, file=sys.stderr)
+            else:
+                print(line, file=sys.stderr, flush=True)
             _LAST_LINE["t"], _LAST_LINE["text"] = time.monotonic(), message
+
+    def bar(self, total: int, unit: str) -> "ProgressBar":
+        """A counter of ``total`` steps (missions, worlds): see :class:`ProgressBar`."""
+        return ProgressBar(self, total, unit)
+
+
+class ProgressBar:
+    """Steps done of a known total, and the time left.
+
+    On a terminal, a tqdm bar at the bottom of stderr (what each step did is
+    printed above it); otherwise (a log file, CI) each step is one plain
+    line ``[stage t] 12/80 runs, 9 min left: what it did``. Nothing when
+    progress is off. :meth:`step` after each step; :meth:`close` (or a ``with``
+    block) at the end.
+    """
+
+    def __init__(self, progress: Progress, total: int, unit: str):
+        self.p, self.total, self.unit, self.done = progress, max(1, int(total)), unit, 0
+        self.t0 = time.perf_counter()
+        self._tqdm = None
+        if progress.enabled and sys.stderr.isatty():
+            from tqdm import tqdm  # noqa: PLC0415
+
+            self._tqdm = tqdm(total=self.total, unit=f" {unit}", desc=progress.stage, file=sys.stderr,
+                              dynamic_ncols=True, leave=True)
+            progress._bar = self._tqdm
+
+    def step(self, what: str = "") -> None:
+        self.done += 1
+        if self._tqdm is not None:
+            self.p(what)
+            self._tqdm.update(1)
+            return
+        elapsed = time.perf_counter() - self.t0
+        left = elapsed / self.done * (self.total - self.done)
+        eta = f"{left / 60:.0f} min" if left >= 90 else f"{left:.0f} s"
+        self.p(f"{self.done}/{self.total} {self.unit}, {eta} left" + (f": {what}" if what else ""))
+
+    def close(self) -> None:
+        if self._tqdm is not None:
+            self._tqdm.close()
+            self._tqdm = self.p._bar = None
+
+    def __enter__(self) -> "ProgressBar":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 class Heartbeat:

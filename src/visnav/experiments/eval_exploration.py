@@ -43,14 +43,16 @@ def eval_exploration(layouts: list[str], seeds: list[int], json_path, out_dir, *
     say = Progress("eval-exploration", progress)
     out = Path(out_dir)
     runs = []
+    bar = say.bar(len(layouts) * len(seeds) * len(strategies), "explorations")
     for layout in layouts:
         for seed in seeds:
             for strategy in strategies:
                 cfg = replace(base, layout=layout, seed=seed, explorer=replace(base.explorer, strategy=strategy))
                 s = run_explore(cfg, out / f"{layout}-{seed}-{strategy}", progress=progress)
                 runs.append({"layout": layout, "seed": seed, "strategy": strategy} | {k: s[k] for k in _RUN_FIELDS})
-                say(f"{layout} seed {seed} {strategy}: coverage {s['coverage']:.3f}, {s['collisions']} collisions, "
-                    f"{s['sim_time_s'] / 60:.1f} sim min, {s['path_length_m']:.1f} m ({s['reason']})")
+                bar.step(f"{layout} seed {seed} {strategy}: coverage {s['coverage']:.3f}, {s['collisions']} "
+                         f"collisions, {s['sim_time_s'] / 60:.1f} sim min, {s['path_length_m']:.1f} m ({s['reason']})")
+    bar.close()
     summary = {}
     for layout in layouts:
         for strategy in strategies:

@@ -225,6 +225,7 @@ def eval_faults(cfg: FaultEvalConfig, json_path, out_dir=None, memory_dir=None, 
     say(f"{len(pairs)} missions per fault, goals {sorted({g for _, g in pairs})}; faults: {', '.join(cfg.faults)}")
 
     runs: list[dict] = []
+    bar = say.bar(len(cfg.faults) * len(pairs), "missions")
     for kind in cfg.faults:
         for k, (start, goal) in enumerate(pairs):
             run_seed = 1000 * cfg.seed + k
@@ -236,8 +237,9 @@ def eval_faults(cfg: FaultEvalConfig, json_path, out_dir=None, memory_dir=None, 
             else:
                 rec = _run(kind, start, goal, run_seed, world, oracle, localizer, cfg, base_truth)
             runs.append(rec)
-            say(f"{kind} {k}: {'ok' if rec['success'] else 'MISS'} {rec['translational_error_mm']:.0f} mm, "
-                f"{rec['collisions']} bumps ({rec['reason']}; {rec['sim_time_s']:.0f} s sim)")
+            bar.step(f"{kind} {k}: {'ok' if rec['success'] else 'MISS'} {rec['translational_error_mm']:.0f} mm, "
+                     f"{rec['collisions']} bumps ({rec['reason']}; {rec['sim_time_s']:.0f} s sim)")
+    bar.close()
 
     exp.close()
     world.close()

@@ -286,8 +286,10 @@ def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_d
     candidates, dests, dest_starts = _destinations(world, oracle, localizer, cfg, base_truth, cam_truth, rng)
     say(f"{len(dests)} destinations among {len(exp)} views ({len(candidates)} with floor texture): {dests}")
 
+    bar = say.bar(sum(len(st) for st in dest_starts) + (cfg.missions if len(exp) > 1 else 0), "runs")
+
     def run(start, goal_vid, label):
-        return _run_mission(world, oracle, localizer, cfg, base_truth, start, goal_vid, label, rng, say)
+        return _run_mission(world, oracle, localizer, cfg, base_truth, start, goal_vid, label, rng, bar.step)
 
     cases, runs = [], []
     for i, (vid, starts) in enumerate(zip(dests, dest_starts)):
@@ -299,6 +301,7 @@ def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_d
                       "goal_pose": base_truth[vid].tolist()})
 
     missions = _long_missions(world, oracle, exp, cfg, base_truth, dests, rng, run)  # place to far place
+    bar.close()
 
     t_err = [r["translational_error_mm"] for r in runs]
     r_err = [r["rotational_error_deg"] for r in runs]
