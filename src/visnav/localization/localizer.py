@@ -300,6 +300,34 @@ class Localizer:
                                                         max_references=self.config.floor_cache_views)
         return self._floor_matchers[config]
 
+    def nearest_view(self, camera_M: np.ndarray, *, tilt_rad: float | None = None, exclude=(),
+                     forward_m: float | None = None) -> int | None:
+        """The stored view whose camera ground pose is nearest ``camera_M``
+        ((3,) planar camera pose in ``M``), by ``|dp| + heading_weight_m_per_rad
+        |dpsi|``; with ``tilt_rad``, among the views taken at that tilt
+        (within 1e-3 rad). ``forward_m``: the pan axis's offset on the base
+        to place the stored cameras with (default the memory's). None when no
+        view qualifies."""
+        best, best_d = None, math.inf
+        w = self.config.heading_weight_m_per_rad
+        fwd = self.memory.camera_forward_m if forward_m is None else forward_m
+        for v in self.memory.view_ids:
+            info = self.memory.info(v)
+            if v in exclude or (tilt_rad is not None and abs(info["tilt_rad"] - tilt_rad) >= 1e-3):
+                continue
+            vc = compose(np.asarray(info["odom_pose"], float), np.array([fwd, 0.0, float(info["pan_rad"])]))
+            d = math.hypot(vc[0] - camera_M[0], vc[1] - camera_M[1]) + w * abs(float(wrap_angle(vc[2] - camera_M[2])))
+            if d < best_d:
+                best, best_d = v, d
+        return best
+
+    def floor_pose(self, vid: int, image: np.ndarray, query_features: Features | None = None):
+        """View ``vid``'s camera ground pose in the ground frame of the camera
+        that took ``image`` ((3,), m and rad) by the configured floor
+        registration (``floor_method``), and the inlier count; ``(None, n)``
+        when the floor does not agree."""
+        return self._floor_pose(vid, image, query_features)
+
     def _floor_pose(self, vid: int, image: np.ndarray, fq: Features | None):
         if self.config.floor_method == "perspective":
             return self.floor_relative_pose(vid, image, fq)

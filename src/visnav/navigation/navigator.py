@@ -657,19 +657,9 @@ class Navigator:
         in ``M`` with the head at ``pan_rad`` (distance plus 0.5 m per radian
         of camera heading): where a plan starts, and the view most likely
         to register."""
-        best, best_d = None, math.inf
-        fwd = self.mount.forward_m
-        cam = compose(pose_M, _ground_in_base(fwd, pan_rad))
-        for v in self.exp.view_ids:
-            if v == exclude or not self.registrable(v):
-                continue
-            inf = self.exp.info(v)
-            vc = compose(np.asarray(inf["odom_pose"], float), _ground_in_base(fwd, inf["pan_rad"]))
-            d = math.hypot(vc[0] - cam[0], vc[1] - cam[1]) + \
-                self.localizer.config.heading_weight_m_per_rad * abs(float(wrap_angle(vc[2] - cam[2])))
-            if d < best_d:
-                best, best_d = v, d
-        return best
+        cam = compose(pose_M, _ground_in_base(self.mount.forward_m, pan_rad))
+        return self.localizer.nearest_view(cam, tilt_rad=self.mount.tilt_rad, exclude=() if exclude is None else (exclude,),
+                                           forward_m=self.mount.forward_m)
 
     def _say(self, msg: str) -> None:
         if self.say is not None:
