@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from visnav.errors import InvalidInputError, NoPathError
-from visnav.geometry.pose import relative
+from visnav.geometry.pose import compose, inverse, relative
 from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
 from visnav.navigation import Navigator
@@ -442,3 +442,70 @@ def test_a_frame_that_repeats_the_last_image_after_the_robot_moved_is_not_regist
     fresh = robot.capture()
     assert not nav.stale(fresh) and nav.register(fronts[0], fresh) is not None
     assert nav.stale_frames == 1
+
+
+def test_selective_learning_keeps_what_it_knows_learns_what_it_gets_wrong_and_refuses_foreign_frames(
+        gl_backend, tmp_path):
+    """On a copy of the line memory: a frame where a view was taken is
+    known (nothing stored); a frame 0.6 m beside the line, registered on the
+    nearest view's floor, is added as a view of that place with an edge and
+    an updated incremental KPCA, all stored; a frame of another world at the
+    same pose never registers and changes nothing; at the view budget a new
+    view is refused."""
+    import hashlib
+
+    from visnav.learning import LearningConfig, SelectiveLearner
+    from visnav.sim.robot import SimRobot
+    from visnav.sim.world import SimWorld
+
+    world = SimWorld("lab-open", 0)
+    exp, truth, fronts = _line_memory(world, tmp_path / "memory.sqlite")
+    robot = SimRobot(world, 5)
+    # 0.2 m: the nearest stored view, 0.35 m away, is a wrong answer here (the default tolerance is 0.5 m)
+    learner = SelectiveLearner(exp, config=LearningConfig(min_interval_s=0.0, place_tolerance_m=0.2),
+                               forward_m=robot.camera_mount.forward_m)
+    n0 = len(exp)
+
+    def frame_at(w, base_M):  # the memory frame M is the world here up to the line's start
+        w.place_robot(base_M, 0.0)
+        return SimRobot(w, 5).capture()
+
+    world_from_M = compose(truth[fronts[0]], inverse(np.asarray(exp.info(fronts[0])["odom_pose"], float)))
+    known_M = np.asarray(exp.info(fronts[1])["odom_pose"], float)
+    d = learner.observe(frame_at(world, compose(world_from_M, known_M)), known_M)
+    assert d.action == "known" and len(exp) == n0
+    beside_M = compose(known_M, [0.0, 0.35, 0.35])  # 0.35 m to the left, turned 20 degrees
+    before = hashlib.sha256(exp.db.path.read_bytes()).hexdigest()
+    with SimWorld("corridor", 3) as other:
+        foreign = learner.observe(frame_at(other, compose(world_from_M, beside_M)), beside_M)
+    assert foreign.action == "unverified" and len(exp) == n0
+    assert hashlib.sha256(exp.db.path.read_bytes()).hexdigest() == before
+    d = learner.observe(frame_at(world, compose(world_from_M, beside_M)), beside_M)
+    assert d.action == "learnt-added" and len(exp) == n0 + 1 and d.floor_inliers >= 60, d
+    new = d.view_id
+    assert exp.info(new)["place"] == exp.info(d.expected)["place"] and d.expected in exp.neighbours(new)
+    pos_err = np.hypot(*(np.asarray(exp.info(new)["odom_pose"][:2]) - beside_M[:2]))
+    assert pos_err < 0.05  # the added view's pose is the registered one
+    ik = exp.stored_model("ikpca")
+    assert ik is not None and ik.n_samples_seen_ > 0
+    again_d = learner.observe(frame_at(world, compose(world_from_M, beside_M)), beside_M)
+    assert again_d.action == "known" and again_d.retrieved == new  # the memory now answers right there
+    learner.max_views = len(exp)  # the budget reached: a new view is refused
+    far_M = compose(known_M, [0.0, -0.35, -0.35])
+    assert learner.observe(frame_at(world, compose(world_from_M, far_M)), far_M).action == "budget"
+    assert learner.counts == {"known": 2, "unverified": 1, "learnt-added": 1, "budget": 1}
+    exp.close()
+    with VisualExperience.open(tmp_path / "memory.sqlite", read_only=True) as again:  # the learnt state survives
+        assert len(again) == n0 + 1 and again.stored_model("ikpca").n_samples_seen_ == ik.n_samples_seen_
+    world.close()
+
+
+def test_a_read_only_memory_cannot_learn(line_world):
+    from visnav.learning import LearningConfig, SelectiveLearner
+
+    _, exp, _, _ = line_world
+    with VisualExperience.open(exp.db.path, read_only=True) as ro:
+        with pytest.raises(InvalidInputError, match="read-only"):
+            SelectiveLearner(ro)
+    with pytest.raises(InvalidInputError, match="budget"):
+        LearningConfig(budget=0.5).validate()

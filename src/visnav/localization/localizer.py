@@ -2,8 +2,10 @@
 one visual memory, which it never writes to.
 
 Localization (Sect. 4.2) retrieves the most similar stored view with one of
-:data:`METHODS`: ``hybrid`` (default), ``kpca`` or ``pca`` (the thesis's
-landmark voting over that appearance model), or ``orb`` (match counting).
+:data:`METHODS`: ``hybrid`` (default), ``kpca``, ``ikpca`` or ``pca`` (the
+thesis's landmark voting over that appearance model; ``ikpca`` the
+incremental KPCA that learning updates, Sect. 5.4.1), or ``orb`` (match
+counting).
 
 When the camera's height and tilt are known (they are for the thesis's
 robot), ``hybrid`` adds a metric check (``floor_rerank``): the query's floor
@@ -152,7 +154,7 @@ class Localizer:
         self._seen = len(log)
 
     def model(self, name: str):
-        """The appearance model ``name`` (``"kpca"`` or ``"pca"``): the
+        """The appearance model ``name`` (``"kpca"``, ``"ikpca"`` or ``"pca"``): the
         memory's stored one, else one fitted here on the stored landmarks
         (kept in this localizer only)."""
         self._sync()
@@ -199,7 +201,7 @@ class Localizer:
             rc = self.config.retrieval
             return FeatureMatchRetrieval.from_features([self.memory.features(i) for i in ids], rc.features,
                                                        rc.min_width)
-        if method in ("kpca", "pca"):
+        if method in ("kpca", "ikpca", "pca"):
             if method not in self._voting:
                 v = LandmarkVoting(self.model(method), k=self.config.voting_k, landmarks=self.config.landmarks)
                 self._voting[method] = v.fit_vectors([self.memory.landmarks(i) for i in ids], fit_model=False)

@@ -51,7 +51,7 @@ from visnav.vision.features import FeatureConfig, Features
 
 __all__ = ["METHODS", "HEADING_WEIGHT_M_PER_RAD", "ExperienceConfig", "VisualExperience", "fit_appearance_models", "join_route_graph"]
 
-METHODS = ("hybrid", "kpca", "pca", "orb")
+METHODS = ("hybrid", "kpca", "ikpca", "pca", "orb")
 #: how much a turn of the camera counts against a displacement when telling which view is nearest a
 #: camera (m per rad): ``|dp| + 0.5 m/rad |dpsi|``, the rule that localization is scored by too
 HEADING_WEIGHT_M_PER_RAD = 0.5
@@ -298,7 +298,7 @@ class VisualExperience:
         for e in self.db.edges():
             self._add_graph_edge(e.id, e.a, e.b, e.rel_pose, e.length_m, e.time_s, e.kind, e.info)
         try:
-            for name in ("kpca", "pca"):
+            for name in ("kpca", "ikpca", "pca"):
                 st = self.db.model(name)
                 if st is not None:
                     self._models[name] = model_from_state(*st)
@@ -570,7 +570,7 @@ class VisualExperience:
             self.change_log.append(("model", name))
 
     def stored_model(self, name: str):
-        """The stored appearance model ``name`` (``"kpca"`` or ``"pca"``), or None."""
+        """The stored appearance model ``name`` (``"kpca"``, ``"ikpca"`` or ``"pca"``), or None."""
         return self._models.get(name)
 
     def stored_vocabulary(self) -> tuple[Vocabulary, int] | None:
