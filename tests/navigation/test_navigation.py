@@ -133,9 +133,13 @@ def test_feed_forward_chains_through_places_to_the_goal(line_world):
                 speeds_near_middle.append(v)
             return robot.drive(v, w, *a, **kw)
 
-    res = Navigator(Watch(), exp).navigate(fronts[-1])
+    fixes = []  # what an online learner would be shown: each believed frame and its fixed pose
+    res = Navigator(Watch(), exp, on_fix=lambda frame, pose: fixes.append((frame.timestamp_s, pose))).navigate(fronts[-1])
     assert res.reached, res.reason
     assert res.checkpoints == [fronts[1], fronts[2]]
+    assert len(fixes) == res.corrections and np.all(np.diff([t for t, _ in fixes]) >= 0)
+    goal_M = np.asarray(exp.info(fronts[-1])["odom_pose"], float)
+    assert np.hypot(*(fixes[-1][1][:2] - goal_M[:2])) < 0.05  # the last fix: at the goal
     assert speeds_near_middle and min(speeds_near_middle) > 0.05  # no stop at the checkpoint
     t, r = _score(oracle, truth, fronts[-1])
     assert t < 0.03 and r < 1.0, (t, r)

@@ -222,10 +222,13 @@ class Navigator:
     """Runs missions for one robot over one memory (see the module docs)."""
 
     def __init__(self, robot: Robot, experience: VisualExperience, config: NavigationConfig | None = None,
-                 progress=None, localizer: Localizer | None = None):
+                 progress=None, localizer: Localizer | None = None, on_fix=None):
         self.cfg = cfg = config or NavigationConfig()
         cfg.validate()
         self.robot, self.exp, self.say = robot, experience, progress
+        #: called as ``on_fix(frame, pose_M)`` with every frame whose registration the navigator believed (the
+        #: base pose it fixed, (3,) in M): where online learning looks at what the robot sees
+        self.on_fix = on_fix
         #: reads the memory; the navigator never writes to it
         self.localizer = localizer if localizer is not None else Localizer(experience)
         m = robot.camera_mount
@@ -575,6 +578,8 @@ class Navigator:
             self._anchor(fix)
             self._mark_fix()
             res.corrections += 1
+            if self.on_fix is not None:
+                self.on_fix(frame, fix.pose_M)
             return fix
         res.rejected_corrections += 1
         self._rejected_since_fix += 1
