@@ -99,6 +99,24 @@ def _bench_memory(m: dict) -> list[Row]:
             for n, v in m["sizes"].items()]
 
 
+def _faults(m: dict) -> list[Row]:
+    rows = [(f"{kind}: successes, safe stops, median error",
+             f"{round(v['success_rate'] * v['runs'])} of {v['runs']}, {v['safe_stops']}, "
+             f"{v['translational_error_mm_median']:.0f} mm", "-") for kind, v in m["faults"].items()]
+    rows.append(("collisions, false arrivals, memory unchanged",
+                 f"{m['collisions']}, {m['false_arrivals']}, {'yes' if m['memory_unchanged'] else 'NO'}", "-"))
+    return rows
+
+
+def _bench_learning(m: dict) -> list[Row]:
+    rows = [(f"{r['landmarks']} landmarks: one view's update / refit (visnav, sklearn randomized)",
+             f"{r['update_ms_median']:.1f} ms / {r['refit_s_visnav']:.2f} s, {r['refit_s_sklearn_randomized']:.2f} s",
+             "-") for r in m["sizes"]]
+    rows.append(("update over refit at 2000 landmarks; cost growth exponent",
+                 f"{_f(m.get('ratio_at_2000'), 4)}; {_f(m.get('growth_exponent'), 2)}", "-"))
+    return rows
+
+
 def _generic(m: dict) -> list[Row]:
     return [(k, _f(v) if isinstance(v, float) else str(v), "-") for k, v in m.items()
             if isinstance(v, (int, float, str)) and not isinstance(v, bool) and k != "wall_time_s"][:12]
@@ -107,7 +125,7 @@ def _generic(m: dict) -> list[Row]:
 FORMATS: dict[str, Callable[[dict], list[Row]]] = {
     "demo": _demo, "explore": _explore, "eval navigation": _navigation, "eval localization": _localization,
     "eval vpr": _vpr, "bench geometry": _geometry, "eval servo-sim": _servo_sim, "eval homography": _homography,
-    "bench memory": _bench_memory,
+    "bench memory": _bench_memory, "eval faults": _faults, "bench learning": _bench_learning,
 }
 
 
