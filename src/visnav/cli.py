@@ -26,7 +26,7 @@ SUPPRESS = argparse.SUPPRESS
 #: config fields that must be given (by a flag, --config or --set), per stage
 REQUIRED = {
     "teach": ("layout",), "explore": ("layout",), "navigate": ("layout", "memory", "goal"),
-    "world show": ("layout",), "eval navigation": ("layout",), "eval faults": ("layout",), "eval localization": ("layout", "seed"),
+    "world show": ("layout",), "eval navigation": ("layout",), "eval faults": ("layout",), "eval learning": ("layout",), "eval localization": ("layout", "seed"),
     "eval homography": ("dataset",), "eval vpr": ("ref", "query", "ground_truth"),
     "memory close-loops": ("memory",), "memory build-index": ("memory",), "memory check": ("memory",),
 }
@@ -200,6 +200,19 @@ def _add_evals(sub) -> None:
     _cfg(ef, "--runs", "runs_per_fault", type=int, help="missions per fault (default 10)")
     _common(ef, out="folder for result.json, faults.png (and the memory when exploring)", json=True)
     ef.set_defaults(stage="eval faults")
+
+    elr = esub.add_parser("learning", help="passes of navigation missions through a world that changes (light, "
+                                           "furniture, a person), with selective learning on and off: "
+                                           "localization and navigation after each pass")
+    _cfg(elr, "--layout", "layout", help="world layout: lab-cluttered, lab-open or corridor")
+    _cfg(elr, "--seed", "seed", type=int, help="world seed (same seed, same world)")
+    _cfg(elr, "--memory", "memory", help="memory folder (memory.sqlite + truth.json) instead of exploring first")
+    _cfg(elr, "--schedule", "schedule", nargs="+", help="one condition per pass, e.g. dim moved warm+moved+person")
+    _cfg(elr, "--missions", "missions", type=int, help="navigation missions per pass (default 4)")
+    _cfg(elr, "--queries", "queries", type=int, help="localization queries after each pass (default 60)")
+    _common(elr, out="folder for result.json, learning.json, learning.png and the learning copy of the memory",
+            json=True)
+    elr.set_defaults(stage="eval learning")
 
     ee = esub.add_parser("exploration", help="explore several worlds and report every run (coverage, collisions, "
                                              "stalls)")

@@ -513,3 +513,32 @@ def test_a_read_only_memory_cannot_learn(line_world):
             SelectiveLearner(ro)
     with pytest.raises(InvalidInputError, match="budget"):
         LearningConfig(budget=0.5).validate()
+
+
+@pytest.mark.slow
+def test_eval_learning_runs_its_passes_on_a_copy_and_leaves_the_memory_as_it_was(line_world, tmp_path):
+    """One pass of ``eval learning`` on the line memory: the missions run on
+    a copy that learning may grow, localization is scored on both, and the
+    original memory's bytes do not change."""
+    import hashlib
+    import json
+
+    from visnav.experiments.eval_learning import LearningEvalConfig, eval_learning
+    from visnav.geometry.pose import compose as comp
+
+    world, exp, truth, fronts = line_world
+    mem = exp.db.path.parent
+    fwd = exp.camera_forward_m
+    cams = [comp(truth[v], [fwd, 0.0, exp.info(v)["pan_rad"]]).tolist() for v in exp.view_ids]
+    (mem / "truth.json").write_text(json.dumps({"view_base_pose": [truth[v].tolist() for v in exp.view_ids],
+                                                "view_camera_pose": cams}))
+    before = hashlib.sha256(exp.db.path.read_bytes()).hexdigest()
+    cfg = LearningEvalConfig(layout="lab-open", seed=0, schedule=("dim",), missions=1, queries=6, methods=("hybrid",))
+    r = eval_learning(cfg, tmp_path, memory_dir=mem, progress=False)
+    (p,) = r["passes"]
+    assert p["condition"] == "dim" and p["navigation_success"] == 1.0
+    assert p["views_on"] >= p["views_off"] == len(exp) and 0 <= p["localization_on"]["hybrid"] <= 1
+    assert hashlib.sha256(exp.db.path.read_bytes()).hexdigest() == before
+    with VisualExperience.open(tmp_path / "memory-learning" / "memory.sqlite", read_only=True) as copy:
+        assert len(copy) == p["views_on"]
+    assert (tmp_path / "learning.png").stat().st_size > 10_000

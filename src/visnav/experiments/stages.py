@@ -16,6 +16,7 @@ from pathlib import Path
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import check_world
 from visnav.experiments.eval_faults import FaultEvalConfig
+from visnav.experiments.eval_learning import LearningEvalConfig
 from visnav.experiments.eval_localization import LocalizationEvalConfig
 from visnav.experiments.eval_navigation import NavigationEvalConfig
 from visnav.experiments.explore import ExploreConfig
@@ -389,6 +390,21 @@ def _faults_line(r: dict) -> str:
             f"{r['false_arrivals']} false arrivals, memory {'unchanged' if r['memory_unchanged'] else 'CHANGED'}")
 
 
+def _learning(cfg: LearningEvalConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.eval_learning import eval_learning  # noqa: PLC0415
+
+    return eval_learning(cfg, out, memory_dir=cfg.memory, progress=progress)
+
+
+def _learning_line(r: dict) -> str:
+    last = r["passes"][-1]
+    rates = ", ".join(f"{m} {r['day0']['off'][m]:.2f} -> {last['localization_on'][m]:.2f} on / "
+                      f"{last['localization_off'][m]:.2f} off" for m in last["localization_on"])
+    nav = min(p["navigation_success"] for p in r["passes"])
+    return (f"eval learning: {len(r['passes'])} passes, localization {rates}; navigation success >= {nav:.2f}; "
+            f"{last['views_on']} views (budget {r['budget_views']})")
+
+
 def _exploration(cfg: ExplorationEvalConfig, out: Path, progress: bool) -> dict:
     from visnav.experiments.eval_exploration import eval_exploration  # noqa: PLC0415
 
@@ -495,6 +511,8 @@ for _stage in (
     Stage("eval localization", LocalizationEvalConfig, _localization, _localization_line, "localization in a world"),
     Stage("eval navigation", NavigationEvalConfig, _navigation, _navigation_line, "Table 4.1 and long missions"),
     Stage("eval faults", FaultEvalConfig, _faults, _faults_line, "navigation with sensors failing on the way"),
+    Stage("eval learning", LearningEvalConfig, _learning, _learning_line,
+          "passes through a changing world, learning on and off"),
     Stage("eval exploration", ExplorationEvalConfig, _exploration, _exploration_line, "exploration over worlds"),
     Stage("eval servo-sim", ServoSimConfig, _servo_sim, _servo_sim_line, "the thesis's servo figures"),
     Stage("bench sim", BenchSimConfig, _bench_sim, _bench_sim_line, "rendering and physics speed"),

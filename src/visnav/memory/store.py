@@ -358,6 +358,24 @@ class ImageDatabase:
                 pass
         self._conn.close()
 
+    def copy_to(self, path: str | os.PathLike) -> Path:
+        """Write a consistent copy of the store, committed data only (what
+        the write-ahead log holds included), to the new file ``path`` with
+        SQLite's online backup; the store is not changed. Returns the path."""
+        dest = Path(path)
+        if dest.exists():
+            raise InvalidInputError(f"{dest} exists; a store is copied to a new file only")
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        out = sqlite3.connect(dest)
+        try:
+            self._conn.backup(out)
+        except sqlite3.Error as exc:
+            out.close()
+            dest.unlink(missing_ok=True)
+            raise StoreError(f"cannot copy {self.path} to {dest}: {exc}") from None
+        out.close()
+        return dest
+
     def check(self) -> dict:
         """A full integrity check of the file (SQLite's ``integrity_check``)
         and the counts of what it holds; StoreError when it is damaged."""

@@ -1,0 +1,264 @@
+"""``visnav eval learning``: days in a lab that changes, with learning on and off.
+
+Protocol (Sect. 5.5, and the week of a robot that works in one place)
+---------------------------------------------------------------------
+1. Day 0: an explored memory of the world (``memory``, from ``visnav
+   explore``, or a fresh exploration). Learning works on a copy of it
+   (``<out>/memory-learning``); the original is the memory with learning
+   off and is never written.
+2. A schedule of conditions, one per pass (``schedule``; each a ``+``-joined
+   set of: ``normal``, ``dim``, ``warm``, ``one-light-off`` (lighting),
+   ``moved`` (the furniture moved), ``person`` (a person walking)).
+3. Each pass: ``missions`` navigation missions between stored places in the
+   pass's world; with learning on, every frame the navigator believes
+   (``Navigator(on_fix=...)``) goes to the
+   :class:`~visnav.learning.SelectiveLearner`. Navigation success (oracle,
+   100 mm and 10 degrees, no collision) is recorded.
+4. After each pass (and before the first), localization is measured on one
+   fixed set of ``queries`` poses drawn over the reachable floor (as
+   ``eval localization --queries-on floor``), rendered under the *next*
+   pass's condition: the fraction whose retrieved view is the stored view
+   nearest the query's true camera (``eval localization``'s rule, over the
+   memory as it is then; a learnt view's true camera is the one of the frame
+   it was learnt from), for each of ``methods``, with learning on and off;
+   and the size of each memory.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from visnav.errors import InvalidInputError, LocalizationError
+from visnav.experiments.common import Progress, TruthRecorder, check_world, prepare_out_dir, versions, write_json
+from visnav.experiments.eval_localization import correct_views, floor_query_poses
+from visnav.experiments.eval_navigation import SUCCESS_DEG, SUCCESS_MM, open_eval_memory, pick_destinations, score_run
+from visnav.learning import LearningConfig, SelectiveLearner
+from visnav.localization import Localizer
+from visnav.memory.experience import VisualExperience
+from visnav.navigation import NavigationConfig, Navigator
+from visnav.sim.config import LIGHTING_PRESETS, RobotConfig, WorldOptions
+from visnav.sim.oracle import Oracle
+from visnav.sim.robot import SimRobot
+from visnav.sim.world import SimWorld
+
+__all__ = ["LearningEvalConfig", "eval_learning", "condition_options"]
+
+CONDITION_WORDS = ("normal", *(p for p in LIGHTING_PRESETS if p != "normal"), "moved", "person")
+
+
+def condition_options(condition: str, base: WorldOptions | None = None) -> WorldOptions:
+    """The world options of a condition such as ``"dim+moved"`` (module docs, item 2)."""
+    opts = base or WorldOptions()
+    for word in condition.split("+"):
+        word = word.strip()
+        if word in LIGHTING_PRESETS:
+            opts = replace(opts, lighting=word)
+        elif word == "moved":
+            opts = replace(opts, scene_change=True)
+        elif word == "person":
+            opts = replace(opts, moving_obstacle=True)
+        else:
+            raise InvalidInputError(f"unknown condition {word!r} in {condition!r}; join words of "
+                                    f"{', '.join(CONDITION_WORDS)} with '+'")
+    return opts
+
+
+@dataclass(frozen=True)
+class LearningEvalConfig:
+    layout: str = "lab-open"
+    seed: int = 4
+    #: one condition per pass; the furniture stays moved once moved (an office does not move it back)
+    schedule: tuple[str, ...] = ("dim", "moved", "warm+moved", "one-light-off+moved", "dim+moved+person",
+                                 "normal+moved", "warm+moved+person")
+    missions: int = 4
+    queries: int = 60
+    methods: tuple[str, ...] = ("hybrid", "ikpca")
+    floor_clearance_m: float = 0.3
+    learning: LearningConfig = field(default_factory=LearningConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    navigation: NavigationConfig = field(default_factory=NavigationConfig)
+    #: a memory folder (memory.sqlite + truth.json); None: the world is explored first
+    memory: str | None = None
+
+    def validate(self) -> None:
+        check_world(self.layout, self.seed, None, self.robot)
+        if not self.schedule:
+            raise InvalidInputError("the schedule needs at least one pass")
+        for c in self.schedule:
+            condition_options(c)
+        if self.missions < 1 or self.queries < 1:
+            raise InvalidInputError("missions and queries must be >= 1")
+        from visnav.memory.experience import METHODS  # noqa: PLC0415
+
+        bad = [m for m in self.methods if m not in METHODS]
+        if bad or not self.methods:
+            raise InvalidInputError(f"unknown localization method {', '.join(bad) or '(none)'}; choose among "
+                                    f"{', '.join(METHODS)}")
+        self.learning.validate()
+        self.navigation.validate()
+
+
+def _pass_options(schedule, k: int) -> WorldOptions:
+    """Pass ``k``'s world: its condition, with the furniture moved if any earlier pass moved it."""
+    opts = condition_options(schedule[k])
+    if any("moved" in c.split("+") for c in schedule[:k]):
+        opts = replace(opts, scene_change=True)
+    return opts
+
+
+def _localization(localizer: Localizer, images, cams, view_cams: dict, methods) -> dict:
+    """Each method's rate of queries whose retrieved view is the one nearest the query's true camera."""
+    ids = localizer.memory.view_ids
+    V = np.array([view_cams[v] for v in ids])
+    out = {}
+    for m in methods:
+        ok = 0
+        for img, cam in zip(images, cams):
+            try:
+                vid = localizer.localize(img, m).view_id
+            except LocalizationError:
+                continue
+            ok += ids.index(vid) in set(correct_views(cam, V).tolist())
+        out[m] = ok / len(images)
+    return out
+
+
+def _render(layout, seed, options, robot_cfg, poses) -> tuple[list, np.ndarray]:
+    with SimWorld(layout, seed, options, robot_config=robot_cfg) as world:
+        oracle = Oracle(world)
+        images, cams = [], []
+        for p in poses:
+            world.place_robot(p, 0.0)
+            images.append(world.render("head"))
+            cams.append(oracle.camera_pose_2d())
+    return images, np.array(cams)
+
+
+def _missions(cfg, k: int, exp: VisualExperience, localizer: Localizer, base_truth: dict, dests, learner,
+              view_cams: dict, rng, say) -> list[dict]:
+    """Pass ``k``'s missions in its world; frames go to ``learner`` when given."""
+    world = SimWorld(cfg.layout, cfg.seed, _pass_options(cfg.schedule, k), robot_config=cfg.robot)
+    oracle = Oracle(world)
+    places = {}
+    for vid in exp.view_ids:
+        if vid in base_truth:
+            places.setdefault(exp.info(vid)["place"], vid)
+    runs = []
+    for m in range(cfg.missions):
+        goal = dests[int(rng.integers(len(dests)))]
+        far = [v for v in places.values() if np.hypot(*(base_truth[v][:2] - base_truth[goal][:2])) > 1.5]
+        start = base_truth[int(rng.choice(far))] if far else base_truth[places[min(places)]]
+        world.reset(tuple(start))
+        truth = TruthRecorder(SimRobot(world, int(rng.integers(1 << 30))), oracle)
+
+        def on_fix(frame, pose_M, truth=truth):
+            d = learner.observe(frame, pose_M)
+            if d.learnt:  # the learnt view's true camera, for scoring
+                view_cams[d.view_id] = np.asarray(truth.captures[(round(frame.timestamp_s, 6),
+                                                                  round(frame.pan_rad, 3))]["camera"], float)
+
+        nav = Navigator(truth, exp, cfg.navigation, localizer=localizer, on_fix=on_fix if learner else None)
+        res = nav.navigate(goal)
+        sc = score_run(base_truth[goal], oracle.robot_pose())
+        ok = sc["translational_error_mm"] <= SUCCESS_MM and sc["rotational_error_deg"] <= SUCCESS_DEG and \
+            not truth.bumps
+        runs.append({"goal_view": goal, **sc, "success": bool(ok), "collisions": len(truth.bumps),
+                     "reason": res.reason})
+        say(f"pass {k + 1} mission {m + 1}: {'ok' if ok else 'MISS'} {sc['translational_error_mm']:.0f} mm "
+            f"({res.reason}); memory {len(exp)} views")
+    world.close()
+    return runs
+
+
+def eval_learning(cfg: LearningEvalConfig, out_dir, *, memory_dir=None, progress: bool = True) -> dict:
+    """Run the protocol (module docs); writes ``learning.json`` and ``learning.png`` into ``out_dir``."""
+    t0 = time.perf_counter()
+    say = Progress("eval learning", progress)
+    out = prepare_out_dir(out_dir)
+    memory_dir, off, base_truth, cam_truth = open_eval_memory(cfg.layout, cfg.seed, cfg.robot, memory_dir, out, say,
+                                                              progress)
+    say(f"copying {memory_dir / 'memory.sqlite'} for learning; the original stays as it is (learning off)")
+    learn_dir = out / "memory-learning"
+    if (learn_dir / "memory.sqlite").exists():
+        raise InvalidInputError(f"{learn_dir} holds a learning memory from an earlier run; use another --out")
+    off.db.copy_to(learn_dir / "memory.sqlite")
+    on = VisualExperience.open(learn_dir / "memory.sqlite")
+    loc_on, loc_off = Localizer(on), Localizer(off)
+    learner = SelectiveLearner(on, loc_on, cfg.learning, forward_m=cfg.robot.camera.forward_m)
+    cams_on, cams_off = dict(cam_truth), dict(cam_truth)
+    rng = np.random.default_rng([cfg.seed, 51])
+    say(f"{len(off)} views; drawing {cfg.queries} floor queries and the mission goals")
+    with SimWorld(cfg.layout, cfg.seed, robot_config=cfg.robot) as w0:
+        oracle0 = Oracle(w0)
+        poses = floor_query_poses(oracle0, cfg.queries, cfg.floor_clearance_m, rng)
+        dests = pick_destinations(off, w0, oracle0, base_truth, 250, 0.35, cfg.navigation.birdseye, localizer=loc_off)
+    passes = []
+    bar = say.bar(len(cfg.schedule), "passes")
+    images, cams = _render(cfg.layout, cfg.seed, _pass_options(cfg.schedule, 0), cfg.robot, poses)
+    day0 = {"on": _localization(loc_on, images, cams, cams_on, cfg.methods),
+            "off": _localization(loc_off, images, cams, cams_off, cfg.methods)}
+    say(f"day 0 under {cfg.schedule[0]}: " + ", ".join(f"{m} {r:.2f}" for m, r in day0["off"].items()))
+    for k, condition in enumerate(cfg.schedule):
+        runs = _missions(cfg, k, on, loc_on, base_truth, dests, learner, cams_on, rng, say)
+        nxt = min(k + 1, len(cfg.schedule) - 1)
+        images, cams = _render(cfg.layout, cfg.seed, _pass_options(cfg.schedule, nxt), cfg.robot, poses)
+        rec = {"pass": k + 1, "condition": condition, "measured_under": cfg.schedule[nxt],
+               "navigation_success": float(np.mean([r["success"] for r in runs])), "missions": runs,
+               "localization_on": _localization(loc_on, images, cams, cams_on, cfg.methods),
+               "localization_off": _localization(loc_off, images, cams, cams_off, cfg.methods),
+               "views_on": len(on), "views_off": len(off), "learner": dict(learner.counts)}
+        passes.append(rec)
+        bar.step(f"pass {k + 1} ({condition}): navigation {rec['navigation_success']:.2f}; " + ", ".join(
+            f"{m} {rec['localization_on'][m]:.2f} on / {rec['localization_off'][m]:.2f} off" for m in cfg.methods)
+            + f"; {len(on)} views")
+    bar.close()
+    result = {"day0": day0, "passes": passes, "budget_views": learner.max_views,
+              "memory": str(memory_dir), "learning_memory": str(learn_dir / "memory.sqlite"),
+              "world": {"layout": cfg.layout, "seed": cfg.seed}, "schedule": list(cfg.schedule),
+              "thesis": {"kpca_to_ikpca_percent": [[81, 85], [83, 88]]},
+              "wall_time_s": time.perf_counter() - t0, "versions": versions()}
+    on.close()
+    off.close()
+    write_json(out / "learning.json", result)
+    _plot(result, cfg.methods, out / "learning.png")
+    return result
+
+
+def _plot(result: dict, methods, path: Path) -> None:
+    from visnav.experiments.figures import plt  # noqa: PLC0415
+
+    passes = result["passes"]
+    x = [0] + [p["pass"] for p in passes]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.2), layout="constrained")
+    for m, colour in zip(methods, ("#1f77b4", "#d62728", "#2ca02c", "#9467bd")):
+        a.plot(x, [result["day0"]["on"][m]] + [p["localization_on"][m] for p in passes], "o-", color=colour,
+               label=f"{m}, learning on")
+        a.plot(x, [result["day0"]["off"][m]] + [p["localization_off"][m] for p in passes], "s--", color=colour,
+               alpha=0.6, label=f"{m}, learning off")
+    for j, (lo, hi) in enumerate(result["thesis"]["kpca_to_ikpca_percent"]):
+        xpos = len(passes) + 0.15 + 0.2 * j
+        a.annotate("", (xpos, hi / 100), (xpos, lo / 100), arrowprops={"arrowstyle": "->", "color": "#777777"})
+    a.text(len(passes) + 0.5, 0.78, "the thesis:\nKPCA -> IKPCA\n81 -> 85 %,\n83 -> 88 %", fontsize=7,
+           color="#555555", va="top")
+    a.set_xticks(x)
+    a.set_xlim(-0.2, len(passes) + 1.2)
+    a.set_xlabel("pass (0: day 0)")
+    a.set_ylabel("queries localized at the nearest view")
+    a.set_ylim(0, 1.02)
+    a.set_title("localization under the next pass's condition", fontsize=9)
+    a.legend(fontsize=7)
+    b.plot(x, [result["passes"][0]["views_off"]] + [p["views_on"] for p in passes], "o-", label="learning on")
+    b.axhline(result["budget_views"], color="#777777", ls=":", label="view budget")
+    b.plot(x, [p["views_off"] for p in passes[:1]] * len(x), "s--", label="learning off")
+    b.set_xticks(x)
+    b.set_xlabel("pass")
+    b.set_ylabel("views in the memory")
+    b.legend(fontsize=7)
+    w = result["world"]
+    fig.suptitle(f"learning over {len(passes)} passes: {w['layout']} seed {w['seed']}", fontsize=10)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
