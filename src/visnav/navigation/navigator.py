@@ -142,7 +142,7 @@ class NavigationConfig:
     reverse_stop_m: float = 0.1
     obstacle_wait_s: float = 4.0
     avoid_drive_m: float = 0.4
-    #: detours (backing off, a free heading) allowed on one plan before its way counts as blocked
+    #: detours (backing off, a free heading) allowed on one way to the goal before it counts as blocked
     max_avoidances: int = 10
     #: headings (deg, base frame) a detour may take; the front sonars see them
     detour_headings_deg: tuple[float, ...] = tuple(range(-75, 76, 15))
@@ -529,8 +529,9 @@ class Navigator:
         direction of the current target (:meth:`free_heading`; if none, turn
         the body a quarter turn each way and look again) and drive
         ``avoid_drive_m`` along it; the steering then takes the robot on.
-        False after ``max_avoidances`` detours on one plan (each new plan,
-        after a blocked edge or a relocalization, has as many again)."""
+        False after ``max_avoidances`` detours on one way to the goal (a
+        plan around a blocked edge has as many again; relocalizing does not
+        renew them, so an obstacle at the goal ends the mission)."""
         cfg = self.cfg
         res.avoidances += 1
         self._plan_avoidances += 1
@@ -598,6 +599,7 @@ class Navigator:
         t_end = self.robot.time() + cfg.max_time_s
         self._last_odom = self.robot.odometry()
         self._blocked = set()  # edges found blocked in this mission
+        self._plan_avoidances = 0
         try:
             while True:
                 fix = self.localize()
@@ -616,6 +618,7 @@ class Navigator:
                     edge = self._edge_at_robot(views)
                     res.blocked_edges.append(list(edge))
                     self._blocked.add(frozenset(edge))
+                    self._plan_avoidances = 0  # another way: as many detours again
                     self._say(f"the way from view {edge[0]} to view {edge[1]} is blocked: planning around it")
                     continue
                 if outcome != "lost":
@@ -693,7 +696,6 @@ class Navigator:
 
     def _run_plan(self, checkpoints: list[int], res: NavigationResult, t_end: float) -> str:
         cfg = self.cfg
-        self._plan_avoidances = 0
         goal = checkpoints[-1]
         goal_M = self._view_pose(goal)
         last_corr = self.robot.time()
