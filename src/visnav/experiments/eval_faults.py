@@ -279,7 +279,7 @@ def _plot(result: dict, path: Path) -> None:
     safe = np.array([result["faults"][k]["safe_stops"] for k in kinds])
     total = np.array([result["faults"][k]["runs"] for k in kinds])
     other = total - reached - safe
-    fig, ax = plt.subplots(figsize=(8, 0.4 * len(kinds) + 1.2))
+    fig, ax = plt.subplots(figsize=(8, 0.4 * len(kinds) + 1.6), layout="constrained")
     y = np.arange(len(kinds))
     ax.barh(y, reached, color="#2ca02c", label="reached the goal")
     ax.barh(y, safe, left=reached, color="#1f77b4", label="safe stop, with a reason")
@@ -289,7 +289,6 @@ def _plot(result: dict, path: Path) -> None:
     ax.set_xlabel("missions")
     w = result["world"]
     ax.set_title(f"navigation under injected faults: {w['layout']} seed {w['seed']}")
-    ax.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
+    fig.legend(loc="outside lower center", ncol=3, fontsize=8, frameon=False)
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -108,6 +108,20 @@ def _faults(m: dict) -> list[Row]:
     return rows
 
 
+def _learning(m: dict) -> list[Row]:
+    last = m["passes"][-1]
+    rows = [(f"{meth} localization: day 0, last pass with learning on / off",
+             f"{_f(m['day0']['off'][meth], 2)}, {_f(last['localization_on'][meth], 2)} / "
+             f"{_f(last['localization_off'][meth], 2)}",
+             "81 -> 85 %, 83 -> 88 % (KPCA -> IKPCA)" if meth in ("kpca", "ikpca") else "-")
+            for meth in last["localization_on"]]
+    rows.append(("navigation success, lowest pass (learning on)", _f(min(p["navigation_success"] for p in m["passes"]), 2),
+                 "-"))
+    rows.append(("views: day 0, last pass (budget)", f"{m['passes'][0]['views_off']}, {last['views_on']} "
+                                                     f"({m['budget_views']})", "-"))
+    return rows
+
+
 def _bench_learning(m: dict) -> list[Row]:
     rows = [(f"{r['landmarks']} landmarks: one view's update / refit (visnav, sklearn randomized)",
              f"{r['update_ms_median']:.1f} ms / {r['refit_s_visnav']:.2f} s, {r['refit_s_sklearn_randomized']:.2f} s",
@@ -126,6 +140,7 @@ FORMATS: dict[str, Callable[[dict], list[Row]]] = {
     "demo": _demo, "explore": _explore, "eval navigation": _navigation, "eval localization": _localization,
     "eval vpr": _vpr, "bench geometry": _geometry, "eval servo-sim": _servo_sim, "eval homography": _homography,
     "bench memory": _bench_memory, "eval faults": _faults, "bench learning": _bench_learning,
+    "eval learning": _learning,
 }
 
 
