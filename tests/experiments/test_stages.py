@@ -161,3 +161,20 @@ def test_a_damaged_homography_dataset_is_one_line(tmp_path, pair_dataset, damage
     line = _one_error_line(_cli("eval", "homography", "--dataset", str(pair_dataset), "--no-affine",
                                 "--out", str(tmp_path / "o")))
     assert says in line and not (tmp_path / "o").exists()
+
+
+def test_the_committed_results_render_with_their_own_tables():
+    """Every result file kept in results/ renders with its stage's table, not
+    the generic fallback (a renamed metric would otherwise slip by)."""
+    from pathlib import Path
+
+    from visnav.experiments.results_doc import FORMATS, collect_results
+
+    root = Path(__file__).resolve().parents[2] / "results"
+    if not root.is_dir():
+        pytest.skip("no results/ folder beside the tests (an installed copy)")
+    for path, env in collect_results(root):
+        fmt = FORMATS.get(env["stage"])
+        assert fmt is not None, f"{path}: no table for stage {env['stage']!r}"
+        rows = fmt(env["metrics"])  # raises on a metric the table expects and the file lacks
+        assert rows and all(len(r) == 3 for r in rows), path
