@@ -37,7 +37,14 @@ import numpy as np
 
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, TruthRecorder, check_world, prepare_out_dir, versions, write_json
-from visnav.experiments.eval_navigation import SUCCESS_DEG, SUCCESS_MM, open_eval_memory, pick_destinations, score_run
+from visnav.experiments.eval_navigation import (
+    SUCCESS_DEG,
+    SUCCESS_MM,
+    first_view_per_place,
+    open_eval_memory,
+    pick_destinations,
+    score_run,
+)
 from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
 from visnav.memory.store import ImageDatabase
@@ -103,9 +110,7 @@ def _missions(exp: VisualExperience, dests: list[int], base_truth: dict, cfg: Fa
     """``cfg.runs_per_fault`` (start base pose, goal view) pairs: the goals
     in turn, each start a stored place ``start_distance_m`` from its goal
     (the nearest place beyond the range when none is within it)."""
-    places: dict[int, int] = {}
-    for vid in exp.view_ids:
-        places.setdefault(exp.info(vid)["place"], vid)
+    places = first_view_per_place(exp)
     lo, hi = cfg.start_distance_m
     pairs = []
     for k in range(cfg.runs_per_fault):
@@ -123,9 +128,8 @@ def _missions(exp: VisualExperience, dests: list[int], base_truth: dict, cfg: Fa
 def _kidnapper(world: SimWorld, oracle: Oracle, cfg: FaultEvalConfig, rng: np.random.Generator):
     """A teleport for a kidnap: the robot lifted to free floor
     ``kidnap_distance_m`` away, with a random heading, head unmoved."""
-    acc = oracle.accessible_grid(cfg.clearance_m)
-
     def teleport() -> None:
+        acc = oracle.accessible_grid(cfg.clearance_m)
         x, y, _ = oracle.robot_pose()
         pan = float(world.data.qpos[world.joint_qpos_adr("pan")])
         tilt = float(world.data.qpos[world.joint_qpos_adr("tilt")])

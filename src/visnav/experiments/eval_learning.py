@@ -35,7 +35,14 @@ import numpy as np
 from visnav.errors import InvalidInputError, LocalizationError
 from visnav.experiments.common import Progress, TruthRecorder, check_world, prepare_out_dir, versions, write_json
 from visnav.experiments.eval_localization import correct_views, floor_query_poses
-from visnav.experiments.eval_navigation import SUCCESS_DEG, SUCCESS_MM, open_eval_memory, pick_destinations, score_run
+from visnav.experiments.eval_navigation import (
+    SUCCESS_DEG,
+    SUCCESS_MM,
+    first_view_per_place,
+    open_eval_memory,
+    pick_destinations,
+    score_run,
+)
 from visnav.learning import LearningConfig, SelectiveLearner
 from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
@@ -143,10 +150,7 @@ def _missions(cfg, k: int, exp: VisualExperience, localizer: Localizer, base_tru
     """Pass ``k``'s missions in its world; frames go to ``learner`` when given."""
     world = SimWorld(cfg.layout, cfg.seed, _pass_options(cfg.schedule, k), robot_config=cfg.robot)
     oracle = Oracle(world)
-    places = {}
-    for vid in exp.view_ids:
-        if vid in base_truth:
-            places.setdefault(exp.info(vid)["place"], vid)
+    places = first_view_per_place(exp, [v for v in exp.view_ids if v in base_truth])  # not the learnt views
     runs = []
     for m in range(cfg.missions):
         goal = dests[int(rng.integers(len(dests)))]

@@ -51,7 +51,7 @@ from visnav.sim.oracle import Oracle
 from visnav.sim.robot import SimRobot
 from visnav.sim.world import PERSON_RADIUS, SimWorld
 
-__all__ = ["NavigationEvalConfig", "eval_navigation", "open_eval_memory", "goal_reachability", "pick_destinations", "pick_starts", "score_run"]
+__all__ = ["NavigationEvalConfig", "eval_navigation", "open_eval_memory", "goal_reachability", "first_view_per_place", "pick_destinations", "pick_starts", "score_run"]
 
 SUCCESS_MM, SUCCESS_DEG = 100.0, 10.0
 
@@ -86,6 +86,14 @@ def score_run(goal_true: np.ndarray, final_true: np.ndarray) -> dict:
     t_mm = float(np.hypot(err[0], err[1]) * 1000)
     r_deg = float(abs(math.degrees(err[2])))
     return {"translational_error_mm": t_mm, "rotational_error_deg": r_deg}
+
+
+def first_view_per_place(exp: VisualExperience, view_ids=None) -> dict[int, int]:
+    """Each place's first stored view (of ``view_ids``, default all), by place number."""
+    places: dict[int, int] = {}
+    for vid in exp.view_ids if view_ids is None else view_ids:
+        places.setdefault(exp.info(vid)["place"], vid)
+    return places
 
 
 def goal_reachability(oracle: Oracle, goal_base: np.ndarray, need_m: float) -> dict:
@@ -206,9 +214,7 @@ def _long_missions(world: SimWorld, oracle: Oracle, exp: VisualExperience, cfg: 
     """``cfg.missions`` missions from a random stored place to a destination
     (or another place), each with its path against the shortest free path."""
     missions = []
-    places = {}
-    for vid in exp.view_ids:
-        places.setdefault(exp.info(vid)["place"], vid)
+    places = first_view_per_place(exp)
     place_ids = sorted(places)
     person = world.spec.person_path[0] if world.spec.person_path is not None else None
     clear = [p for p in place_ids if person is None or math.hypot(base_truth[places[p]][0] - person[0],
