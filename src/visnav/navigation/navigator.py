@@ -33,7 +33,10 @@ there with its camera, its encoders and its sonar only:
    ring) in the body's path closer than ``sonar_stop_m`` stops the robot
    (:meth:`Navigator.clearance_ahead`); it waits for a moving obstacle to
    go, then backs off and takes the free heading nearest its target
-   (:meth:`Navigator.free_heading`). A bump backs it off and sends it
+   (:meth:`Navigator.free_heading`). Every check counts the echoes of the
+   last seconds too (:class:`~visnav.control.avoid.EchoMemory`), so a low
+   obstacle passing under the sonars' fans or an echo that flickers does
+   not let the robot creep on. A bump backs it off and sends it
    around too. When registrations
    keep failing or keep disagreeing with the prediction (the robot is
    lost, or was carried away) it stops, localizes again from scratch and
@@ -57,7 +60,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from visnav.control.avoid import drive_checked, free_heading
+from visnav.control.avoid import EchoMemory, EchoMemoryConfig, Echoes, drive_checked, free_heading
 from visnav.control.follow import FollowerGains, follow_command
 from visnav.control.unicycle import UnicycleGains, UnicycleServo
 from visnav.errors import InvalidInputError, LocalizationError, NoPathError
@@ -138,6 +141,8 @@ class NavigationConfig:
     #: stop when the sonar array finds something this near in the body's path (m)
     sonar_stop_m: float = 0.3
     corridor_margin_m: float = 0.05
+    #: how long echoes count after they were heard (see EchoMemory)
+    echo_memory: EchoMemoryConfig = field(default_factory=EchoMemoryConfig)
     #: backing off stops with this little room behind (m)
     reverse_stop_m: float = 0.1
     obstacle_wait_s: float = 4.0
@@ -150,6 +155,7 @@ class NavigationConfig:
     birdseye: BirdsEyeConfig = field(default_factory=BirdsEyeConfig)
 
     def validate(self) -> None:
+        self.echo_memory.validate()
         if self.weight not in ("length_m", "time_s"):
             raise InvalidInputError(f"weight must be 'length_m' or 'time_s', got {self.weight!r}")
         if not (self.period_s > 0 and self.max_time_s > 0 and self.pass_radius_m > 0 and self.approach_m > 0):
@@ -254,6 +260,7 @@ class Navigator:
         self._fix_time, self._fix_path = 0.0, 0.0
         self._rejected_since_fix = 0
         self._plan_avoidances = 0  # detours on the current plan (max_avoidances)
+        self._echoes = EchoMemory(cfg.echo_memory)
         self._blocked: set[frozenset] = set()  # view pairs whose edge plan() leaves out (blocked on the way)
         self._good_frame: Frame | None = None  # the last frame that was not stale, and the last judged
         self._judged: tuple = (None, False)
@@ -477,6 +484,11 @@ class Navigator:
         self._last_odom = odom
         return ok
 
+    def sense(self) -> Echoes:
+        """A sonar reading merged with the echoes remembered in the
+        odometry frame (:class:`~visnav.control.avoid.EchoMemory`)."""
+        return self._echoes.observe(self.robot.sonar(), self.robot.odometry(), self.robot.time())
+
     def clearance_ahead(self, reading, behind: bool = False) -> float:
         """Free distance (m) ahead of the chassis along its path (behind it
         with ``behind``) by the sonar ring
@@ -494,7 +506,8 @@ class Navigator:
         driven (m)."""
         cfg = self.cfg
         return drive_checked(self.robot, v, distance_m, stop_m=cfg.reverse_stop_m if v < 0 else cfg.sonar_stop_m,
-                             body_radius_m=self.body_radius_m, margin_m=cfg.corridor_margin_m, period_s=cfg.period_s)
+                             body_radius_m=self.body_radius_m, margin_m=cfg.corridor_margin_m, period_s=cfg.period_s,
+                             sense=self.sense)
 
     def _obstacle(self, res: NavigationResult, ahead_m: float = math.inf) -> bool:
         """Sonar safety (Sect. 3.4): something in the way less than
@@ -504,12 +517,12 @@ class Navigator:
         had to give up."""
         cfg = self.cfg
         stop = min(cfg.sonar_stop_m, ahead_m + 0.1)
-        if self.clearance_ahead(self.robot.sonar()) > stop:
+        if self.clearance_ahead(self.sense()) > stop:
             return True
         t0 = self.robot.time()
         while self.robot.time() - t0 < cfg.obstacle_wait_s:  # a person may walk on
             self.robot.drive(0.0, 0.0, 0.2)
-            if self.clearance_ahead(self.robot.sonar()) > stop + 0.1:
+            if self.clearance_ahead(self.sense()) > stop + 0.1:
                 return True
         return self._avoid(res, reverse_m=0.2)
 
@@ -548,7 +561,7 @@ class Navigator:
             if look:
                 self.robot.drive(0.0, math.copysign(0.8, look), abs(look) / 0.8)
                 turned += look
-            b = self.free_heading(self.robot.sonar(), float(wrap_angle(target - turned)), need)
+            b = self.free_heading(self.sense(), float(wrap_angle(target - turned)), need)
             if b is not None:
                 self.robot.drive(0.0, math.copysign(0.8, b), abs(b) / 0.8)
                 self._drive_checked(0.2, cfg.avoid_drive_m)
@@ -600,6 +613,7 @@ class Navigator:
         self._last_odom = self.robot.odometry()
         self._blocked = set()  # edges found blocked in this mission
         self._plan_avoidances = 0
+        self._echoes.reset()
         try:
             while True:
                 fix = self.localize()
@@ -631,6 +645,7 @@ class Navigator:
                 if res.relocalizations > cfg.max_relocalizations:
                     res.reason = "lost, and relocalization did not help"
                     break
+                self._echoes.reset()  # a robot that was carried would remember echoes where they are not
                 self._say("lost: relocalizing")
         except LocalizationError as exc:
             res.reason = str(exc)
@@ -842,7 +857,7 @@ class Navigator:
         c, s_ = math.cos(g[2]), math.sin(g[2])
         behind, beside = c * g[0] + s_ * g[1], -s_ * g[0] + c * g[1]
         if self._backing:
-            room = self.clearance_ahead(self.robot.sonar(), behind=True) > cfg.reverse_stop_m
+            room = self.clearance_ahead(self.sense(), behind=True) > cfg.reverse_stop_m
             if behind < cfg.park_backoff_m and e < 2 * cfg.park_backoff_m and room:
                 return -cfg.park_speed_m_s, float(np.clip(k_turn * th, -w_max, w_max))
             self._backing = False
@@ -852,7 +867,7 @@ class Navigator:
         if (e < cfg.park_radius_m and abs(behind) < cfg.park_depth_m and abs(beside) > cfg.park_lateral_m
                 and not steer.aligning and abs(th) < math.radians(cfg.turn_done_deg)):
             self._turning = False
-            room = self.clearance_ahead(self.robot.sonar(), behind=True) > cfg.reverse_stop_m + 0.1
+            room = self.clearance_ahead(self.sense(), behind=True) > cfg.reverse_stop_m + 0.1
             if self._park_attempts < cfg.park_attempts and room:
                 self._park_attempts += 1
                 self._backing = True

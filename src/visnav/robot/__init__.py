@@ -22,7 +22,7 @@ import numpy as np
 
 from visnav.geometry.camera import CameraIntrinsics
 
-__all__ = ["Frame", "SonarReading", "DriveReport", "CameraMount", "RobotSpec", "Robot"]
+__all__ = ["Frame", "SonarReading", "corridor_clearance", "DriveReport", "CameraMount", "RobotSpec", "Robot"]
 
 
 @dataclass(frozen=True)
@@ -131,19 +131,32 @@ class SonarReading:
         straight along ``heading_rad`` (base frame; pi = backwards): from the
         body's edge to the nearest echo point inside the corridor it sweeps
         (``body_radius_m + margin_m`` either side of its path); infinity when
-        none is inside. A reading without the array's echoes gives the
-        forward range (heading 0) or infinity (no knowledge)."""
+        none is inside (:func:`corridor_clearance`). A reading without the
+        array's echoes gives the forward range (heading 0) or infinity (no
+        knowledge)."""
         pts = self.echoes_base()
         if len(pts) == 0:
             single = not self.ranges_m and self.range_m is not None and abs(heading_rad) < 1e-9
             return float(self.range_m) if single else math.inf
-        c, s = math.cos(heading_rad), math.sin(heading_rad)
-        pts = pts @ np.array([[c, -s], [s, c]])  # into the frame turned by heading_rad
-        inside = (pts[:, 0] > 0) & (np.abs(pts[:, 1]) < body_radius_m + margin_m)
-        if not inside.any():
-            return math.inf
-        x, y = pts[inside].T
-        return float(np.min(x - np.sqrt(np.maximum(body_radius_m**2 - y**2, 0.0))))
+        return corridor_clearance(pts, body_radius_m, margin_m, heading_rad)
+
+
+def corridor_clearance(points_base: np.ndarray, body_radius_m: float, margin_m: float = 0.0,
+                       heading_rad: float = 0.0) -> float:
+    """Free distance (m) for a round body of ``body_radius_m`` centred at the
+    base origin driving straight along ``heading_rad`` (rad, base frame):
+    from the body's edge to the nearest of ``points_base`` ((N, 2) obstacle
+    points in the base frame, m) inside the corridor the body sweeps
+    (``body_radius_m + margin_m`` either side of its path); infinity when none
+    is inside."""
+    pts = np.asarray(points_base, float).reshape(-1, 2)
+    c, s = math.cos(heading_rad), math.sin(heading_rad)
+    pts = pts @ np.array([[c, -s], [s, c]])  # into the frame turned by heading_rad
+    inside = (pts[:, 0] > 0) & (np.abs(pts[:, 1]) < body_radius_m + margin_m)
+    if not inside.any():
+        return math.inf
+    x, y = pts[inside].T
+    return float(np.min(x - np.sqrt(np.maximum(body_radius_m**2 - y**2, 0.0))))
 
 
 @dataclass(frozen=True)
