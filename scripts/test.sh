@@ -4,6 +4,7 @@
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$here/scripts/setup.sh"
+bash "$here/scripts/setup-browser.sh"
 cd "$here"
 # the lint configuration of pyproject.toml ([tool.ruff]) over the code, the tests and the examples
 .venv/bin/ruff check --quiet src tests $( [ -d examples ] && echo examples )

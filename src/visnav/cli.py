@@ -258,6 +258,24 @@ def _add_benches(sub) -> None:
     blrn.set_defaults(stage="bench learning")
 
 
+def _add_reproduce(sub) -> None:
+    rp = sub.add_parser("reproduce", help="run every stage that stands for a result of the thesis (resumable); "
+                                          "then visnav report DIR")
+    _cfg(rp, "--quick", "quick", action="store_true",
+         help="fewer runs per step and none of the full-run-only steps (about 15 minutes on 2 cores)")
+    _cfg(rp, "--data", "data", help="folder of the real image sets (default: $VISNAV_DATA, or shared/data beside "
+                                    "the checkout)")
+    _cfg(rp, "--workers", "workers", type=int, help="steps run at once (default: one per core)")
+    _cfg(rp, "--steps", "steps", nargs="+", help="only these steps (default all)")
+    _common(rp, out="folder for every step's results (a step already done with the same config and code is kept)",
+            json=False)
+    rp.set_defaults(stage="reproduce")
+    rep = sub.add_parser("report", help="one self-contained report.html of every result under a folder")
+    rep.add_argument("folder", help="a folder of results (from visnav reproduce, or any result.json files)")
+    rep.add_argument("--out", default=None, help="the page to write (default FOLDER/report.html)")
+    rep.set_defaults(stage=None)
+
+
 def _add_docs(sub) -> None:
     docs = sub.add_parser("docs", help="documents generated from result files")
     dsub = docs.add_subparsers(dest="docs_command", required=True, parser_class=_Parser)
@@ -275,6 +293,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_memory(sub)
     _add_evals(sub)
     _add_benches(sub)
+    _add_reproduce(sub)
     _add_docs(sub)
     return parser
 
@@ -331,6 +350,11 @@ def _out_dir(args, cfg) -> Path:
 
 
 def _run(args) -> int:
+    if args.command == "report":
+        from visnav.experiments.report import write_report  # noqa: PLC0415
+
+        print(f"report -> {write_report(args.folder, args.out)}")
+        return 0
     if args.command == "docs":
         from visnav.experiments.results_doc import collect_results, write_results_doc  # noqa: PLC0415
 

@@ -29,7 +29,7 @@ from visnav.sim.config import RobotConfig, WorldOptions
 
 __all__ = ["STAGES", "DemoConfig", "NavigateConfig", "MemoryConfig", "CloseLoopsConfig", "WorldShowConfig",
            "HomographyEvalConfig", "VprEvalConfig", "ExplorationEvalConfig", "ServoSimConfig", "BenchSimConfig",
-           "BenchGeometryConfig", "BenchMemoryConfig", "check_world"]
+           "BenchGeometryConfig", "BenchMemoryConfig", "ReproduceConfig", "check_world"]
 
 
 def _memory_file(memory: str) -> Path:
@@ -196,6 +196,31 @@ class BenchMemoryConfig:
             raise InvalidInputError(f"sizes must be between 2 and 1000000 views, got {self.sizes}")
         if self.queries < 1:
             raise InvalidInputError(f"queries must be >= 1, got {self.queries}")
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """``quick``: fewer runs per step (about 15 minutes on 2 cores) and none
+    of the steps only the full run makes; ``data``: the folder of real image
+    sets (empty: :func:`visnav.experiments.reproduce.default_data_dir`);
+    ``workers``: steps run at once (0: one per core); ``steps``: only these
+    (empty: every registered step)."""
+
+    quick: bool = False
+    data: str = ""
+    workers: int = 0
+    steps: tuple[str, ...] = ()
+
+    def validate(self) -> None:
+        from visnav.experiments.reproduce import STEPS  # noqa: PLC0415
+
+        unknown = [s for s in self.steps if s not in STEPS]
+        if unknown:
+            raise InvalidInputError(f"unknown reproduce steps {unknown}; the steps are: {', '.join(STEPS)}")
+        if self.workers < 0:
+            raise InvalidInputError(f"workers must be >= 0, got {self.workers}")
+        if self.data and not Path(self.data).is_dir():
+            raise InvalidInputError(f"data folder {self.data} does not exist")
 
 
 @dataclass(frozen=True)
@@ -482,6 +507,18 @@ def _bench_learning_line(r: dict) -> str:
             f"{at}{growth}")
 
 
+def _reproduce(cfg: ReproduceConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.reproduce import reproduce  # noqa: PLC0415
+
+    return reproduce(cfg, out, progress)
+
+
+def _reproduce_line(r: dict) -> str:
+    counts = ", ".join(f"{n} {k}" for k, n in sorted(r["counts"].items()))
+    return (f"reproduce{' --quick' if r['quick'] else ''}: {counts} in {r['wall_time_s'] / 60:.1f} min "
+            f"(visnav report DIR renders them)")
+
+
 def _check_teach(cfg: TeachConfig) -> None:
     check_world(cfg.layout, cfg.seed, cfg.options, cfg.robot)
 
@@ -520,5 +557,6 @@ for _stage in (
     Stage("bench learning", BenchLearningConfig, _bench_learning, _bench_learning_line,
           "incremental KPCA update against a refit"),
     Stage("bench memory", BenchMemoryConfig, _bench_memory, _bench_memory_line, "retrieval latency and size"),
+    Stage("reproduce", ReproduceConfig, _reproduce, _reproduce_line, "every stage that stands for a thesis result"),
 ):
     register(_stage)

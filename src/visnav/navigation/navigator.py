@@ -60,7 +60,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from visnav.control.avoid import EchoMemory, EchoMemoryConfig, Echoes, drive_checked, free_heading
+from visnav.control.avoid import Echoes, EchoMemory, EchoMemoryConfig, drive_checked, free_heading
 from visnav.control.follow import FollowerGains, follow_command
 from visnav.control.unicycle import UnicycleGains, UnicycleServo
 from visnav.errors import InvalidInputError, LocalizationError, NoPathError

@@ -1,0 +1,317 @@
+"""``visnav reproduce``: every stage that stands for a result of the thesis,
+with fixed seeds, in one command.
+
+A :class:`Step` is one thesis result: the registered stage that measures
+it, the config it runs with (a quick one and a full one), and the steps
+whose output it needs (the localization and navigation evaluations use the
+memory the exploration step built). :data:`STEPS` lists them in the order
+of the thesis; a new experiment joins the reproduction by
+:func:`register_step`.
+
+:func:`reproduce` runs the steps over the machine's cores
+(:class:`concurrent.futures.ProcessPoolExecutor`, a fresh interpreter per
+worker, since the simulator's GL context cannot be forked), each into
+``out/<step>/`` with its ``result.json`` and its log. A step whose
+``result.json`` already holds the same stage, the same config and the same
+code version (the git commit of a clean checkout, else the package
+version) is not run again. A step that fails is recorded with its error and
+the others go on; the steps that need it are marked as not run.
+``out/reproduce.json`` says what happened to every step; ``visnav report``
+renders all of it (:mod:`visnav.experiments.report`).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import multiprocessing
+import os
+import sys
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from visnav.errors import VisnavError
+from visnav.experiments.common import Progress, write_json
+from visnav.experiments.stages import ReproduceConfig
+
+__all__ = ["STEPS", "Step", "ReproduceConfig", "register_step", "reproduce", "default_data_dir", "REPRODUCE_FILE"]
+
+REPRODUCE_FILE = "reproduce.json"
+SKIP = "skip"  # a step's config factory returns (SKIP, why) when it cannot run here
+
+
+@dataclass(frozen=True)
+class Step:
+    """One thesis result and the stage run that measures it.
+
+    ``config(quick, out_root, data_root)`` returns the stage's config,
+    ``None`` for a step that only the full run makes, or ``(SKIP, why)``
+    when it cannot run here (its data is absent). ``needs`` are the names
+    of the steps whose output folders the config reads.
+    """
+
+    name: str
+    stage: str
+    thesis: str
+    config: Callable[[bool, Path, Path | None], Any]
+    needs: tuple[str, ...] = ()
+    #: what visnav means to reach on it, in one line
+    target: str = ""
+
+
+#: every step of the reproduction, in the thesis's order
+STEPS: dict[str, Step] = {}
+
+
+def register_step(step: Step) -> Step:
+    """Add ``step`` to :data:`STEPS` (a name registered twice is a bug)."""
+    if step.name in STEPS and STEPS[step.name] is not step:
+        raise ValueError(f"reproduce step {step.name!r} is registered twice")
+    STEPS[step.name] = step
+    return step
+
+
+def default_data_dir() -> Path | None:
+    """The real image sets: ``$VISNAV_DATA``, else ``shared/data`` beside
+    the checkout (where the tests look too); None when neither exists."""
+    env = os.environ.get("VISNAV_DATA")
+    if env:
+        return Path(env)
+    beside = Path(__file__).resolve().parents[4] / "shared" / "data"
+    return beside if beside.is_dir() else None
+
+
+# ---------------------------------------------------------------- the thesis's results
+def _steps() -> None:
+    from visnav.experiments.eval_learning import LearningEvalConfig  # noqa: PLC0415
+    from visnav.experiments.eval_localization import LocalizationEvalConfig  # noqa: PLC0415
+    from visnav.experiments.eval_navigation import NavigationEvalConfig  # noqa: PLC0415
+    from visnav.experiments.explore import ExploreConfig  # noqa: PLC0415
+    from visnav.experiments.stages import (  # noqa: PLC0415
+        BenchGeometryConfig,
+        BenchLearningConfig,
+        ExplorationEvalConfig,
+        HomographyEvalConfig,
+        ServoSimConfig,
+    )
+
+    world = {"layout": "lab-cluttered", "seed": 0}
+
+    def memory(root: Path) -> str:
+        return str(root / "ch3-exploration")
+
+    def oxford(quick, root, data):
+        graf = data / "oxford_affine" / "graf" if data else None
+        if graf is None or not graf.is_dir():
+            return (SKIP, "the Oxford graf pairs are not here (see shared/data/oxford_affine/SOURCE.md; --data DIR)")
+        return HomographyEvalConfig(dataset=str(graf))
+
+    register_step(Step("ch3-exploration", "explore",
+                       "Ch. 3: exploration from images (Figs. 3.4-3.9: horizons and distances, the floor map, "
+                       "coverage and time)",
+                       lambda quick, root, data: ExploreConfig(**world),
+                       target="the whole reachable floor seen (coverage >= 0.95), no collision"))
+    register_step(Step("ch3-exploration-worlds", "eval exploration",
+                       "Ch. 3: coverage, collisions and time of exploration on six more worlds",
+                       lambda quick, root, data: None if quick else ExplorationEvalConfig(seeds=(1, 2, 3)),
+                       target="coverage >= 0.95 on every world, no collision"))
+    register_step(Step("ch4-localization", "eval localization",
+                       "Ch. 4.2-4.3: localization by retrieval (rates, Fig. 4.6 eigenvalue sweep, Fig. 4.7 examples)",
+                       lambda quick, root, data: LocalizationEvalConfig(**world, memory=memory(root),
+                                                                        queries_per_set=15 if quick else 60),
+                       needs=("ch3-exploration",), target="route queries at or above the thesis's 81-83 %"))
+    register_step(Step("ch4-table-4.1", "eval navigation",
+                       "Ch. 4.4: navigation to goal views (Table 4.1, Figs. 4.8 and 4.13-4.15)",
+                       lambda quick, root, data: NavigationEvalConfig(
+                           **world, memory=memory(root), destinations=2 if quick else 8,
+                           starts_per_destination=2 if quick else 10, missions=1 if quick else 4),
+                       needs=("ch3-exploration",),
+                       target="success >= 0.95 within 100 mm and 10 deg, errors below the thesis's 74-102 mm"))
+    register_step(Step("ch4-servo", "eval servo-sim",
+                       "Ch. 4.5 Figs. 4.9-4.12 and App. B Figs. 3-5: homography-based servoing, the robust "
+                       "multi-plane homography and the visibility law",
+                       lambda quick, root, data: ServoSimConfig(robot_runs=not quick),
+                       target="every simulated run converges below 1 px"))
+    register_step(Step("appB-decomposition", "bench geometry",
+                       "App. B: the homography decomposition the control laws rest on (accuracy and time)",
+                       lambda quick, root, data: BenchGeometryConfig(configs=200 if quick else 1000),
+                       target="the right (R, t/d, n) on nearly every configuration"))
+    register_step(Step("appB-homography", "eval homography",
+                       "App. B: homographies between real images of a plane (Oxford graf, wide baselines)", oxford,
+                       target="every pair registered, corner error of a few pixels"))
+    register_step(Step("ch5-ikpca", "bench learning",
+                       "Ch. 5.4.1 Fig. 5.5: incremental kernel PCA against a batch refit",
+                       lambda quick, root, data: BenchLearningConfig(sizes=(500, 1000, 2000) if quick
+                                                                     else (500, 1000, 2000, 5000, 10000)),
+                       target="one view's update <= 0.05 x a refit at 2000 landmarks, growth at most linear"))
+    register_step(Step("ch5-learning", "eval learning",
+                       "Ch. 5.5: localization and navigation while the world changes, learning on and off",
+                       lambda quick, root, data: None if quick else LearningEvalConfig(**world, memory=memory(root)),
+                       needs=("ch3-exploration",), target="localization rises with learning (thesis: +4-5 points)"))
+
+
+_steps()
+
+
+# ---------------------------------------------------------------- running
+def _code_version() -> str:
+    """The code that runs: the checkout's commit (``+changes`` when the
+    tree differs from it), else the installed package's version."""
+    from visnav.experiments.common import versions  # noqa: PLC0415
+    from visnav.experiments.stage import _git_commit  # noqa: PLC0415
+
+    return _git_commit() or f"visnav {versions()['visnav']}"
+
+
+def _done_before(out: Path, stage: str, config_tree: dict, code: str, before: dict | None) -> bool:
+    """Whether the step in ``out`` was made by this code (``before``: its
+    record in the previous ``reproduce.json``) and its ``result.json`` holds
+    this stage and config. A checkout with uncommitted changes has no
+    version to compare: its steps always run."""
+    if code.endswith("+changes") or not before or before.get("code") != code:
+        return False
+    if before.get("status") not in ("done", "reused"):
+        return False
+    try:
+        env = json.loads((out / "result.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(env, dict) and env.get("stage") == stage and env.get("config") == config_tree
+
+
+def _run_step(stage: str, config_type: str, config_tree: dict, out: str) -> dict:
+    """One step in a worker process: the stage's run, its log in ``out/log.txt``."""
+    import importlib  # noqa: PLC0415
+
+    from visnav.experiments.configs import apply_overrides  # noqa: PLC0415
+    from visnav.experiments.stage import run_stage  # noqa: PLC0415
+    from visnav.experiments.stages import STAGES  # noqa: PLC0415, F401 - registers the stages
+
+    mod, _, cls = config_type.partition(":")
+    config = apply_overrides(getattr(importlib.import_module(mod), cls)(), config_tree)
+    Path(out).mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with open(Path(out) / "log.txt", "w") as log:
+        old = sys.stderr
+        sys.stderr = log
+        try:
+            res = run_stage(stage, config, out, progress=True)
+        except BaseException as exc:  # noqa: BLE001 - reported in the page, the other steps go on
+            log.write(traceback.format_exc())
+            return {"status": "failed", "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}",
+                    "wall_time_s": time.perf_counter() - t0}
+        finally:
+            sys.stderr = old
+    from visnav.experiments.stages import STAGES as _S  # noqa: PLC0415
+
+    return {"status": "done", "summary": _S[stage].summary(res.metrics), "wall_time_s": time.perf_counter() - t0}
+
+
+def _plan(cfg: ReproduceConfig, root: Path) -> dict[str, dict]:
+    """Each step's fate before anything runs: its config or why it does not run."""
+    from visnav.experiments.configs import config_dict  # noqa: PLC0415
+    from visnav.experiments.stages import STAGES as STAGE_REGISTRY  # noqa: PLC0415
+
+    data = Path(cfg.data) if cfg.data else default_data_dir()
+    chosen = cfg.steps or tuple(STEPS)
+    plan = {}
+    for name in STEPS:
+        step = STEPS[name]
+        entry: dict[str, Any] = {"stage": step.stage, "thesis": step.thesis, "target": step.target,
+                                 "needs": list(step.needs), "out": name}
+        if name not in chosen:
+            entry.update(status="not chosen")
+        else:
+            made = step.config(cfg.quick, root, data)
+            if made is None:
+                entry.update(status="full run only")
+            elif isinstance(made, tuple) and made and made[0] == SKIP:
+                entry.update(status="skipped", error=made[1])
+            else:
+                entry.update(status="to run", config=config_dict(made),
+                             config_type=f"{type(made).__module__}:{type(made).__qualname__}")
+                try:
+                    if not step.needs:  # a step that reads another's output is checked when it runs
+                        STAGE_REGISTRY[step.stage].validate(made)
+                except VisnavError as exc:
+                    entry.update(status="failed", error=" ".join(str(exc).split()))
+        plan[name] = entry
+    for name, entry in plan.items():  # a step whose input will not be made does not run
+        if entry["status"] == "to run":
+            missing = [n for n in entry["needs"] if plan[n]["status"] not in ("to run",)]
+            if missing:
+                entry.update(status="not run", error=f"needs {', '.join(missing)}, which is not part of this run")
+    return plan
+
+
+def reproduce(cfg: ReproduceConfig, out_dir: str | Path, progress: bool = True) -> dict:
+    """Run the steps of :data:`STEPS` into ``out_dir``; returns (and writes
+    to ``out_dir/reproduce.json``) every step's status, summary or error and
+    wall time."""
+    cfg.validate()
+    root = Path(out_dir)
+    say = Progress("reproduce", enabled=progress)
+    plan = _plan(cfg, root)
+    code = _code_version()
+    try:
+        before = json.loads((root / REPRODUCE_FILE).read_text())["steps"]
+    except (OSError, ValueError, KeyError, TypeError):
+        before = {}
+    todo = {n: e for n, e in plan.items() if e["status"] == "to run"}
+    for name, e in todo.items():
+        if _done_before(root / name, e["stage"], e["config"], code, before.get(name)):
+            e.update(status="reused", code=code, summary=before[name].get("summary"),
+                     wall_time_s=before[name].get("wall_time_s"))
+    if code.endswith("+changes"):
+        say("the checkout has uncommitted changes: no step is taken from an earlier run")
+    todo = {n: e for n, e in todo.items() if e["status"] == "to run"}
+    workers = cfg.workers or os.cpu_count() or 1
+    say(f"{len(todo)} steps to run on {workers} workers, {sum(e['status'] == 'reused' for e in plan.values())} "
+        f"done before; results under {root}")
+    t0 = time.perf_counter()
+
+    def record() -> None:
+        write_json(root / REPRODUCE_FILE, {"quick": cfg.quick, "code": code, "wall_time_s": time.perf_counter() - t0,
+                                           "steps": plan})
+
+    record()
+    running: dict[cf.Future, str] = {}
+    ctx = multiprocessing.get_context("spawn")
+    with say.bar(len(todo), "steps") as bar, cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        while todo or running:
+            for name in list(todo):
+                e = todo[name]
+                states = [plan[n]["status"] for n in e["needs"]]
+                if any(s in ("failed", "not run") for s in states):
+                    e.update(status="not run", error=f"needs {', '.join(e['needs'])}, which failed")
+                    del todo[name]
+                    bar.step(f"{name}: not run ({e['error']})")
+                elif all(s in ("done", "reused") for s in states):
+                    e["status"] = "running"
+                    running[pool.submit(_run_step, e["stage"], e["config_type"], e["config"], str(root / name))] = name
+                    del todo[name]
+                    say(f"{name}: {e['stage']} started")
+            record()
+            if not running:
+                continue
+            finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+            for fut in finished:
+                name = running.pop(fut)
+                try:
+                    plan[name].update(fut.result(), code=code)
+                except Exception as exc:  # noqa: BLE001 - a worker that died
+                    plan[name].update(status="failed", error=f"{type(exc).__name__}: {exc}")
+                e = plan[name]
+                bar.step(f"{name}: {e['status']} in {e.get('wall_time_s', 0) / 60:.1f} min"
+                         + (f" ({e.get('summary') or e.get('error')})"))
+            record()
+    record()
+    counts: dict[str, int] = {}
+    for e in plan.values():
+        counts[e["status"]] = counts.get(e["status"], 0) + 1
+    return {"steps": {n: {k: v for k, v in e.items() if k not in ("config",)} for n, e in plan.items()},
+            "counts": counts, "quick": cfg.quick, "wall_time_s": time.perf_counter() - t0}
