@@ -121,6 +121,9 @@ def _add_missions(sub) -> None:
     _cfg(nv, "--goal", "goal", help="goal: a view id of the memory, or an image file to localize")
     _cfg(nv, "--start", "start", type=_floats(3),
          help="start pose 'x,y,theta' (m, m, rad; default: the memory's first place)")
+    _cfg(nv, "--rerun", "rerun", metavar="FILE.rrd|connect",
+         help="log the mission for the Rerun viewer as it happens (camera, pose on the map, plan, localization): "
+              "to a .rrd file, or to a viewer running here; needs pip install 'visnav[rerun]'")
     nv.set_defaults(stage="navigate")
 
 

@@ -43,11 +43,21 @@ def test_demo_builds_the_image_database(tmp_path, gl_backend):
         goal = [v for v in exp.view_ids if exp.info(v)["facing"] == "front"][-1]
     truth = json.loads((tmp_path / "truth.json").read_text())
     assert len(truth["view_base_pose"]) == len(truth["view_camera_pose"]) == summary["views"]
-    # a teach memory navigates like an explored one: from where the route began to its last place
+    # a teach memory navigates like an explored one: from where the route began to its last place; the
+    # mission is logged for the Rerun viewer on the way (camera, estimated pose, plan, fixes, messages)
     from visnav.experiments.navigate import run_navigate
 
-    nav = run_navigate(tmp_path, "lab-open", 4, str(goal), tmp_path / "nav", progress=False)
+    live = tmp_path / "nav" / "live.rrd"
+    nav = run_navigate(tmp_path, "lab-open", 4, str(goal), tmp_path / "nav", progress=False, rerun=str(live))
     assert nav["result"]["reached"] and nav["score"]["translational_error_mm"] < 100, nav["result"]["reason"]
+    from rerun.chunk import RrdReader
+
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(str(live)).stream():
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    assert rows.get("/camera/image", 0) >= 10 and rows.get("/map/robot", 0) >= 10
+    assert rows.get("/map/plan", 0) >= 1 and rows.get("/map/fixes", 0) >= 1 and rows.get("/log", 0) >= 2
+    assert rows.get("/map/views", 0) == 1  # the memory's views, logged once
 
 
 @pytest.mark.slow

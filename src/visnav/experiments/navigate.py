@@ -80,9 +80,16 @@ def _on_free_floor(oracle: Oracle, pose, clearance_m: float = 0.2) -> bool:
 
 def run_navigate(memory_dir, layout: str, seed: int, goal: str, out_dir, *, start=None,
                  options: WorldOptions | None = None, robot: RobotConfig | None = None,
-                 config: NavigationConfig | None = None, progress: bool = True) -> dict:
-    """Run one mission; writes ``navigation.json`` and ``navigation.png`` into ``out_dir``."""
+                 config: NavigationConfig | None = None, progress: bool = True, rerun: str = "") -> dict:
+    """Run one mission; writes ``navigation.json`` and ``navigation.png`` into
+    ``out_dir``; with ``rerun`` (a ``.rrd`` path or ``connect``) it is also
+    logged for the Rerun viewer as it happens (:mod:`visnav.experiments.live`)."""
     say = Progress("navigate", progress)
+    live = None
+    if rerun:
+        from visnav.experiments.live import LiveLog  # noqa: PLC0415
+
+        live = LiveLog(rerun)  # before any work: a missing rerun-sdk is a clear error
     memory_dir = Path(memory_dir)
     if not (memory_dir / "memory.sqlite").is_file():
         raise InvalidInputError(f"no memory.sqlite in {memory_dir} (make one with visnav explore)")
@@ -108,8 +115,11 @@ def run_navigate(memory_dir, layout: str, seed: int, goal: str, out_dir, *, star
 
     tracked = TruthRecorder(SimRobot(world, seed), oracle)
     say(f"goal: view {goal_vid} ({how['goal']}); start {np.round(oracle.robot_pose(), 2).tolist()}")
-    nav = Navigator(tracked, exp, config, progress=say)
-    res = nav.navigate(goal_vid)
+    if live is None:
+        nav = Navigator(tracked, exp, config, progress=say)
+        res = nav.navigate(goal_vid)
+    else:
+        res = _navigate_live(live, tracked, exp, config, say, goal_vid)
     summary = {"goal": how, "result": res.to_dict(), "collisions": len(tracked.bumps), "true_path": tracked.path,
                "world": {"layout": layout, "seed": seed, "options": config_to_dict(options or WorldOptions())},
                "versions": versions()}
@@ -125,6 +135,26 @@ def run_navigate(memory_dir, layout: str, seed: int, goal: str, out_dir, *, star
     say(f"{res.reason}" + (f": {sc['translational_error_mm']:.1f} mm, {sc['rotational_error_deg']:.2f} deg from the goal"
                            if sc else "") + f" -> {out / 'navigation.json'}")
     return summary
+
+
+def _navigate_live(live, robot, exp: VisualExperience, config, say, goal_vid: int):
+    """The mission with every frame, pose, plan, fix and message logged to ``live``."""
+    from visnav.experiments.live import LiveRobot  # noqa: PLC0415
+
+    def tell(msg: str) -> None:
+        say(msg)
+        live.text(msg)
+
+    logged = LiveRobot(robot, live)
+    nav = Navigator(logged, exp, config, progress=tell, on_plan=lambda views, cps: live.plan(views, [exp.info(v)["odom_pose"][:2] for v in views]),
+                    on_fix=lambda frame, pose: live.fix(pose))
+    logged.pose_M = lambda: nav.pose_M() if nav.T_M_F is not None else None
+    live.at(robot.time())
+    live.views(np.array([exp.info(v)["odom_pose"][:2] for v in exp.view_ids]))
+    try:
+        return nav.navigate(goal_vid)
+    finally:
+        live.close()
 
 
 def _base_truth(memory_dir: Path, exp: VisualExperience) -> dict:

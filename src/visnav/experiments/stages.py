@@ -75,10 +75,14 @@ class NavigateConfig:
     options: WorldOptions = field(default_factory=WorldOptions)
     robot: RobotConfig = field(default_factory=RobotConfig)
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
+    #: log the mission for the Rerun viewer: a .rrd file, or "connect" to a running viewer ("" off)
+    rerun: str = ""
 
     def validate(self) -> None:
         check_world(self.layout, self.seed, self.options, self.robot)
         _memory_file(self.memory)
+        if self.rerun and self.rerun != "connect" and not self.rerun.endswith(".rrd"):
+            raise InvalidInputError(f"--rerun takes a .rrd file or 'connect', got {self.rerun}")
         if not self.goal:
             raise InvalidInputError("no goal given (--goal VIEW_ID or --goal image.png)")
         if self.start is not None and not all(math.isfinite(v) for v in self.start):
@@ -289,7 +293,7 @@ def _navigate(cfg: NavigateConfig, out: Path, progress: bool) -> dict:
     from visnav.experiments.navigate import run_navigate  # noqa: PLC0415
 
     return run_navigate(cfg.memory, cfg.layout, cfg.seed, cfg.goal, out, start=cfg.start, options=cfg.options,
-                        robot=cfg.robot, config=cfg.navigation, progress=progress)
+                        robot=cfg.robot, config=cfg.navigation, progress=progress, rerun=cfg.rerun)
 
 
 def _navigate_line(s: dict) -> str:

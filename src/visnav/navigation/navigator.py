@@ -228,13 +228,15 @@ class Navigator:
     """Runs missions for one robot over one memory (see the module docs)."""
 
     def __init__(self, robot: Robot, experience: VisualExperience, config: NavigationConfig | None = None,
-                 progress=None, localizer: Localizer | None = None, on_fix=None):
+                 progress=None, localizer: Localizer | None = None, on_fix=None, on_plan=None):
         self.cfg = cfg = config or NavigationConfig()
         cfg.validate()
         self.robot, self.exp, self.say = robot, experience, progress
         #: called as ``on_fix(frame, pose_M)`` with every frame whose registration the navigator believed (the
         #: base pose it fixed, (3,) in M): where online learning looks at what the robot sees
         self.on_fix = on_fix
+        #: called as ``on_plan(views, checkpoints)`` with every plan (view ids of its path and checkpoints), for live views
+        self.on_plan = on_plan
         #: reads the memory; the navigator never writes to it
         self.localizer = localizer if localizer is not None else Localizer(experience)
         m = robot.camera_mount
@@ -627,6 +629,8 @@ class Navigator:
                     res.reason = f"{UNREACHABLE}: every way found is blocked ({exc})"
                     break
                 res.plan, res.checkpoints = views, checkpoints
+                if self.on_plan is not None:
+                    self.on_plan(views, checkpoints)
                 outcome = self._run_plan(checkpoints, res, t_end)
                 if outcome == "blocked on the way" and len(res.blocked_edges) < cfg.max_replans:
                     edge = self._edge_at_robot(views)
