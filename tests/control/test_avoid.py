@@ -28,7 +28,7 @@ def test_the_corridor_counts_only_points_in_the_swept_band_and_measures_from_the
 
 
 def test_an_echo_seen_on_the_way_in_still_counts_when_the_reading_no_longer_has_it():
-    mem = EchoMemory(EchoMemoryConfig(keep_s=2.0, keep_travel_m=0.6, radius_m=1.0))
+    mem = EchoMemory(EchoMemoryConfig(keep_s=2.0, keep_travel_m=0.6, radius_m=1.0, near_m=0.5))
     seen = ring([0.4, None], [0.0, 90.0])  # something 0.4 m ahead of the rim, at (0.57, 0) in the base frame
     blind = ring([None, None], [0.0, 90.0])  # then it drops out of the cone
     e0 = mem.observe(seen, np.array([0.0, 0.0, 0.0]), 0.0)
@@ -61,8 +61,15 @@ def test_no_memory_and_a_single_forward_sonar_fall_back_to_the_reading():
         EchoMemory(EchoMemoryConfig(keep_s=-1.0))
 
 
+def test_only_echoes_near_the_rim_are_remembered():
+    mem = EchoMemory(EchoMemoryConfig(near_m=0.15))
+    mem.observe(ring([0.4, 0.1], [0.0, 90.0]), np.zeros(3), 0.0)  # far ahead: the sonar keeps seeing it
+    e = mem.observe(ring([None, None], [0.0, 90.0]), np.zeros(3), 0.2)
+    assert np.allclose(e.points_base, [[0.0, R + 0.1]]) and len(mem) == 1
+
+
 def test_the_free_heading_avoids_a_remembered_obstacle():
-    mem = EchoMemory()
+    mem = EchoMemory(EchoMemoryConfig(near_m=0.5))
     mem.observe(ring([0.3, None], [0.0, 90.0]), np.zeros(3), 0.0)  # wall ahead
     e = mem.observe(ring([None, None], [0.0, 90.0]), np.zeros(3), 0.2)
     heads = [math.radians(d) for d in (0, 45, -45)]
@@ -72,7 +79,7 @@ def test_the_free_heading_avoids_a_remembered_obstacle():
 
 class LowObstacleRobot:
     """Drives straight along x toward a low obstacle at x = 0.6 m that its
-    sonar hears only from 0.25 m of the rim on out (nearer, it passes under
+    sonar hears only from 0.12 m of the rim on out (nearer, it passes under
     the fans), and there only every other reading (its edge flickers)."""
 
     def __init__(self):
@@ -82,7 +89,7 @@ class LowObstacleRobot:
     def sonar(self):
         self.n += 1
         r = 0.6 - self.x - R
-        r = r if r > 0.25 and self.n % 2 == 0 else None
+        r = r if r > 0.12 and self.n % 2 == 0 else None
         return ring([r, None], [0.0, 90.0])
 
     def odometry(self):
@@ -99,10 +106,10 @@ class LowObstacleRobot:
 
 def test_a_low_flickering_obstacle_stops_a_drive_only_with_the_memory():
     bare = LowObstacleRobot()
-    drive_checked(bare, 0.2, 0.5, stop_m=0.2, body_radius_m=R, period_s=0.1)
+    drive_checked(bare, 0.2, 0.5, stop_m=0.1, body_radius_m=R, period_s=0.1)
     assert bare.x == pytest.approx(0.5)  # it never heard it nearer than the stop distance: into it
     robot, mem = LowObstacleRobot(), EchoMemory()
-    done = drive_checked(robot, 0.2, 0.5, stop_m=0.2, body_radius_m=R, period_s=0.1,
+    done = drive_checked(robot, 0.2, 0.5, stop_m=0.1, body_radius_m=R, period_s=0.1,
                          sense=lambda: mem.observe(robot.sonar(), robot.odometry(), robot.time()))
     assert done < 0.5
-    assert 0.6 - robot.x - R >= 0.2 - 0.02 - 1e-9  # stopped near the stop distance (one period late at most)
+    assert 0.1 - 0.02 - 1e-9 <= 0.6 - robot.x - R < 0.1  # stopped at the stop distance (one period late at most)

@@ -34,10 +34,14 @@ __all__ = ["drive_checked", "free_heading", "EchoMemory", "EchoMemoryConfig", "E
 class EchoMemoryConfig:
     """How long :class:`EchoMemory` keeps an echo point.
 
-    An echo is forgotten ``keep_s`` seconds after it was heard (a person
-    walks on), once the robot has driven ``keep_travel_m`` since (odometry
-    drifts), or when it is farther than ``radius_m`` from the base centre
-    (only the near field matters for the next second of motion).
+    Only echoes heard within ``near_m`` of the rim are kept: that is where
+    a low obstacle drops out of the fans and where an echo flickers at the
+    limit of a cone; farther away the sonars keep seeing what is there, and
+    remembering it would smear each obstacle over the cone's width (a
+    sonar places its echo on its axis) as the robot turns. An echo is
+    forgotten ``keep_s`` seconds after it was heard (a person walks on),
+    once the robot has driven ``keep_travel_m`` since (odometry drifts), or
+    when it is farther than ``radius_m`` from the base centre.
     ``keep_s = 0`` turns the memory off (every check sees the current
     reading only).
     """
@@ -45,9 +49,10 @@ class EchoMemoryConfig:
     keep_s: float = 2.0
     keep_travel_m: float = 0.6
     radius_m: float = 1.0
+    near_m: float = 0.15
 
     def validate(self) -> None:
-        for name in ("keep_s", "keep_travel_m", "radius_m"):
+        for name in ("keep_s", "keep_travel_m", "radius_m", "near_m"):
             val = getattr(self, name)
             if not (math.isfinite(val) and val >= 0):
                 raise InvalidInputError(f"echo memory {name} must be finite and >= 0, got {val}")
@@ -103,6 +108,7 @@ class EchoMemory:
         self._last_xy: np.ndarray | None = None
 
     def __len__(self) -> int:
+        """The echoes remembered (those of the latest reading within ``near_m`` included)."""
         return len(self._t)
 
     def observe(self, reading: SonarReading, odom_F: np.ndarray, t_s: float) -> Echoes:
@@ -118,15 +124,16 @@ class EchoMemory:
         now = np.asarray(reading.echoes_base(), float).reshape(-1, 2)
         if cfg.keep_s <= 0:
             return Echoes(now, reading)
+        ranges = np.array([r for r in reading.ranges_m if r is not None], float)  # in echoes_base's order
+        near = now[ranges <= cfg.near_m] if len(ranges) == len(now) else now[:0]
         R = np.array([[c, -s], [s, c]])
-        self._pts_F = np.vstack([self._pts_F, now @ R.T + (x, y)])
-        self._t = np.concatenate([self._t, np.full(len(now), float(t_s))])
-        self._at_travel = np.concatenate([self._at_travel, np.full(len(now), self._travel_m)])
-        base = (self._pts_F - (x, y)) @ R  # F -> base: R^T (p - t)
+        old = (self._pts_F - (x, y)) @ R  # F -> base: R^T (p - t)
         keep = ((float(t_s) - self._t <= cfg.keep_s) & (self._travel_m - self._at_travel <= cfg.keep_travel_m)
-                & (np.hypot(base[:, 0], base[:, 1]) <= cfg.radius_m))
-        self._pts_F, self._t, self._at_travel = self._pts_F[keep], self._t[keep], self._at_travel[keep]
-        return Echoes(base[keep], reading)
+                & (np.hypot(old[:, 0], old[:, 1]) <= cfg.radius_m))
+        self._pts_F = np.vstack([self._pts_F[keep], near @ R.T + (x, y)])
+        self._t = np.concatenate([self._t[keep], np.full(len(near), float(t_s))])
+        self._at_travel = np.concatenate([self._at_travel[keep], np.full(len(near), self._travel_m)])
+        return Echoes(np.vstack([now, old[keep]]), reading)
 
 
 def drive_checked(robot: Robot, v: float, distance_m: float, *, stop_m: float, body_radius_m: float,
