@@ -232,6 +232,13 @@ def _add_evals(sub) -> None:
     _common(es, out="output folder for figures and result.json", json=True)
     es.set_defaults(stage="eval servo-sim")
 
+    enr = esub.add_parser("servo-nonrigid", help="servoing on a non-rigid target with space-time curves (App. A "
+                                                 "Figs. 4, 8-10) against rigid servos on the same frames")
+    _cfg(enr, "--track-hz", "track_hz", type=float, help="frame rate of the fast camera that watches a cycle per step "
+                                                         "(default 100)")
+    _common(enr, out="output folder for figures and result.json", json=True)
+    enr.set_defaults(stage="eval servo-nonrigid")
+
 
 def _add_benches(sub) -> None:
     bench = sub.add_parser("bench", help="benchmarks (result.json in the output folder)")

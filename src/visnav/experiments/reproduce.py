@@ -96,6 +96,7 @@ def _steps() -> None:
         BenchLearningConfig,
         ExplorationEvalConfig,
         HomographyEvalConfig,
+        NonRigidServoConfig,
         ServoSimConfig,
     )
 
@@ -136,6 +137,10 @@ def _steps() -> None:
                        "multi-plane homography and the visibility law",
                        lambda quick, root, data: ServoSimConfig(robot_runs=not quick),
                        target="every simulated run converges below 1 px"))
+    register_step(Step("appA-nonrigid", "eval servo-nonrigid",
+                       "App. A: servoing on a non-rigid target with space-time curves (Figs. 4, 8-10)",
+                       lambda quick, root, data: NonRigidServoConfig(),
+                       target="every run below 1 px; one reference curve jumps where the reliable homography does not"))
     register_step(Step("appB-decomposition", "bench geometry",
                        "App. B: the homography decomposition the control laws rest on (accuracy and time)",
                        lambda quick, root, data: BenchGeometryConfig(configs=200 if quick else 1000),

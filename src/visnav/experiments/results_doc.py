@@ -88,6 +88,21 @@ def _servo_sim(m: dict) -> list[Row]:
     return rows
 
 
+def _servo_nonrigid(m: dict) -> list[Row]:
+    ex = m["experiments"]
+    rows = [("space-time-curve runs converged below 1 px (Figs. 8-10, Fig. 4 robust)", f"{m['converged']} of {m['runs']}",
+             "converged (App. A Figs. 8-10)")]
+    if "appA_fig4_single" in ex and "appA_fig4_robust" in ex:
+        rows.append(("largest velocity jump: one reference curve with switching / the reliable homography",
+                     f"{ex['appA_fig4_single']['max_velocity_discontinuity']:.4f} / "
+                     f"{ex['appA_fig4_robust']['max_velocity_discontinuity']:.4f}", "a jump / none (Fig. 4)"))
+    for k, v in ex.items():
+        if k.startswith("baseline_"):
+            rows.append((f"{k[9:]} servo on the same frames", "converged" if v["converged"] else
+                         f"lost after {v['iterations']} steps" if v["target_lost"] else "did not settle", "-"))
+    return rows
+
+
 def _homography(m: dict) -> list[Row]:
     return [("pairs under the threshold, median corner error",
              f"{_f(m['success_rate'], 2)}, {m['median_corner_error_px']:.2f} px", "-")]
@@ -140,7 +155,7 @@ FORMATS: dict[str, Callable[[dict], list[Row]]] = {
     "demo": _demo, "explore": _explore, "eval navigation": _navigation, "eval localization": _localization,
     "eval vpr": _vpr, "bench geometry": _geometry, "eval servo-sim": _servo_sim, "eval homography": _homography,
     "bench memory": _bench_memory, "eval faults": _faults, "bench learning": _bench_learning,
-    "eval learning": _learning,
+    "eval learning": _learning, "eval servo-nonrigid": _servo_nonrigid,
 }
 
 

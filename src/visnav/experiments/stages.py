@@ -29,7 +29,7 @@ from visnav.sim.config import RobotConfig, WorldOptions
 
 __all__ = ["STAGES", "DemoConfig", "NavigateConfig", "MemoryConfig", "CloseLoopsConfig", "WorldShowConfig",
            "HomographyEvalConfig", "VprEvalConfig", "ExplorationEvalConfig", "ServoSimConfig", "BenchSimConfig",
-           "BenchGeometryConfig", "BenchMemoryConfig", "ReproduceConfig", "check_world"]
+           "BenchGeometryConfig", "BenchMemoryConfig", "ReproduceConfig", "NonRigidServoConfig", "check_world"]
 
 
 def _memory_file(memory: str) -> Path:
@@ -166,6 +166,18 @@ class ExplorationEvalConfig:
 class ServoSimConfig:
     #: also run the differential-drive law on the MuJoCo robot (floor and wall)
     robot_runs: bool = True
+
+
+@dataclass(frozen=True)
+class NonRigidServoConfig:
+    """The App. A runs (see :mod:`visnav.experiments.servo_nonrigid`); their
+    starts and scene are fixed there, the fast camera's rate here."""
+
+    track_hz: float = 100.0
+
+    def validate(self) -> None:
+        if not 20.0 <= self.track_hz <= 1000.0:
+            raise InvalidInputError(f"track_hz must be in 20-1000 Hz, got {self.track_hz}")
 
 
 @dataclass(frozen=True)
@@ -460,6 +472,18 @@ def _servo_sim_line(r: dict) -> str:
     return f"eval servo-sim: {ok}/{len(r['experiments'])} camera runs converged{uni}"
 
 
+def _servo_nonrigid(cfg: NonRigidServoConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.servo_nonrigid import eval_servo_nonrigid  # noqa: PLC0415
+
+    return eval_servo_nonrigid(out, progress=progress, track_hz=cfg.track_hz)
+
+
+def _servo_nonrigid_line(r: dict) -> str:
+    lost = [m for m, ok in r["baselines_converged"].items() if not ok]
+    return (f"eval servo-nonrigid: {r['converged']}/{r['runs']} space-time-curve runs converged below 1 px; "
+            f"the rigid baselines that did not: {', '.join(lost) or 'none'}")
+
+
 def _bench_sim(cfg: BenchSimConfig, out: Path, progress: bool) -> dict:
     from visnav.experiments.bench_sim import bench_sim  # noqa: PLC0415
 
@@ -556,6 +580,8 @@ for _stage in (
           "passes through a changing world, learning on and off"),
     Stage("eval exploration", ExplorationEvalConfig, _exploration, _exploration_line, "exploration over worlds"),
     Stage("eval servo-sim", ServoSimConfig, _servo_sim, _servo_sim_line, "the thesis's servo figures"),
+    Stage("eval servo-nonrigid", NonRigidServoConfig, _servo_nonrigid, _servo_nonrigid_line,
+          "servoing on a non-rigid target with space-time curves (App. A)"),
     Stage("bench sim", BenchSimConfig, _bench_sim, _bench_sim_line, "rendering and physics speed"),
     Stage("bench geometry", BenchGeometryConfig, _bench_geometry, _bench_geometry_line, "decomposition, servo time"),
     Stage("bench learning", BenchLearningConfig, _bench_learning, _bench_learning_line,

@@ -1,0 +1,422 @@
+"""``visnav eval servo-nonrigid``: servoing on a non-rigid target with
+space-time curves (thesis App. A), on the free-flying 512 x 512 camera.
+
+The target: points that move periodically, each on its own planar closed
+curve (its plane's orientation and its period differ from the others'),
+as the representative points of a deforming object would. At every control
+step the camera watches each point for 1.5 of its periods (the paper's
+assumption of a camera fast enough to see a cycle per step) and turns the
+track into a space-time curve (:mod:`visnav.vision.spacetime`): the
+current curves are identified with the desired view's by period and shape,
+each pair gives a homography without point correspondences
+(:func:`visnav.geometry.contour.homography_from_curves`), the homographies
+give the reliable one through the rank-4 subspace and the weights of App.
+B (:func:`visnav.geometry.multiplane.robust_homography`), whose
+decomposition drives the hybrid law of App. A eq. 7
+(:func:`visnav.control.laws.law_visibility`, with ``Z`` and ``d`` from
+``det H``).
+
+Runs:
+
+``appA_fig8_servo``
+    the positioning task: curve error, velocity screw, camera path (Fig. 8).
+``appA_fig4_switching``
+    the camera's way crosses the plane of curve A; one reference curve at a
+    time switches to another when it degenerates, and the velocity screw
+    jumps, against the reliable homography (Fig. 4).
+``appA_fig9_noise``
+    image noise sigma = 0.1 px and a 5 % focal-length error (Fig. 9).
+``appA_fig10_*``
+    harder starts: a large roll, and a start whose camera centre lies near
+    the plane of one curve (Fig. 10).
+``baseline_rigid-homography``, ``baseline_rigid-points``
+    servos that assume a rigid scene, on the same frames: the points'
+    positions at the current instant matched to their positions in the
+    desired view, through one homography and the same law, or by an
+    image-based servo on the points. The points keep moving, so their
+    targets are wrong: they must lose.
+
+Convergence: the mean distance of the desired curves to the current
+curves (each desired sample to the nearest current sample) under 1 px,
+with ``|nu| < 1 mm/s`` and ``|omega| < 0.1 deg/s``; with image noise, where
+the velocity screw never vanishes, under 1 px for 2 s while the camera
+moved less than 2 mm.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from visnav.control.laws import law_3d, law_ibvs, law_visibility
+from visnav.errors import DegenerateGeometryError, InvalidInputError
+from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
+from visnav.geometry.contour import homography_from_curves, weighted_dlt
+from visnav.geometry.homography import decompose, normalize_homography, select_by_normal_prior, select_by_previous
+from visnav.geometry.multiplane import PlaneObservation, robust_homography
+from visnav.sim.camera_sim import FreeCamera, look_at
+from visnav.vision.spacetime import SpaceTimeCurve, curves_from_tracks, identify_curves
+
+__all__ = ["NonRigidScene", "NonRigidConfig", "run_nonrigid", "eval_servo_nonrigid", "MODES"]
+
+MODES = ("robust", "single", "rigid-homography", "rigid-points")
+#: a noisy run has converged when its error stayed under 1 px for SETTLE steps (2 s) while the camera moved
+#: less than SETTLE_MM over them
+SETTLE, SETTLE_MM = 50, 2.0
+
+
+@dataclass(frozen=True)
+class NonRigidScene:
+    """Moving points, one per planar curve: ``centers`` and ``normals``
+    (world, m), ``radii`` (m), ``lobes`` and ``lobe_depth`` of each closed
+    curve ``r(phi) = radius (1 + depth cos(lobes phi))``, ``periods_s`` and
+    phases. A point's angle runs unevenly, ``phi = w t + 0.3 sin(w t)``, as
+    a beating object's would."""
+
+    centers: tuple = ((-0.12, -0.10, 0.02), (0.13, -0.08, -0.03), (0.10, 0.13, 0.04), (-0.11, 0.12, -0.02))
+    normals: tuple = ((0.2, 0.1, 1.0), (-0.3, 0.2, 1.0), (0.1, -0.35, 1.0), (0.35, 0.25, 1.0))
+    radii: tuple = (0.05, 0.045, 0.05, 0.04)
+    lobes: tuple = (2, 3, 0, 4)
+    lobe_depth: tuple = (0.3, 0.25, 0.0, 0.2)
+    periods_s: tuple = (0.8, 1.0, 1.25, 1.6)
+    phases: tuple = (0.0, 1.0, 2.0, 3.0)
+
+    def position(self, i: int, t: np.ndarray) -> np.ndarray:
+        """World positions (len(t), 3) of point ``i`` at times ``t`` (s)."""
+        t = np.atleast_1d(np.asarray(t, float))
+        n = np.asarray(self.normals[i], float)
+        n = n / np.linalg.norm(n)
+        a = np.cross(n, [0.0, 1.0, 0.0] if abs(n[1]) < 0.9 else [1.0, 0.0, 0.0])
+        a /= np.linalg.norm(a)
+        b = np.cross(n, a)
+        w = 2 * math.pi / self.periods_s[i]
+        phi = w * t + 0.3 * np.sin(w * t) + self.phases[i]
+        r = self.radii[i] * (1.0 + self.lobe_depth[i] * np.cos(self.lobes[i] * phi))
+        return np.asarray(self.centers[i], float) + (r * np.cos(phi))[:, None] * a + (r * np.sin(phi))[:, None] * b
+
+    def __len__(self) -> int:
+        return len(self.centers)
+
+
+@dataclass(frozen=True)
+class NonRigidConfig:
+    """One positioning task. ``mode``: ``robust`` (App. A), ``single`` (one
+    reference curve, switching when it degenerates) or ``rigid`` (the
+    baseline). The goal camera looks at the origin from ``goal_distance_m``
+    (down the world z axis); the start at ``start_eye_m`` looks at
+    ``start_target_m``, rolled by ``start_roll_deg``. ``track_hz`` is the
+    frame rate of the fast camera that watches 1.5 periods per step."""
+
+    mode: str = "robust"
+    scene: NonRigidScene = field(default_factory=NonRigidScene)
+    goal_distance_m: float = 0.7
+    start_eye_m: tuple[float, float, float] = (0.2, -0.15, 1.05)
+    start_target_m: tuple[float, float, float] = (0.02, -0.02, 0.0)
+    start_roll_deg: float = 35.0
+    gain: float = 0.6
+    d_goal_error: float = 0.1
+    noise_px: float = 0.0
+    focal_error: float = 0.0
+    track_hz: float = 100.0
+    max_iterations: int = 600
+    seed: int = 0
+
+    def validate(self) -> None:
+        if self.mode not in MODES:
+            raise InvalidInputError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.track_hz <= 0 or self.max_iterations < 1 or self.gain <= 0:
+            raise InvalidInputError("track_hz, max_iterations and gain must be positive")
+
+
+def _observe_curves(cam: FreeCamera, scene: NonRigidScene, t: float, hz: float) -> tuple[list[SpaceTimeCurve], list]:
+    """The space-time curves the camera sees at time ``t`` (it watches each
+    point for 1.5 of its periods before ``t``), and the points' pixels at
+    ``t`` (None where out of view)."""
+    tracks, now = [], []
+    for i in range(len(scene)):
+        ts = t - np.arange(int(1.5 * scene.periods_s[i] * hz), 0, -1) / hz
+        px, _, vis = cam.observe(scene.position(i, ts))
+        tracks.append(px if vis.all() else np.full_like(px, np.nan))
+        now.append(px[-1] if vis[-1] else None)
+    ok = [k for k, tr in enumerate(tracks) if np.isfinite(tr).all()]
+    curves = curves_from_tracks([tracks[k] for k in ok], 1.0 / hz)
+    return [SpaceTimeCurve(c.points, c.period_s, ok[c.index]) for c in curves], now
+
+
+def _nearest(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """For each point of ``a`` (N, 2) the nearest point of ``b`` (M, 2)."""
+    d2 = ((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=2)
+    return b[np.argmin(d2, axis=1)]
+
+
+def _curve_error(desired: list[SpaceTimeCurve], current: list[SpaceTimeCurve]) -> float:
+    """Mean px distance of each desired curve's samples to the current curve of the same point."""
+    cur = {c.index: c.points for c in current}
+    errs = [np.linalg.norm(d.points - _nearest(d.points, cur[d.index]), axis=1).mean() for d in desired if d.index in cur]
+    return float(np.mean(errs)) if errs else math.inf
+
+
+def _hybrid_velocity(cfg: NonRigidConfig, H: np.ndarray, prev, obs, now, goal_now, vis, Kinv, d_hat):
+    """App. A eq. 7 from the homography ``H`` (Euclidean, goal to current):
+    its decomposition (the normal prior first, then the solution nearest
+    the previous one), and the law on the centroid of the matched points
+    (the curves' samples; for the rigid baseline, the points now and at the
+    goal). Returns ``(nu, omega, solution)``."""
+    sols = decompose(H)
+    sol = select_by_normal_prior(sols, np.array([0.0, 0.0, 1.0])) if prev is None else select_by_previous(sols, prev)
+    if cfg.mode == "rigid-homography":
+        m_cur = np.c_[np.array([now[k] for k in vis]), np.ones(len(vis))] @ Kinv.T
+        m_goal = np.c_[np.array([goal_now[k] for k in vis]), np.ones(len(vis))] @ Kinv.T
+    else:
+        m_cur = np.vstack([o.m_cur for o in obs])
+        m_goal = np.vstack([o.m_goal for o in obs])
+    try:
+        nu, om = law_visibility(sol.R, sol.t_over_d, sol.n, H, d_hat, m_cur[:, :2].mean(axis=0),
+                                m_goal[:, :2].mean(axis=0), lambda_v=cfg.gain, lambda_xy=cfg.gain, lambda_z=cfg.gain)
+    except DegenerateGeometryError:
+        nu, om = law_3d(sol.R, sol.t_over_d, d_hat, lambda_v=cfg.gain, lambda_w=cfg.gain)
+    return nu, om, sol
+
+
+def run_nonrigid(cfg: NonRigidConfig) -> dict:
+    """One servo run; returns its trace (times, curve error, velocity screw,
+    camera positions, the weight of each curve) and outcome."""
+    cfg.validate()
+    scene = cfg.scene
+    goal = look_at((0.0, 0.0, cfg.goal_distance_m), (0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0))
+    start = look_at(cfg.start_eye_m, cfg.start_target_m, up=(0.0, 1.0, 0.0), roll=math.radians(cfg.start_roll_deg))
+    rng = np.random.default_rng(cfg.seed)
+    cam_goal = FreeCamera.thesis_camera(goal)
+    desired, goal_now = _observe_curves(cam_goal, scene, 0.0, cfg.track_hz)
+    if len(desired) < len(scene):
+        raise DegenerateGeometryError("a curve is not in the goal view")
+    K_true = cam_goal.intrinsics.K
+    K_bel = K_true.copy()
+    K_bel[0, 0] *= 1 + cfg.focal_error
+    K_bel[1, 1] *= 1 + cfg.focal_error
+    cam = FreeCamera.thesis_camera(start, noise_px=cfg.noise_px, rng=rng, K_believed=K_bel)
+    Kinv = np.linalg.inv(cam.K)
+    d_hat = cfg.goal_distance_m * (1 + cfg.d_goal_error)
+    names = [chr(ord("A") + i) for i in range(len(scene))]
+    reference = 0  # the single-curve mode's current curve
+    trace = {"t": [], "error_px": [], "nu": [], "omega": [], "cam_xyz": [], "weights": [], "reference": []}
+    prev = None
+    converged = False
+    it = 0
+    for it in range(cfg.max_iterations):
+        t = it * cam.dt
+        current, now = _observe_curves(cam, scene, t, cfg.track_hz)
+        err = _curve_error(desired, current)
+        pairs = identify_curves(desired, current)
+        obs, idx = [], []
+        for i, j in pairs:
+            d, c = desired[i], current[j]
+            try:
+                fit = homography_from_curves(d.points, c.points)
+            except DegenerateGeometryError:
+                continue
+            H = normalize_homography(Kinv @ fit.H @ cam.K, positive_det=True)
+            cur_pts = _nearest((np.c_[d.points, np.ones(len(d.points))] @ fit.H.T)[:, :2]
+                               / (np.c_[d.points, np.ones(len(d.points))] @ fit.H.T)[:, 2:3], c.points)
+            m_goal = np.c_[d.points, np.ones(len(d.points))] @ Kinv.T
+            m_cur = np.c_[cur_pts, np.ones(len(cur_pts))] @ Kinv.T
+            margin = float(min(c.points.min(), 511 - c.points.max()))
+            obs.append(PlaneObservation(H, m_goal, m_cur, 0.0, margin))
+            idx.append(d.index)
+        rigid = cfg.mode.startswith("rigid")
+        if not obs and not rigid:
+            break
+        weights = [0.0] * len(scene)
+        vis = [k for k in range(len(scene)) if now[k] is not None and goal_now[k] is not None]
+        if rigid and len(vis) < 4:
+            break  # the target is lost
+        if cfg.mode == "rigid-points":  # image-based servo on the points where they are now and where they were
+            m_cur = np.c_[np.array([now[k] for k in vis]), np.ones(len(vis))] @ Kinv.T
+            m_goal = np.c_[np.array([goal_now[k] for k in vis]), np.ones(len(vis))] @ Kinv.T
+            nu, om = law_ibvs(m_cur[:, :2], m_goal[:, :2], np.full(len(vis), d_hat), lam=cfg.gain)
+            weights = [1.0 / len(vis) if k in vis else 0.0 for k in range(len(scene))]
+        elif cfg.mode == "rigid-homography":
+            G = weighted_dlt(np.array([goal_now[k] for k in vis]), np.array([now[k] for k in vis]))
+            H = normalize_homography(Kinv @ G @ cam.K, positive_det=True)
+            weights = [1.0 / len(vis) if k in vis else 0.0 for k in range(len(scene))]
+        elif cfg.mode == "single":
+            usable = {k: o for k, o in zip(idx, obs) if np.linalg.det(o.H) > 0.35 and o.margin_px > 20}
+            if reference not in usable:
+                if not usable:
+                    break
+                reference = max(usable, key=lambda k: np.linalg.det(usable[k].H))
+            H = usable[reference].H
+            weights[reference] = 1.0
+        else:
+            H, lam = robust_homography(obs)
+            for k, w in zip(idx, lam):
+                weights[k] = float(w)
+        if cfg.mode != "rigid-points":
+            nu, om, prev = _hybrid_velocity(cfg, H, prev, obs, now, goal_now, vis, Kinv, d_hat)
+        trace["t"].append(t)
+        trace["error_px"].append(err)
+        trace["nu"].append(nu.tolist())
+        trace["omega"].append(om.tolist())
+        trace["cam_xyz"].append(cam.world_from_cam[:3, 3].tolist())
+        trace["weights"].append(weights)
+        trace["reference"].append(names[reference] if cfg.mode == "single" else cfg.mode)
+        if err < 1.0 and np.linalg.norm(nu) < 1e-3 and np.linalg.norm(om) < math.radians(0.1):
+            converged = True
+            break
+        if len(trace["t"]) > SETTLE and max(trace["error_px"][-SETTLE:]) < 1.0 and np.linalg.norm(
+                np.subtract(trace["cam_xyz"][-1], trace["cam_xyz"][-SETTLE])) < SETTLE_MM / 1000:
+            converged = True  # with image noise the screw never vanishes: settled below 1 px, staying put
+            break
+        cam.step(nu, om)
+    V = np.hstack([np.array(trace["nu"]), np.array(trace["omega"])]) if trace["nu"] else np.zeros((1, 6))
+    jumps = np.linalg.norm(np.diff(V, n=2, axis=0), axis=1) if len(V) > 2 else np.zeros(1)
+    tail = np.array(trace["error_px"][-50:]) if trace["error_px"] else np.array([math.inf])
+    goal_xyz = goal[:3, 3]
+    return {"mode": cfg.mode, "converged": converged, "iterations": it + 1,
+            "final_error_px": float(trace["error_px"][-1]) if trace["error_px"] else None,
+            "final_position_error_mm": float(np.linalg.norm(cam.world_from_cam[:3, 3] - goal_xyz) * 1000),
+            "error_px_last_50_mean": float(tail.mean()), "error_px_last_50_range": float(tail.max() - tail.min()),
+            "max_velocity_discontinuity": float(jumps.max()),
+            "target_lost": bool(not converged and it + 1 < cfg.max_iterations),
+            "reference_switches": sum(1 for a, b in zip(trace["reference"], trace["reference"][1:]) if a != b),
+            "trace": trace, "curves": names}
+
+
+# ---------------------------------------------------------------- figures
+def _plt():
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    return plt
+
+
+def _plot_run(res: dict, path: Path, title: str) -> None:
+    plt = _plt()
+    tr = res["trace"]
+    t = np.array(tr["t"])
+    fig = plt.figure(figsize=(16, 4.5))
+    ax = fig.add_subplot(1, 3, 1)
+    ax.semilogy(t, np.maximum(np.array(tr["error_px"]), 1e-3))
+    ax.axhline(1.0, color="grey", ls=":", label="1 px (converged)")
+    ax.set(xlabel="time (s)", ylabel="curve error (px, log)", title="error norm")
+    ax.legend()
+    ax = fig.add_subplot(1, 3, 2)
+    nu, om = np.array(tr["nu"]), np.array(tr["omega"])
+    for k in range(3):
+        ax.plot(t, nu[:, k], label=f"nu_{'xyz'[k]} (m/s)")
+        ax.plot(t, om[:, k], ls="--", label=f"omega_{'xyz'[k]} (rad/s)")
+    ax.set(xlabel="time (s)", ylabel="velocity", title="velocity screw")
+    ax.legend(fontsize=7, ncol=2)
+    ax = fig.add_subplot(1, 3, 3, projection="3d")
+    xyz = np.array(tr["cam_xyz"])
+    ax.plot(xyz[:, 0], xyz[:, 1], xyz[:, 2], label="camera centre")
+    ax.scatter(*xyz[0], color="tab:green", label="start")
+    ax.scatter(*xyz[-1], color="tab:red", label="end")
+    ax.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)", title="camera path (world)")
+    ax.legend(fontsize=7)
+    fig.suptitle(f"{title}: {'converged' if res['converged'] else 'NOT converged'} in {res['iterations']} "
+                 f"iterations, final error {res['final_error_px']:.2f} px")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _plot_switching(single: dict, robust: dict, path: Path) -> None:
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.5))
+    for ax, res, title in ((axes[0], single, "one reference curve, switching (Fig. 4)"),
+                           (axes[1], robust, "reliable homography of all curves")):
+        t = np.array(res["trace"]["t"])
+        V = np.hstack([np.array(res["trace"]["nu"]), np.array(res["trace"]["omega"])])
+        for k, lab in enumerate(("nu_x", "nu_y", "nu_z", "omega_x", "omega_y", "omega_z")):
+            ax.plot(t, V[:, k], label=lab, ls="-" if k < 3 else "--")
+        ax.set(xlabel="time (s)", ylabel="m/s, rad/s", title=f"{title}\nlargest jump {res['max_velocity_discontinuity']:.4f}")
+        ax.legend(fontsize=7, ncol=2)
+    W = np.array(robust["trace"]["weights"])
+    t = np.array(robust["trace"]["t"])
+    for k, name in enumerate(robust["curves"]):
+        axes[2].plot(t, W[:, k], label=f"curve {name}")
+    axes[2].set(xlabel="time (s)", ylabel="weight", title="weights of the curves' homographies", ylim=(-0.02, 1.02))
+    axes[2].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _plot_baseline(robust: dict, baselines: dict, path: Path) -> None:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    labels = {"rigid-homography": "rigid homography of the points now (same law)",
+              "rigid-points": "rigid image-based servo on the points now"}
+    for res, lab in ((robust, "space-time curves (App. A)"),
+                     *((r, labels[m] + (" - target lost" if r["target_lost"] else "")) for m, r in baselines.items())):
+        ax.semilogy(res["trace"]["t"], np.maximum(np.array(res["trace"]["error_px"]), 1e-3), label=lab)
+    ax.axhline(1.0, color="grey", ls=":", label="1 px")
+    ax.set(xlabel="time (s)", ylabel="curve error (px, log)", title="a non-rigid target: the rigid servo does not settle")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _summary(res: dict) -> dict:
+    return {k: v for k, v in res.items() if k not in ("trace",)}
+
+
+def eval_servo_nonrigid(out_dir: str | Path, *, progress: bool = True, track_hz: float = 100.0) -> dict:
+    """Every App. A run (the fast camera at ``track_hz``); figures and
+    ``servo_nonrigid.json`` in ``out_dir``."""
+    out = prepare_out_dir(out_dir)
+    say = Progress("servo-nonrigid", progress)
+    t0 = time.perf_counter()
+    runs = {}
+    plan = {
+        "appA_fig8_servo": NonRigidConfig(track_hz=track_hz),
+        "appA_fig9_noise": NonRigidConfig(noise_px=0.1, focal_error=0.05, seed=3, track_hz=track_hz),
+        "appA_fig10_large_roll": NonRigidConfig(start_eye_m=(-0.25, 0.2, 1.1), start_target_m=(-0.03, 0.03, 0.0),
+                                                start_roll_deg=110.0, track_hz=track_hz),
+        "appA_fig10_near_a_curve_plane": NonRigidConfig(start_eye_m=(-0.42, -0.3, 0.45), start_target_m=(0.0, 0.0, 0.0),
+                                                        start_roll_deg=-20.0, track_hz=track_hz),
+    }
+    for name, cfg in plan.items():
+        res = run_nonrigid(cfg)
+        runs[name] = res
+        _plot_run(res, out / f"{name}.png", name)
+        say(f"{name}: {'converged' if res['converged'] else 'NOT converged'} in {res['iterations']} iterations, "
+            f"final error {res['final_error_px']:.2f} px")
+    crossing = dict(start_eye_m=(-0.45, -0.35, 0.5), start_target_m=(0.0, 0.0, 0.0), start_roll_deg=0.0)
+    single = run_nonrigid(NonRigidConfig(mode="single", track_hz=track_hz, **crossing))
+    robust = run_nonrigid(NonRigidConfig(mode="robust", track_hz=track_hz, **crossing))
+    runs["appA_fig4_single"], runs["appA_fig4_robust"] = single, robust
+    _plot_switching(single, robust, out / "appA_fig4_switching.png")
+    say(f"appA_fig4: velocity jump {single['max_velocity_discontinuity']:.4f} with {single['reference_switches']} "
+        f"switches of the reference curve, {robust['max_velocity_discontinuity']:.4f} with the reliable homography")
+    baselines = {}
+    for mode in ("rigid-homography", "rigid-points"):
+        res = run_nonrigid(NonRigidConfig(mode=mode, track_hz=track_hz))
+        runs[f"baseline_{mode}"] = baselines[mode] = res
+        say(f"baseline {mode}: {'converged' if res['converged'] else 'NOT converged'} after {res['iterations']} "
+            f"iterations ({'target lost' if res['target_lost'] else 'target in view'}); error over its last 50 steps "
+            f"{res['error_px_last_50_mean']:.1f} px (range {res['error_px_last_50_range']:.1f} px)")
+    _plot_baseline(runs["appA_fig8_servo"], baselines, out / "rigid_baselines.png")
+    thesis_runs = [k for k in runs if k.startswith("appA_fig") and k != "appA_fig4_single"]
+    payload = {
+        "experiments": {k: _summary(v) for k, v in runs.items()},
+        "converged": sum(runs[k]["converged"] for k in thesis_runs),
+        "runs": len(thesis_runs),
+        "baselines_converged": {m: bool(r["converged"]) for m, r in baselines.items()},
+        "camera": {"width": 512, "height": 512, "f_px": 800.0, "T_s": 0.04},
+        "convergence_rule": ("mean curve error < 1 px and |nu| < 1 mm/s and |omega| < 0.1 deg/s; or under 1 px "
+                             f"for {SETTLE} steps while the camera moved less than {SETTLE_MM} mm"),
+        "figures": sorted(p.name for p in out.glob("*.png")),
+        "wall_time_s": time.perf_counter() - t0,
+        "versions": versions(),
+    }
+    write_json(out / "servo_nonrigid.json", payload)
+    return payload
