@@ -232,6 +232,12 @@ def _add_evals(sub) -> None:
     _common(es, out="output folder for figures and result.json", json=True)
     es.set_defaults(stage="eval servo-sim")
 
+    ees = esub.add_parser("servo-essential", help="servoing on a scene that is not planar with the essential matrix "
+                                                  "(Sect. 4.4), against the homography pipeline on the same scene")
+    _cfg(ees, "--noise", "noise_px", type=float, help="image noise (px) of the comparison's runs (default 0)")
+    _common(ees, out="output folder for the figure and result.json", json=True)
+    ees.set_defaults(stage="eval servo-essential")
+
     enr = esub.add_parser("servo-nonrigid", help="servoing on a non-rigid target with space-time curves (App. A "
                                                  "Figs. 4, 8-10) against rigid servos on the same frames")
     _cfg(enr, "--track-hz", "track_hz", type=float, help="frame rate of the fast camera that watches a cycle per step "

@@ -94,6 +94,7 @@ def _steps() -> None:
     from visnav.experiments.stages import (  # noqa: PLC0415
         BenchGeometryConfig,
         BenchLearningConfig,
+        EssentialServoEvalConfig,
         ExplorationEvalConfig,
         HomographyEvalConfig,
         NonRigidServoConfig,
@@ -137,6 +138,10 @@ def _steps() -> None:
                        "multi-plane homography and the visibility law",
                        lambda quick, root, data: ServoSimConfig(robot_runs=not quick),
                        target="every simulated run converges below 1 px"))
+    register_step(Step("ch4-essential", "eval servo-essential",
+                       "Ch. 4.4: the essential matrix for scenes that are not planar",
+                       lambda quick, root, data: EssentialServoEvalConfig(),
+                       target="below 1 px on a scene 0.4 m deep, where one homography cannot hold"))
     register_step(Step("appA-nonrigid", "eval servo-nonrigid",
                        "App. A: servoing on a non-rigid target with space-time curves (Figs. 4, 8-10)",
                        lambda quick, root, data: NonRigidServoConfig(),

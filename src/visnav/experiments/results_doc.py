@@ -103,6 +103,16 @@ def _servo_nonrigid(m: dict) -> list[Row]:
     return rows
 
 
+def _servo_essential(m: dict) -> list[Row]:
+    rows = []
+    for name, v in m["experiments"].items():
+        rows.append((f"{name}: converged, final error, distance to the goal pose",
+                     f"{'yes' if v['converged'] else 'no'}, {v['final_error_px']:.2f} px, "
+                     f"{v['final_translation_error_mm']:.1f} mm", "E for scenes that are not planar (Sect. 4.4)"
+                     if name == "essential" else "-"))
+    return rows
+
+
 def _homography(m: dict) -> list[Row]:
     return [("pairs under the threshold, median corner error",
              f"{_f(m['success_rate'], 2)}, {m['median_corner_error_px']:.2f} px", "-")]
@@ -156,6 +166,7 @@ FORMATS: dict[str, Callable[[dict], list[Row]]] = {
     "eval vpr": _vpr, "bench geometry": _geometry, "eval servo-sim": _servo_sim, "eval homography": _homography,
     "bench memory": _bench_memory, "eval faults": _faults, "bench learning": _bench_learning,
     "eval learning": _learning, "eval servo-nonrigid": _servo_nonrigid,
+    "eval servo-essential": _servo_essential,
 }
 
 

@@ -29,7 +29,8 @@ from visnav.sim.config import RobotConfig, WorldOptions
 
 __all__ = ["STAGES", "DemoConfig", "NavigateConfig", "MemoryConfig", "CloseLoopsConfig", "WorldShowConfig",
            "HomographyEvalConfig", "VprEvalConfig", "ExplorationEvalConfig", "ServoSimConfig", "BenchSimConfig",
-           "BenchGeometryConfig", "BenchMemoryConfig", "ReproduceConfig", "NonRigidServoConfig", "check_world"]
+           "BenchGeometryConfig", "BenchMemoryConfig", "ReproduceConfig", "NonRigidServoConfig",
+           "EssentialServoEvalConfig", "check_world"]
 
 
 def _memory_file(memory: str) -> Path:
@@ -178,6 +179,19 @@ class NonRigidServoConfig:
     def validate(self) -> None:
         if not 20.0 <= self.track_hz <= 1000.0:
             raise InvalidInputError(f"track_hz must be in 20-1000 Hz, got {self.track_hz}")
+
+
+@dataclass(frozen=True)
+class EssentialServoEvalConfig:
+    """The essential-matrix servo runs (see
+    :mod:`visnav.experiments.servo_essential`); ``noise_px`` of the
+    comparison's two runs (the third always has 0.1 px)."""
+
+    noise_px: float = 0.0
+
+    def validate(self) -> None:
+        if not 0.0 <= self.noise_px <= 5.0:
+            raise InvalidInputError(f"noise_px must be in 0-5 px, got {self.noise_px}")
 
 
 @dataclass(frozen=True)
@@ -484,6 +498,20 @@ def _servo_nonrigid_line(r: dict) -> str:
             f"the rigid baselines that did not: {', '.join(lost) or 'none'}")
 
 
+def _servo_essential(cfg: EssentialServoEvalConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.servo_essential import eval_servo_essential  # noqa: PLC0415
+
+    return eval_servo_essential(out, progress=progress, noise_px=cfg.noise_px)
+
+
+def _servo_essential_line(r: dict) -> str:
+    e = r["experiments"]
+    return (f"eval servo-essential: essential {'converged' if e['essential']['converged'] else 'NOT converged'} "
+            f"({e['essential']['final_translation_error_mm']:.1f} mm), homography pipeline "
+            f"{'converged' if e['homography']['converged'] else 'NOT converged'} "
+            f"({e['homography']['final_translation_error_mm']:.0f} mm) on a scene 0.4 m deep")
+
+
 def _bench_sim(cfg: BenchSimConfig, out: Path, progress: bool) -> dict:
     from visnav.experiments.bench_sim import bench_sim  # noqa: PLC0415
 
@@ -580,6 +608,8 @@ for _stage in (
           "passes through a changing world, learning on and off"),
     Stage("eval exploration", ExplorationEvalConfig, _exploration, _exploration_line, "exploration over worlds"),
     Stage("eval servo-sim", ServoSimConfig, _servo_sim, _servo_sim_line, "the thesis's servo figures"),
+    Stage("eval servo-essential", EssentialServoEvalConfig, _servo_essential, _servo_essential_line,
+          "servoing on a scene that is not planar with the essential matrix (Sect. 4.4)"),
     Stage("eval servo-nonrigid", NonRigidServoConfig, _servo_nonrigid, _servo_nonrigid_line,
           "servoing on a non-rigid target with space-time curves (App. A)"),
     Stage("bench sim", BenchSimConfig, _bench_sim, _bench_sim_line, "rendering and physics speed"),
