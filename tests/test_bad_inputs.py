@@ -103,6 +103,9 @@ def inputs(tmp_path_factory):
     (d / "unknown-key.toml").write_text("teleport = true\n")
     (d / "wrong-type.toml").write_text('seed = "seven"\n')
     (d / "result-of-another.json").write_text(json.dumps({"stage": "bench sim", "config": {"frames": 3}}))
+    (d / "results-ok" / "x").mkdir(parents=True)
+    (d / "results-ok" / "x" / "result.json").write_text(json.dumps({"stage": "bench sim", "envelope_version": 1,
+                                                                     "config": {"frames": 3}, "metrics": {}}))
     return d
 
 
@@ -190,6 +193,16 @@ def _cases():
         ("docs-results-missing", ["docs", "results", "--results", "{d}/nothing", "--out", "{o}/results.md"],
          "nothing"),
         ("unknown-command", ["fly", "--to", "moon"], "invalid choice"),
+        ("navigate-rerun-not-rrd", [*nav, "--memory", "{d}/mem", "--rerun", "{o}/live.txt"], ".rrd"),
+        ("reproduce-unknown-step", ["reproduce", "--steps", "ch9-teleport", "--out", "{o}"], "unknown reproduce"),
+        ("reproduce-missing-data", ["reproduce", "--data", "{d}/nothing", "--out", "{o}"], "does not exist"),
+        ("reproduce-negative-workers", ["reproduce", "--workers", "-1", "--out", "{o}"], "workers"),
+        ("reproduce-no-out", ["reproduce", "--quick"], "--out"),
+        ("report-no-results", ["report", "{d}/empty"], "no result.json"),
+        ("report-missing-folder", ["report", "{d}/nothing"], "not a folder"),
+        ("report-out-is-a-folder", ["report", "{d}/results-ok", "--out", "{d}/empty"], "is a folder"),
+        ("servo-nonrigid-slow-camera", ["eval", "servo-nonrigid", "--track-hz", "5", "--out", "{o}"], "track_hz"),
+        ("servo-essential-negative-noise", ["eval", "servo-essential", "--noise", "-1", "--out", "{o}"], "noise"),
     ]
     return out
 
