@@ -25,3 +25,13 @@ def test_servos_that_assume_a_rigid_scene_lose_the_moving_target(mode):
 def test_a_bad_mode_is_refused():
     with pytest.raises(InvalidInputError):
         run_nonrigid(NonRigidConfig(mode="nope"))
+
+
+def test_rendered_markers_tracked_with_klt_give_space_time_curves_and_a_pose_far_better_than_a_rigid_fit(gl_backend):
+    from visnav.experiments.servo_nonrigid import RENDERED_STARTS, rendered_estimation
+
+    res = rendered_estimation({"a": RENDERED_STARTS["a"]})["a"]
+    assert res["curves_tracked"] == [4, 4] and res["curves_matched"] == 4
+    st, rigid = res["space_time_curves"], res["rigid_homography"]
+    assert st["rotation_error_deg"] < 15.0 and st["translation_direction_error_deg"] < 30.0
+    assert rigid["rotation_error_deg"] > 3 * st["rotation_error_deg"]

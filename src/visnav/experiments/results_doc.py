@@ -96,6 +96,14 @@ def _servo_nonrigid(m: dict) -> list[Row]:
         rows.append(("largest velocity jump: one reference curve with switching / the reliable homography",
                      f"{ex['appA_fig4_single']['max_velocity_discontinuity']:.4f} / "
                      f"{ex['appA_fig4_robust']['max_velocity_discontinuity']:.4f}", "a jump / none (Fig. 4)"))
+    for name, r in (m.get("rendered_estimation") or {}).items():
+        st, rg = r.get("space_time_curves") or {}, r.get("rigid_homography") or {}
+        if st and rg:
+            rows.append((f"rendered frames tracked with KLT, start {name}: rotation / translation direction error, "
+                         "space-time curves vs a rigid homography",
+                         f"{st['rotation_error_deg']:.1f} / {st['translation_direction_error_deg']:.1f} deg vs "
+                         f"{rg['rotation_error_deg']:.1f} / {rg['translation_direction_error_deg']:.1f} deg",
+                         "close to the truth (App. A Sect. IV)"))
     for k, v in ex.items():
         if k.startswith("baseline_"):
             rows.append((f"{k[9:]} servo on the same frames", "converged" if v["converged"] else

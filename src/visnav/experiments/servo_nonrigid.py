@@ -29,6 +29,12 @@ Runs:
 ``appA_fig10_*``
     harder starts: a large roll, and a start whose camera centre lies near
     the plane of one curve (Fig. 10).
+``rendered_estimation``
+    the target rendered by MuJoCo (a coloured sphere on each moving point,
+    256 x 256 frames at 50 Hz), the markers found in the first frame and
+    tracked with pyramidal KLT: the relative pose of the goal view from
+    two starts through space-time curves, against the truth, and against
+    a rigid homography of the markers at one instant of each view.
 ``baseline_rigid-homography``, ``baseline_rigid-points``
     servos that assume a rigid scene, on the same frames: the points'
     positions at the current instant matched to their positions in the
@@ -405,12 +411,19 @@ def eval_servo_nonrigid(out_dir: str | Path, *, progress: bool = True, track_hz:
             f"iterations ({'target lost' if res['target_lost'] else 'target in view'}); error over its last 50 steps "
             f"{res['error_px_last_50_mean']:.1f} px (range {res['error_px_last_50_range']:.1f} px)")
     _plot_baseline(runs["appA_fig8_servo"], baselines, out / "rigid_baselines.png")
+    rendered = rendered_estimation(RENDERED_STARTS)
+    for name, r in rendered.items():
+        st, rg = r.get("space_time_curves") or {}, r.get("rigid_homography") or {}
+        say(f"rendered frames, KLT, start {name}: {r['curves_matched']} curves; rotation error "
+            f"{st.get('rotation_error_deg', float('nan')):.1f} deg from the space-time curves, "
+            f"{rg.get('rotation_error_deg', float('nan')):.1f} deg from a rigid homography of the markers")
     thesis_runs = [k for k in runs if k.startswith("appA_fig") and k != "appA_fig4_single"]
     payload = {
         "experiments": {k: _summary(v) for k, v in runs.items()},
         "converged": sum(runs[k]["converged"] for k in thesis_runs),
         "runs": len(thesis_runs),
         "baselines_converged": {m: bool(r["converged"]) for m, r in baselines.items()},
+        "rendered_estimation": rendered,
         "camera": {"width": 512, "height": 512, "f_px": 800.0, "T_s": 0.04},
         "convergence_rule": ("mean curve error < 1 px and |nu| < 1 mm/s and |omega| < 0.1 deg/s; or under 1 px "
                              f"for {SETTLE} steps while the camera moved less than {SETTLE_MM} mm"),
@@ -420,3 +433,156 @@ def eval_servo_nonrigid(out_dir: str | Path, *, progress: bool = True, track_hz:
     }
     write_json(out / "servo_nonrigid.json", payload)
     return payload
+
+
+# ---------------------------------------------------------------- rendered frames, tracked with KLT
+RENDER_PX = 256  # rendered images (256 x 256, f = 400 px: the free camera's field of view)
+#: start cameras of the rendered estimation: eye (m), target (m), roll (deg)
+RENDERED_STARTS = {"a": ((0.2, -0.15, 1.2), (0.02, -0.02, 0.0), 25.0),
+                   "b": ((-0.25, 0.2, 1.3), (-0.03, 0.03, 0.0), -40.0)}
+
+
+def _scene_xml(scene: NonRigidScene) -> str:
+    """MJCF of the target: a sphere on each moving point (mocap bodies), a
+    textured backdrop behind them, and a camera on a mocap body."""
+    colors = ("1 0.15 0.1 1", "0.1 0.9 0.2 1", "0.2 0.35 1 1", "1 0.85 0.1 1")
+    balls = "".join(f'<body name="p{i}" mocap="true"><geom type="sphere" size="0.009" rgba="{colors[i % 4]}" '
+                    f'contype="0" conaffinity="0"/></body>' for i in range(len(scene)))
+    fovy = math.degrees(2 * math.atan(RENDER_PX / 2 / (RENDER_PX * 800.0 / 512.0)))
+    return f"""<mujoco><visual><global offwidth="{RENDER_PX}" offheight="{RENDER_PX}"/><quality shadowsize="0"/></visual>
+<asset><texture name="t" type="2d" builtin="checker" rgb1=".5 .5 .48" rgb2=".46 .46 .47" width="64" height="64"/>
+<material name="m" texture="t" texrepeat="10 10"/></asset>
+<worldbody><light pos="0 0 3" dir="0 0 -1" diffuse="0.9 0.9 0.9"/>
+<geom type="plane" size="1.5 1.5 0.01" pos="0 0 -0.25" material="m"/>{balls}
+<body name="eye" mocap="true"><camera name="cam" fovy="{fovy:.4f}"/></body></worldbody></mujoco>"""
+
+
+class _Renderer:
+    """Renders the scene's points at time ``t`` from a camera pose (OpenCV
+    convention, ``world_from_cam``)."""
+
+    def __init__(self, scene: NonRigidScene):
+        from visnav.sim.gl import import_mujoco  # noqa: PLC0415
+
+        self.mj = import_mujoco()
+        self.scene = scene
+        self.model = self.mj.MjModel.from_xml_string(_scene_xml(scene))
+        self.data = self.mj.MjData(self.model)
+        self.renderer = self.mj.Renderer(self.model, RENDER_PX, RENDER_PX)
+
+    def frames(self, world_from_cam: np.ndarray, times: np.ndarray) -> list[np.ndarray]:
+        eye = len(self.scene)
+        self.data.mocap_pos[eye] = world_from_cam[:3, 3]
+        # MuJoCo's camera looks down its -z with y up; OpenCV's down +z with y down
+        quat = np.zeros(4)
+        self.mj.mju_mat2Quat(quat, (world_from_cam[:3, :3] @ np.diag([1.0, -1.0, -1.0])).ravel())
+        self.data.mocap_quat[eye] = quat
+        out = []
+        for t in times:
+            for i in range(len(self.scene)):
+                self.data.mocap_pos[i] = self.scene.position(i, t)[0]
+            self.mj.mj_forward(self.model, self.data)
+            self.renderer.update_scene(self.data, camera="cam")
+            out.append(self.renderer.render().copy())
+        return out
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+def klt_tracks(frames: list[np.ndarray]) -> list[np.ndarray]:
+    """The markers of the first frame (saturated colour blobs, their
+    centroids) tracked through ``frames`` with pyramidal Lucas-Kanade
+    (:func:`cv2.calcOpticalFlowPyrLK`); returns one (T, 2) px track per
+    marker that was tracked to the end."""
+    import cv2  # noqa: PLC0415
+
+    hsv = cv2.cvtColor(frames[0], cv2.COLOR_RGB2HSV)
+    mask = ((hsv[:, :, 1] > 150) & (hsv[:, :, 2] > 120)).astype(np.uint8)
+    n, _, stats, cents = cv2.connectedComponentsWithStats(mask)
+    pts = np.array([cents[k] for k in range(1, n) if stats[k, cv2.CC_STAT_AREA] >= 4], np.float32).reshape(-1, 1, 2)
+    if len(pts) == 0:
+        return []
+    grey = [cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in frames]
+    tracks, alive = [pts.reshape(-1, 2).copy()], np.ones(len(pts), bool)
+    for a, b in zip(grey, grey[1:]):
+        nxt, st, _ = cv2.calcOpticalFlowPyrLK(a, b, pts, None, winSize=(11, 11), maxLevel=3)
+        alive &= st.ravel() == 1
+        pts = nxt
+        tracks.append(pts.reshape(-1, 2).copy())
+    T = np.stack(tracks, axis=1)  # (markers, T, 2)
+    return [T[k].astype(float) for k in range(len(T)) if alive[k]]
+
+
+def rendered_estimation(starts: dict, *, hz: float = 50.0, scene: NonRigidScene | None = None) -> dict:
+    """The relative pose of the goal view from a start view, estimated from
+    rendered frames tracked with KLT (the App. A pipeline up to the
+    decomposition), against the truth; and a rigid homography of the
+    markers at one instant of each view on the same frames.
+
+    ``starts``: name -> (eye, target, roll_deg) of the start cameras. Per
+    start: the rotation error (deg) and the angle between the estimated and
+    true translation directions (deg), for both."""
+    scene = scene or NonRigidScene()
+    f = RENDER_PX * 800.0 / 512.0
+    K = np.array([[f, 0.0, (RENDER_PX - 1) / 2], [0.0, f, (RENDER_PX - 1) / 2], [0.0, 0.0, 1.0]])
+    Kinv = np.linalg.inv(K)
+    goal = look_at((0.0, 0.0, 0.9), (0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0))  # the markers keep off the border
+    span = 1.5 * max(scene.periods_s)
+    ren = _Renderer(scene)
+    try:
+        def view(world_from_cam, t0):
+            frames = ren.frames(world_from_cam, t0 + np.arange(int(span * hz)) / hz)
+            tracks = klt_tracks(frames)
+            return curves_from_tracks(tracks, 1.0 / hz), tracks
+
+        desired, d_tracks = view(goal, 0.0)
+        out = {}
+        for name, (eye, target, roll) in starts.items():
+            start = look_at(eye, target, up=(0.0, 1.0, 0.0), roll=math.radians(roll))
+            current, c_tracks = view(start, 0.73)  # another instant: the points are elsewhere on their curves
+            T_rel = np.linalg.inv(start) @ goal  # X_cur = R X_goal + t
+            R_true, t_true = T_rel[:3, :3], T_rel[:3, 3]
+            obs = []
+            for i, j in identify_curves(desired, current):
+                fit = homography_from_curves(desired[i].points, current[j].points)
+                H = normalize_homography(Kinv @ fit.H @ K, positive_det=True)
+                a = desired[i].points
+                b = (np.c_[a, np.ones(len(a))] @ fit.H.T)
+                m_goal = np.c_[a, np.ones(len(a))] @ Kinv.T
+                m_cur = np.c_[b[:, :2] / b[:, 2:3], np.ones(len(a))] @ Kinv.T
+                obs.append(PlaneObservation(H, m_goal, m_cur, 0.0, 100.0))
+            res = {"curves_tracked": [len(desired), len(current)], "curves_matched": len(obs)}
+            if len(obs) >= 1:
+                H, _ = robust_homography(obs)
+                res["space_time_curves"] = _pose_errors(H, R_true, t_true)
+            # the rigid method: the markers' first frames matched as if the scene stood still
+            if len(d_tracks) >= 4 and len(c_tracks) >= 4 and len(d_tracks) == len(c_tracks):
+                a = np.array([tr[0] for tr in d_tracks])
+                b = np.array([_nearest(tr[0][None], np.array([c[0] for c in c_tracks]))[0] for tr in d_tracks])
+                order = [int(np.argmin(np.linalg.norm(np.array([c[0] for c in c_tracks]) - p, axis=1))) for p in b]
+                b = np.array([c_tracks[k][0] for k in order])
+                G = weighted_dlt(a, b)
+                res["rigid_homography"] = _pose_errors(normalize_homography(Kinv @ G @ K, positive_det=True),
+                                                       R_true, t_true)
+            out[name] = res
+        return out
+    finally:
+        ren.close()
+
+
+def _pose_errors(H: np.ndarray, R_true: np.ndarray, t_true: np.ndarray) -> dict:
+    """Rotation error and translation-direction error (deg) of the
+    decomposition of ``H`` nearest the truth (the truth picks among the
+    solutions, so that only the estimate is judged, not the choice)."""
+    from visnav.geometry.homography import rotation_angle_between  # noqa: PLC0415
+
+    best = None
+    for s in decompose(H):
+        t = np.asarray(s.t_over_d, float)
+        ang = math.degrees(math.acos(np.clip(t @ t_true / max(np.linalg.norm(t) * np.linalg.norm(t_true), 1e-12),
+                                             -1.0, 1.0)))
+        rot = math.degrees(rotation_angle_between(s.R, R_true))
+        if best is None or rot + ang < best[0] + best[1]:
+            best = (rot, ang)
+    return {"rotation_error_deg": best[0], "translation_direction_error_deg": best[1]}
