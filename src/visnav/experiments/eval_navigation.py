@@ -212,17 +212,22 @@ def _run_mission(world: SimWorld, oracle: Oracle, localizer: Localizer, cfg: Nav
 def _long_missions(world: SimWorld, oracle: Oracle, exp: VisualExperience, cfg: NavigationEvalConfig, base_truth: dict,
                    dests: list[int], rng: np.random.Generator, run) -> list[dict]:
     """``cfg.missions`` missions from a random stored place to a destination
-    (or another place), each with its path against the shortest free path."""
+    (or another place), each with its path against the shortest free path.
+    A start is a stored place with room for the body in the world as it is
+    now, away from where the walking person begins."""
     missions = []
     places = first_view_per_place(exp)
     place_ids = sorted(places)
     person = world.spec.person_path[0] if world.spec.person_path is not None else None
-    clear = [p for p in place_ids if person is None or math.hypot(base_truth[places[p]][0] - person[0],
-                                                                  base_truth[places[p]][1] - person[1])
-             >= PERSON_RADIUS + cfg.clearance_m]  # a start not where the walking person stands at first
-    for m in range(cfg.missions if len(place_ids) > 1 and clear else 0):
+    body = cfg.robot.base_radius_m + cfg.navigation.corridor_margin_m
+    # a start on free floor of the world as it is now (moved furniture may stand on a stored place)...
+    free = [p for p in place_ids if oracle.clearance_at(*base_truth[places[p]][:2]) >= body]
+    clear = [p for p in free if person is None or math.hypot(base_truth[places[p]][0] - person[0],
+                                                             base_truth[places[p]][1] - person[1])
+             >= PERSON_RADIUS + cfg.clearance_m]  # ...and not where the walking person stands at first
+    for m in range(cfg.missions if len(free) > 1 and clear else 0):
         if person is None:
-            a, b = rng.choice(place_ids, 2, replace=False)
+            a, b = rng.choice(free, 2, replace=False)
         else:
             a = rng.choice(clear)
             b = rng.choice([p for p in place_ids if p != a])

@@ -70,7 +70,7 @@ def floor_legend_handles() -> list:
 def save_mosaic(images: list[np.ndarray], captions: list[str], path: str | Path, cols: int = 6) -> Path:
     """Save a grid of images with captions as a PNG."""
     n = max(1, len(images))
-    cols = min(cols, n)
+    cols = max(1, min(cols, n))
     rows = math.ceil(n / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(2.4 * cols, 2.0 * rows), squeeze=False)
     for k, ax in enumerate(axes.flat):

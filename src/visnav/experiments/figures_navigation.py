@@ -72,8 +72,8 @@ def plot_navigation(world, exp, result: dict, base_truth: dict, out: Path) -> li
         plt.close(fig)
         written.append(out / "table_4_1.png")
 
-    # the retrieved view sequence of the first long mission (Fig. 4.8 / 4.13)
-    missions = result["missions"]["runs"]
+    # the retrieved view sequence of the first long mission that planned (Fig. 4.8 / 4.13)
+    missions = [m for m in result["missions"]["runs"] if m["checkpoints"]]  # a mission that got as far as a plan
     if missions:
         m = missions[0]
         seq = list(dict.fromkeys(m["checkpoints"]))
