@@ -82,3 +82,4 @@ def test_a_random_ground_truth_homography_is_read_or_refused(tmp_path, h):
         return
     H = pairs[0][2]
     assert H.shape == (3, 3) and np.isfinite(H).all() and np.linalg.cond(H) < 1e12
+
