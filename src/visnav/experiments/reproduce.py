@@ -304,7 +304,7 @@ def reproduce(cfg: ReproduceConfig, out_dir: str | Path, progress: bool = True) 
                     e["status"] = "running"
                     running[pool.submit(_run_step, e["stage"], e["config_type"], e["config"], str(root / name))] = name
                     del todo[name]
-                    say(f"{name}: {e['stage']} started")
+                    say(f"{name}: {e['stage']} queued")
             record()
             if not running:
                 continue
