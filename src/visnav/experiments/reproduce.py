@@ -61,6 +61,9 @@ class Step:
     needs: tuple[str, ...] = ()
     #: what visnav means to reach on it, in one line
     target: str = ""
+    #: rough wall minutes on one core of this machine (full run, quick run): only to start the longest chains first
+    minutes: float = 1.0
+    quick_minutes: float = 1.0
 
 
 #: every step of the reproduction, in the thesis's order
@@ -116,28 +119,31 @@ def _steps() -> None:
                        "Ch. 3: exploration from images (Figs. 3.4-3.9: horizons and distances, the floor map, "
                        "coverage and time)",
                        lambda quick, root, data: ExploreConfig(**world),
-                       target="the whole reachable floor seen (coverage >= 0.95), no collision"))
+                       target="the whole reachable floor seen (coverage >= 0.95), no collision", minutes=7, quick_minutes=7))
     register_step(Step("ch3-exploration-worlds", "eval exploration",
-                       "Ch. 3: coverage, collisions and time of exploration on six more worlds",
-                       lambda quick, root, data: None if quick else ExplorationEvalConfig(seeds=(1, 2, 3)),
-                       target="coverage >= 0.95 on every world, no collision"))
+                       "Ch. 3: coverage, collisions and time of exploration on one more world of each layout "
+                       "(the thesis explored its two labs)",
+                       lambda quick, root, data: None if quick else ExplorationEvalConfig(seeds=(1,)),
+                       target="coverage >= 0.95 on every world, no collision", minutes=14))
     register_step(Step("ch4-localization", "eval localization",
                        "Ch. 4.2-4.3: localization by retrieval (rates, Fig. 4.6 eigenvalue sweep, Fig. 4.7 examples)",
                        lambda quick, root, data: LocalizationEvalConfig(**world, memory=memory(root),
                                                                         queries_per_set=15 if quick else 60),
-                       needs=("ch3-exploration",), target="route queries at or above the thesis's 81-83 %"))
+                       needs=("ch3-exploration",), target="route queries at or above the thesis's 81-83 %",
+                       minutes=5, quick_minutes=2))
     register_step(Step("ch4-table-4.1", "eval navigation",
                        "Ch. 4.4: navigation to goal views (Table 4.1, Figs. 4.8 and 4.13-4.15)",
                        lambda quick, root, data: NavigationEvalConfig(
                            **world, memory=memory(root), destinations=2 if quick else 8,
                            starts_per_destination=2 if quick else 10, missions=1 if quick else 4),
                        needs=("ch3-exploration",),
-                       target="success >= 0.95 within 100 mm and 10 deg, errors below the thesis's 74-102 mm"))
+                       target="success >= 0.95 within 100 mm and 10 deg, errors below the thesis's 74-102 mm",
+                       minutes=20, quick_minutes=2))
     register_step(Step("ch4-servo", "eval servo-sim",
                        "Ch. 4.5 Figs. 4.9-4.12 and App. B Figs. 3-5: homography-based servoing, the robust "
                        "multi-plane homography and the visibility law",
                        lambda quick, root, data: ServoSimConfig(robot_runs=not quick),
-                       target="every simulated run converges below 1 px"))
+                       target="every simulated run converges below 1 px", minutes=6, quick_minutes=0.3))
     register_step(Step("ch4-essential", "eval servo-essential",
                        "Ch. 4.4: the essential matrix for scenes that are not planar",
                        lambda quick, root, data: EssentialServoEvalConfig(),
@@ -145,7 +151,8 @@ def _steps() -> None:
     register_step(Step("appA-nonrigid", "eval servo-nonrigid",
                        "App. A: servoing on a non-rigid target with space-time curves (Figs. 4, 8-10)",
                        lambda quick, root, data: NonRigidServoConfig(),
-                       target="every run below 1 px; one reference curve jumps where the reliable homography does not"))
+                       target="every run below 1 px; one reference curve jumps where the reliable homography does not",
+                       minutes=5, quick_minutes=5))
     register_step(Step("appB-decomposition", "bench geometry",
                        "App. B: the homography decomposition the control laws rest on (accuracy and time)",
                        lambda quick, root, data: BenchGeometryConfig(configs=200 if quick else 1000),
@@ -157,11 +164,13 @@ def _steps() -> None:
                        "Ch. 5.4.1 Fig. 5.5: incremental kernel PCA against a batch refit",
                        lambda quick, root, data: BenchLearningConfig(sizes=(500, 1000, 2000) if quick
                                                                      else (500, 1000, 2000, 5000, 10000)),
-                       target="one view's update <= 0.05 x a refit at 2000 landmarks, growth at most linear"))
+                       target="one view's update <= 0.05 x a refit at 2000 landmarks, growth at most linear",
+                       minutes=5, quick_minutes=1))
     register_step(Step("ch5-learning", "eval learning",
                        "Ch. 5.5: localization and navigation while the world changes, learning on and off",
                        lambda quick, root, data: None if quick else LearningEvalConfig(**world, memory=memory(root)),
-                       needs=("ch3-exploration",), target="localization rises with learning (thesis: +4-5 points)"))
+                       needs=("ch3-exploration",), target="localization rises with learning (thesis: +4-5 points)",
+                       minutes=30))
 
 
 _steps()
@@ -219,6 +228,14 @@ def _run_step(stage: str, config_type: str, config_tree: dict, out: str) -> dict
     from visnav.experiments.stages import STAGES as _S  # noqa: PLC0415
 
     return {"status": "done", "summary": _S[stage].summary(res.metrics), "wall_time_s": time.perf_counter() - t0}
+
+
+def _chain_minutes(name: str, quick: bool) -> float:
+    """The rough minutes of ``name`` and of the longest chain of steps that need it."""
+    step = STEPS[name]
+    own = step.quick_minutes if quick else step.minutes
+    after = [_chain_minutes(n, quick) for n, s in STEPS.items() if name in s.needs]
+    return own + max(after, default=0.0)
 
 
 def _plan(cfg: ReproduceConfig, root: Path) -> dict[str, dict]:
@@ -293,18 +310,19 @@ def reproduce(cfg: ReproduceConfig, out_dir: str | Path, progress: bool = True) 
     ctx = multiprocessing.get_context("spawn")
     with say.bar(len(todo), "steps") as bar, cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         while todo or running:
-            for name in list(todo):
+            for name in list(todo):  # a step whose input failed will not run
                 e = todo[name]
-                states = [plan[n]["status"] for n in e["needs"]]
-                if any(s in ("failed", "not run") for s in states):
+                if any(plan[n]["status"] in ("failed", "not run") for n in e["needs"]):
                     e.update(status="not run", error=f"needs {', '.join(e['needs'])}, which failed")
                     del todo[name]
                     bar.step(f"{name}: not run ({e['error']})")
-                elif all(s in ("done", "reused") for s in states):
-                    e["status"] = "running"
-                    running[pool.submit(_run_step, e["stage"], e["config_type"], e["config"], str(root / name))] = name
-                    del todo[name]
-                    say(f"{name}: {e['stage']} queued")
+            ready = [n for n in todo if all(plan[m]["status"] in ("done", "reused") for m in todo[n]["needs"])]
+            # a free worker takes the ready step on the longest chain of work still to come (critical path)
+            for name in sorted(ready, key=lambda n: -_chain_minutes(n, cfg.quick))[: max(0, workers - len(running))]:
+                e = todo.pop(name)
+                e["status"] = "running"
+                running[pool.submit(_run_step, e["stage"], e["config_type"], e["config"], str(root / name))] = name
+                say(f"{name}: {e['stage']} started")
             record()
             if not running:
                 continue
