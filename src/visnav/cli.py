@@ -278,7 +278,7 @@ def _add_reproduce(sub) -> None:
     rp = sub.add_parser("reproduce", help="run every stage that stands for a result of the thesis (resumable); "
                                           "then visnav report DIR")
     _cfg(rp, "--quick", "quick", action="store_true",
-         help="fewer runs per step and none of the full-run-only steps (about 15 minutes on 2 cores)")
+         help="fewer runs per step and none of the full-run-only steps (7 minutes on 2 cores here)")
     _cfg(rp, "--data", "data", help="folder of the real image sets (default: $VISNAV_DATA, or shared/data beside "
                                     "the checkout)")
     _cfg(rp, "--workers", "workers", type=int, help="steps run at once (default: one per core)")

@@ -230,7 +230,7 @@ class BenchMemoryConfig:
 
 @dataclass(frozen=True)
 class ReproduceConfig:
-    """``quick``: fewer runs per step (about 15 minutes on 2 cores) and none
+    """``quick``: fewer runs per step (7 minutes on 2 cores here) and none
     of the steps only the full run makes; ``data``: the folder of real image
     sets (empty: :func:`visnav.experiments.reproduce.default_data_dir`);
     ``workers``: steps run at once (0: one per core); ``steps``: only these
