@@ -217,23 +217,22 @@ def run_nonrigid(cfg: NonRigidConfig) -> dict:
         t = it * cam.dt
         current, now = _observe_curves(cam, scene, t, cfg.track_hz)
         err = _curve_error(desired, current)
-        pairs = identify_curves(desired, current)
+        rigid = cfg.mode.startswith("rigid")
         obs, idx = [], []
-        for i, j in pairs:
+        for i, j in ([] if rigid else identify_curves(desired, current)):  # the rigid baselines use no curves
             d, c = desired[i], current[j]
             try:
                 fit = homography_from_curves(d.points, c.points)
             except DegenerateGeometryError:
                 continue
             H = normalize_homography(Kinv @ fit.H @ cam.K, positive_det=True)
-            cur_pts = _nearest((np.c_[d.points, np.ones(len(d.points))] @ fit.H.T)[:, :2]
-                               / (np.c_[d.points, np.ones(len(d.points))] @ fit.H.T)[:, 2:3], c.points)
             m_goal = np.c_[d.points, np.ones(len(d.points))] @ Kinv.T
+            mapped = np.c_[d.points, np.ones(len(d.points))] @ fit.H.T
+            cur_pts = _nearest(mapped[:, :2] / mapped[:, 2:3], c.points)
             m_cur = np.c_[cur_pts, np.ones(len(cur_pts))] @ Kinv.T
             margin = float(min(c.points.min(), 511 - c.points.max()))
             obs.append(PlaneObservation(H, m_goal, m_cur, 0.0, margin))
             idx.append(d.index)
-        rigid = cfg.mode.startswith("rigid")
         if not obs and not rigid:
             break
         weights = [0.0] * len(scene)
