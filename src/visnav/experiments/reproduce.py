@@ -41,6 +41,8 @@ from visnav.experiments.stages import ReproduceConfig
 __all__ = ["STEPS", "Step", "ReproduceConfig", "register_step", "reproduce", "default_data_dir", "REPRODUCE_FILE"]
 
 REPRODUCE_FILE = "reproduce.json"
+#: the quick run's learning: two passes of two missions through a changed world, 20 queries each
+QUICK_LEARNING = {"schedule": ("dim+moved", "warm+moved+person"), "missions": 2, "queries": 20}
 SKIP = "skip"  # a step's config factory returns (SKIP, why) when it cannot run here
 
 
@@ -168,9 +170,10 @@ def _steps() -> None:
                        minutes=5, quick_minutes=1))
     register_step(Step("ch5-learning", "eval learning",
                        "Ch. 5.5: localization and navigation while the world changes, learning on and off",
-                       lambda quick, root, data: None if quick else LearningEvalConfig(**world, memory=memory(root)),
+                       lambda quick, root, data: LearningEvalConfig(
+                           **world, memory=memory(root), **(QUICK_LEARNING if quick else {})),
                        needs=("ch3-exploration",), target="localization rises with learning (thesis: +4-5 points)",
-                       minutes=30))
+                       minutes=30, quick_minutes=5))
 
 
 _steps()
