@@ -211,7 +211,7 @@ def _run_step(stage: str, config_type: str, config_tree: dict, out: str) -> dict
 
     from visnav.experiments.configs import apply_overrides  # noqa: PLC0415
     from visnav.experiments.stage import run_stage  # noqa: PLC0415
-    from visnav.experiments.stages import STAGES  # noqa: PLC0415, F401 - registers the stages
+    from visnav.experiments.stages import STAGES  # noqa: PLC0415 - importing it registers the stages
 
     mod, _, cls = config_type.partition(":")
     config = apply_overrides(getattr(importlib.import_module(mod), cls)(), config_tree)
@@ -228,9 +228,7 @@ def _run_step(stage: str, config_type: str, config_tree: dict, out: str) -> dict
                     "wall_time_s": time.perf_counter() - t0}
         finally:
             sys.stderr = old
-    from visnav.experiments.stages import STAGES as _S  # noqa: PLC0415
-
-    return {"status": "done", "summary": _S[stage].summary(res.metrics), "wall_time_s": time.perf_counter() - t0}
+    return {"status": "done", "summary": STAGES[stage].summary(res.metrics), "wall_time_s": time.perf_counter() - t0}
 
 
 def _chain_minutes(name: str, quick: bool) -> float:
