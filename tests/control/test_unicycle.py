@@ -184,7 +184,7 @@ def test_wall_plane_is_found_among_the_floors_outliers_and_gives_the_goal_pose()
     fit = estimate_homography(a, b, threshold_px=2.0, min_inliers=12)
     floor_sol = select_planar_solution(decompose(fit.H, K=K, points_ref=a[fit.inliers]), T_bc, T_goal)
     assert is_floor_plane(floor_sol, T_goal) and fit.inliers[:300].mean() > 0.9
-    wall_fit, wall_sol = _wall_fit(a, b, fit, K, T_bc, T_goal, 2.0, 12)
+    wall_fit, _, wall_sol = _wall_fit(a, b, fit, K, T_bc, T_goal, 2.0, 12)
     assert not is_floor_plane(wall_sol, T_goal) and wall_fit.inliers[300:].mean() > 0.9 and not wall_fit.inliers[:300].any()
     est = goal_pose_in_base(wall_sol, 2.6 - forward, T_bc, T_goal)
     truth = relative(cur, np.zeros(3))
@@ -221,3 +221,54 @@ def test_plane_distance_is_measured_from_the_cameras_motion():
     assert d == pytest.approx(d_true, rel=0.01)
     other = HomographySolution(np.eye(3), np.zeros(3), np.array([1.0, 0.0, 0.0]))  # another plane
     assert est.update(other, np.zeros(2)) == 2.0
+
+
+def test_homography_goal_takes_the_wall_distance_and_the_solution_from_a_metric_hint():
+    """The thesis's final approach (navigator ``servo="thesis"``): a wall of
+    unknown distance, the current camera 0.6 m from the goal's. Without a hint
+    the wall's distance is the prior guess and the estimate is off by the
+    guess's scale; a metric hint two centimetres off (where a floor fix puts
+    the goal) fixes the distance (2.5 m, the wall from the goal camera) and
+    the estimate; later frames keep that distance and follow the camera
+    without any hint's help."""
+    from types import SimpleNamespace
+
+    from visnav.navigation.view_servo import HomographyGoal, ViewServoConfig
+
+    rng = np.random.default_rng(7)
+    K = np.array([[554.0, 0, 319.5], [0, 554.0, 239.5], [0, 0, 1]])
+    height, forward, tilt = 0.5, 0.1, math.radians(15)
+    mount = SimpleNamespace(height_m=height, forward_m=forward, tilt_rad=tilt)
+    robot = SimpleNamespace(camera_mount=mount, intrinsics=SimpleNamespace(K=K))
+    T_goal = base_from_camera(height, forward, tilt)
+    wall = np.column_stack([np.full(150, 2.6), rng.uniform(-0.9, 0.9, 150), rng.uniform(0.3, 1.2, 150)])
+
+    def project(T_wc):
+        Xc = (np.linalg.inv(T_wc) @ np.c_[wall, np.ones(len(wall))].T)[:3].T
+        uv = Xc @ K.T
+        return uv[:, :2] / uv[:, 2:] + rng.normal(0, 0.2, (len(wall), 2))
+
+    def frame_at(cur):
+        T_wb = np.eye(4)
+        T_wb[:2, :2] = [[math.cos(cur[2]), -math.sin(cur[2])], [math.sin(cur[2]), math.cos(cur[2])]]
+        T_wb[:2, 3] = cur[:2]
+        b = project(T_wb @ base_from_camera(height, forward, tilt))
+        return SimpleNamespace(image=b, tilt_rad=tilt, pan_rad=0.0, odom_pose=np.asarray(cur, float))
+
+    a = project(T_goal)
+    cfg = ViewServoConfig(plane="wall", prefer_wall=False, d_goal_hat_m=1.0)
+    start = np.array([-0.6, 0.15, 0.1])  # the current base in the goal base frame (= odometry frame here)
+    truth = relative(start, np.zeros(3))
+    blind = HomographyGoal(robot, None, cfg, 0.0, tilt, matches=lambda b: (a, b))
+    est, _ = blind.measure(frame_at(start))
+    assert blind.hinted_distance_m is None
+    assert np.linalg.norm(est[:2] - truth[:2]) > 0.2  # scaled by the 1 m guess instead of 2.5 m
+    meter = HomographyGoal(robot, None, cfg, 0.0, tilt, matches=lambda b: (a, b))
+    hint = truth + np.array([0.02, -0.015, math.radians(1)])  # a fix two centimetres off
+    est, disp = meter.measure(frame_at(start), goal_hint=hint)
+    assert meter.hinted_distance_m == pytest.approx(2.5, rel=0.05)
+    assert np.linalg.norm(est[:2] - truth[:2]) < 0.04 and abs(est[2] - truth[2]) < math.radians(1) and disp > 10
+    # nearer the goal, with no hint now: the fixed distance still scales the homography
+    near = np.array([-0.2, 0.05, 0.03])
+    est, _ = meter.measure(frame_at(near))
+    assert np.linalg.norm(est[:2] - relative(near, np.zeros(3))[:2]) < 0.02

@@ -182,6 +182,17 @@ class PlaneDistance:
         return self.distance_m
 
     @property
+    def measured(self) -> bool:
+        """Whether the camera's motion measures the distance yet (else the prior is used)."""
+        return len(self._ratios) >= self.min_pairs
+
+    def set_prior(self, prior_m: float) -> None:
+        """Use ``prior_m`` (clipped to ``bounds_m``) until the motion measures the distance."""
+        if not (prior_m > 0 and math.isfinite(prior_m)):
+            raise DegenerateGeometryError(f"the plane's prior distance must be positive, got {prior_m}")
+        self.prior_m = float(np.clip(prior_m, *self.bounds_m))
+
+    @property
     def distance_m(self) -> float:
         if len(self._ratios) < self.min_pairs:
             return self.prior_m

@@ -52,7 +52,7 @@ from visnav.robot import Robot
 from visnav.vision.birdseye import BirdsEye, FloorMatcher
 from visnav.vision.features import FeatureConfig, detect, match
 
-__all__ = ["ViewServoConfig", "servo_robot_to_view"]
+__all__ = ["HomographyGoal", "ViewServoConfig", "servo_robot_to_view"]
 
 
 @dataclass(frozen=True)
@@ -86,21 +86,26 @@ class ViewServoConfig:
     fallback: FeatureConfig | None = FeatureConfig(detector="sift", max_features=2000)
 
 
+def _homography(a: np.ndarray, b: np.ndarray, threshold_px: float, min_inliers: int) -> HomographyFit | None:
+    """The robust homography of matches ``a`` -> ``b`` (N, 2) px, or None."""
+    try:
+        return estimate_homography(a, b, threshold_px=threshold_px, min_inliers=min_inliers)
+    except DegenerateGeometryError:
+        return None
+
+
 def _fit(f_goal, image, feat_cfg, threshold_px: float, min_inliers: int):
     """Goal-to-current matches and their homography (inliers within
     ``threshold_px``, at least ``min_inliers``), or (.., .., None)."""
     f = detect(image, feat_cfg)
     pairs = match(f_goal, f, feat_cfg)
     a, b = f_goal.xy[pairs[:, 0]].astype(float), f.xy[pairs[:, 1]].astype(float)
-    try:
-        return a, b, estimate_homography(a, b, threshold_px=threshold_px, min_inliers=min_inliers)
-    except DegenerateGeometryError:
-        return a, b, None
+    return a, b, _homography(a, b, threshold_px, min_inliers)
 
 
 def _wall_fit(a, b, fit, K, T_bc, T_goal, threshold_px: float, min_inliers: int):
-    """``(fit, solution)`` of a wall plane among the matches that the floor's
-    homography ``fit`` leaves out, or None. ``a``, ``b`` (N, 2): goal and
+    """``(fit, solutions, chosen solution)`` of a wall plane among the
+    matches that the floor's homography ``fit`` leaves out, or None. ``a``, ``b`` (N, 2): goal and
     current pixels; ``K`` (3, 3); ``T_bc``, ``T_goal`` (4, 4): base-from-
     camera now and at the goal."""
     rest = ~fit.inliers
@@ -116,7 +121,143 @@ def _wall_fit(a, b, fit, K, T_bc, T_goal, threshold_px: float, min_inliers: int)
         return None
     inliers = np.zeros(len(a), bool)
     inliers[np.flatnonzero(rest)[wall.inliers]] = True
-    return HomographyFit(wall.H, inliers, wall.rms_px), sol
+    return HomographyFit(wall.H, inliers, wall.rms_px), sols, sol
+
+
+class HomographyGoal:
+    """The goal base pose from one frame by the image homography to the goal
+    view and its decomposition (the thesis's pipeline, Sect. 4.3 and App. B):
+    the ``plane="wall"`` measurement of :func:`servo_robot_to_view`, also the
+    final approach of the navigator's ``servo="thesis"``.
+
+    ``goal_image`` uint8 (H, W, 3) taken with the head at ``goal_pan``,
+    ``goal_tilt`` (rad); ``robot`` gives the mount and intrinsics. Each
+    :meth:`measure` matches ORB features (SIFT when ORB finds no consistent
+    plane), fits a robust homography, decomposes it, keeps the planar-motion
+    solution, prefers a wall among the floor's outliers (``prefer_wall``),
+    and scales ``t/d*`` by the camera height for the floor or by the wall's
+    distance measured from the camera's motion
+    (:class:`~visnav.control.unicycle.PlaneDistance`, ``d_goal_hat_m`` until
+    then). The estimator keeps that distance's history, so one instance
+    serves one approach. ``matches``: a callable from a frame's image to
+    its putative matches with the goal view, ``(goal pixels (M, 2), frame
+    pixels (M, 2))``, used instead of ``cfg.features`` (for example a
+    memory's stored features of the goal view,
+    :meth:`visnav.localization.Localizer.matched_pixels`).
+    """
+
+    def __init__(self, robot: Robot, goal_image: np.ndarray, cfg: ViewServoConfig, goal_pan: float, goal_tilt: float,
+                 matches=None):
+        self.cfg, self.goal_image, self.matches = cfg, goal_image, matches
+        self.mount = robot.camera_mount
+        self.K = robot.intrinsics.K
+        self.f_goal = detect(goal_image, cfg.features) if matches is None else None
+        self.f_goal_fallback = None
+        self.T_goal = base_from_camera(self.mount.height_m, self.mount.forward_m, goal_tilt, goal_pan)
+        self.distance = PlaneDistance(cfg.d_goal_hat_m)
+        #: the wall's distance fixed by a hint (m), or None (see :meth:`measure`)
+        self.hinted_distance_m: float | None = None
+        self.hint_baseline_m = 0.3
+        #: fewest homography inliers of any measured frame
+        self.min_inliers = 10**9
+
+    def measure(self, frame, goal_hint: np.ndarray | None = None) -> tuple[np.ndarray, float] | None:
+        """``(goal pose (x m, y m, theta rad) in the base frame at the frame's
+        capture, mean image motion (px) of the inliers between the goal view
+        and the frame)``, or None when no plane with enough consistent
+        matches decomposes.
+
+        ``goal_hint`` (3,): where the goal is believed to be (base frame,
+        metric; for example from a fix in the memory, then the odometry's
+        prediction). Of the decomposition's solutions, the one nearest the
+        hint is taken. And the first hint with the camera at least
+        ``hint_baseline_m`` from the goal camera fixes the wall's distance
+        for the rest of the approach (``d*`` is a constant of the goal view):
+        the homography gives the camera's position in the goal camera's frame
+        in units of ``d*``, the hint in metres, and their ratio is ``d*``.
+        Without hints, the camera's motion measures it (PlaneDistance)."""
+        cfg, mount = self.cfg, self.mount
+        T_bc = base_from_camera(mount.height_m, mount.forward_m, frame.tilt_rad, frame.pan_rad)
+        if self.matches is None:
+            a, b, fit = _fit(self.f_goal, frame.image, cfg.features, cfg.fit_threshold_px, cfg.fit_min_inliers)
+        else:
+            a, b = self.matches(frame.image)
+            fit = _homography(a, b, cfg.fit_threshold_px, cfg.fit_min_inliers)
+        if fit is None and cfg.fallback is not None:
+            # ORB finds no consistent plane on this frame: try SIFT (slower, more robust)
+            if self.f_goal_fallback is None:
+                self.f_goal_fallback = detect(self.goal_image, cfg.fallback)
+            a, b, fit = _fit(self.f_goal_fallback, frame.image, cfg.fallback, cfg.fit_threshold_px, cfg.fit_min_inliers)
+        if fit is None:
+            return None
+        try:
+            sols = decompose(fit.H, K=self.K, points_ref=a[fit.inliers])
+        except DegenerateGeometryError:
+            return None
+        if not sols:
+            return None  # no decomposition puts the plane in front of the camera
+        # the robot moves on the floor: the planar-motion rule applies at every frame
+        sol = select_planar_solution(sols, T_bc, self.T_goal)
+        if cfg.prefer_wall and is_floor_plane(sol, self.T_goal):
+            # the floor won the robust fit; the wall is the plane this loop servos on (the floor's tiled
+            # texture repeats every 0.6-1.25 m, so its homography can lock onto the wrong tile): fit again on
+            # the floor's outliers, and keep the floor only when no wall plane is among them
+            wall = _wall_fit(a, b, fit, self.K, T_bc, self.T_goal, cfg.fit_threshold_px, cfg.fit_min_inliers)
+            if wall is not None:
+                fit, sols, sol = wall
+        self.min_inliers = min(self.min_inliers, fit.n_inliers)
+        floor = is_floor_plane(sol, self.T_goal)
+        if goal_hint is not None:
+            # the decomposition's two-fold ambiguity: of the solutions of this plane, the one nearest the hint
+            same = [s_ for s_ in sols if is_floor_plane(s_, self.T_goal) == floor]
+            sol = min(same, key=lambda s_: _pose_gap(goal_pose_in_base(s_, self._distance(s_, floor, goal_hint, T_bc),
+                                                                        T_bc, self.T_goal), goal_hint))
+        # the plane's distance from the goal camera: the camera height for the floor, which the robot knows
+        # (a floor homography's t/d scaled by the wall guess overstated the motion up to 7 times); for a wall,
+        # the hint's or the guess until the camera's motion measures it (PlaneDistance)
+        d_goal = self._distance(sol, floor, goal_hint, T_bc)
+        if not floor and self.hinted_distance_m is None and goal_hint is not None:
+            self.hinted_distance_m = self._scale_from_hint(sol, goal_hint, T_bc, self.hint_baseline_m)
+        if not floor and self.hinted_distance_m is None:
+            th = frame.odom_pose[2]
+            rot = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+            d_goal = self.distance.update(sol, frame.odom_pose[:2] + rot @ T_bc[:2, 3])
+        est = goal_pose_in_base(sol, d_goal, T_bc, self.T_goal)
+        disp = float(np.linalg.norm(a[fit.inliers] - b[fit.inliers], axis=1).mean())
+        return est, disp
+
+    def _distance(self, sol, floor: bool, goal_hint, T_bc: np.ndarray) -> float:
+        """``d*`` (m) for solution ``sol``: the camera height for the floor;
+        for a wall the motion's measurement, else the hint's, else the prior."""
+        if floor:
+            return self.mount.height_m
+        if self.hinted_distance_m is not None:
+            return self.hinted_distance_m
+        if goal_hint is not None:
+            d = self._scale_from_hint(sol, goal_hint, T_bc, 0.0)
+            if d is not None:
+                return d
+        return self.distance.distance_m
+
+    def _scale_from_hint(self, sol, goal_hint: np.ndarray, T_bc: np.ndarray, baseline_m: float) -> float | None:
+        """The wall's distance ``d*`` (m) that puts the camera where the metric
+        goal pose ``goal_hint`` does (see :meth:`measure`), or None when the
+        camera is nearer the goal camera than ``baseline_m`` (or 1 cm)."""
+        x, y, th = (float(v) for v in inverse(np.asarray(goal_hint, float)))  # current base in the goal base frame
+        B = np.eye(4)
+        B[:2, :2] = [[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]]
+        B[:2, 3] = (x, y)
+        metric = (np.linalg.inv(self.T_goal) @ B @ T_bc)[:3, 3]  # current camera in the goal camera's frame (m)
+        unit = -np.asarray(sol.R, float).T @ np.asarray(sol.t_over_d, float)  # the same in units of d*
+        if np.linalg.norm(metric) >= max(baseline_m, 0.01) and np.linalg.norm(unit) > 1e-6:
+            return float(np.clip(np.linalg.norm(metric) / np.linalg.norm(unit), *self.distance.bounds_m))
+        return None
+
+
+def _pose_gap(a: np.ndarray, b: np.ndarray) -> float:
+    """How far apart two planar poses (3,) are: metres plus 0.5 m per radian."""
+    d = relative(a, b)
+    return math.hypot(d[0], d[1]) + 0.5 * abs(float(d[2]))
 
 
 def servo_robot_to_view(robot: Robot, goal_image: np.ndarray, cfg: ViewServoConfig, *, goal_pan: float = 0.0,
@@ -128,69 +269,30 @@ def servo_robot_to_view(robot: Robot, goal_image: np.ndarray, cfg: ViewServoConf
         return _servo_on_floor(robot, goal_image, cfg, goal_pan, goal_tilt, on_step)
     if cfg.plane != "wall":
         raise InvalidInputError(f"unknown servo plane {cfg.plane!r}; choose floor or wall")
-    feat_cfg = cfg.features
-    f_goal = detect(goal_image, feat_cfg)
+    goal = HomographyGoal(robot, goal_image, cfg, goal_pan, goal_tilt)
     mount = robot.camera_mount
-    T_goal = base_from_camera(mount.height_m, mount.forward_m, goal_tilt, goal_pan)
-    K = robot.intrinsics.K
     pan_lim = min(abs(mount.pan_limits_rad[0]), abs(mount.pan_limits_rad[1]), math.radians(100))
     steer = UnicycleServo(cfg.gains, *robot.max_speed)
-    f_goal_fallback = None
     failures = 0
-    min_inliers = 10**9
     reason = "max iterations"
     it = 0
     est = np.zeros(3)
-    distance = PlaneDistance(cfg.d_goal_hat_m)  # the wall's distance, measured as the robot moves
     for it in range(cfg.max_iterations):
-        frame = robot.capture()
-        T_bc = base_from_camera(mount.height_m, mount.forward_m, frame.tilt_rad, frame.pan_rad)
-        try:
-            a, b, fit = _fit(f_goal, frame.image, feat_cfg, cfg.fit_threshold_px, cfg.fit_min_inliers)
-            if fit is None and cfg.fallback is not None:
-                # ORB finds no consistent plane on this frame: try SIFT (slower, more robust)
-                if f_goal_fallback is None:
-                    f_goal_fallback = detect(goal_image, cfg.fallback)
-                a, b, fit = _fit(f_goal_fallback, frame.image, cfg.fallback, cfg.fit_threshold_px, cfg.fit_min_inliers)
-            if fit is None:
-                raise DegenerateGeometryError("too few consistent matches with the goal view")
-            sols = decompose(fit.H, K=K, points_ref=a[fit.inliers])
-            if not sols:
-                raise DegenerateGeometryError("no decomposition puts the plane in front of the camera")
-            failures = 0
-        except DegenerateGeometryError:
+        m = goal.measure(robot.capture())
+        if m is None:
             failures += 1
             if failures >= 5:
                 reason = "lost the goal view's features"
                 break
             robot.drive(0.0, 0.0, cfg.period_s)  # a bad frame: wait for the next
             continue
-        # the robot moves on the floor: the planar-motion rule applies at every frame
-        sol = select_planar_solution(sols, T_bc, T_goal)
-        if cfg.prefer_wall and is_floor_plane(sol, T_goal):
-            # the floor won the robust fit; the wall is the plane this loop servos on (the floor's tiled
-            # texture repeats every 0.6-1.25 m, so its homography can lock onto the wrong tile): fit again on
-            # the floor's outliers, and keep the floor only when no wall plane is among them
-            wall = _wall_fit(a, b, fit, K, T_bc, T_goal, cfg.fit_threshold_px, cfg.fit_min_inliers)
-            if wall is not None:
-                fit, sol = wall
-        min_inliers = min(min_inliers, fit.n_inliers)
-        # the plane's distance from the goal camera: the camera height for the floor, which the robot knows
-        # (a floor homography's t/d scaled by the wall guess overstated the motion up to 7 times); for a wall,
-        # the guess until the camera's motion measures it (PlaneDistance)
-        if is_floor_plane(sol, T_goal):
-            d_goal = mount.height_m
-        else:
-            th = frame.odom_pose[2]
-            cam_xy = frame.odom_pose[:2] + np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]]) @ T_bc[:2, 3]
-            d_goal = distance.update(sol, cam_xy)
-        est = goal_pose_in_base(sol, d_goal, T_bc, T_goal)
-        disp = float(np.linalg.norm(a[fit.inliers] - b[fit.inliers], axis=1).mean())
+        failures = 0
+        est, disp = m
         if _act(robot, steer, est, cfg, goal_pan, goal_tilt, pan_lim, on_step, still=disp < 1.0):
             reason = "converged"
             break
     robot.set_pan_tilt(goal_pan, goal_tilt)
-    return {"iterations": it + 1, "stop_reason": reason, "min_inliers": int(min_inliers), "final_estimate": est.tolist()}
+    return {"iterations": it + 1, "stop_reason": reason, "min_inliers": int(goal.min_inliers), "final_estimate": est.tolist()}
 
 
 def _act(robot: Robot, steer: UnicycleServo, est: np.ndarray, cfg: ViewServoConfig, goal_pan: float,
