@@ -106,6 +106,13 @@ def inputs(tmp_path_factory):
     (d / "results-ok" / "x").mkdir(parents=True)
     (d / "results-ok" / "x" / "result.json").write_text(json.dumps({"stage": "bench sim", "envelope_version": 1,
                                                                      "config": {"frames": 3}, "metrics": {}}))
+    nav_metrics = {"cases": [], "success_rate": 1.0, "translational_error_mm_median": 10.0,
+                   "rotational_error_deg_median": 0.2, "collisions": 0}
+    (d / "nav-corridor" / "result.json").parent.mkdir()
+    (d / "nav-corridor" / "result.json").write_text(json.dumps({
+        "stage": "eval navigation", "envelope_version": 1, "metrics": nav_metrics,
+        "config": {"layout": "corridor", "seed": 2, "destinations": 8, "starts_per_destination": 10,
+                   "navigation": {"servo": "thesis"}}}))
     return d
 
 
@@ -143,6 +150,16 @@ def _cases():
         ("eval-faults-zero-runs", [*evf, "--memory", "{d}/mem", "--runs", "0"], "runs_per_fault"),
         ("eval-faults-blocker", [*evf, "--memory", "{d}/mem", "--set", "options.blockers=[[1.0]]"], "blocker"),
         ("eval-navigation-zero-starts", [*evn, "--memory", "{d}/mem", "--starts", "0"], ">= 1"),
+        ("eval-navigation-servo-unknown", [*evn, "--memory", "{d}/mem", "--set", "navigation.servo=wall"],
+         "servo must be"),
+        ("eval-navigation-compare-not-result", [*evn, "--memory", "{d}/mem", "--compare", "{d}/random.toml"],
+         "not an eval navigation result"),
+        ("eval-navigation-compare-other-stage", [*evn, "--memory", "{d}/mem", "--compare", "{d}/results-ok/x"],
+         "not an eval navigation result"),
+        ("eval-navigation-compare-missing", [*evn, "--memory", "{d}/mem", "--compare", "{d}/nothing.json"],
+         "not an eval navigation result"),
+        ("eval-navigation-compare-other-world", [*evn, "--memory", "{d}/mem", "--compare", "{d}/nav-corridor"],
+         "another world or protocol"),
         ("vpr-csv-random-bytes", [*vpr, "--ground-truth", "{d}/gt-random.csv"], "CSV"),
         ("vpr-csv-no-columns", [*vpr, "--ground-truth", "{d}/gt-no-columns.csv"], "query_file"),
         ("vpr-csv-path-outside", [*vpr, "--ground-truth", "{d}/gt-outside.csv"], "outside"),

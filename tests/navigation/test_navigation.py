@@ -542,3 +542,47 @@ def test_eval_learning_runs_its_passes_on_a_copy_and_leaves_the_memory_as_it_was
     with VisualExperience.open(tmp_path / "memory-learning" / "memory.sqlite", read_only=True) as copy:
         assert len(copy) == p["views_on"]
     assert (tmp_path / "learning.png").stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_the_thesis_servo_retrieves_by_kpca_and_servos_by_the_image_homography(line_world):
+    """``servo="thesis"``: the retrieval asks the KPCA model, and the final
+    approach measures the goal by the image homography to the goal view in
+    every period; from 0.9 m behind the goal it arrives within the Table 4.1
+    tolerance (100 mm, 10 degrees)."""
+    from visnav.navigation import NavigationConfig
+    from visnav.navigation.view_servo import HomographyGoal
+    from visnav.sim.oracle import Oracle
+    from visnav.sim.robot import SimRobot
+
+    world, exp, truth, fronts = line_world
+    goal = fronts[-1]
+    g = truth[goal]
+    world.reset((g[0] - 0.9, g[1] + 0.1, g[2] + 0.2))
+    oracle = Oracle(world)
+    localizer = Localizer(exp)
+    methods = []
+    ask = localizer.localize
+    localizer.localize = lambda image, method=None: methods.append(method) or ask(image, method)
+    nav = Navigator(SimRobot(world, 11), exp, NavigationConfig(servo="thesis"), localizer=localizer)
+    homography = HomographyGoal.measure
+    counted = []
+    try:
+        HomographyGoal.measure = lambda self, frame, goal_hint=None: (counted.append(1), homography(self, frame, goal_hint))[1]
+        res = nav.navigate(goal)
+    finally:
+        HomographyGoal.measure = homography
+    assert methods and set(methods) == {"kpca"}
+    assert res.reached, res.reason
+    assert len(counted) >= res.feedback_iterations > 5  # every feedback period measured the homography
+    t, r = _score(oracle, truth, goal)
+    assert t < 0.1 and r < 10.0, (t, r)
+
+
+def test_the_navigators_servo_mode_is_checked():
+    from visnav.navigation import NavigationConfig
+
+    with pytest.raises(InvalidInputError, match="servo must be"):
+        NavigationConfig(servo="wall").validate()
+    with pytest.raises(InvalidInputError, match="thesis_retrieval"):
+        NavigationConfig(servo="thesis", thesis_retrieval="sift").validate()

@@ -72,12 +72,40 @@ class NavigationEvalConfig:
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
     #: a memory folder (memory.sqlite + truth.json) to navigate; None: the world is explored first
     memory: str | None = None
+    #: another eval navigation result (its folder or result.json) on the same world, destinations and starts, for
+    #: example with the other ``navigation.servo``: drawn beside this run in table_4_1.png
+    compare: str | None = None
 
     def validate(self) -> None:
         check_world(self.layout, self.seed, self.options, self.robot)
         if min(self.destinations, self.starts_per_destination) < 1 or self.missions < 0:
             raise InvalidInputError("destinations and starts must be >= 1, missions >= 0")
         self.navigation.validate()
+        if self.compare is not None:
+            load_comparison(self)
+
+
+def load_comparison(cfg: NavigationEvalConfig) -> dict:
+    """The metrics of the result ``cfg.compare`` names (a folder with
+    result.json, or the file), refused unless it is an eval navigation run on
+    the same world with the same numbers of destinations and starts."""
+    path = Path(cfg.compare)
+    path = path / "result.json" if path.is_dir() else path
+    try:
+        env = json.loads(path.read_text())
+        m, c = env["metrics"], env["config"]
+        same = (env["stage"] == "eval navigation" and c["layout"] == cfg.layout and c["seed"] == cfg.seed
+                and c["destinations"] == cfg.destinations and c["starts_per_destination"] == cfg.starts_per_destination)
+        servo = c["navigation"].get("servo", "visnav")
+        m["cases"], m["success_rate"]  # noqa: B018 (the fields the figure needs)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise InvalidInputError(f"--compare {cfg.compare}: not an eval navigation result.json ({exc})") from None
+    if not same:
+        raise InvalidInputError(f"--compare {cfg.compare}: another world or protocol (it ran {c.get('layout')} seed "
+                                f"{c.get('seed')}, {c.get('destinations')} x {c.get('starts_per_destination')} runs)")
+    return {"label": servo, "source": str(path), "cases": m["cases"], "success_rate": m["success_rate"],
+            "translational_error_mm_median": m["translational_error_mm_median"],
+            "rotational_error_deg_median": m["rotational_error_deg_median"], "collisions": m["collisions"]}
 
 
 def score_run(goal_true: np.ndarray, final_true: np.ndarray) -> dict:
@@ -296,6 +324,12 @@ def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_d
     localizer = Localizer(exp)  # one for the destinations and every mission: its index and top views are built once
     candidates, dests, dest_starts = _destinations(world, oracle, localizer, cfg, base_truth, cam_truth, rng)
     say(f"{len(dests)} destinations among {len(exp)} views ({len(candidates)} with floor texture): {dests}")
+    compared = load_comparison(cfg) if cfg.compare is not None else None
+    if compared is not None and [c["destination"] for c in compared["cases"]] != dests:
+        exp.close()
+        world.close()
+        raise InvalidInputError(f"--compare {cfg.compare}: its destinations {[c['destination'] for c in compared['cases']]} "
+                                f"are not this run's {dests} (another memory?)")
 
     bar = say.bar(sum(len(st) for st in dest_starts) + (cfg.missions if len(exp) > 1 else 0), "runs")
 
@@ -337,6 +371,9 @@ def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_d
         "memory": str(memory_dir), "memory_stats": exp.stats(),
         "world": {"layout": cfg.layout, "seed": cfg.seed, "options": config_to_dict(cfg.options)},
         "config": config_to_dict(cfg.navigation),
+        "servo": cfg.navigation.servo,
+        #: the run given by ``compare`` (same world, destinations and starts), as drawn in table_4_1.png
+        "compared": compared,
         "runs": runs,
         "wall_time_s": time.perf_counter() - t_wall,
         "versions": versions(),

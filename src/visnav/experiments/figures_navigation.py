@@ -9,11 +9,12 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 
 from visnav.experiments.figures import draw_floor_map, save_mosaic  # noqa: E402
 
-__all__ = ["plot_navigation"]
+__all__ = ["plot_navigation", "plot_table_4_1"]
 
 
 def plot_navigation(world, exp, result: dict, base_truth: dict, out: Path) -> list[Path]:
@@ -51,26 +52,10 @@ def plot_navigation(world, exp, result: dict, base_truth: dict, out: Path) -> li
     plt.close(fig)
     written.append(out / "navigation_map.png")
 
-    # Table 4.1 as bars, the thesis's reported ranges shaded
+    # Table 4.1 as bars, the thesis's reported ranges shaded; a compared run's bars beside
     cases = [c for c in result["cases"] if c["runs"]]
     if cases:
-        fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
-        x = np.arange(len(cases))
-        a1.bar(x, [c["translational_error_mm_mean"] for c in cases], color="#1f77b4")
-        a1.axhspan(*result["thesis"]["translational_error_mm"], color="#ff7f0e", alpha=0.25, label="thesis (74-102 mm)")
-        a1.set_ylabel("translational error, mean [mm]")
-        a2.bar(x, [c["rotational_error_deg_mean"] for c in cases], color="#1f77b4")
-        a2.axhspan(*result["thesis"]["rotational_error_deg"], color="#ff7f0e", alpha=0.25, label="thesis (4-7 deg)")
-        a2.set_ylabel("rotational error, mean [deg]")
-        for a in (a1, a2):
-            a.set_xticks(x, [f"{c['destination']}\n{c['successes']}/{c['runs']}" for c in cases], fontsize=7)
-            a.set_xlabel("destination view (successes/runs)")
-            a.legend(fontsize=7)
-        fig.suptitle("Table 4.1 protocol: starts 80-100 cm from each destination", fontsize=10)
-        fig.tight_layout()
-        fig.savefig(out / "table_4_1.png", dpi=110)
-        plt.close(fig)
-        written.append(out / "table_4_1.png")
+        written.append(plot_table_4_1(result, out / "table_4_1.png"))
 
     # the retrieved view sequence of the first long mission that planned (Fig. 4.8 / 4.13)
     missions = [m for m in result["missions"]["runs"] if m["checkpoints"]]  # a mission that got as far as a plan
@@ -82,3 +67,46 @@ def plot_navigation(world, exp, result: dict, base_truth: dict, out: Path) -> li
         save_mosaic(imgs, caps, out / "mission_views.png", cols=min(6, len(imgs)))
         written.append(out / "mission_views.png")
     return written
+
+
+#: how the figures name the navigator's servo modes (NavigationConfig.servo)
+SERVO_LABELS = {"visnav": "visnav (hybrid retrieval, floor registration)",
+                "thesis": "the thesis's method (KPCA retrieval, image homography)"}
+
+
+def plot_table_4_1(result: dict, path: Path) -> Path:
+    """Mean translational and rotational error per destination (bars; the
+    compared run's beside when ``result["compared"]`` holds one) against the
+    thesis's reported ranges (shaded)."""
+    runs = [(SERVO_LABELS.get(result.get("servo", "visnav"), result.get("servo")), result["cases"], "#1f77b4")]
+    if result.get("compared"):
+        c = result["compared"]
+        runs.append((SERVO_LABELS.get(c["label"], c["label"]), c["cases"], "#9467bd"))
+    cases = [c for c in result["cases"] if c["runs"]]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    x = np.arange(len(cases))
+    width = 0.8 / len(runs)
+    for k, (label, cs, col) in enumerate(runs):
+        by = {c["destination"]: c for c in cs}
+        off = (k - (len(runs) - 1) / 2) * width
+        rate = sum(by[c["destination"]]["successes"] for c in cases) / max(sum(by[c["destination"]]["runs"] for c in cases), 1)
+        lab = f"{label}: success {rate:.2f}"
+        a1.bar(x + off, [by[c["destination"]]["translational_error_mm_mean"] for c in cases], width, color=col, label=lab)
+        a2.bar(x + off, [by[c["destination"]]["rotational_error_deg_mean"] for c in cases], width, color=col, label=lab)
+    a1.axhspan(*result["thesis"]["translational_error_mm"], color="#ff7f0e", alpha=0.25, label="thesis (74-102 mm)")
+    a1.set_ylabel("translational error, mean [mm]")
+    a2.axhspan(*result["thesis"]["rotational_error_deg"], color="#ff7f0e", alpha=0.25, label="thesis (4-7 deg)")
+    a2.set_ylabel("rotational error, mean [deg]")
+    for a in (a1, a2):
+        a.set_yscale("log")  # millimetres and metres on one axis: a missed goal does not flatten the rest
+        a.yaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+        a.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        a.set_xticks(x, [f"{c['destination']}\n{c['successes']}/{c['runs']}" for c in cases], fontsize=7)
+        a.set_xlabel("destination view (successes/runs of this run)")
+    handles, labels = a1.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=7, frameon=False)
+    fig.suptitle("Table 4.1 protocol: starts 80-100 cm from each destination", fontsize=10)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -67,7 +67,8 @@ from visnav.errors import InvalidInputError, LocalizationError, NoPathError
 from visnav.geometry.epipolar import epipolar_support
 from visnav.geometry.pose import compose, inverse, relative, wrap_angle
 from visnav.localization import Localizer
-from visnav.memory.experience import VisualExperience
+from visnav.memory.experience import METHODS, VisualExperience
+from visnav.navigation.view_servo import HomographyGoal, ViewServoConfig
 from visnav.planning import checkpoints as plan_checkpoints
 from visnav.planning import view_path
 from visnav.robot import Frame, Robot
@@ -153,9 +154,24 @@ class NavigationConfig:
     detour_headings_deg: tuple[float, ...] = tuple(range(-75, 76, 15))
     max_time_s: float = 300.0
     birdseye: BirdsEyeConfig = field(default_factory=BirdsEyeConfig)
+    #: how the robot retrieves its place and servos onto the goal: "visnav" (the memory's retrieval method and
+    #: floor registration on the goal view) or "thesis" (the thesis's pipeline: ``thesis_retrieval``, then the
+    #: image homography to the goal view, its decomposition and the unicycle law, ``thesis_servo``); see
+    #: Navigator._feedback_thesis
+    servo: str = "visnav"
+    thesis_retrieval: str = "kpca"
+    thesis_servo: ViewServoConfig = field(default_factory=lambda: ViewServoConfig(
+        plane="wall", prefer_wall=False, gains=UnicycleGains(e_final_m=0.02)))
 
     def validate(self) -> None:
         self.echo_memory.validate()
+        if self.servo not in ("visnav", "thesis"):
+            raise InvalidInputError(f"servo must be 'visnav' or 'thesis', got {self.servo!r}")
+        if self.thesis_retrieval not in METHODS:
+            raise InvalidInputError(f"thesis_retrieval must be one of {', '.join(METHODS)}, got {self.thesis_retrieval!r}")
+        if self.thesis_servo.plane != "wall":
+            raise InvalidInputError("the thesis's servo measures the goal by the image homography: thesis_servo.plane "
+                                    "must be 'wall'")
         if self.weight not in ("length_m", "time_s"):
             raise InvalidInputError(f"weight must be 'length_m' or 'time_s', got {self.weight!r}")
         if not (self.period_s > 0 and self.max_time_s > 0 and self.pass_radius_m > 0 and self.approach_m > 0):
@@ -362,7 +378,7 @@ class Navigator:
         for pan_deg in cfg.look_around_deg:
             self.robot.set_pan_tilt(math.radians(pan_deg), tilt)
             frame = self.robot.capture()
-            loc = self.localizer.localize(frame.image)
+            loc = self.localizer.localize(frame.image, method=cfg.thesis_retrieval if cfg.servo == "thesis" else None)
             qf = None
             for vid in loc.candidates[: cfg.candidates]:
                 fix = self.register(int(vid), frame)
@@ -760,6 +776,8 @@ class Navigator:
                 return "blocked on the way"
             self._trace(res, "feed-forward")
         # ---- to within reach of the goal, then feedback on it
+        if cfg.servo == "thesis":
+            return self._feedback_thesis(goal, goal_M, res, t_end)
         return self._feedback(goal, goal_M, res, t_end)
 
     def goal_anchors(self, goal: int) -> list[int]:
@@ -832,6 +850,70 @@ class Navigator:
             if not self._drive(v, w, res):
                 return "blocked at the goal"
             self._trace(res, "feedback")
+
+    def _feedback_thesis(self, goal: int, goal_M: np.ndarray, res: NavigationResult, t_end: float) -> str:
+        """The thesis's final approach (``servo="thesis"``): every period the
+        goal pose in the base frame comes from the image homography between
+        the frame and the goal view (the memory's stored features of the goal
+        view, :meth:`Localizer.matched_pixels`), decomposed
+        (:class:`HomographyGoal`: the planar-motion solution nearest the
+        prediction; the floor at the camera height, or a wall whose distance
+        the fix at the start of the approach scales), and drives the polar
+        law of ``thesis_servo.gains`` with the head along the goal view's
+        heading. The rest is the navigator's own, as in :meth:`_feedback`: a
+        measurement outside ``gate_m``/``gate_deg`` of the odometry's
+        prediction is not believed, the odometry carries the estimate between
+        believed measurements, the robot is lost by :meth:`_lost` (the
+        mission relocalizes), and the sonar and bump safety. It stops on a
+        believed measurement whose matched features move less than 1 px from
+        the goal view's, or that is within ``thesis_servo``'s stop tolerances."""
+        cfg, sc = self.cfg, self.cfg.thesis_servo
+        info = self.exp.info(goal)
+        goal_pan, goal_tilt = float(info["pan_rad"]), float(info["tilt_rad"])
+        meter = HomographyGoal(self.robot, self.exp.view(goal).image, sc, goal_pan, goal_tilt,
+                               matches=lambda image: self.localizer.matched_pixels(goal, image))
+        steer = UnicycleServo(sc.gains, *self.robot.max_speed)
+        self._target_M = goal_M[:2]
+        g = relative(self.pose_M(), goal_M)  # from the fix until the first homography
+        self._say(f"servoing on view {goal} by its image homography from {math.hypot(g[0], g[1]):.2f} m, "
+                  f"{math.degrees(g[2]):.0f} deg (the goal view's head at {math.degrees(goal_pan):.0f} deg)")
+        self.robot.set_pan_tilt(self._pan_toward(g[2] + goal_pan, 0.0), goal_tilt)
+        self._mark_fix()
+        odo_prev = self.robot.odometry()
+        for _ in range(sc.max_iterations):
+            if self.robot.time() > t_end:
+                return "time limit"
+            frame = self.robot.capture()
+            g = compose(inverse(relative(odo_prev, np.asarray(frame.odom_pose, float))), g)  # odometry predicts
+            odo_prev = np.asarray(frame.odom_pose, float)
+            m = None if self.stale(frame) else meter.measure(frame, goal_hint=g)
+            if m is not None and not _within(m[0], g, cfg.gate_m, cfg.gate_deg):
+                res.rejected_corrections += 1  # far from where odometry puts the goal: not believed
+                self._rejected_since_fix += 1
+                m = None
+            if m is not None:
+                g, disp = m
+                res.corrections += 1
+                self._mark_fix()
+            if self._lost():
+                return "lost"
+            res.feedback_iterations += 1
+            res.final_goal_in_base = g.tolist()
+            e, th = math.hypot(g[0], g[1]), float(wrap_angle(g[2]))
+            if m is not None and (disp < 1.0 or (e < sc.stop_translation_m and abs(math.degrees(th)) < sc.stop_rotation_deg)):
+                return "reached"
+            v, w = steer(g)
+            if steer.done:
+                if m is not None:
+                    return "reached"
+                v, w = 0.0, 0.0  # wait for a believed measurement to confirm
+            self.robot.set_pan_tilt(self._pan_toward(th + goal_pan, frame.pan_rad), goal_tilt, wait=False)
+            if v > 0 and not self._obstacle(res, ahead_m=e):
+                return "blocked at the goal"
+            if not self._drive(v, w, res):
+                return "blocked at the goal"
+            self._trace(res, "feedback")
+        return f"the homography servo did not converge in {sc.max_iterations} periods"
 
     def _feedback_command(self, g: np.ndarray, steer: UnicycleServo) -> tuple[float, float]:
         """(v, omega) toward the goal pose ``g`` (3,) in the base frame.
