@@ -96,6 +96,7 @@ def _steps() -> None:
     from visnav.experiments.eval_localization import LocalizationEvalConfig  # noqa: PLC0415
     from visnav.experiments.eval_navigation import NavigationEvalConfig  # noqa: PLC0415
     from visnav.experiments.explore import ExploreConfig  # noqa: PLC0415
+    from visnav.experiments.servo_nonrigid import RenderedServoConfig  # noqa: PLC0415
     from visnav.experiments.stages import (  # noqa: PLC0415
         BenchGeometryConfig,
         BenchLearningConfig,
@@ -105,6 +106,7 @@ def _steps() -> None:
         NonRigidServoConfig,
         ServoSimConfig,
     )
+    from visnav.navigation import NavigationConfig  # noqa: PLC0415
 
     world = {"layout": "lab-cluttered", "seed": 0}
 
@@ -141,6 +143,16 @@ def _steps() -> None:
                        needs=("ch3-exploration",),
                        target="success >= 0.95 within 100 mm and 10 deg, errors below the thesis's 74-102 mm",
                        minutes=20, quick_minutes=2))
+    register_step(Step("ch4-table-4.1-thesis", "eval navigation",
+                       "Ch. 4.4 Table 4.1 with the thesis's own pipeline (KPCA retrieval, the image homography to the "
+                       "goal view, its decomposition), drawn beside visnav's floor registration",
+                       lambda quick, root, data: NavigationEvalConfig(
+                           **world, memory=memory(root), destinations=2 if quick else 8,
+                           starts_per_destination=2 if quick else 10, missions=0,
+                           navigation=NavigationConfig(servo="thesis"), compare=str(root / "ch4-table-4.1")),
+                       needs=("ch3-exploration", "ch4-table-4.1"),
+                       target="within the thesis's 74-102 mm and 4-7 deg or better, where the goal view's homography holds",
+                       minutes=20, quick_minutes=2))
     register_step(Step("ch4-servo", "eval servo-sim",
                        "Ch. 4.5 Figs. 4.9-4.12 and App. B Figs. 3-5: homography-based servoing, the robust "
                        "multi-plane homography and the visibility law",
@@ -152,7 +164,8 @@ def _steps() -> None:
                        target="below 1 px on a scene 0.4 m deep, where one homography cannot hold"))
     register_step(Step("appA-nonrigid", "eval servo-nonrigid",
                        "App. A: servoing on a non-rigid target with space-time curves (Figs. 4, 8-10)",
-                       lambda quick, root, data: NonRigidServoConfig(),
+                       lambda quick, root, data: NonRigidServoConfig(
+                           rendered=RenderedServoConfig(starts=3 if quick else 10)),
                        target="every run below 1 px; one reference curve jumps where the reliable homography does not",
                        minutes=5, quick_minutes=5))
     register_step(Step("appB-decomposition", "bench geometry",

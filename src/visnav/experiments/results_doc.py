@@ -44,10 +44,16 @@ def _explore(m: dict) -> list[Row]:
 
 def _navigation(m: dict) -> list[Row]:
     mis = m.get("missions") or {}
-    rows = [("Table 4.1 runs, success (100 mm, 10 deg, no collision)", f"{len(m['runs'])}, {_f(m['success_rate'])}", "-"),
+    servo = {"visnav": "", "thesis": " with the thesis's pipeline (KPCA, image homography)"}.get(m.get("servo", "visnav"), "")
+    rows = [(f"Table 4.1 runs{servo}, success (100 mm, 10 deg, no collision)", f"{len(m['runs'])}, {_f(m['success_rate'])}", "-"),
             ("median error at arrival", f"{m['translational_error_mm_median']:.1f} mm, "
                                         f"{m['rotational_error_deg_median']:.2f} deg", "74-102 mm, 4-7 deg"),
             ("collisions", str(m["collisions"]), "-")]
+    c = m.get("compared")
+    if c:
+        rows.append((f"the same runs with servo {c['label']}: success, median error", f"{_f(c['success_rate'])}, "
+                     f"{c['translational_error_mm_median']:.1f} mm, {c['rotational_error_deg_median']:.2f} deg",
+                     "74-102 mm, 4-7 deg"))
     if mis.get("runs"):
         rows.append(("long missions: success, median path ratio", f"{_f(mis['success_rate'])}, "
                                                                   f"{_f(mis.get('path_ratio_median'), 2)}", "-"))
@@ -108,6 +114,19 @@ def _servo_nonrigid(m: dict) -> list[Row]:
         if k.startswith("baseline_"):
             rows.append((f"{k[9:]} servo on the same frames", "converged" if v["converged"] else
                          f"lost after {v['iterations']} steps" if v["target_lost"] else "did not settle", "-"))
+    rs = m.get("rendered_servo")
+    if rs:
+        def done(method):
+            ok = [r[method] for r in rs["runs"] if r[method]["converged"]]
+            errs = sorted(r["position_error_mm"] for r in ok)
+            return (f"{len(ok)} of {rs['starts']}" + (f" ({errs[0]:.0f}-{errs[-1]:.0f} mm from the goal camera)"
+                                                      if errs else ""))
+        lost = sum(r["rigid"]["lost"] for r in rs["runs"])
+        dist = [r["start_distance_mm"] for r in rs["runs"]]
+        rot = [r["start_rotation_deg"] for r in rs["runs"]]
+        rows.append((f"servo loop on rendered frames (KLT), starts {min(dist):.0f}-{max(dist):.0f} mm and up to "
+                     f"{max(rot):.0f} deg away: converged below 1 px, space-time curves / rigid homography",
+                     f"{done('space-time')} / {done('rigid')}, the target lost from {lost}", "-"))
     return rows
 
 

@@ -67,7 +67,7 @@ from visnav.geometry.multiplane import PlaneObservation, robust_homography
 from visnav.sim.camera_sim import FreeCamera, look_at
 from visnav.vision.spacetime import SpaceTimeCurve, curves_from_tracks, identify_curves
 
-__all__ = ["NonRigidScene", "NonRigidConfig", "run_nonrigid", "eval_servo_nonrigid", "MODES"]
+__all__ = ["NonRigidScene", "NonRigidConfig", "RenderedServoConfig", "run_nonrigid", "rendered_servo", "eval_servo_nonrigid", "MODES"]
 
 MODES = ("robust", "single", "rigid-homography", "rigid-points")
 #: a noisy run has converged when its error stayed under 1 px for SETTLE steps (2 s) while the camera moved
@@ -212,6 +212,7 @@ def run_nonrigid(cfg: NonRigidConfig) -> dict:
     trace = {"t": [], "error_px": [], "nu": [], "omega": [], "cam_xyz": [], "weights": [], "reference": []}
     prev = None
     converged = False
+    stop_reason = "max iterations"
     it = 0
     for it in range(cfg.max_iterations):
         t = it * cam.dt
@@ -234,11 +235,13 @@ def run_nonrigid(cfg: NonRigidConfig) -> dict:
             obs.append(PlaneObservation(H, m_goal, m_cur, 0.0, margin))
             idx.append(d.index)
         if not obs and not rigid:
+            stop_reason = "stopped: no curve of the goal view is identified"
             break
         weights = [0.0] * len(scene)
         vis = [k for k in range(len(scene)) if now[k] is not None and goal_now[k] is not None]
         if rigid and len(vis) < 4:
-            break  # the target is lost
+            stop_reason = "stopped: the target is lost"
+            break
         if cfg.mode == "rigid-points":  # image-based servo on the points where they are now and where they were
             m_cur = np.c_[np.array([now[k] for k in vis]), np.ones(len(vis))] @ Kinv.T
             m_goal = np.c_[np.array([goal_now[k] for k in vis]), np.ones(len(vis))] @ Kinv.T
@@ -252,6 +255,7 @@ def run_nonrigid(cfg: NonRigidConfig) -> dict:
             usable = {k: o for k, o in zip(idx, obs) if np.linalg.det(o.H) > 0.35 and o.margin_px > 20}
             if reference not in usable:
                 if not usable:
+                    stop_reason = "stopped: no curve is usable"
                     break
                 reference = max(usable, key=lambda k: np.linalg.det(usable[k].H))
             H = usable[reference].H
@@ -261,7 +265,11 @@ def run_nonrigid(cfg: NonRigidConfig) -> dict:
             for k, w in zip(idx, lam):
                 weights[k] = float(w)
         if cfg.mode != "rigid-points":
-            nu, om, prev = _hybrid_velocity(cfg, H, prev, obs, now, goal_now, vis, Kinv, d_hat)
+            try:
+                nu, om, prev = _hybrid_velocity(cfg, H, prev, obs, now, goal_now, vis, Kinv, d_hat)
+            except DegenerateGeometryError as exc:  # no decomposition to servo on: stop where it is
+                stop_reason = f"stopped: {exc}"
+                break
         trace["t"].append(t)
         trace["error_px"].append(err)
         trace["nu"].append(nu.tolist())
@@ -270,21 +278,22 @@ def run_nonrigid(cfg: NonRigidConfig) -> dict:
         trace["weights"].append(weights)
         trace["reference"].append(names[reference] if cfg.mode == "single" else cfg.mode)
         if err < 1.0 and np.linalg.norm(nu) < 1e-3 and np.linalg.norm(om) < math.radians(0.1):
-            converged = True
+            converged, stop_reason = True, "converged"
             break
         if len(trace["t"]) > SETTLE and max(trace["error_px"][-SETTLE:]) < 1.0 and np.linalg.norm(
                 np.subtract(trace["cam_xyz"][-1], trace["cam_xyz"][-SETTLE])) < SETTLE_MM / 1000:
-            converged = True  # with image noise the screw never vanishes: settled below 1 px, staying put
+            converged, stop_reason = True, "converged"  # with image noise the screw never vanishes: settled below 1 px
             break
         cam.step(nu, om)
     V = np.hstack([np.array(trace["nu"]), np.array(trace["omega"])]) if trace["nu"] else np.zeros((1, 6))
     jumps = np.linalg.norm(np.diff(V, n=2, axis=0), axis=1) if len(V) > 2 else np.zeros(1)
-    tail = np.array(trace["error_px"][-50:]) if trace["error_px"] else np.array([math.inf])
+    tail = np.array(trace["error_px"][-50:]) if trace["error_px"] else None
     goal_xyz = goal[:3, 3]
-    return {"mode": cfg.mode, "converged": converged, "iterations": it + 1,
+    return {"mode": cfg.mode, "converged": converged, "stop_reason": stop_reason, "iterations": it + 1,
             "final_error_px": float(trace["error_px"][-1]) if trace["error_px"] else None,
             "final_position_error_mm": float(np.linalg.norm(cam.world_from_cam[:3, 3] - goal_xyz) * 1000),
-            "error_px_last_50_mean": float(tail.mean()), "error_px_last_50_range": float(tail.max() - tail.min()),
+            "error_px_last_50_mean": None if tail is None else float(tail.mean()),
+            "error_px_last_50_range": None if tail is None else float(tail.max() - tail.min()),
             "max_velocity_discontinuity": float(jumps.max()),
             "target_lost": bool(not converged and it + 1 < cfg.max_iterations),
             "reference_switches": sum(1 for a, b in zip(trace["reference"], trace["reference"][1:]) if a != b),
@@ -370,13 +379,40 @@ def _plot_baseline(robust: dict, baselines: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def _plot_rendered_servo(servo: dict, path: Path) -> None:
+    """Curve error against step for every rendered start: the space-time
+    servo against the rigid homography servo from the same start."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    for k, r in enumerate(servo["runs"]):
+        for method, style, col in (("space-time", "-", "#1f77b4"), ("rigid", "--", "#d62728")):
+            e = [np.nan if v is None else v for v in r[method]["error_px"]]
+            ax.plot(np.arange(1, len(e) + 1), e, style, color=col, lw=1.1, alpha=0.8,
+                    label=None if k else {"space-time": "space-time curves (App. A)", "rigid": "rigid homography"}[method])
+            if r[method]["lost"]:
+                ax.plot(len(e), e[-1] if np.isfinite(e[-1]) else np.nanmax(e), "x", color=col)
+    ax.axhline(1.0, color="k", lw=0.8, ls=":", label="1 px")
+    ax.set_yscale("log")
+    ax.set_xlabel("control step (each: 1.5 periods watched, then moved)")
+    ax.set_ylabel(f"curve error [px, {servo['image_px']} x {servo['image_px']}]")
+    c = servo["converged"]
+    ax.set_title(f"rendered target, KLT tracks: converged from {c['space-time']}/{servo['starts']} starts "
+                 f"(rigid: {c['rigid']}/{servo['starts']}; x: target lost)", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def _summary(res: dict) -> dict:
     return {k: v for k, v in res.items() if k not in ("trace",)}
 
 
-def eval_servo_nonrigid(out_dir: str | Path, *, progress: bool = True, track_hz: float = 100.0) -> dict:
-    """Every App. A run (the fast camera at ``track_hz``); figures and
-    ``servo_nonrigid.json`` in ``out_dir``."""
+def eval_servo_nonrigid(out_dir: str | Path, *, progress: bool = True, track_hz: float = 100.0,
+                        rendered: RenderedServoConfig | None = None) -> dict:
+    """Every App. A run (the fast camera at ``track_hz``) and the servo loop
+    on rendered frames (``rendered``, default :class:`RenderedServoConfig`);
+    figures and ``servo_nonrigid.json`` in ``out_dir``."""
     out = prepare_out_dir(out_dir)
     say = Progress("servo-nonrigid", progress)
     t0 = time.perf_counter()
@@ -408,7 +444,8 @@ def eval_servo_nonrigid(out_dir: str | Path, *, progress: bool = True, track_hz:
         runs[f"baseline_{mode}"] = baselines[mode] = res
         say(f"baseline {mode}: {'converged' if res['converged'] else 'NOT converged'} after {res['iterations']} "
             f"iterations ({'target lost' if res['target_lost'] else 'target in view'}); error over its last 50 steps "
-            f"{res['error_px_last_50_mean']:.1f} px (range {res['error_px_last_50_range']:.1f} px)")
+            + ("-" if res["error_px_last_50_mean"] is None else
+               f"{res['error_px_last_50_mean']:.1f} px (range {res['error_px_last_50_range']:.1f} px)"))
     _plot_baseline(runs["appA_fig8_servo"], baselines, out / "rigid_baselines.png")
     rendered = rendered_estimation(RENDERED_STARTS)
     for name, r in rendered.items():
@@ -416,6 +453,10 @@ def eval_servo_nonrigid(out_dir: str | Path, *, progress: bool = True, track_hz:
         say(f"rendered frames, KLT, start {name}: {r['curves_matched']} curves; rotation error "
             f"{st.get('rotation_error_deg', float('nan')):.1f} deg from the space-time curves, "
             f"{rg.get('rotation_error_deg', float('nan')):.1f} deg from a rigid homography of the markers")
+    servo = rendered_servo(rendered or RenderedServoConfig(), progress=say)
+    _plot_rendered_servo(servo, out / "rendered_servo.png")
+    say(f"rendered frames: the space-time servo converged from {servo['converged']['space-time']} of "
+        f"{servo['starts']} starts, the rigid homography servo from {servo['converged']['rigid']}")
     thesis_runs = [k for k in runs if k.startswith("appA_fig") and k != "appA_fig4_single"]
     payload = {
         "experiments": {k: _summary(v) for k, v in runs.items()},
@@ -423,6 +464,7 @@ def eval_servo_nonrigid(out_dir: str | Path, *, progress: bool = True, track_hz:
         "runs": len(thesis_runs),
         "baselines_converged": {m: bool(r["converged"]) for m, r in baselines.items()},
         "rendered_estimation": rendered,
+        "rendered_servo": servo,
         "camera": {"width": 512, "height": 512, "f_px": 800.0, "T_s": 0.04},
         "convergence_rule": ("mean curve error < 1 px and |nu| < 1 mm/s and |omega| < 0.1 deg/s; or under 1 px "
                              f"for {SETTLE} steps while the camera moved less than {SETTLE_MM} mm"),
@@ -568,6 +610,223 @@ def rendered_estimation(starts: dict, *, hz: float = 50.0, scene: NonRigidScene 
         return out
     finally:
         ren.close()
+
+
+@dataclass(frozen=True)
+class RenderedServoConfig:
+    """The servo loop on rendered frames (:func:`rendered_servo`).
+
+    ``starts`` start cameras ``start_distance_m`` from the goal camera (which
+    looks at the target from ``goal_distance_m``), turned from it by at most
+    ``max_rotation_deg`` (look-at offsets and a roll), every marker in view.
+    Each step watches the target for 1.5 of its longest period at
+    ``track_hz`` with the camera at rest, then moves with the law's velocity
+    screw for ``move_s`` (a gain of ``gain`` per second), scaled down to
+    at most ``max_speed_m_s`` and ``max_turn_deg_s`` as a real arm or
+    robot would. Converged: the
+    mean distance of the desired curves to the current ones (each desired
+    sample to the current curve, resampled densely) under ``converge_px``
+    (256 x 256 images). At most ``max_steps`` steps."""
+
+    starts: int = 10
+    start_distance_m: tuple[float, float] = (0.3, 0.6)
+    max_rotation_deg: float = 30.0
+    goal_distance_m: float = 0.9
+    track_hz: float = 50.0
+    move_s: float = 0.6
+    gain: float = 0.6
+    d_goal_error: float = 0.1
+    max_speed_m_s: float = 0.25
+    max_turn_deg_s: float = 45.0
+    converge_px: float = 1.0
+    max_steps: int = 30
+    seed: int = 0
+
+    def validate(self) -> None:
+        if self.starts < 1 or self.max_steps < 1 or min(self.track_hz, self.move_s, self.gain, self.converge_px) <= 0:
+            raise InvalidInputError("starts, max_steps, track_hz, move_s, gain and converge_px must be positive")
+        lo, hi = self.start_distance_m
+        if not 0 <= lo <= hi < self.goal_distance_m:
+            raise InvalidInputError("start_distance_m must be 0 <= lo <= hi < goal_distance_m")
+
+
+def _render_K() -> np.ndarray:
+    f = RENDER_PX * 800.0 / 512.0
+    return np.array([[f, 0.0, (RENDER_PX - 1) / 2], [0.0, f, (RENDER_PX - 1) / 2], [0.0, 0.0, 1.0]])
+
+
+def _dense_curve_error(desired: list[SpaceTimeCurve], current: list[SpaceTimeCurve], pairs) -> float:
+    """Mean px distance of each desired curve's samples to its current
+    curve, resampled to 400 samples (so that the sampling of the tracks does
+    not count as error); infinite without pairs."""
+    from visnav.geometry.contour import resample_periodic  # noqa: PLC0415
+
+    errs = []
+    for i, j in pairs:
+        dense = resample_periodic(current[j].points, 400)
+        errs.append(float(np.linalg.norm(desired[i].points - _nearest(desired[i].points, dense), axis=1).mean()))
+    return float(np.mean(errs)) if errs else math.inf
+
+
+def rendered_starts(cfg: RenderedServoConfig, scene: NonRigidScene, K: np.ndarray) -> list[np.ndarray]:
+    """``cfg.starts`` start cameras (world_from_cam (4, 4)), drawn with
+    ``cfg.seed`` (see :class:`RenderedServoConfig`); every curve stays 12 px
+    inside the image."""
+    from visnav.geometry.homography import rotation_angle_between  # noqa: PLC0415
+
+    rng = np.random.default_rng([cfg.seed, 17])
+    goal = look_at((0.0, 0.0, cfg.goal_distance_m), (0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0))
+    pts = np.vstack([scene.position(i, np.linspace(0.0, scene.periods_s[i], 40)) for i in range(len(scene))])
+    out = []
+    for _ in range(20000):
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        eye = goal[:3, 3] + rng.uniform(*cfg.start_distance_m) * u
+        start = look_at(eye, rng.uniform(-0.06, 0.06, 3) * (1, 1, 0), up=(0.0, 1.0, 0.0),
+                        roll=math.radians(rng.uniform(-cfg.max_rotation_deg, cfg.max_rotation_deg)))
+        if math.degrees(rotation_angle_between(start[:3, :3], goal[:3, :3])) > cfg.max_rotation_deg:
+            continue
+        Xc = (np.linalg.inv(start) @ np.c_[pts, np.ones(len(pts))].T)[:3].T
+        if (Xc[:, 2] < 0.2).any():
+            continue
+        uv = Xc @ K.T
+        uv = uv[:, :2] / uv[:, 2:]
+        if uv.min() < 12 or uv.max() > RENDER_PX - 13:
+            continue
+        out.append(start)
+        if len(out) == cfg.starts:
+            return out
+    raise DegenerateGeometryError("no start camera keeps the target in view at these distances and angles")
+
+
+#: hue ranges (OpenCV, 0-180) of the markers' colours in _scene_xml: red, green, blue, yellow
+MARKER_HUES = ((170, 10), (45, 75), (105, 130), (20, 35))
+
+
+def marker_pixels(frame: np.ndarray) -> dict[int, np.ndarray]:
+    """Each marker's centroid (px) in one frame, identified by its colour
+    (:data:`MARKER_HUES`): the correspondences a rigid servo is given."""
+    import cv2  # noqa: PLC0415
+
+    hsv = cv2.cvtColor(frame, cv2.COLOR_RGB2HSV)
+    sat = (hsv[:, :, 1] > 150) & (hsv[:, :, 2] > 120)
+    out = {}
+    for k, (lo, hi) in enumerate(MARKER_HUES):
+        h = hsv[:, :, 0]
+        m = sat & (((h >= lo) | (h <= hi)) if lo > hi else ((h >= lo) & (h <= hi)))
+        if m.sum() >= 4:
+            ys, xs = np.nonzero(m)
+            out[k] = np.array([xs.mean(), ys.mean()])
+    return out
+
+
+def rendered_servo(cfg: RenderedServoConfig, scene: NonRigidScene | None = None, progress=None) -> dict:
+    """App. A's servo on rendered frames: from each start, the space-time
+    servo (KLT tracks -> space-time curves -> identified curves -> a
+    homography per curve -> the reliable homography -> the hybrid law) and,
+    from the same start, the rigid homography servo on the markers at the
+    current instant (identified by colour, so its correspondences are
+    right; the points move, so its homography is not). Per start and
+    method: converged (see :class:`RenderedServoConfig`), steps, the final
+    curve error (px), the final camera position (mm) and rotation (deg)
+    errors against the goal camera, and whether the target was lost."""
+    from visnav.geometry.homography import rotation_angle_between  # noqa: PLC0415
+    from visnav.sim.camera_sim import se3_exp  # noqa: PLC0415
+
+    cfg.validate()
+    scene = scene or NonRigidScene()
+    K = _render_K()
+    Kinv = np.linalg.inv(K)
+    goal = look_at((0.0, 0.0, cfg.goal_distance_m), (0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0))
+    span = 1.5 * max(scene.periods_s)
+    d_hat = cfg.goal_distance_m * (1 + cfg.d_goal_error)
+    law = NonRigidConfig(gain=cfg.gain)
+    rigid_law = NonRigidConfig(mode="rigid-homography", gain=cfg.gain)
+    ren = _Renderer(scene)
+    clock = [0.0]
+
+    def watch(world_from_cam):
+        frames = ren.frames(world_from_cam, clock[0] + np.arange(int(span * cfg.track_hz)) / cfg.track_hz)
+        clock[0] += span + cfg.move_s
+        return curves_from_tracks(klt_tracks(frames), 1.0 / cfg.track_hz), frames
+
+    def pose_errors(cam):
+        return (float(np.linalg.norm(cam[:3, 3] - goal[:3, 3]) * 1000),
+                float(math.degrees(rotation_angle_between(cam[:3, :3], goal[:3, :3]))))
+
+    try:
+        desired, goal_frames = watch(goal)
+        goal_markers = marker_pixels(goal_frames[0])
+        if len(desired) < len(scene) or len(goal_markers) < len(scene):
+            raise DegenerateGeometryError("a marker is not tracked in the rendered goal view")
+        runs = []
+        for k, start in enumerate(rendered_starts(cfg, scene, K)):
+            rec = {"start_distance_mm": pose_errors(start)[0], "start_rotation_deg": pose_errors(start)[1]}
+            for method in ("space-time", "rigid"):
+                cam, prev, err, lost, steps, errors = start.copy(), None, math.inf, False, 0, []
+                for steps in range(1, cfg.max_steps + 1):
+                    current, frames = watch(cam)
+                    pairs = identify_curves(desired, current)
+                    err = _dense_curve_error(desired, current, pairs) if len(pairs) == len(scene) else math.inf
+                    errors.append(err)
+                    if err < cfg.converge_px:
+                        break
+                    if method == "space-time":
+                        obs = []
+                        for i, j in pairs:
+                            try:
+                                fit = homography_from_curves(desired[i].points, current[j].points)
+                            except DegenerateGeometryError:
+                                continue
+                            a = desired[i].points
+                            b = np.c_[a, np.ones(len(a))] @ fit.H.T
+                            obs.append(PlaneObservation(normalize_homography(Kinv @ fit.H @ K, positive_det=True),
+                                                        np.c_[a, np.ones(len(a))] @ Kinv.T,
+                                                        np.c_[b[:, :2] / b[:, 2:3], np.ones(len(a))] @ Kinv.T, 0.0, 100.0))
+                        if not obs:
+                            lost = True
+                            break
+                        try:
+                            H, _ = robust_homography(obs)
+                            nu, om, prev = _hybrid_velocity(law, H, prev, obs, None, None, [], Kinv, d_hat)
+                        except DegenerateGeometryError:  # no decomposition to servo on: stop where it is
+                            lost = True
+                            break
+                    else:  # the markers now, matched by colour to where they were in the goal view's first frame
+                        now = marker_pixels(frames[-1])
+                        vis = [m for m in now if m in goal_markers]
+                        if len(vis) < 4:
+                            lost = True
+                            break
+                        try:
+                            G = weighted_dlt(np.array([goal_markers[m] for m in vis]), np.array([now[m] for m in vis]))
+                            H = normalize_homography(Kinv @ G @ K, positive_det=True)
+                            nu, om, prev = _hybrid_velocity(rigid_law, H, prev, [], now, goal_markers, vis, Kinv, d_hat)
+                        except DegenerateGeometryError:
+                            lost = True
+                            break
+                    nu, om = np.asarray(nu, float), np.asarray(om, float)
+                    scale = max(1.0, np.linalg.norm(nu) / cfg.max_speed_m_s,
+                                math.degrees(np.linalg.norm(om)) / cfg.max_turn_deg_s)
+                    cam = cam @ se3_exp(nu * cfg.move_s / scale, om * cfg.move_s / scale)
+                pos_mm, rot_deg = pose_errors(cam)
+                rec[method] = {"converged": bool(err < cfg.converge_px), "steps": steps, "lost": lost,
+                               "final_error_px": None if not math.isfinite(err) else err,
+                               "error_px": [None if not math.isfinite(e) else e for e in errors],
+                               "position_error_mm": pos_mm, "rotation_error_deg": rot_deg}
+            runs.append(rec)
+            if progress:
+                st, rg = rec["space-time"], rec["rigid"]
+                progress(f"rendered start {k} ({rec['start_distance_mm']:.0f} mm, {rec['start_rotation_deg']:.0f} deg "
+                         f"away): space-time {'converged' if st['converged'] else 'NOT converged'} in {st['steps']} "
+                         f"steps, {st['position_error_mm']:.1f} mm; rigid {'converged' if rg['converged'] else 'not'}"
+                         f"{' (target lost)' if rg['lost'] else ''}, {rg['position_error_mm']:.0f} mm")
+    finally:
+        ren.close()
+    return {"runs": runs, "converged": {m: int(sum(r[m]["converged"] for r in runs)) for m in ("space-time", "rigid")},
+            "starts": len(runs), "image_px": RENDER_PX, "track_hz": cfg.track_hz,
+            "convergence_rule": f"mean desired-to-current curve distance under {cfg.converge_px} px "
+                                f"({RENDER_PX} x {RENDER_PX} images)"}
 
 
 def _pose_errors(H: np.ndarray, R_true: np.ndarray, t_true: np.ndarray) -> dict:

@@ -20,6 +20,7 @@ from visnav.experiments.eval_learning import LearningEvalConfig
 from visnav.experiments.eval_localization import LocalizationEvalConfig
 from visnav.experiments.eval_navigation import NavigationEvalConfig
 from visnav.experiments.explore import ExploreConfig
+from visnav.experiments.servo_nonrigid import RenderedServoConfig
 from visnav.experiments.stage import STAGES, Stage, register
 from visnav.experiments.teach import TeachConfig
 from visnav.exploration.explorer import ExplorerConfig
@@ -172,13 +173,16 @@ class ServoSimConfig:
 @dataclass(frozen=True)
 class NonRigidServoConfig:
     """The App. A runs (see :mod:`visnav.experiments.servo_nonrigid`); their
-    starts and scene are fixed there, the fast camera's rate here."""
+    starts and scene are fixed there, the fast camera's rate here; and the
+    servo loop on rendered frames (``rendered``)."""
 
     track_hz: float = 100.0
+    rendered: RenderedServoConfig = field(default_factory=RenderedServoConfig)
 
     def validate(self) -> None:
         if not 20.0 <= self.track_hz <= 1000.0:
             raise InvalidInputError(f"track_hz must be in 20-1000 Hz, got {self.track_hz}")
+        self.rendered.validate()
 
 
 @dataclass(frozen=True)
@@ -489,13 +493,16 @@ def _servo_sim_line(r: dict) -> str:
 def _servo_nonrigid(cfg: NonRigidServoConfig, out: Path, progress: bool) -> dict:
     from visnav.experiments.servo_nonrigid import eval_servo_nonrigid  # noqa: PLC0415
 
-    return eval_servo_nonrigid(out, progress=progress, track_hz=cfg.track_hz)
+    return eval_servo_nonrigid(out, progress=progress, track_hz=cfg.track_hz, rendered=cfg.rendered)
 
 
 def _servo_nonrigid_line(r: dict) -> str:
     lost = [m for m, ok in r["baselines_converged"].items() if not ok]
+    rs = r["rendered_servo"]
     return (f"eval servo-nonrigid: {r['converged']}/{r['runs']} space-time-curve runs converged below 1 px; "
-            f"the rigid baselines that did not: {', '.join(lost) or 'none'}")
+            f"the rigid baselines that did not: {', '.join(lost) or 'none'}; rendered frames: "
+            f"{rs['converged']['space-time']}/{rs['starts']} starts converged (rigid homography: "
+            f"{rs['converged']['rigid']})")
 
 
 def _servo_essential(cfg: EssentialServoEvalConfig, out: Path, progress: bool) -> dict:
