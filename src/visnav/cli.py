@@ -27,7 +27,7 @@ SUPPRESS = argparse.SUPPRESS
 REQUIRED = {
     "teach": ("layout",), "explore": ("layout",), "navigate": ("layout", "memory", "goal"),
     "world show": ("layout",), "eval navigation": ("layout",), "eval faults": ("layout",), "eval learning": ("layout",), "eval localization": ("layout", "seed"),
-    "eval homography": ("dataset",), "eval vpr": ("ref", "query", "ground_truth"),
+    "eval homography": ("dataset",),
     "memory close-loops": ("memory",), "memory build-index": ("memory",), "memory check": ("memory",),
 }
 #: where a stage writes when neither --out nor --json is given
@@ -168,6 +168,10 @@ def _add_evals(sub) -> None:
     _cfg(vpr, "--ref", "ref", help="folder of reference images")
     _cfg(vpr, "--query", "query", help="folder of query images")
     _cfg(vpr, "--ground-truth", "ground_truth", help="CSV with query_file and matching_ref_files")
+    _cfg(vpr, "--datasets", "datasets", nargs="+", metavar="DIR",
+         help="several sets instead, each a folder with ref/, query/ and ground_truth.csv: one table of methods x "
+              "sets, precision-recall curves and examples")
+    _cfg(vpr, "--methods", "methods", nargs="+", metavar="METHOD", help="methods to score (default all)")
     _common(vpr, out=None, json=True)
     vpr.set_defaults(stage="eval vpr")
 

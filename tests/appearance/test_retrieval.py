@@ -115,3 +115,28 @@ def test_corridor_vpr_report(tmp_path):
         assert r["recall@5"] >= r["recall@1"]
     assert m["global"]["recall@1"] > m["correlation"]["recall@1"]
     assert m["hybrid"]["recall@1"] >= 0.70  # the target on real images (measured: 0.802)
+
+
+NORDLAND = CORRIDOR.parent / "nordland_dev"
+
+
+@pytest.mark.data
+@pytest.mark.skipif(not (CORRIDOR.is_dir() and NORDLAND.is_dir()),
+                    reason=f"corridor_vpr and nordland_dev not both found in {CORRIDOR.parent} (see their SOURCE.md)")
+def test_the_sequence_matcher_beats_single_frames_and_the_plain_seqslam_baseline_on_both_sets(tmp_path):
+    """Two real sets in one call: on the indoor corridor and on summer
+    against winter railway frames (64 x 32 px), SeqSLAM over the global
+    descriptor beats its single frames and the first published SeqSLAM
+    (patch-normalised thumbnails) computed on the same stream; one table, the
+    precision-recall figure and the examples are written."""
+    from visnav.experiments.eval_vpr import eval_vpr_sets
+
+    res = eval_vpr_sets([CORRIDOR, NORDLAND], tmp_path / "v.json", tmp_path,
+                        methods=("global", "sequence", "sequence-baseline"), progress=False)
+    assert set(res["sets"]) == {"corridor_vpr", "nordland_dev"}
+    for name in res["sets"]:
+        t = {m: res["table"][m][name]["recall@1"] for m in res["table"]}
+        assert t["sequence"] > t["global"] + 0.2 and t["sequence"] > t["sequence-baseline"], (name, t)
+    assert res["table"]["sequence"]["corridor_vpr"]["recall@1"] >= 0.9  # measured: 0.937
+    assert res["table"]["sequence"]["nordland_dev"]["recall@1"] >= 0.75  # measured: 0.814
+    assert (tmp_path / "pr_curves.png").is_file() and (tmp_path / "examples_nordland_dev.png").is_file()

@@ -14,10 +14,22 @@ features at >= 640 px, ratio-test match counts against every reference),
 ``global`` (the dense-SIFT whole-image descriptor alone), ``hybrid``
 (global shortlist of 50, re-ranked by ORB matches: visnav's default),
 ``hybrid-verified`` (re-ranked by homography inliers) and
-``hybrid-sequence`` (hybrid plus the sequence filter; it assumes that the
-CSV lists queries in the order they were taken and that neighbouring
-references in the CSV are neighbouring places, so it is reported but never
-the default).
+``hybrid-sequence`` (hybrid plus the sequence filter), ``sift`` (the
+thesis's SIFT matcher, Sect. 5.5: ratio-test SIFT match counts against every
+reference), and the sequence matchers (SeqSLAM,
+:class:`~visnav.appearance.sequence.SequenceMatcher`, over 20 frames):
+``sequence`` (the global descriptor's similarities, speeds 0.8-1.25
+references per frame searched), ``sequence-constant`` (the same at one
+reference per frame) and ``sequence-baseline`` (SeqSLAM as first published:
+patch-normalised 64 x 32 thumbnails, 10 frames, one speed). The sequence
+methods assume that the CSV lists queries in the order they were taken and
+that the references, sorted by name, are in travel order, so they are
+reported but never the single-frame default.
+
+Several sets (``datasets``: folders with ``ref/``, ``query/`` and
+``ground_truth.csv``, the layout of shared/data) give one table of methods
+x sets, a figure of precision-recall curves (``pr_curves.png``) and, per
+set, the default's right and wrong answers (``examples_<set>.png``).
 
 The default is fixed in advance (``hybrid``), not picked by this run's
 numbers, so that the set being scored does not choose its own winner.
@@ -44,13 +56,15 @@ from visnav.appearance.retrieval import (
     LandmarkVoting,
     SequenceFilter,
 )
+from visnav.appearance.sequence import SequenceMatcher, SequenceMatcherConfig
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, versions, write_json
-from visnav.vision.features import MIN_IMAGE_SIDE
+from visnav.vision.features import MIN_IMAGE_SIDE, FeatureConfig
 
-__all__ = ["load_vpr_set", "read_grey", "eval_vpr", "METHODS", "DEFAULT_METHOD"]
+__all__ = ["load_vpr_set", "read_grey", "eval_vpr", "eval_vpr_sets", "dataset_parts", "METHODS", "DEFAULT_METHOD"]
 
-METHODS = ("kpca", "pca", "orb", "correlation", "global", "hybrid", "hybrid-verified", "hybrid-sequence")
+METHODS = ("kpca", "pca", "orb", "sift", "correlation", "global", "hybrid", "hybrid-verified", "hybrid-sequence",
+           "sequence", "sequence-constant", "sequence-baseline")
 DEFAULT_METHOD = "hybrid"
 
 
@@ -133,6 +147,14 @@ def load_vpr_set(ref_dir, query_dir, ground_truth_csv) -> tuple[list[Path], list
     return ref_paths, queries, truth, unmatched
 
 
+def _relative(path: Path, csv_path: Path) -> str:
+    """``path`` relative to the CSV's folder (as the CSV names it), so that results name no machine's folders."""
+    try:
+        return str(Path(path).resolve().relative_to(csv_path.resolve().parent))
+    except ValueError:
+        return Path(path).name
+
+
 def _scores_ranking(retriever, refs, queries, sequence: bool = False):
     retriever.fit(refs)
     n = len(refs)
@@ -168,6 +190,29 @@ def _scores_corr(refs, queries):
     return [R @ thumb(q) for q in queries]
 
 
+def _patch_normalised(im: np.ndarray, size=(64, 32), patch: int = 8) -> np.ndarray:
+    """SeqSLAM's image: a ``size`` thumbnail whose ``patch`` x ``patch``
+    patches are each normalised to zero mean and unit spread, flattened."""
+    t = cv2.resize(im, size, interpolation=cv2.INTER_AREA).astype(np.float64)
+    h, w = t.shape
+    blocks = t[: h - h % patch, : w - w % patch].reshape(h // patch, patch, w // patch, patch)
+    mean = blocks.mean(axis=(1, 3), keepdims=True)
+    sd = blocks.std(axis=(1, 3), keepdims=True)
+    return ((blocks - mean) / (sd + 1e-9)).ravel()
+
+
+def _scores_sequence(similarities: list[np.ndarray], config: SequenceMatcherConfig) -> list[np.ndarray]:
+    """SeqSLAM over the queries in order: each query's scores over every reference."""
+    matcher = SequenceMatcher(len(similarities[0]), config)
+    return [matcher.update(s).scores for s in similarities]
+
+
+def _scores_sad(refs, queries):
+    """Negated mean absolute difference of patch-normalised thumbnails (SeqSLAM's image difference)."""
+    R = np.array([_patch_normalised(im) for im in refs])
+    return [-np.abs(R - _patch_normalised(q)).mean(axis=1) for q in queries]
+
+
 def _scores_voting(model, refs, queries):
     v = LandmarkVoting(model).fit(refs)
     out = []
@@ -194,6 +239,15 @@ def eval_vpr(ref_dir, query_dir, ground_truth_csv, json_path, *, methods=METHODS
             scores = _scores_voting(PCA(10, random_state=0), refs, queries)
         elif m == "orb":
             scores = _scores_ranking(FeatureMatchRetrieval(), refs, queries)
+        elif m == "sift":
+            scores = _scores_ranking(FeatureMatchRetrieval(FeatureConfig(detector="sift", max_features=1000)), refs,
+                                     queries)
+        elif m == "sequence":
+            scores = _scores_sequence(_scores_global(refs, queries), SequenceMatcherConfig())
+        elif m == "sequence-constant":
+            scores = _scores_sequence(_scores_global(refs, queries), SequenceMatcherConfig(speeds=(1.0,)))
+        elif m == "sequence-baseline":
+            scores = _scores_sequence(_scores_sad(refs, queries), SequenceMatcherConfig(length=10, speeds=(1.0,)))
         elif m == "global":
             scores = _scores_global(refs, queries)
         elif m == "hybrid":
@@ -213,12 +267,112 @@ def eval_vpr(ref_dir, query_dir, ground_truth_csv, json_path, *, methods=METHODS
         conf = np.array([s[t[0]] for s, t in zip(scores, top)])
         conf = np.where(np.isfinite(conf), conf, -1e9)
         pr_auc = float(average_precision_score(r1, conf)) if r1.any() and not r1.all() else float(r1.mean())
-        results[m] = {"recall@1": float(r1.mean()), "recall@5": float(r5.mean()), "pr_auc": pr_auc, "ms_per_query": ms}
+        results[m] = {"recall@1": float(r1.mean()), "recall@5": float(r5.mean()), "pr_auc": pr_auc, "ms_per_query": ms,
+                      "per_query": {"top1": [int(t[0]) for t in top], "correct": r1.tolist(), "confidence": conf.tolist()}}
         say(f"{m}: recall@1 {r1.mean():.3f}, recall@5 {r5.mean():.3f}, {ms:.1f} ms/query")
     default = DEFAULT_METHOD if DEFAULT_METHOD in results else max(results, key=lambda k: results[k]["recall@1"])
     payload = {"methods": results, "default": default, "queries": len(queries), "references": len(refs),
-               "queries_without_match": unmatched,
-               "dataset": str(Path(ground_truth_csv)), "versions": versions()}
+               "queries_without_match": unmatched, "image_size": [int(queries[0].shape[1]), int(queries[0].shape[0])],
+               "dataset": str(Path(ground_truth_csv)), "versions": versions(),
+               "query_files": [_relative(p, Path(ground_truth_csv)) for p in query_paths],
+               "reference_files": [_relative(p, Path(ground_truth_csv)) for p in ref_paths],
+               "truth": [sorted(t) for t in truth]}
     if json_path is not None:
         write_json(json_path, payload)
     return payload
+
+
+def dataset_parts(folder) -> tuple[Path, Path, Path]:
+    """``(ref/, query/, ground_truth.csv)`` of a set folder laid out as
+    shared/data's; InvalidInputError naming what is missing."""
+    d = Path(folder)
+    if not d.is_dir():
+        raise InvalidInputError(f"the set {d} is not a folder")
+    parts = (d / "ref", d / "query", d / "ground_truth.csv")
+    missing = [x.name for x in parts if not x.exists()]
+    if missing:
+        raise InvalidInputError(f"the set {d} has no {', '.join(missing)} (a set folder holds ref/, query/ and "
+                                "ground_truth.csv)")
+    return parts
+
+
+def eval_vpr_sets(datasets, json_path, out_dir=None, *, methods=METHODS, progress: bool = True) -> dict:
+    """:func:`eval_vpr` on each set folder of ``datasets``; one table of
+    methods x sets (recall@1, recall@5, PR-AUC, ms per query) and, with
+    ``out_dir``, ``pr_curves.png`` and ``examples_<set>.png``."""
+    folders = [Path(d) for d in datasets]
+    names = [f.resolve().name for f in folders]
+    if len(set(names)) != len(names):
+        raise InvalidInputError(f"two sets have the same name: {names}")
+    parts = [dataset_parts(f) for f in folders]  # every set checked before any runs
+    say = Progress("vpr", progress)
+    sets = {}
+    for name, (ref, query, gt) in zip(names, parts):
+        say(f"set {name}")
+        sets[name] = eval_vpr(ref, query, gt, None, methods=methods, progress=progress)
+    table = {m: {n: {k: sets[n]["methods"][m][k] for k in ("recall@1", "recall@5", "pr_auc", "ms_per_query")}
+                 for n in names} for m in methods}
+    payload = {"sets": sets, "table": table, "default": DEFAULT_METHOD, "versions": versions()}
+    if out_dir is not None:
+        out = Path(out_dir)
+        plot_pr_curves(sets, out / "pr_curves.png")
+        for name, (_, _, gt) in zip(names, parts):
+            plot_examples(sets[name], Path(gt).parent, out / f"examples_{name}.png")
+    if json_path is not None:
+        write_json(json_path, payload)
+    return payload
+
+
+def plot_pr_curves(sets: dict, path: Path) -> Path:
+    """Precision against recall of each method's top-1 answers ranked by
+    their confidence, one panel per set."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+    from sklearn.metrics import precision_recall_curve  # noqa: PLC0415
+
+    fig, axes = plt.subplots(1, len(sets), figsize=(5.2 * len(sets), 4.4), squeeze=False)
+    for ax, (name, res) in zip(axes[0], sets.items()):
+        for m, r in res["methods"].items():
+            pq = r["per_query"]
+            correct, conf = np.array(pq["correct"], bool), np.array(pq["confidence"], float)
+            if correct.any():
+                prec, rec, _ = precision_recall_curve(correct, conf)
+                # recall of the whole set: the share of queries answered right above each threshold
+                ax.plot(rec * correct.mean(), prec, lw=2.2 if m == res["default"] else 1.1,
+                        label=f"{m} ({r['recall@1']:.2f})")
+        ax.set_xlabel("recall (queries answered right)")
+        ax.set_ylabel("precision")
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1.02)
+        ax.set_title(f"{name}: {res['queries']} queries, {res['references']} references, "
+                     f"{res['image_size'][0]}x{res['image_size'][1]} px", fontsize=9)
+        ax.legend(fontsize=6.5, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_examples(res: dict, root: Path, path: Path, n: int = 3) -> Path:
+    """The default method's first ``n`` right and ``n`` wrong answers: each
+    row the query, the reference it retrieved, and a true match."""
+    from visnav.experiments.figures import save_mosaic  # noqa: PLC0415
+
+    pq = res["methods"][res["default"]]["per_query"]
+    right = [i for i, c in enumerate(pq["correct"]) if c][:n]
+    wrong = [i for i, c in enumerate(pq["correct"]) if not c][:n]
+    imgs, caps = [], []
+    for i in right + wrong:
+        q = cv2.imread(str(root / res["query_files"][i]), cv2.IMREAD_COLOR)
+        got = cv2.imread(str(root / res["reference_files"][pq["top1"][i]]), cv2.IMREAD_COLOR)
+        true = cv2.imread(str(root / res["reference_files"][res["truth"][i][0]]), cv2.IMREAD_COLOR)
+        size = (max(160, q.shape[1]), max(120, q.shape[0] * max(160, q.shape[1]) // q.shape[1]))
+        for im, cap in ((q, f"query {i}"), (got, ("right: " if i in right else "wrong: ") + "retrieved"),
+                        (true, "a true match")):
+            imgs.append(cv2.cvtColor(cv2.resize(im, size, interpolation=cv2.INTER_NEAREST), cv2.COLOR_BGR2RGB))
+            caps.append(cap)
+    if imgs:
+        save_mosaic(imgs, caps, path, cols=3)
+    return path

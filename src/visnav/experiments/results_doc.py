@@ -73,8 +73,14 @@ def _localization(m: dict) -> list[Row]:
 
 
 def _vpr(m: dict) -> list[Row]:
-    return [(f"{name} recall@1 / @5" + (" (the default)" if name == m["default"] else ""),
-             f"{_f(r.get('recall@1'))} / {_f(r.get('recall@5'))}", "-") for name, r in m["methods"].items()]
+    rows = []
+    for set_name, res in (m.get("sets") or {"": m}).items():
+        rows += [(f"{set_name + ': ' if set_name else ''}{name} recall@1 / @5, ms per query"
+                  + (" (the default)" if name == res["default"] else ""),
+                  f"{_f(r.get('recall@1'))} / {_f(r.get('recall@5'))}, {r.get('ms_per_query', float('nan')):.0f} ms",
+                  "SIFT matching more accurate than KPCA (Sect. 5.5)" if name in ("sift", "kpca") else "-")
+                 for name, r in res["methods"].items()]
+    return rows
 
 
 def _geometry(m: dict) -> list[Row]:

@@ -138,14 +138,31 @@ class HomographyEvalConfig:
 
 @dataclass(frozen=True)
 class VprEvalConfig:
+    """One set (``ref``, ``query``, ``ground_truth``) or several set folders
+    (``datasets``, each with ref/, query/ and ground_truth.csv); ``methods``
+    to score (default all of :data:`visnav.experiments.eval_vpr.METHODS`)."""
+
     ref: str = ""
     query: str = ""
     ground_truth: str = ""
+    datasets: tuple[str, ...] = ()
+    methods: tuple[str, ...] = ()
 
     def validate(self) -> None:
+        from visnav.experiments.eval_vpr import METHODS, dataset_parts  # noqa: PLC0415
+
+        unknown = [m for m in self.methods if m not in METHODS]
+        if unknown:
+            raise InvalidInputError(f"unknown vpr methods {unknown}; choose from {', '.join(METHODS)}")
+        if self.datasets:
+            if self.ref or self.query or self.ground_truth:
+                raise InvalidInputError("give either --datasets or --ref/--query/--ground-truth, not both")
+            for d in self.datasets:
+                dataset_parts(d)
+            return
         for name in ("ref", "query", "ground_truth"):
             if not getattr(self, name):
-                raise InvalidInputError(f"no {name.replace('_', '-')} given (--{name.replace('_', '-')})")
+                raise InvalidInputError(f"no {name.replace('_', '-')} given (--{name.replace('_', '-')}, or --datasets)")
 
 
 @dataclass(frozen=True)
@@ -396,14 +413,23 @@ def _homography_line(r: dict) -> str:
 
 
 def _vpr(cfg: VprEvalConfig, out: Path, progress: bool) -> dict:
-    from visnav.experiments.eval_vpr import eval_vpr  # noqa: PLC0415
+    from visnav.experiments.eval_vpr import METHODS, eval_vpr, eval_vpr_sets  # noqa: PLC0415
 
-    return eval_vpr(cfg.ref, cfg.query, cfg.ground_truth, None, progress=progress)
+    methods = cfg.methods or METHODS
+    if cfg.datasets:
+        return eval_vpr_sets(cfg.datasets, None, out, methods=methods, progress=progress)
+    return eval_vpr(cfg.ref, cfg.query, cfg.ground_truth, None, methods=methods, progress=progress)
 
 
 def _vpr_line(r: dict) -> str:
-    best = r["methods"][r["default"]]
-    return f"eval vpr: default {r['default']} recall@1 {best['recall@1']:.3f}, recall@5 {best['recall@5']:.3f}"
+    sets = r.get("sets") or {"": r}
+    out = []
+    for name, res in sets.items():
+        best = res["methods"][res["default"]]
+        seq = res["methods"].get("sequence")
+        out.append(f"eval vpr{' ' + name if name else ''}: default {res['default']} recall@1 {best['recall@1']:.3f}, "
+                   f"recall@5 {best['recall@5']:.3f}" + (f"; sequence {seq['recall@1']:.3f}" if seq else ""))
+    return "\n".join(out)
 
 
 def _localization(cfg: LocalizationEvalConfig, out: Path, progress: bool) -> dict:
