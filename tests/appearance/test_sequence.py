@@ -85,3 +85,20 @@ def test_bad_input_is_refused():
         SequenceMatcher(0)
     with pytest.raises(InvalidInputError):
         SequenceMatcher(5, SequenceMatcherConfig(speeds=()))
+
+
+def test_a_dark_or_flat_query_is_flagged_and_can_be_normalised():
+    from visnav.appearance.condition import ConditionCheck, ConditionConfig
+
+    rng = np.random.default_rng(3)
+    refs = [rng.integers(40, 220, (48, 64), dtype=np.uint8) for _ in range(6)]
+    check = ConditionCheck().fit(refs)
+    assert check.check(refs[0]).flags == ()
+    night = (refs[0] * 0.3).astype(np.uint8)
+    fog = (0.2 * refs[0] + 120).astype(np.uint8)
+    assert "dark" in check.check(night).flags and check.check(fog).flags == ("low contrast",)
+    assert check.check(night).image is night  # flagged, searched as it is
+    fixed = ConditionCheck(ConditionConfig(normalise=True)).fit(refs).check(fog).image
+    assert abs(fixed.astype(float).std() - check.contrast_) < 3 and abs(fixed.mean() - check.mean_) < 3
+    with pytest.raises(InvalidInputError):
+        ConditionCheck().check(refs[0])  # not fitted

@@ -47,6 +47,7 @@ import numpy as np
 from sklearn.decomposition import PCA
 from sklearn.metrics import average_precision_score
 
+from visnav.appearance.condition import ConditionCheck
 from visnav.appearance.global_descriptor import global_descriptors
 from visnav.appearance.kpca import KernelPCA
 from visnav.appearance.retrieval import (
@@ -230,6 +231,9 @@ def eval_vpr(ref_dir, query_dir, ground_truth_csv, json_path, *, methods=METHODS
     ref_paths, query_paths, truth, unmatched = load_vpr_set(ref_dir, query_dir, ground_truth_csv)
     refs = [read_grey(p) for p in ref_paths]
     queries = [read_grey(p) for p in query_paths]
+    check = ConditionCheck().fit(refs)
+    conditions = [check.check(q) for q in queries]
+    flagged = np.array([bool(c.flags) for c in conditions])
     results = {}
     for m in methods:
         t0 = time.perf_counter()
@@ -268,11 +272,20 @@ def eval_vpr(ref_dir, query_dir, ground_truth_csv, json_path, *, methods=METHODS
         conf = np.where(np.isfinite(conf), conf, -1e9)
         pr_auc = float(average_precision_score(r1, conf)) if r1.any() and not r1.all() else float(r1.mean())
         results[m] = {"recall@1": float(r1.mean()), "recall@5": float(r5.mean()), "pr_auc": pr_auc, "ms_per_query": ms,
+                      #: recall@1 on the queries flagged as unlike the references (dark, low contrast) and the others
+                      "recall@1_flagged": float(r1[flagged].mean()) if flagged.any() else None,
+                      "recall@1_unflagged": float(r1[~flagged].mean()) if (~flagged).any() else None,
                       "per_query": {"top1": [int(t[0]) for t in top], "correct": r1.tolist(), "confidence": conf.tolist()}}
         say(f"{m}: recall@1 {r1.mean():.3f}, recall@5 {r5.mean():.3f}, {ms:.1f} ms/query")
     default = DEFAULT_METHOD if DEFAULT_METHOD in results else max(results, key=lambda k: results[k]["recall@1"])
     payload = {"methods": results, "default": default, "queries": len(queries), "references": len(refs),
-               "queries_without_match": unmatched, "image_size": [int(queries[0].shape[1]), int(queries[0].shape[0])],
+               "queries_without_match": unmatched,
+               "condition": {"flagged": int(flagged.sum()),
+                             "dark": sum("dark" in c.flags for c in conditions),
+                             "low_contrast": sum("low contrast" in c.flags for c in conditions),
+                             "reference_mean": check.mean_, "reference_contrast": check.contrast_,
+                             "rule": "mean or spread of the grey levels below half the references' median"},
+               "image_size": [int(queries[0].shape[1]), int(queries[0].shape[0])],
                "dataset": str(Path(ground_truth_csv)), "versions": versions(),
                "query_files": [_relative(p, Path(ground_truth_csv)) for p in query_paths],
                "reference_files": [_relative(p, Path(ground_truth_csv)) for p in ref_paths],
