@@ -140,3 +140,25 @@ def test_the_sequence_matcher_beats_single_frames_and_the_plain_seqslam_baseline
     assert res["table"]["sequence"]["corridor_vpr"]["recall@1"] >= 0.9  # measured: 0.937
     assert res["table"]["sequence"]["nordland_dev"]["recall@1"] >= 0.75  # measured: 0.814
     assert (tmp_path / "pr_curves.png").is_file() and (tmp_path / "examples_nordland_dev.png").is_file()
+
+
+def test_the_gated_hybrid_keeps_the_descriptors_order_unless_a_view_verifies():
+    """With rerank_min_inliers, match counts re-rank only when some shortlisted
+    view has that many homography inliers with the query; otherwise the
+    ranking is the global descriptor's own."""
+    import cv2
+
+    from visnav.appearance.global_descriptor import global_descriptors
+    from visnav.appearance.retrieval import HybridConfig, HybridRetrieval
+
+    rng = np.random.default_rng(5)
+    refs = [cv2.resize(rng.integers(0, 255, (30, 40), dtype=np.uint8), (320, 240), interpolation=cv2.INTER_CUBIC)
+            for _ in range(8)]
+    query = np.clip(refs[3].astype(int) + rng.integers(-6, 7, refs[3].shape), 0, 255).astype(np.uint8)
+    confident = HybridRetrieval(HybridConfig(shortlist=5, rerank_min_inliers=20, bag_of_words=False)).fit(refs)
+    rk = confident.rank(query)
+    assert rk.views[0] == 3 and rk.matches.max() > 20  # verified: re-ranked by the matches
+    never = HybridRetrieval(HybridConfig(shortlist=5, rerank_min_inliers=10**6, bag_of_words=False)).fit(refs)
+    rk = never.rank(query)
+    order = np.argsort(-(global_descriptors(refs) @ global_descriptors([query])[0]), kind="stable")[:5]
+    assert list(rk.views) == list(order) and not rk.matches.any()

@@ -241,8 +241,15 @@ class HybridConfig:
     verify: bool = False
     bag_of_words: bool = True
     vocabulary: VocabularyConfig = VocabularyConfig()
+    #: re-rank only when the local evidence is strong: some shortlisted view has at least this many homography
+    #: inliers with the query; otherwise the whole-image descriptor's own order stands (0: always re-rank). On
+    #: images with little local structure (64 x 32 px railway frames, about 90 features) re-ranking by match
+    #: counts that carry no evidence lost most of what the descriptor had right
+    rerank_min_inliers: int = 0
 
     def validate(self) -> None:
+        if self.rerank_min_inliers < 0:
+            raise InvalidInputError(f"rerank_min_inliers must be >= 0, got {self.rerank_min_inliers}")
         if self.shortlist < 1:
             raise InvalidInputError(f"shortlist must be >= 1, got {self.shortlist}")
         if not 0.0 <= self.local_weight <= 1.0:
@@ -323,6 +330,7 @@ class HybridRetrieval:
         sims, idx = sims[0], idx[0]
         keep = idx >= 0
         sims, idx = sims[keep], idx[keep]
+        grid_order = (idx.astype(np.int64), sims.astype(float))
         fq = query_features if query_features is not None else local_features(image, cfg.features, cfg.min_width)
         coarse = sims
         if self.words_ is not None:
@@ -337,9 +345,16 @@ class HybridRetrieval:
             top = np.argsort(-coarse, kind="stable")[: cfg.shortlist]
             idx, sims, coarse = idx[top], sims[top], coarse[top]
         counts = np.zeros(len(idx))
+        inliers = np.zeros(len(idx))
         for n, j in enumerate(idx):
             pairs = match(fq, self.features_[j], cfg.features)
-            counts[n] = verified_inliers(fq, self.features_[j], pairs) if cfg.verify else len(pairs)
+            if cfg.verify or cfg.rerank_min_inliers:
+                inliers[n] = verified_inliers(fq, self.features_[j], pairs)
+            counts[n] = inliers[n] if cfg.verify else len(pairs)
+        if cfg.rerank_min_inliers and (not len(inliers) or inliers.max() < cfg.rerank_min_inliers):
+            # no view verifies: the descriptor's own order, its similarity as the score
+            views, gs = grid_order
+            return Ranking(views, gs, np.zeros(len(views)), gs)
         score = (1 - cfg.local_weight) * _standardise(coarse) + cfg.local_weight * _standardise(counts)
         order = np.argsort(-score, kind="stable")
         return Ranking(idx[order].astype(np.int64), sims[order].astype(float), counts[order], score[order])

@@ -13,7 +13,9 @@ features at >= 640 px, ratio-test match counts against every reference),
 ``correlation`` (normalised cross-correlation of 32x24 thumbnails),
 ``global`` (the dense-SIFT whole-image descriptor alone), ``hybrid``
 (global shortlist of 50, re-ranked by ORB matches: visnav's default),
-``hybrid-verified`` (re-ranked by homography inliers) and
+``hybrid-verified`` (re-ranked by homography inliers), ``hybrid-gated``
+(re-ranked only when some shortlisted view has 20 or more homography
+inliers, else the global descriptor's order), and
 ``hybrid-sequence`` (hybrid plus the sequence filter), ``sift`` (the
 thesis's SIFT matcher, Sect. 5.5: ratio-test SIFT match counts against every
 reference), and the sequence matchers (SeqSLAM,
@@ -64,7 +66,8 @@ from visnav.vision.features import MIN_IMAGE_SIDE, FeatureConfig
 
 __all__ = ["load_vpr_set", "read_grey", "eval_vpr", "eval_vpr_sets", "dataset_parts", "METHODS", "DEFAULT_METHOD"]
 
-METHODS = ("kpca", "pca", "orb", "sift", "correlation", "global", "hybrid", "hybrid-verified", "hybrid-sequence",
+METHODS = ("kpca", "pca", "orb", "sift", "correlation", "global", "hybrid", "hybrid-verified", "hybrid-gated",
+           "hybrid-sequence",
            "sequence", "sequence-constant", "sequence-baseline")
 DEFAULT_METHOD = "hybrid"
 
@@ -258,6 +261,8 @@ def eval_vpr(ref_dir, query_dir, ground_truth_csv, json_path, *, methods=METHODS
             scores = _scores_ranking(HybridRetrieval(), refs, queries)
         elif m == "hybrid-verified":
             scores = _scores_ranking(HybridRetrieval(HybridConfig(verify=True)), refs, queries)
+        elif m == "hybrid-gated":
+            scores = _scores_ranking(HybridRetrieval(HybridConfig(rerank_min_inliers=20)), refs, queries)
         elif m == "hybrid-sequence":
             scores = _scores_ranking(HybridRetrieval(), refs, queries, sequence=True)
         elif m == "correlation":
