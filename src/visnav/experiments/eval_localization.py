@@ -121,9 +121,14 @@ class LocalizationEvalConfig:
     floor_clearance_m: float = 0.3
     #: a memory folder (memory.sqlite + truth.json) to score; None: a teach route of the world is driven first
     memory: str | None = None
+    #: the hybrid's re-ranking gate for this run (HybridConfig.rerank_min_inliers); None: the memory's own
+    rerank_min_inliers: int | None = None
 
     def validate(self) -> None:
         from visnav.sim.layouts import LAYOUTS  # noqa: PLC0415
+
+        if self.rerank_min_inliers is not None and self.rerank_min_inliers < 0:
+            raise InvalidInputError(f"rerank_min_inliers must be >= 0, got {self.rerank_min_inliers}")
 
         if self.layout not in LAYOUTS:
             raise InvalidInputError(f"unknown layout {self.layout!r}; choose one of {', '.join(LAYOUTS)}")
@@ -418,7 +423,10 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
                                 f"({type(exc).__name__}: {exc})") from None
     if exp.graph.number_of_edges() == 0:  # a teach memory from before teach routes stored their graph
         join_route_graph(exp, persist=False)
-    localizer = Localizer(exp)
+    loc_cfg = exp.config
+    if cfg.rerank_min_inliers is not None:
+        loc_cfg = replace(loc_cfg, retrieval=replace(loc_cfg.retrieval, rerank_min_inliers=cfg.rerank_min_inliers))
+    localizer = Localizer(exp, loc_cfg)
     ids_index = {vid: i for i, vid in enumerate(exp.view_ids)}
     if len(view_cams) != len(exp):
         raise InvalidInputError(f"truth.json lists {len(view_cams)} views but the memory has {len(exp)}")
