@@ -413,6 +413,8 @@ def eval_servo_nonrigid(out_dir: str | Path, *, progress: bool = True, track_hz:
     """Every App. A run (the fast camera at ``track_hz``) and the servo loop
     on rendered frames (``rendered``, default :class:`RenderedServoConfig`);
     figures and ``servo_nonrigid.json`` in ``out_dir``."""
+    servo_cfg = rendered or RenderedServoConfig()
+    servo_cfg.validate()
     out = prepare_out_dir(out_dir)
     say = Progress("servo-nonrigid", progress)
     t0 = time.perf_counter()
@@ -447,13 +449,13 @@ def eval_servo_nonrigid(out_dir: str | Path, *, progress: bool = True, track_hz:
             + ("-" if res["error_px_last_50_mean"] is None else
                f"{res['error_px_last_50_mean']:.1f} px (range {res['error_px_last_50_range']:.1f} px)"))
     _plot_baseline(runs["appA_fig8_servo"], baselines, out / "rigid_baselines.png")
-    rendered = rendered_estimation(RENDERED_STARTS)
-    for name, r in rendered.items():
+    estimated = rendered_estimation(RENDERED_STARTS)
+    for name, r in estimated.items():
         st, rg = r.get("space_time_curves") or {}, r.get("rigid_homography") or {}
         say(f"rendered frames, KLT, start {name}: {r['curves_matched']} curves; rotation error "
             f"{st.get('rotation_error_deg', float('nan')):.1f} deg from the space-time curves, "
             f"{rg.get('rotation_error_deg', float('nan')):.1f} deg from a rigid homography of the markers")
-    servo = rendered_servo(rendered or RenderedServoConfig(), progress=say)
+    servo = rendered_servo(servo_cfg, progress=say)
     _plot_rendered_servo(servo, out / "rendered_servo.png")
     say(f"rendered frames: the space-time servo converged from {servo['converged']['space-time']} of "
         f"{servo['starts']} starts, the rigid homography servo from {servo['converged']['rigid']}")
@@ -463,7 +465,7 @@ def eval_servo_nonrigid(out_dir: str | Path, *, progress: bool = True, track_hz:
         "converged": sum(runs[k]["converged"] for k in thesis_runs),
         "runs": len(thesis_runs),
         "baselines_converged": {m: bool(r["converged"]) for m, r in baselines.items()},
-        "rendered_estimation": rendered,
+        "rendered_estimation": estimated,
         "rendered_servo": servo,
         "camera": {"width": 512, "height": 512, "f_px": 800.0, "T_s": 0.04},
         "convergence_rule": ("mean curve error < 1 px and |nu| < 1 mm/s and |omega| < 0.1 deg/s; or under 1 px "
