@@ -27,7 +27,7 @@ SUPPRESS = argparse.SUPPRESS
 REQUIRED = {
     "teach": ("layout",), "explore": ("layout",), "navigate": ("layout", "memory", "goal"),
     "world show": ("layout",), "eval navigation": ("layout",), "eval faults": ("layout",), "eval learning": ("layout",), "eval localization": ("layout", "seed"),
-    "eval homography": ("dataset",),
+    "eval homography": ("dataset",), "sweep": ("stage", "layouts", "seeds"),
     "memory close-loops": ("memory",), "memory build-index": ("memory",), "memory check": ("memory",),
 }
 #: where a stage writes when neither --out nor --json is given
@@ -293,9 +293,26 @@ def _add_reproduce(sub) -> None:
                                     "the checkout)")
     _cfg(rp, "--workers", "workers", type=int, help="steps run at once (default: one per core)")
     _cfg(rp, "--steps", "steps", nargs="+", help="only these steps (default all)")
+    _cfg(rp, "--backend", "backend", choices=("local", "dask"),
+         help="where the steps run: worker processes here (default) or a Dask cluster (pip install 'visnav[dask]')")
+    _cfg(rp, "--address", "address", help="the Dask scheduler's address (default: a local cluster started here)")
     _common(rp, out="folder for every step's results (a step already done with the same config and code is kept)",
             json=False)
     rp.set_defaults(stage="reproduce")
+    sw = sub.add_parser("sweep", help="one stage over many worlds, one task per (layout, seed), on this machine's "
+                                      "cores or a Dask cluster (resumable)")
+    _cfg(sw, "--stage", "stage", help="the stage to run, e.g. 'eval navigation' (its config needs layout and seed)")
+    _cfg(sw, "--layouts", "layouts", nargs="+", help="world layouts")
+    _cfg(sw, "--seeds", "seeds", nargs="+", type=int, help="world seeds")
+    _cfg(sw, "--task-set", "overrides", nargs="+", metavar="KEY=VALUE",
+         help="config settings of every task, e.g. navigation.servo=thesis")
+    _cfg(sw, "--workers", "workers", type=int, help="tasks at once (default: one per core)")
+    _cfg(sw, "--backend", "backend", choices=("local", "dask"),
+         help="worker processes here (default) or a Dask cluster (pip install 'visnav[dask]')")
+    _cfg(sw, "--address", "address", help="the Dask scheduler's address (default: a local cluster started here)")
+    _common(sw, out="folder for every task's results and sweep.json (tasks done before with the same config and "
+                    "code are kept)", json=False)
+    sw.set_defaults(stage="sweep")
     rep = sub.add_parser("report", help="one self-contained report.html of every result under a folder")
     rep.add_argument("folder", help="a folder of results (from visnav reproduce, or any result.json files)")
     rep.add_argument("--out", default=None, help="the page to write (default FOLDER/report.html)")

@@ -30,7 +30,7 @@ def reproduced(tmp_path_factory):
     empty = root.parent / "no-images"
     empty.mkdir(exist_ok=True)
     mp = pytest.MonkeyPatch()
-    mp.setattr(rp, "_code_version", lambda: "test-code")
+    mp.setattr(rp, "code_version", lambda: "test-code")
     mp.setitem(rp.STEPS, "test-decomposition", rp.Step(
         "test-decomposition", "bench geometry", "App. B: decomposition",
         lambda quick, r, d: BenchGeometryConfig(configs=40), target="right on nearly every configuration"))

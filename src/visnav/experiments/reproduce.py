@@ -24,11 +24,8 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import json
-import multiprocessing
 import os
-import sys
 import time
-import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +34,7 @@ from typing import Any
 from visnav.errors import VisnavError
 from visnav.experiments.common import Progress, write_json
 from visnav.experiments.stages import ReproduceConfig
+from visnav.experiments.tasks import code_version, done_before, executor, run_task
 
 __all__ = ["STEPS", "Step", "ReproduceConfig", "register_step", "reproduce", "default_data_dir", "REPRODUCE_FILE"]
 
@@ -193,55 +191,13 @@ _steps()
 
 
 # ---------------------------------------------------------------- running
-def _code_version() -> str:
-    """The code that runs: the checkout's commit (``+changes`` when the
-    tree differs from it), else the installed package's version."""
-    from visnav.experiments.common import versions  # noqa: PLC0415
-    from visnav.experiments.stage import _git_commit  # noqa: PLC0415
-
-    return _git_commit() or f"visnav {versions()['visnav']}"
-
-
 def _done_before(out: Path, stage: str, config_tree: dict, code: str, before: dict | None) -> bool:
     """Whether the step in ``out`` was made by this code (``before``: its
-    record in the previous ``reproduce.json``) and its ``result.json`` holds
-    this stage and config. A checkout with uncommitted changes has no
-    version to compare: its steps always run."""
-    if code.endswith("+changes") or not before or before.get("code") != code:
+    record in the previous ``reproduce.json``) with this stage and config
+    (:func:`visnav.experiments.tasks.done_before`)."""
+    if not before or before.get("status") not in ("done", "reused"):
         return False
-    if before.get("status") not in ("done", "reused"):
-        return False
-    try:
-        env = json.loads((out / "result.json").read_text())
-    except (OSError, ValueError):
-        return False
-    return isinstance(env, dict) and env.get("stage") == stage and env.get("config") == config_tree
-
-
-def _run_step(stage: str, config_type: str, config_tree: dict, out: str) -> dict:
-    """One step in a worker process: the stage's run, its log in ``out/log.txt``."""
-    import importlib  # noqa: PLC0415
-
-    from visnav.experiments.configs import apply_overrides  # noqa: PLC0415
-    from visnav.experiments.stage import run_stage  # noqa: PLC0415
-    from visnav.experiments.stages import STAGES  # noqa: PLC0415 - importing it registers the stages
-
-    mod, _, cls = config_type.partition(":")
-    config = apply_overrides(getattr(importlib.import_module(mod), cls)(), config_tree)
-    Path(out).mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    with open(Path(out) / "log.txt", "w") as log:
-        old = sys.stderr
-        sys.stderr = log
-        try:
-            res = run_stage(stage, config, out, progress=True)
-        except BaseException as exc:  # noqa: BLE001 - reported in the page, the other steps go on
-            log.write(traceback.format_exc())
-            return {"status": "failed", "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}",
-                    "wall_time_s": time.perf_counter() - t0}
-        finally:
-            sys.stderr = old
-    return {"status": "done", "summary": STAGES[stage].summary(res.metrics), "wall_time_s": time.perf_counter() - t0}
+    return done_before(out, stage, config_tree, code, before.get("code"))
 
 
 def _chain_minutes(name: str, quick: bool) -> float:
@@ -297,7 +253,7 @@ def reproduce(cfg: ReproduceConfig, out_dir: str | Path, progress: bool = True) 
     root = Path(out_dir)
     say = Progress("reproduce", enabled=progress)
     plan = _plan(cfg, root)
-    code = _code_version()
+    code = code_version()
     try:
         before = json.loads((root / REPRODUCE_FILE).read_text())["steps"]
     except (OSError, ValueError, KeyError, TypeError):
@@ -321,8 +277,7 @@ def reproduce(cfg: ReproduceConfig, out_dir: str | Path, progress: bool = True) 
 
     record()
     running: dict[cf.Future, str] = {}
-    ctx = multiprocessing.get_context("spawn")
-    with say.bar(len(todo), "steps") as bar, cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    with say.bar(len(todo), "steps") as bar, executor(cfg.backend, workers, cfg.address or None) as pool:
         while todo or running:
             for name in list(todo):  # a step whose input failed will not run
                 e = todo[name]
@@ -335,7 +290,7 @@ def reproduce(cfg: ReproduceConfig, out_dir: str | Path, progress: bool = True) 
             for name in sorted(ready, key=lambda n: -_chain_minutes(n, cfg.quick))[: max(0, workers - len(running))]:
                 e = todo.pop(name)
                 e["status"] = "running"
-                running[pool.submit(_run_step, e["stage"], e["config_type"], e["config"], str(root / name))] = name
+                running[pool.submit(run_task, e["stage"], e["config_type"], e["config"], str(root / name))] = name
                 say(f"{name}: {e['stage']} started")
             record()
             if not running:

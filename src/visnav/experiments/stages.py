@@ -22,6 +22,7 @@ from visnav.experiments.eval_navigation import NavigationEvalConfig
 from visnav.experiments.explore import ExploreConfig
 from visnav.experiments.servo_nonrigid import RenderedServoConfig
 from visnav.experiments.stage import STAGES, Stage, register
+from visnav.experiments.sweep import SweepConfig
 from visnav.experiments.teach import TeachConfig
 from visnav.exploration.explorer import ExplorerConfig
 from visnav.memory.posegraph import PoseGraphConfig
@@ -255,15 +256,22 @@ class ReproduceConfig:
     of the steps only the full run makes; ``data``: the folder of real image
     sets (empty: :func:`visnav.experiments.reproduce.default_data_dir`);
     ``workers``: steps run at once (0: one per core); ``steps``: only these
-    (empty: every registered step)."""
+    (empty: every registered step); ``backend`` and ``address``: where the
+    steps run (:mod:`visnav.experiments.tasks`)."""
 
     quick: bool = False
     data: str = ""
     workers: int = 0
     steps: tuple[str, ...] = ()
+    backend: str = "local"
+    address: str = ""
 
     def validate(self) -> None:
         from visnav.experiments.reproduce import STEPS  # noqa: PLC0415
+        from visnav.experiments.tasks import BACKENDS  # noqa: PLC0415
+
+        if self.backend not in BACKENDS:
+            raise InvalidInputError(f"unknown backend {self.backend!r}; choose one of {', '.join(BACKENDS)}")
 
         unknown = [s for s in self.steps if s not in STEPS]
         if unknown:
@@ -608,6 +616,20 @@ def _reproduce_line(r: dict) -> str:
             f"(visnav report DIR renders them)")
 
 
+def _sweep(cfg: SweepConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.sweep import sweep  # noqa: PLC0415
+
+    return sweep(cfg, out, progress)
+
+
+def _sweep_line(r: dict) -> str:
+    counts: dict[str, int] = {}
+    for t in r["tasks"].values():
+        counts[t["status"]] = counts.get(t["status"], 0) + 1
+    return (f"sweep {r['stage']} on {r['backend']}: " + ", ".join(f"{n} {k}" for k, n in sorted(counts.items()))
+            + f" in {r['wall_time_s'] / 60:.1f} min")
+
+
 def _check_teach(cfg: TeachConfig) -> None:
     check_world(cfg.layout, cfg.seed, cfg.options, cfg.robot)
 
@@ -651,5 +673,6 @@ for _stage in (
           "incremental KPCA update against a refit"),
     Stage("bench memory", BenchMemoryConfig, _bench_memory, _bench_memory_line, "retrieval latency and size"),
     Stage("reproduce", ReproduceConfig, _reproduce, _reproduce_line, "every stage that stands for a thesis result"),
+    Stage("sweep", SweepConfig, _sweep, _sweep_line, "one stage over many worlds"),
 ):
     register(_stage)

@@ -1,0 +1,153 @@
+"""``visnav sweep``: one stage over many worlds, as tasks on a backend.
+
+Every (layout, seed) pair of the sweep is one task: the stage's config with
+that world (and the sweep's own overrides), run by
+:func:`visnav.experiments.tasks.run_task` into ``OUT/<layout>-<seed>/`` with
+its own ``result.json``. ``OUT/sweep.json`` records every task's status,
+summary line and wall time, and one table of the tasks' headline metrics
+(the scalar metrics each stage reports at the top of its result). A task
+finished before by the same code with the same config is kept (resume after
+an interruption: only what is missing runs); a failed task is recorded with
+its error while the others go on, and is tried again next time.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from visnav.errors import InvalidInputError
+from visnav.experiments.common import Progress, write_json
+from visnav.experiments.tasks import BACKENDS, code_version, done_before, executor, run_task
+
+__all__ = ["SweepConfig", "sweep", "SWEEP_FILE"]
+
+SWEEP_FILE = "sweep.json"
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """``stage``: a registered stage whose config has ``layout`` and ``seed``;
+    ``layouts`` x ``seeds``: its worlds; ``overrides``: ``section.field=value``
+    settings for every task; ``workers``: tasks at once (0: one per core);
+    ``backend``/``address``: where they run (:mod:`visnav.experiments.tasks`)."""
+
+    stage: str = ""
+    layouts: tuple[str, ...] = ()
+    seeds: tuple[int, ...] = ()
+    overrides: tuple[str, ...] = ()
+    workers: int = 0
+    backend: str = "local"
+    address: str = ""
+
+    def validate(self) -> None:
+        from visnav.experiments.stages import STAGES  # noqa: PLC0415
+
+        if self.stage not in STAGES:
+            raise InvalidInputError(f"unknown stage {self.stage!r}; the stages are: {', '.join(sorted(STAGES))}")
+        if not self.layouts or not self.seeds:
+            raise InvalidInputError("a sweep needs --layouts and --seeds")
+        if self.backend not in BACKENDS:
+            raise InvalidInputError(f"unknown backend {self.backend!r}; choose one of {', '.join(BACKENDS)}")
+        if self.workers < 0:
+            raise InvalidInputError(f"workers must be >= 0, got {self.workers}")
+        for cfg in self.task_configs().values():
+            STAGES[self.stage].validate(cfg)
+
+    def task_configs(self) -> dict[str, object]:
+        """Each task's name (``<layout>-<seed>``) and config."""
+        import dataclasses  # noqa: PLC0415
+
+        from visnav.experiments.configs import apply_overrides, parse_assignments  # noqa: PLC0415
+        from visnav.experiments.stages import STAGES  # noqa: PLC0415
+
+        st = STAGES[self.stage]
+        names = {f.name for f in dataclasses.fields(st.config_type)}
+        if not {"layout", "seed"} <= names:
+            raise InvalidInputError(f"{self.stage} has no world to sweep over (its config has no layout and seed)")
+        extra = parse_assignments(list(self.overrides))
+        if {"layout", "seed"} & set(extra):
+            raise InvalidInputError("the sweep sets layout and seed itself (--layouts, --seeds), not --set")
+        return {f"{layout}-{seed}": apply_overrides(st.config_type(), {**extra, "layout": layout, "seed": seed})
+                for layout in self.layouts for seed in self.seeds}
+
+
+def _headline(metrics: dict) -> dict:
+    """The scalar metrics at the top of a result (numbers and booleans)."""
+    return {k: v for k, v in metrics.items() if isinstance(v, (int, float, bool)) and not k.endswith("wall_time_s")}
+
+
+def sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True) -> dict:
+    """Run the sweep into ``out_dir`` (see the module docs); returns and
+    writes ``out_dir/sweep.json``."""
+    from visnav.experiments.configs import config_dict  # noqa: PLC0415
+
+    cfg.validate()
+    root = Path(out_dir)
+    say = Progress("sweep", enabled=progress)
+    t0 = time.perf_counter()
+    code = code_version()
+    try:
+        before = json.loads((root / SWEEP_FILE).read_text()).get("tasks", {})
+    except (OSError, ValueError, AttributeError):
+        before = {}
+    tasks = {}
+    for name, config in cfg.task_configs().items():
+        tree = config_dict(config)
+        rec = {"stage": cfg.stage, "config_type": f"{type(config).__module__}:{type(config).__qualname__}",
+               "config": tree, "status": "to run"}
+        old = before.get(name) or {}
+        if old.get("status") in ("done", "reused") and done_before(root / name, cfg.stage, tree, code, old.get("code")):
+            rec.update(status="reused", code=code, summary=old.get("summary"), wall_time_s=old.get("wall_time_s"))
+        tasks[name] = rec
+
+    def record():
+        write_json(root / SWEEP_FILE, {"stage": cfg.stage, "backend": cfg.backend, "code": code,
+                                       "tasks": {n: {k: v for k, v in t.items() if k != "config"} for n, t in tasks.items()},
+                                       "table": _table(root, tasks), "wall_time_s": time.perf_counter() - t0})
+
+    todo = [n for n, t in tasks.items() if t["status"] == "to run"]
+    say(f"{len(tasks)} tasks of {cfg.stage}: {len(tasks) - len(todo)} kept from before, {len(todo)} to run "
+        f"on {cfg.backend}")
+    workers = cfg.workers or os.cpu_count() or 1
+    # the backend first: a cluster that does not answer is an error before anything is written
+    with executor(cfg.backend, workers, cfg.address or None) if todo else contextlib.nullcontext() as pool:
+        root.mkdir(parents=True, exist_ok=True)
+        record()
+        if todo:
+            with say.bar(len(todo), "tasks") as bar:
+                running = {pool.submit(run_task, cfg.stage, tasks[n]["config_type"], tasks[n]["config"],
+                                       str(root / n)): n for n in todo}
+                for n in todo:
+                    tasks[n]["status"] = "running"
+                record()
+                for fut in cf.as_completed(running):
+                    n = running[fut]
+                    try:
+                        tasks[n].update(fut.result(), code=code)
+                    except Exception as exc:  # noqa: BLE001 - a worker that died
+                        tasks[n].update(status="failed", error=f"{type(exc).__name__}: {exc}")
+                    bar.step(f"{n}: {tasks[n]['status']} ({tasks[n].get('summary') or tasks[n].get('error')})")
+                    record()
+    record()
+    return json.loads((root / SWEEP_FILE).read_text())
+
+
+def _table(root: Path, tasks: dict) -> list[dict]:
+    """One row per finished task: its world and the headline metrics of its result."""
+    rows = []
+    for name, t in tasks.items():
+        if t["status"] not in ("done", "reused"):
+            continue
+        try:
+            env = json.loads((root / name / "result.json").read_text())
+        except (OSError, ValueError):
+            continue
+        rows.append({"task": name, "layout": t["config"]["layout"], "seed": t["config"]["seed"],
+                     **_headline(env.get("metrics") or {})})
+    return rows

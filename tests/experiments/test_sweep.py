@@ -1,0 +1,49 @@
+"""``visnav sweep``: one stage over several worlds as tasks, the same results on
+the local process pool and on a Dask cluster started by the test, resumable."""
+
+import json
+
+import pytest
+
+from visnav.errors import InvalidInputError
+from visnav.experiments.sweep import SweepConfig, sweep
+
+
+def _metrics(root, task):
+    m = json.loads((root / task / "result.json").read_text())["metrics"]
+    m.pop("versions", None)
+    return m
+
+
+def test_a_sweep_gives_the_same_results_on_both_backends_and_resumes(gl_backend, tmp_path, monkeypatch):
+    import visnav.experiments.sweep as sw
+
+    cfg = SweepConfig(stage="world show", layouts=("lab-open",), seeds=(1, 2), workers=2,
+                      overrides=("robot.camera.width=160", "robot.camera.height=120"))
+    local = sweep(cfg, tmp_path / "local", progress=False)
+    dask = sweep(SweepConfig(**{**cfg.__dict__, "backend": "dask"}), tmp_path / "dask", progress=False)
+    assert set(local["tasks"]) == {"lab-open-1", "lab-open-2"}
+    assert all(t["status"] == "done" for r in (local, dask) for t in r["tasks"].values())
+    for task in local["tasks"]:
+        assert _metrics(tmp_path / "local", task) == _metrics(tmp_path / "dask", task)
+        assert _metrics(tmp_path / "local", task)["intrinsics"]["width"] == 160  # the task settings reached it
+    assert local["table"] == dask["table"] and {r["seed"] for r in local["table"]} == {1, 2}
+    # the same code again: both tasks are kept; one task's result gone: only it runs again
+    monkeypatch.setattr(sw, "code_version", lambda: "commit-under-test")
+    sweep(cfg, tmp_path / "again", progress=False)
+    (tmp_path / "again" / "lab-open-2" / "result.json").unlink()
+    again = sweep(cfg, tmp_path / "again", progress=False)
+    assert again["tasks"]["lab-open-1"]["status"] == "reused" and again["tasks"]["lab-open-2"]["status"] == "done"
+
+
+def test_a_sweep_refuses_what_it_cannot_run():
+    with pytest.raises(InvalidInputError, match="unknown stage"):
+        SweepConfig(stage="fly", layouts=("lab-open",), seeds=(1,)).validate()
+    with pytest.raises(InvalidInputError, match="no world to sweep"):
+        SweepConfig(stage="eval vpr", layouts=("lab-open",), seeds=(1,)).validate()
+    with pytest.raises(InvalidInputError, match="sets layout and seed itself"):
+        SweepConfig(stage="world show", layouts=("lab-open",), seeds=(1,), overrides=("seed=3",)).validate()
+    with pytest.raises(InvalidInputError, match="unknown layout"):
+        SweepConfig(stage="world show", layouts=("moon",), seeds=(1,)).validate()
+    with pytest.raises(InvalidInputError, match="--layouts and --seeds"):
+        SweepConfig(stage="world show").validate()
