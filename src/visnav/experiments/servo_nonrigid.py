@@ -557,6 +557,29 @@ def klt_tracks(frames: list[np.ndarray]) -> list[np.ndarray]:
     return [T[k].astype(float) for k in range(len(T)) if alive[k]]
 
 
+def curve_observations(desired: list[SpaceTimeCurve], current: list[SpaceTimeCurve], pairs, K: np.ndarray,
+                       margin_px: float = 100.0) -> list[PlaneObservation]:
+    """One plane observation per identified pair ``(i, j)`` of desired and
+    current curves: the homography of the curves without correspondences
+    (:func:`~visnav.geometry.contour.homography_from_curves`), made
+    Euclidean with ``K`` (3, 3), and the desired samples with their images
+    under it (normalised coordinates). A pair whose homography cannot be
+    fitted is left out."""
+    Kinv = np.linalg.inv(K)
+    obs = []
+    for i, j in pairs:
+        try:
+            fit = homography_from_curves(desired[i].points, current[j].points)
+        except DegenerateGeometryError:
+            continue
+        a = desired[i].points
+        b = np.c_[a, np.ones(len(a))] @ fit.H.T
+        obs.append(PlaneObservation(normalize_homography(Kinv @ fit.H @ K, positive_det=True),
+                                    np.c_[a, np.ones(len(a))] @ Kinv.T,
+                                    np.c_[b[:, :2] / b[:, 2:3], np.ones(len(a))] @ Kinv.T, 0.0, margin_px))
+    return obs
+
+
 def rendered_estimation(starts: dict, *, hz: float = 50.0, scene: NonRigidScene | None = None) -> dict:
     """The relative pose of the goal view from a start view, estimated from
     rendered frames tracked with KLT (the App. A pipeline up to the
@@ -586,15 +609,7 @@ def rendered_estimation(starts: dict, *, hz: float = 50.0, scene: NonRigidScene 
             current, c_tracks = view(start, 0.73)  # another instant: the points are elsewhere on their curves
             T_rel = np.linalg.inv(start) @ goal  # X_cur = R X_goal + t
             R_true, t_true = T_rel[:3, :3], T_rel[:3, 3]
-            obs = []
-            for i, j in identify_curves(desired, current):
-                fit = homography_from_curves(desired[i].points, current[j].points)
-                H = normalize_homography(Kinv @ fit.H @ K, positive_det=True)
-                a = desired[i].points
-                b = (np.c_[a, np.ones(len(a))] @ fit.H.T)
-                m_goal = np.c_[a, np.ones(len(a))] @ Kinv.T
-                m_cur = np.c_[b[:, :2] / b[:, 2:3], np.ones(len(a))] @ Kinv.T
-                obs.append(PlaneObservation(H, m_goal, m_cur, 0.0, 100.0))
+            obs = curve_observations(desired, current, identify_curves(desired, current), K)
             res = {"curves_tracked": [len(desired), len(current)], "curves_matched": len(obs)}
             if len(obs) >= 1:
                 H, _ = robust_homography(obs)
@@ -774,17 +789,7 @@ def rendered_servo(cfg: RenderedServoConfig, scene: NonRigidScene | None = None,
                     if err < cfg.converge_px:
                         break
                     if method == "space-time":
-                        obs = []
-                        for i, j in pairs:
-                            try:
-                                fit = homography_from_curves(desired[i].points, current[j].points)
-                            except DegenerateGeometryError:
-                                continue
-                            a = desired[i].points
-                            b = np.c_[a, np.ones(len(a))] @ fit.H.T
-                            obs.append(PlaneObservation(normalize_homography(Kinv @ fit.H @ K, positive_det=True),
-                                                        np.c_[a, np.ones(len(a))] @ Kinv.T,
-                                                        np.c_[b[:, :2] / b[:, 2:3], np.ones(len(a))] @ Kinv.T, 0.0, 100.0))
+                        obs = curve_observations(desired, current, pairs, K)
                         if not obs:
                             lost = True
                             break
