@@ -113,6 +113,7 @@ def test_bench_memory_small(tmp_path, gl_backend):
         row = res["sizes"][n]
         assert row["exact"]["recall@1"] >= row["hnsw"]["recall@1"] - 0.2
         assert row["exact"]["ms_per_query_median"] > 0 and row["hybrid_ms_per_query_median"] > 0
+        assert row["sequence_ms_per_frame_median"] > 0
         for kind in ("exact", "hnsw"):  # the latency's two parts
             r = row[kind]
             assert r["descriptor_ms_median"] > 0 and r["search_ms_median"] >= 0

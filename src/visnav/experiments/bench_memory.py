@@ -12,6 +12,10 @@ memory size (default 100, 1 000 and 10 000 views) it measures, per query:
   ties), with ``recall_difference`` = exact - hnsw;
 * ``hybrid_ms``: the full default localization (shortlist of 50 by the
   HNSW index and the visual words, plus ORB re-ranking);
+* ``sequence_ms``: one frame of the sequence matcher
+  (:class:`~visnav.appearance.sequence.SequenceMatcher`, 20 frames, 5
+  speeds) over the whole-image similarities to every view (the exact
+  search's dot products included);
 * bytes per view: the PNG and each derived array as stored, and the HNSW
   index's resident size.
 """
@@ -27,6 +31,7 @@ from visnav.appearance.global_descriptor import global_descriptor
 from visnav.appearance.index import ExactIndex, HNSWIndex
 from visnav.appearance.landmarks import extract_landmarks
 from visnav.appearance.retrieval import HybridConfig, HybridRetrieval, local_features
+from visnav.appearance.sequence import SequenceMatcher
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, versions, write_json
 from visnav.experiments.eval_localization import correct_views
@@ -160,13 +165,20 @@ def bench_memory(json_path, *, sizes=(100, 1000, 10000), queries: int = 200, see
             sub.rank(im)
             th.append((time.perf_counter() - ts) * 1000)
         row["hybrid_ms_per_query_median"] = float(np.median(th))
+        # the sequence matcher on the similarities to every view, after 20 frames (a full sequence)
+        matcher, ts_seq = SequenceMatcher(n), []
+        for k in range(40):
+            ts = time.perf_counter()
+            matcher.update(D[:n] @ D[k % n])
+            ts_seq.append((time.perf_counter() - ts) * 1000)
+        row["sequence_ms_per_frame_median"] = float(np.median(ts_seq[20:]))
         # HNSW keeps the float32 vector and about 2 M neighbour ids (int32) per node at level 0
         row["hnsw_index_bytes_per_view"] = int(D.shape[1] * 4 + 2 * 32 * 4)
         results[str(n)] = row
         say(f"{n} views: exact {row['exact']['ms_per_query_median']:.2f} ms recall {row['exact']['recall@1']:.3f}; "
             f"hnsw {row['hnsw']['ms_per_query_median']:.2f} ms (search {row['hnsw']['search_ms_median']:.2f}) "
             f"recall {row['hnsw']['recall@1']:.3f}; "
-            f"hybrid {row['hybrid_ms_per_query_median']:.1f} ms")
+            f"hybrid {row['hybrid_ms_per_query_median']:.1f} ms; sequence {row['sequence_ms_per_frame_median']:.1f} ms")
     payload = {
         "sizes": results,
         "bytes_per_view": {"png": sample_png, **sample_arrays, "total": sample_png + sum(sample_arrays.values())},
