@@ -110,7 +110,7 @@ def test_corridor_vpr_report(tmp_path):
     m = res["methods"]
     assert set(m) == set(methods) and res["default"] == "hybrid"
     for name, r in m.items():
-        assert set(r) == {"recall@1", "recall@5", "pr_auc", "ms_per_query"}
+        assert {"recall@1", "recall@5", "pr_auc", "ms_per_query", "per_query"} <= set(r)
         assert r["recall@1"] > 5 / 111 * 3, name  # well above chance (5 matches among 111)
         assert r["recall@5"] >= r["recall@1"]
     assert m["global"]["recall@1"] > m["correlation"]["recall@1"]
