@@ -194,9 +194,11 @@ def _add_evals(sub) -> None:
     _cfg(en, "--destinations", "destinations", type=int, help="destination views (default 8, as Table 4.1)")
     _cfg(en, "--starts", "starts_per_destination", type=int, help="starts per destination (default 10, as Table 4.1)")
     _cfg(en, "--missions", "missions", type=int, help="long missions between places (default 4)")
-    _cfg(en, "--servo", "navigation.servo", choices=("visnav", "thesis"),
+    _cfg(en, "--servo", "navigation.servo", choices=("visnav", "thesis", "essential"),  # navigator.SERVOS
          help="visnav: the memory's retrieval and floor registration on the goal view (default); thesis: KPCA "
-              "retrieval, then the image homography to the goal view, decomposed, drives the unicycle law")
+              "retrieval, then the image homography to the goal view, decomposed, drives the unicycle law; "
+              "essential: as thesis, with the goal measured by the essential matrix and the goal scene's "
+              "triangulated structure")
     _cfg(en, "--compare", "compare", metavar="RESULT",
          help="another eval navigation result (folder or result.json) on the same world and protocol, e.g. with "
               "the other --servo: drawn beside this run in table_4_1.png")

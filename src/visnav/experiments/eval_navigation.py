@@ -38,8 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
-from visnav.errors import InvalidInputError
+from visnav.errors import DegenerateGeometryError, InvalidInputError
 from visnav.experiments.common import Progress, TruthRecorder, check_world, prepare_out_dir, versions, write_json
+from visnav.geometry.epipolar import choose_model
 from visnav.geometry.pose import relative
 from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
@@ -51,7 +52,8 @@ from visnav.sim.oracle import Oracle
 from visnav.sim.robot import SimRobot
 from visnav.sim.world import PERSON_RADIUS, SimWorld
 
-__all__ = ["NavigationEvalConfig", "eval_navigation", "open_eval_memory", "goal_reachability", "first_view_per_place", "pick_destinations", "pick_starts", "score_run"]
+__all__ = ["NavigationEvalConfig", "eval_navigation", "open_eval_memory", "goal_reachability", "goal_scene_model",
+           "first_view_per_place", "pick_destinations", "pick_starts", "scene_comparison", "score_run"]
 
 SUCCESS_MM, SUCCESS_DEG = 100.0, 10.0
 
@@ -168,6 +170,63 @@ def pick_destinations(exp: VisualExperience, world: SimWorld, oracle: Oracle, ba
     return [ok[k] for k in chosen]
 
 
+def goal_scene_model(exp: VisualExperience, localizer: Localizer, vid: int, radius_m=(0.3, 1.2),
+                     heading_deg: float = 30.0) -> dict:
+    """Whether view ``vid`` shows one plane or a scene in depth, as Torr's
+    GRIC judges it (:func:`visnav.geometry.epipolar.choose_model`) on the
+    stored matches between the view and each stored view taken at the same
+    tilt ``radius_m`` (m) from it and looking within ``heading_deg`` of its
+    direction (odometry poses and head angles; no ground truth). ``{"pairs":
+    views compared, "essential": pairs GRIC gave the essential matrix,
+    "homography": pairs it gave the homography, "model": "essential" when
+    at least half of the decided pairs chose it, "homography" otherwise,
+    None with no decided pair}``."""
+    i = exp.info(vid)
+    p, h = np.asarray(i["odom_pose"], float), float(i["odom_pose"][2] + i["pan_rad"])
+    counts = {"pairs": 0, "essential": 0, "homography": 0}
+    for o in exp.view_ids:
+        j = exp.info(o)
+        if o == vid or abs(j["tilt_rad"] - i["tilt_rad"]) > 1e-3:
+            continue
+        q = np.asarray(j["odom_pose"], float)
+        d = float(np.hypot(*(q[:2] - p[:2])))
+        if not (radius_m[0] <= d <= radius_m[1]) or abs(math.remainder(q[2] + j["pan_rad"] - h, 2 * math.pi)) > math.radians(heading_deg):
+            continue
+        counts["pairs"] += 1
+        a, b = localizer.matched_pixels(vid, exp.view(o).image)
+        if len(a) < 8:
+            continue
+        try:
+            counts[choose_model(a, b, exp.intrinsics.K).model] += 1
+        except DegenerateGeometryError:
+            continue
+    decided = counts["essential"] + counts["homography"]
+    counts["model"] = None if decided == 0 else ("essential" if 2 * counts["essential"] >= decided else "homography")
+    return counts
+
+
+def scene_comparison(cases: list[dict], compared: dict | None) -> dict | None:
+    """This run against ``compared`` (:func:`load_comparison`) on the
+    destinations whose ``scene`` GRIC called non-planar and on the others:
+    runs, successes and the mean of the destinations' mean errors of each."""
+    if compared is None:
+        return None
+    other = {c["destination"]: c for c in compared["cases"]}
+    out = {}
+    for model in ("essential", "homography", None):
+        mine = [c for c in cases if (c.get("scene") or {}).get("model") == model]
+        if not mine:
+            continue
+        theirs = [other[c["destination"]] for c in mine]
+
+        def row(cs):
+            return {"destinations": [c["destination"] for c in cs], "runs": int(sum(c["runs"] for c in cs)),
+                    "successes": int(sum(c["successes"] for c in cs)),
+                    "translational_error_mm_mean": float(np.mean([c["translational_error_mm_mean"] for c in cs]))}
+        out[model or "undecided"] = {"this": row(mine), "compared": row(theirs)}
+    return out
+
+
 def pick_starts(world: SimWorld, oracle: Oracle, goal_base: np.ndarray, goal_cam_heading: float, n: int,
                 rng: np.random.Generator, distance_m=(0.8, 1.0), clearance_m: float = 0.35) -> list[tuple]:
     """Start base poses for one destination (the protocol's item 3). With a
@@ -229,7 +288,8 @@ def _run_mission(world: SimWorld, oracle: Oracle, localizer: Localizer, cfg: Nav
            "collisions": bumps, "reason": res.reason, "believed_reached": res.reached, **reach,
            "relocalizations": res.relocalizations, "blocked_edges": res.blocked_edges, "corrections": res.corrections,
            "rejected_corrections": res.rejected_corrections, "avoidances": res.avoidances,
-           "feedback_iterations": res.feedback_iterations, "plan": res.plan, "checkpoints": res.checkpoints,
+           "feedback_iterations": res.feedback_iterations, "goal_measurements": res.goal_measurements,
+           "plan": res.plan, "checkpoints": res.checkpoints,
            "path_length_m": res.path_length_m, "sim_time_s": res.time_s, "wall_time_s": res.wall_time_s,
            "true_path": robot.path}
     say(f"{label}: {sc['translational_error_mm']:.1f} mm, {sc['rotational_error_deg']:.2f} deg, "
@@ -343,7 +403,7 @@ def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_d
         cases.append({"destination": vid, "runs": len(rs), "successes": int(sum(r["success"] for r in rs)),
                       "translational_error_mm_mean": float(np.mean([r["translational_error_mm"] for r in rs])) if rs else None,
                       "rotational_error_deg_mean": float(np.mean([r["rotational_error_deg"] for r in rs])) if rs else None,
-                      "goal_pose": base_truth[vid].tolist()})
+                      "goal_pose": base_truth[vid].tolist(), "scene": goal_scene_model(exp, localizer, vid)})
 
     missions = _long_missions(world, oracle, exp, cfg, base_truth, dests, rng, run)  # place to far place
     bar.close()
@@ -374,6 +434,8 @@ def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_d
         "servo": cfg.navigation.servo,
         #: the run given by ``compare`` (same world, destinations and starts), as drawn in table_4_1.png
         "compared": compared,
+        #: this run and the compared one on the destinations GRIC calls non-planar ("essential") and planar
+        "by_scene": scene_comparison(cases, compared),
         "runs": runs,
         "wall_time_s": time.perf_counter() - t_wall,
         "versions": versions(),

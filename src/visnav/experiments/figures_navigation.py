@@ -71,7 +71,14 @@ def plot_navigation(world, exp, result: dict, base_truth: dict, out: Path) -> li
 
 #: how the figures name the navigator's servo modes (NavigationConfig.servo)
 SERVO_LABELS = {"visnav": "visnav (hybrid retrieval, floor registration)",
-                "thesis": "the thesis's method (KPCA retrieval, image homography)"}
+                "thesis": "the thesis's method (KPCA retrieval, image homography)",
+                "essential": "KPCA retrieval, essential matrix and triangulated scene"}
+
+
+def _scene_tag(case: dict) -> str:
+    """A destination's scene as GRIC judged it (``case["scene"]``), for a tick label."""
+    model = (case.get("scene") or {}).get("model")
+    return "" if model is None else "\n" + model[0].upper()
 
 
 def plot_table_4_1(result: dict, path: Path) -> Path:
@@ -101,8 +108,8 @@ def plot_table_4_1(result: dict, path: Path) -> Path:
         a.set_yscale("log")  # millimetres and metres on one axis: a missed goal does not flatten the rest
         a.yaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
         a.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
-        a.set_xticks(x, [f"{c['destination']}\n{c['successes']}/{c['runs']}" for c in cases], fontsize=7)
-        a.set_xlabel("destination view (successes/runs of this run)")
+        a.set_xticks(x, [f"{c['destination']}\n{c['successes']}/{c['runs']}{_scene_tag(c)}" for c in cases], fontsize=7)
+        a.set_xlabel("destination view (successes/runs of this run; GRIC's model of its scene: E in depth, H planar)")
     handles, labels = a1.get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=7, frameon=False)
     fig.suptitle("Table 4.1 protocol: starts 80-100 cm from each destination", fontsize=10)

@@ -43,7 +43,7 @@ import numpy as np
 from visnav.control.laws import law_3d, law_ibvs
 from visnav.errors import DegenerateGeometryError, InvalidInputError
 from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
-from visnav.geometry.epipolar import choose_model
+from visnav.geometry.epipolar import choose_model, triangulate
 from visnav.geometry.homography import decompose, select_by_normal_prior, select_by_previous
 from visnav.geometry.rotation import angle_axis_from_matrix
 from visnav.sim.camera_sim import FreeCamera, look_at
@@ -85,10 +85,7 @@ def _triangulated_depths(K: np.ndarray, R: np.ndarray, t_unit: np.ndarray, a: np
     """Depths (N,) of the matches in the goal view ``a`` and the current
     view ``b`` (px) for the pose ``X_cur = R X_goal + t_unit`` (a unit
     baseline): ``(Z_goal, Z_cur)``."""
-    P0 = K @ np.hstack([np.eye(3), np.zeros((3, 1))])
-    P1 = K @ np.hstack([R, t_unit.reshape(3, 1)])
-    X = cv2.triangulatePoints(P0, P1, a.T.astype(np.float64), b.T.astype(np.float64))
-    X = (X[:3] / X[3]).T
+    X = triangulate(K, R, t_unit, a, b)
     return X[:, 2], (X @ R.T + t_unit)[:, 2]
 
 

@@ -34,8 +34,8 @@ from visnav.geometry.estimation import _collinear, estimate_homography, seed_rob
 from visnav.geometry.ground import camera_motion_from_ground_pose
 from visnav.geometry.rotation import skew
 
-__all__ = ["EssentialFit", "estimate_essential", "sampson_distance", "epipolar_support", "gric", "ModelChoice",
-           "choose_model"]
+__all__ = ["EssentialFit", "estimate_essential", "triangulate", "sampson_distance", "epipolar_support", "gric",
+           "ModelChoice", "choose_model"]
 
 
 @dataclass(frozen=True)
@@ -84,6 +84,20 @@ def estimate_essential(pts_ref, pts_cur, K, *, threshold_px: float = 1.0, confid
     return EssentialFit(E, R, t.ravel() / max(np.linalg.norm(t), 1e-12), inl, int(n_front))
 
 
+def triangulate(K, R, t, pts_ref, pts_cur) -> np.ndarray:
+    """Points (N, 3) in the reference camera's frame (units of ``t``) from
+    matches ``pts_ref`` -> ``pts_cur`` (N, 2) px of one camera ``K`` (3, 3)
+    whose views are related by ``X_cur = R X_ref + t`` (linear DLT,
+    :func:`cv2.triangulatePoints`; Hartley and Zisserman Sect. 12.2). A point
+    at infinity (homogeneous weight ~0) comes back with very large
+    coordinates; callers check depths."""
+    a, b = _pts(pts_ref, "pts_ref"), _pts(pts_cur, "pts_cur")
+    K = np.asarray(K, float)
+    Xh = cv2.triangulatePoints(K @ np.eye(3, 4), K @ np.column_stack([np.asarray(R, float), np.asarray(t, float)]),
+                               a.T, b.T)
+    return (Xh[:3] / np.where(np.abs(Xh[3]) < 1e-12, 1e-12, Xh[3])).T
+
+
 def sampson_distance(F, pts_ref, pts_cur) -> np.ndarray:
     """First-order geometric distance to the epipolar constraint ``x_cur^T F x_ref = 0`` (pixels), shape (N,)."""
     a, b = _pts(pts_ref, "pts_ref"), _pts(pts_cur, "pts_cur")
@@ -123,8 +137,7 @@ def epipolar_support(pts_view, pts_query, K, ground_pose, height_m: float, tilt_
     if not ok.any():
         return 0
     # view camera b = reference (identity), query camera a: X_a = R X_b + t
-    Xh = cv2.triangulatePoints(K @ np.eye(3, 4), K @ np.column_stack([R, t]), pv[ok].T, pq[ok].T)
-    Xb = (Xh[:3] / np.where(np.abs(Xh[3]) < 1e-12, 1e-12, Xh[3])).T
+    Xb = triangulate(K, R, t, pv[ok], pq[ok])
     za, zb = (Xb @ R.T + t)[:, 2], Xb[:, 2]
     return int(((za > 0.1) & (za < 20) & (zb > 0.1) & (zb < 20)).sum())
 

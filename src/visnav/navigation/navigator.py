@@ -68,13 +68,16 @@ from visnav.geometry.epipolar import epipolar_support
 from visnav.geometry.pose import compose, inverse, relative, wrap_angle
 from visnav.localization import Localizer
 from visnav.memory.experience import METHODS, VisualExperience
-from visnav.navigation.view_servo import HomographyGoal, ViewServoConfig
+from visnav.navigation.view_servo import EssentialGoal, HomographyGoal, ViewServoConfig
 from visnav.planning import checkpoints as plan_checkpoints
 from visnav.planning import view_path
 from visnav.robot import Frame, Robot
 from visnav.vision.birdseye import BirdsEye, BirdsEyeConfig, FloorMatcher, FloorRegistration
 
 __all__ = ["NavigationConfig", "NavigationResult", "Navigator", "navigate", "PoseFix", "UNREACHABLE"]
+
+#: the navigator's final-approach servos (NavigationConfig.servo)
+SERVOS = ("visnav", "thesis", "essential")
 
 #: how a mission's reason begins when no way to the goal is left (the robot stops where it is)
 UNREACHABLE = "the goal cannot be reached now"
@@ -155,9 +158,11 @@ class NavigationConfig:
     max_time_s: float = 300.0
     birdseye: BirdsEyeConfig = field(default_factory=BirdsEyeConfig)
     #: how the robot retrieves its place and servos onto the goal: "visnav" (the memory's retrieval method and
-    #: floor registration on the goal view) or "thesis" (the thesis's pipeline: ``thesis_retrieval``, then the
-    #: image homography to the goal view, its decomposition and the unicycle law, ``thesis_servo``); see
-    #: Navigator._feedback_thesis
+    #: floor registration on the goal view), "thesis" (the thesis's pipeline: ``thesis_retrieval``, then the
+    #: image homography to the goal view, its decomposition and the unicycle law, ``thesis_servo``) or
+    #: "essential" (the same with the goal measured by the essential matrix and the goal scene's triangulated
+    #: structure, :class:`~visnav.navigation.view_servo.EssentialGoal`, for goal views that are not one plane);
+    #: see Navigator._feedback_thesis
     servo: str = "visnav"
     thesis_retrieval: str = "kpca"
     thesis_servo: ViewServoConfig = field(default_factory=lambda: ViewServoConfig(
@@ -165,8 +170,8 @@ class NavigationConfig:
 
     def validate(self) -> None:
         self.echo_memory.validate()
-        if self.servo not in ("visnav", "thesis"):
-            raise InvalidInputError(f"servo must be 'visnav' or 'thesis', got {self.servo!r}")
+        if self.servo not in SERVOS:
+            raise InvalidInputError(f"servo must be one of {', '.join(SERVOS)}, got {self.servo!r}")
         if self.thesis_retrieval not in METHODS:
             raise InvalidInputError(f"thesis_retrieval must be one of {', '.join(METHODS)}, got {self.thesis_retrieval!r}")
         if self.thesis_servo.plane != "wall":
@@ -222,6 +227,9 @@ class NavigationResult:
     final_goal_in_base: list = field(default_factory=list)
     #: the views of the goal's place that fixed the final servo, in the order first used
     goal_anchors_used: list = field(default_factory=list)
+    #: servo "essential": the final approach's frames measured by each route of EssentialGoal
+    #: ("essential", "structure", "none")
+    goal_measurements: dict = field(default_factory=dict)
     #: (t, x_M, y_M, theta_M, phase) along the way
     trace: list = field(default_factory=list)
 
@@ -378,7 +386,7 @@ class Navigator:
         for pan_deg in cfg.look_around_deg:
             self.robot.set_pan_tilt(math.radians(pan_deg), tilt)
             frame = self.robot.capture()
-            loc = self.localizer.localize(frame.image, method=cfg.thesis_retrieval if cfg.servo == "thesis" else None)
+            loc = self.localizer.localize(frame.image, method=cfg.thesis_retrieval if cfg.servo != "visnav" else None)
             qf = None
             for vid in loc.candidates[: cfg.candidates]:
                 fix = self.register(int(vid), frame)
@@ -776,7 +784,7 @@ class Navigator:
                 return "blocked on the way"
             self._trace(res, "feed-forward")
         # ---- to within reach of the goal, then feedback on it
-        if cfg.servo == "thesis":
+        if cfg.servo != "visnav":
             return self._feedback_thesis(goal, goal_M, res, t_end)
         return self._feedback(goal, goal_M, res, t_end)
 
@@ -866,16 +874,24 @@ class Navigator:
         believed measurements, the robot is lost by :meth:`_lost` (the
         mission relocalizes), and the sonar and bump safety. It stops on a
         believed measurement whose matched features move less than 1 px from
-        the goal view's, or that is within ``thesis_servo``'s stop tolerances."""
+        the goal view's, or that is within ``thesis_servo``'s stop tolerances.
+        With ``servo="essential"`` the measurement is :class:`EssentialGoal`'s
+        (the essential matrix, then PnP on the goal scene's triangulated
+        structure) and all the rest is the same."""
         cfg, sc = self.cfg, self.cfg.thesis_servo
         info = self.exp.info(goal)
         goal_pan, goal_tilt = float(info["pan_rad"]), float(info["tilt_rad"])
-        meter = HomographyGoal(self.robot, self.exp.view(goal).image, sc, goal_pan, goal_tilt,
-                               matches=lambda image: self.localizer.matched_pixels(goal, image))
+        matches = lambda image: self.localizer.matched_pixels(goal, image)  # noqa: E731
+        if cfg.servo == "essential":
+            meter = EssentialGoal(self.robot, sc, goal_pan, goal_tilt, matches)
+            res.goal_measurements = meter.models  # counted as the approach goes
+        else:
+            meter = HomographyGoal(self.robot, self.exp.view(goal).image, sc, goal_pan, goal_tilt, matches=matches)
         steer = UnicycleServo(sc.gains, *self.robot.max_speed)
         self._target_M = goal_M[:2]
         g = relative(self.pose_M(), goal_M)  # from the fix until the first homography
-        self._say(f"servoing on view {goal} by its image homography from {math.hypot(g[0], g[1]):.2f} m, "
+        how = "essential matrix" if cfg.servo == "essential" else "image homography"
+        self._say(f"servoing on view {goal} by its {how} from {math.hypot(g[0], g[1]):.2f} m, "
                   f"{math.degrees(g[2]):.0f} deg (the goal view's head at {math.degrees(goal_pan):.0f} deg)")
         self.robot.set_pan_tilt(self._pan_toward(g[2] + goal_pan, 0.0), goal_tilt)
         self._mark_fix()
@@ -913,7 +929,7 @@ class Navigator:
             if not self._drive(v, w, res):
                 return "blocked at the goal"
             self._trace(res, "feedback")
-        return f"the homography servo did not converge in {sc.max_iterations} periods"
+        return f"the {cfg.servo} servo did not converge in {sc.max_iterations} periods"
 
     def _feedback_command(self, g: np.ndarray, steer: UnicycleServo) -> tuple[float, float]:
         """(v, omega) toward the goal pose ``g`` (3,) in the base frame.

@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from visnav.control.unicycle import (
@@ -45,14 +46,15 @@ from visnav.control.unicycle import (
     select_planar_solution,
 )
 from visnav.errors import DegenerateGeometryError, InvalidInputError
-from visnav.geometry.estimation import HomographyFit, estimate_homography
-from visnav.geometry.homography import decompose
+from visnav.geometry.epipolar import choose_model, triangulate
+from visnav.geometry.estimation import HomographyFit, estimate_homography, seed_robust_fit
+from visnav.geometry.homography import HomographySolution, decompose
 from visnav.geometry.pose import compose, inverse, relative, wrap_angle
 from visnav.robot import Robot
 from visnav.vision.birdseye import BirdsEye, FloorMatcher
 from visnav.vision.features import FeatureConfig, detect, match
 
-__all__ = ["HomographyGoal", "ViewServoConfig", "servo_robot_to_view"]
+__all__ = ["EssentialGoal", "HomographyGoal", "ViewServoConfig", "servo_robot_to_view"]
 
 
 @dataclass(frozen=True)
@@ -84,6 +86,16 @@ class ViewServoConfig:
     #: features on the goal walls about 25 % faster (`visnav bench geometry` times these settings)
     features: FeatureConfig = FeatureConfig(max_features=1000, fast_threshold=20)
     fallback: FeatureConfig | None = FeatureConfig(detector="sift", max_features=2000)
+    #: the essential-matrix measurement (:class:`EssentialGoal`): GRIC's noise level (px), the least goal features
+    #: with a triangulated depth that scale an essential matrix or measure by PnP, the least camera baseline (m)
+    #: whose triangulations enter the goal scene's depths, the PnP inlier threshold (px), and how far from planar
+    #: a decomposed motion may be (the camera centre's height change over its displacement; the rotation's tilt, deg)
+    gric_sigma_px: float = 1.0
+    structure_min_points: int = 12
+    structure_baseline_m: float = 0.15
+    pnp_threshold_px: float = 3.0
+    planar_max_rise: float = 0.35
+    planar_max_tilt_deg: float = 6.0
 
 
 def _homography(a: np.ndarray, b: np.ndarray, threshold_px: float, min_inliers: int) -> HomographyFit | None:
@@ -252,6 +264,169 @@ class HomographyGoal:
         if np.linalg.norm(metric) >= max(baseline_m, 0.01) and np.linalg.norm(unit) > 1e-6:
             return float(np.clip(np.linalg.norm(metric) / np.linalg.norm(unit), *self.distance.bounds_m))
         return None
+
+
+class EssentialGoal:
+    """The goal base pose from one frame when the goal view's scene is not
+    one plane (thesis Sect. 4.4): the essential matrix of the matches with
+    the goal view, scaled by the goal scene's triangulated depths, and PnP on
+    those depths where the baseline is too short for an essential matrix.
+    The final approach of the navigator's ``servo="essential"``; one
+    instance serves one approach (it keeps the scene's depths).
+
+    Each :meth:`measure`:
+
+    1. takes the frame's putative matches with the goal view
+       (``matches(image) -> (goal pixels (M, 2), frame pixels (M, 2))``, for
+       example :meth:`visnav.localization.Localizer.matched_pixels`) and lets
+       Torr's GRIC choose between a homography and an essential matrix
+       (:func:`visnav.geometry.epipolar.choose_model`);
+    2. **essential** (``X_cur = R X_goal + t``, ``|t| = 1``,
+       ``cv2.recoverPose``): a motion that is not planar (the camera centre
+       rising more than ``planar_max_rise`` of its displacement, or the
+       rotation tilted more than ``planar_max_tilt_deg``) is refused. The
+       inliers are triangulated with the unit baseline
+       (:func:`~visnav.geometry.epipolar.triangulate`), and the metric
+       baseline ``s`` is the median ratio of the depths already known for
+       the same goal features to these (at least
+       ``structure_min_points``); before any are known, the distance between
+       the cameras that ``goal_hint`` implies, once it is at least
+       ``hint_baseline_m``. Frames with ``s >= structure_baseline_m`` add
+       their depths ``s Z`` to the goal scene's (its structure, in the goal
+       camera's frame);
+    3. **structure** (GRIC chooses the homography: the baseline is short, or
+       the scene is planar after all; or the essential matrix is refused):
+       the goal features with known depths are 3-D points of the goal
+       camera, and ``cv2.solvePnPRansac`` with those points and the frame's
+       pixels gives the metric pose (Hartley and Zisserman Sect. 7.1). An
+       error in the hinted scale scales the structure and so the pose, but
+       not the place where the images coincide, which is the goal;
+    4. the pose (cur_from_goal camera) becomes the goal base pose in the
+       base frame (:func:`~visnav.control.unicycle.goal_pose_in_base`).
+
+    ``robot`` gives the mount and intrinsics; ``goal_pan``, ``goal_tilt``
+    (rad) the goal view's head. :attr:`models` counts the frames measured
+    by each route.
+    """
+
+    def __init__(self, robot: Robot, cfg: ViewServoConfig, goal_pan: float, goal_tilt: float, matches):
+        self.cfg, self.matches = cfg, matches
+        self.mount = robot.camera_mount
+        self.K = np.asarray(robot.intrinsics.K, float)
+        self.T_goal = base_from_camera(self.mount.height_m, self.mount.forward_m, goal_tilt, goal_pan)
+        self.hint_baseline_m = 0.3
+        #: the goal scene: a goal feature's pixel key -> its triangulated depths (m) in the goal camera
+        self.depths: dict[tuple[int, int], list[float]] = {}
+        #: frames measured by each route ("essential", "structure") and not at all ("none")
+        self.models = {"essential": 0, "structure": 0, "none": 0}
+        self.min_inliers = 10**9
+
+    @staticmethod
+    def _keys(a: np.ndarray) -> list[tuple[int, int]]:
+        """A goal feature's key: its pixel to 1/8 px (stored features repeat exactly)."""
+        q = np.round(np.asarray(a, float) * 8).astype(np.int64)
+        return [(int(u), int(v)) for u, v in q]
+
+    def measure(self, frame, goal_hint: np.ndarray | None = None) -> tuple[np.ndarray, float] | None:
+        """``(goal pose (x m, y m, theta rad) in the base frame at the frame's
+        capture, mean image motion (px) of the inliers between the goal view
+        and the frame)``, or None when neither route measures (see the class
+        docs). ``goal_hint`` (3,): where the goal is believed to be (base
+        frame, metric), which scales the first essential matrices."""
+        a, b = self.matches(frame.image)
+        a, b = np.asarray(a, float).reshape(-1, 2), np.asarray(b, float).reshape(-1, 2)
+        T_bc = base_from_camera(self.mount.height_m, self.mount.forward_m, frame.tilt_rad, frame.pan_rad)
+        out = None
+        if len(a) >= 8:
+            keys = self._keys(a)
+            try:
+                choice = choose_model(a, b, self.K, sigma_px=self.cfg.gric_sigma_px)
+            except DegenerateGeometryError:
+                choice = None
+            if choice is not None and choice.model == "essential" and choice.essential is not None:
+                out = self._from_essential(choice.essential, a, b, keys, T_bc, goal_hint)
+                if out is not None:
+                    self.models["essential"] += 1
+            if out is None:
+                out = self._from_structure(a, b, keys, T_bc)
+                if out is not None:
+                    self.models["structure"] += 1
+        if out is None:
+            self.models["none"] += 1
+            return None
+        est, inliers = out
+        self.min_inliers = min(self.min_inliers, int(inliers.sum()))
+        return est, float(np.linalg.norm(a[inliers] - b[inliers], axis=1).mean())
+
+    def _planar(self, R: np.ndarray, t_unit: np.ndarray, T_bc: np.ndarray) -> bool:
+        """Whether ``cur_from_goal`` (R, unit t) is a motion of a robot on the floor."""
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, t_unit
+        Tb = T_bc @ T @ np.linalg.inv(self.T_goal)  # the goal base in the current base (unit translation)
+        rise = abs(Tb[2, 3]) / max(float(np.linalg.norm(Tb[:3, 3])), 1e-9)
+        tilt = math.degrees(math.acos(float(np.clip(Tb[2, 2], -1.0, 1.0))))
+        return rise <= self.cfg.planar_max_rise and tilt <= self.cfg.planar_max_tilt_deg
+
+    def _from_essential(self, e, a, b, keys, T_bc, goal_hint):
+        cfg = self.cfg
+        if not self._planar(e.R, e.t, T_bc):
+            return None
+        idx = np.flatnonzero(e.inliers)
+        X = triangulate(self.K, e.R, e.t, a[idx], b[idx])
+        zg, zc = X[:, 2], (X @ e.R.T + e.t)[:, 2]
+        ok = np.isfinite(zg) & (zg > 1e-3) & (zc > 1e-3) & (zg < 1e3)
+        idx, zg = idx[ok], zg[ok]
+        if len(idx) < 8:
+            return None
+        ratios = [float(np.median(self.depths[keys[i]])) / z for i, z in zip(idx, zg, strict=True) if keys[i] in self.depths]
+        if len(ratios) >= cfg.structure_min_points:
+            s = float(np.median(ratios))
+        elif goal_hint is not None:
+            s = self._hint_baseline(goal_hint, T_bc)
+            if s is None:
+                return None
+        else:
+            return None
+        if s >= cfg.structure_baseline_m:
+            for i, z in zip(idx, zg, strict=True):
+                self.depths.setdefault(keys[i], []).append(s * float(z))
+        inliers = np.zeros(len(a), bool)
+        inliers[idx] = True
+        est = goal_pose_in_base(HomographySolution(e.R, e.t, None), s, T_bc, self.T_goal)
+        return est, inliers
+
+    def _hint_baseline(self, goal_hint: np.ndarray, T_bc: np.ndarray) -> float | None:
+        """The metric distance (m) between the goal camera and the current one
+        that ``goal_hint`` implies, or None under ``hint_baseline_m``."""
+        x, y, th = (float(v) for v in inverse(np.asarray(goal_hint, float)))  # current base in the goal base frame
+        B = np.eye(4)
+        B[:2, :2] = [[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]]
+        B[:2, 3] = (x, y)
+        d = float(np.linalg.norm((np.linalg.inv(self.T_goal) @ B @ T_bc)[:3, 3]))
+        return d if d >= self.hint_baseline_m else None
+
+    def _from_structure(self, a, b, keys, T_bc):
+        cfg = self.cfg
+        idx = [i for i, k in enumerate(keys) if k in self.depths]
+        if len(idx) < cfg.structure_min_points:
+            return None
+        Z = np.array([np.median(self.depths[keys[i]]) for i in idx])
+        rays = np.column_stack([a[idx], np.ones(len(idx))]) @ np.linalg.inv(self.K).T
+        X = rays * Z[:, None]  # the goal features in the goal camera's frame (m)
+        seed_robust_fit()
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(X, b[idx], self.K, None, reprojectionError=cfg.pnp_threshold_px,
+                                                 iterationsCount=200, confidence=0.999, flags=cv2.SOLVEPNP_EPNP)
+        if not ok or inl is None or len(inl) < cfg.structure_min_points:
+            return None
+        inl = inl.ravel()
+        rvec, tvec = cv2.solvePnPRefineLM(X[inl], b[idx][inl], self.K, None, rvec, tvec)
+        R = cv2.Rodrigues(rvec)[0]
+        t = tvec.ravel()
+        if not self._planar(R, t / max(float(np.linalg.norm(t)), 1e-9), T_bc) and np.linalg.norm(t) > 0.02:
+            return None
+        inliers = np.zeros(len(a), bool)
+        inliers[np.asarray(idx)[inl]] = True
+        return goal_pose_in_base(HomographySolution(R, t, None), 1.0, T_bc, self.T_goal), inliers
 
 
 def _pose_gap(a: np.ndarray, b: np.ndarray) -> float:
