@@ -98,6 +98,9 @@ def inputs(tmp_path_factory):
             (d / name / "H1to2p").mkdir()
         else:
             (d / name / "H1to2p").write_text(H12)
+    # learning schedules
+    (d / "schedule-bad.txt").write_text("dim  # the first day\nfog+moved\n")
+    (d / "schedule-empty.txt").write_text("# nothing planned\n\n")
     # config files
     (d / "random.toml").write_bytes(np.random.default_rng(2).bytes(300))
     (d / "unknown-key.toml").write_text("teleport = true\n")
@@ -124,6 +127,7 @@ def _cases():
     evl = ["eval", "localization", "--layout", "lab-open", "--seed", "0", "--out", "{o}"]
     vpr = ["eval", "vpr", "--ref", "{d}/ref", "--query", "{d}/query", "--out", "{o}"]
     hom = ["eval", "homography", "--out", "{o}"]
+    lrn = ["learn", "--layout", "lab-open", "--seed", "0", "--out", "{o}"]
     out = []
     stores = [("mem-no-intrinsics", "intrinsics"), ("mem-meta-not-json", "metadata"), ("mem-text-pose", "x"),
               ("mem-bad-image", "image"), ("mem-inf-edge", "edge"), ("mem-not-sqlite", "not a visnav memory"),
@@ -235,6 +239,16 @@ def _cases():
         ("report-out-is-a-folder", ["report", "{d}/results-ok", "--out", "{d}/empty"], "is a folder"),
         ("servo-nonrigid-slow-camera", ["eval", "servo-nonrigid", "--track-hz", "5", "--out", "{o}"], "track_hz"),
         ("servo-essential-negative-noise", ["eval", "servo-essential", "--noise", "-1", "--out", "{o}"], "noise"),
+        ("eval-navigation-unknown-servo", [*evn, "--memory", "{d}/mem", "--servo", "telepathy"], "invalid choice"),
+        ("learn-no-memory", [*lrn], "--memory"),
+        ("learn-other-world", [*lrn, "--memory", "{d}/mem-corridor"], "was built in corridor seed 2"),
+        ("learn-bad-schedule", [*lrn, "--memory", "{d}/mem", "--schedule", "{d}/schedule-bad.txt"], "line 2"),
+        ("learn-empty-schedule", [*lrn, "--memory", "{d}/mem", "--schedule", "{d}/schedule-empty.txt"],
+         "no condition"),
+        ("learn-missing-schedule", [*lrn, "--memory", "{d}/mem", "--schedule", "{d}/nothing.txt"], "nothing.txt"),
+        ("learn-zero-passes", [*lrn, "--memory", "{d}/mem", "--passes", "0"], "passes"),
+        ("learn-budget-below-one", [*lrn, "--memory", "{d}/mem", "--set", "learning.budget=0.5"], "budget"),
+        ("learn-not-a-store", [*lrn, "--memory", "{d}/mem-not-sqlite"], "not a visnav memory"),
     ]
     return out
 

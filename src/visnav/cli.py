@@ -26,7 +26,7 @@ SUPPRESS = argparse.SUPPRESS
 #: config fields that must be given (by a flag, --config or --set), per stage
 REQUIRED = {
     "teach": ("layout",), "explore": ("layout",), "navigate": ("layout", "memory", "goal"),
-    "world show": ("layout",), "eval navigation": ("layout",), "eval faults": ("layout",), "eval learning": ("layout",), "eval localization": ("layout", "seed"),
+    "world show": ("layout",), "eval navigation": ("layout",), "eval faults": ("layout",), "eval learning": ("layout",), "learn": ("layout", "memory"), "eval localization": ("layout", "seed"),
     "eval homography": ("dataset",), "sweep": ("stage", "layouts", "seeds"),
     "memory close-loops": ("memory",), "memory build-index": ("memory",), "memory check": ("memory",),
 }
@@ -125,6 +125,19 @@ def _add_missions(sub) -> None:
          help="log the mission for the Rerun viewer as it happens (camera, pose on the map, plan, localization): "
               "to a .rrd file, or to a viewer running here; needs pip install 'visnav[rerun]'")
     nv.set_defaults(stage="navigate")
+
+    ln = sub.add_parser("learn", help="passes of navigation missions with selective learning on, each under a "
+                                      "condition of a schedule; writes the learnt memory (the given one is copied)")
+    _cfg(ln, "--memory", "memory", help="memory folder (memory.sqlite + truth.json, from visnav explore)")
+    _cfg(ln, "--layout", "layout", help="world layout: lab-cluttered, lab-open or corridor")
+    _cfg(ln, "--seed", "seed", type=int, help="world seed (same seed, same world)")
+    _cfg(ln, "--passes", "passes", type=int, help="passes (default 7)")
+    _cfg(ln, "--missions", "missions", type=int, help="navigation missions per pass (default 4)")
+    _cfg(ln, "--schedule", "schedule_file", metavar="FILE",
+         help="one condition per line, e.g. dim+moved (words: normal dim warm one-light-off moved person); "
+              "default: a week of lighting, moved furniture and a person")
+    _common(ln, out="folder for result.json and the learnt memory (memory/)", json=False)
+    ln.set_defaults(stage="learn")
 
 
 def _add_memory(sub) -> None:

@@ -236,3 +236,80 @@ def test_a_read_only_memory_refuses_writes_and_build_index_stores_the_models(tmp
         loc8r = Localizer(ro)
         assert loc8r.model("kpca") is ro.stored_model("kpca")  # the stored model, not a new fit
         assert loc8r.learned_vocabulary()[1] == len(ids)
+
+
+def _as_schema_2(path):
+    """Make a store written by this visnav what schema 2 wrote: the same
+    tables without ``view_stats``, and version 2 in its meta table."""
+    import sqlite3
+
+    c = sqlite3.connect(path)
+    c.execute("DROP TABLE view_stats")
+    c.execute("UPDATE meta SET value='2' WHERE key='schema_version'")
+    c.commit()
+    c.close()
+
+
+def test_a_schema_2_store_is_read_as_it_is_read_only_and_migrated_when_opened_for_writing(tmp_path):
+    exp, ids = _build(tmp_path / "m.sqlite")
+    exp.build_index()
+    before = [Localizer(exp).localize(_scene(n, -20, 5)).view_id for n in SOURCES]
+    exp.close()
+    _as_schema_2(tmp_path / "m.sqlite")
+    sha = _sha(tmp_path / "m.sqlite")
+    with VisualExperience.open(tmp_path / "m.sqlite", read_only=True) as old:
+        assert old.db.schema_version == 2 and old.view_ids == ids
+        assert all(s == {"retrieved": 0, "confirmed": 0, "failed": 0, "last_used": 0.0, "origin": "explored"}
+                   for s in old.view_stats().values())
+        assert [Localizer(old).localize(_scene(n, -20, 5)).view_id for n in SOURCES] == before
+        assert old.db.check()["schema_version"] == 2
+    assert _sha(tmp_path / "m.sqlite") == sha  # read-only: not migrated, not touched
+    with VisualExperience.open(tmp_path / "m.sqlite") as exp:
+        assert exp.db.schema_version == 3
+        exp.db.update_view_stats({ids[0]: {"retrieved": 2, "confirmed": 1, "last_used": 5.0}},
+                                 origin={ids[1]: "learnt"})
+        exp.db.update_view_stats({ids[0]: {"retrieved": 1, "failed": 1, "last_used": 3.0}})
+    with VisualExperience.open(tmp_path / "m.sqlite", read_only=True) as again:
+        st = again.view_stats()
+        assert again.db.check()["schema_version"] == 3 and again.view_ids == ids
+        assert st[ids[0]] == {"retrieved": 3, "confirmed": 1, "failed": 1, "last_used": 5.0, "origin": "explored"}
+        assert st[ids[1]]["origin"] == "learnt" and st[ids[2]]["retrieved"] == 0
+        assert [Localizer(again).localize(_scene(n, -20, 5)).view_id for n in SOURCES] == before
+
+
+def test_view_statistics_refuse_bad_input_and_change_nothing(tmp_path):
+    exp, ids = _build(tmp_path / "m.sqlite")
+    for counts, origin in (({10**6: {"retrieved": 1}}, None), ({ids[0]: {"retrieved": -1}}, None),
+                           ({ids[0]: {"liked": 1}}, None), ({}, {ids[0]: "dreamt"})):
+        with pytest.raises(InvalidInputError):
+            exp.db.update_view_stats(counts, origin=origin)
+    assert all(s["retrieved"] == 0 and s["origin"] == "explored" for s in exp.view_stats().values())
+    exp.close()
+
+
+def test_removing_a_view_keeps_the_paths_through_it(tmp_path):
+    """A view in the middle of the chain goes: its two neighbours are joined
+    by a bridging edge whose relative pose is the composition of the two
+    edges it replaces, the planner still finds the way, the localizer no
+    longer answers the removed view, and all of it persists."""
+    exp, ids = _build(tmp_path / "m.sqlite")
+    loc8r = Localizer(exp)
+    assert loc8r.localize(_scene(SOURCES[2], 25)).view_id == ids[5]
+    a, v, b = ids[4], ids[5], ids[6]
+    through = (edge_between(exp.graph, a, v)["length_m"] + edge_between(exp.graph, v, b)["length_m"])
+    exp_pose_v = exp.odometry_pose(v)
+    new = exp.remove_view(v)
+    assert len(new) == 1 and v not in exp.view_ids and v not in exp.graph
+    e = edge_between(exp.graph, a, b)
+    assert e["kind"] == "bridged" and e["length_m"] == pytest.approx(through) and e["info"]["bridged_over"] == v
+    assert e["info"]["via"] == [list(map(float, np.asarray(exp_pose_v)[:2]))]  # the route passes where v was
+    rel = e["rel_pose"] if e["a"] == a else -np.asarray(e["rel_pose"])  # a straight chain: no rotation
+    assert np.allclose(rel, np.asarray(exp.info(b)["odom_pose"]) - np.asarray(exp.info(a)["odom_pose"]), atol=1e-9)
+    assert view_path(exp.graph, ids[0], ids[-1]) == [i for i in ids if i != v]
+    assert loc8r.localize(_scene(SOURCES[2], 25)).view_id == ids[4]  # the other view of that place
+    with pytest.raises(InvalidInputError):
+        exp.remove_view(v)
+    exp.close()
+    with VisualExperience.open(tmp_path / "m.sqlite", read_only=True) as again:
+        assert v not in again.view_ids and view_path(again.graph, ids[0], ids[-1]) == [i for i in ids if i != v]
+        assert again.db.check()["view_stats"] == 0

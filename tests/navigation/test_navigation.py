@@ -492,15 +492,42 @@ def test_selective_learning_keeps_what_it_knows_learns_what_it_gets_wrong_and_re
     assert pos_err < 0.05  # the added view's pose is the registered one
     ik = exp.stored_model("ikpca")
     assert ik is not None and ik.n_samples_seen_ > 0
+    seen = int(ik.n_samples_seen_)
     again_d = learner.observe(frame_at(world, compose(world_from_M, beside_M)), beside_M)
     assert again_d.action == "known" and again_d.retrieved == new  # the memory now answers right there
-    learner.max_views = len(exp)  # the budget reached: a new view is refused
+    assert learner.max_views == int(1.5 * n0)  # the budget counts the explored views only
     far_M = compose(known_M, [0.0, -0.35, -0.35])
-    assert learner.observe(frame_at(world, compose(world_from_M, far_M)), far_M).action == "budget"
-    assert learner.counts == {"known": 2, "unverified": 1, "learnt-added": 1, "budget": 1}
+    far = frame_at(world, compose(world_from_M, far_M))
+    strict = SelectiveLearner(exp, config=LearningConfig(min_interval_s=0.0, place_tolerance_m=0.2, evict=False),
+                              forward_m=robot.camera_mount.forward_m)
+    strict.max_views = len(exp)  # the budget reached: without eviction a new view is refused
+    assert strict.observe(far, far_M).action == "budget" and len(exp) == n0 + 1
+    # with eviction (the default) the new view runs over the budget until settle() evicts the view of least
+    # utility, never a place's last view
+    learner.max_views = len(exp)
+    u = learner.utilities()
+    assert all(0.0 <= x <= 1.0 for x in u.values())
+    places_before = {exp.info(v)["place"] for v in exp.view_ids}
+    d = learner.observe(far, far_M)
+    assert d.action == "learnt-added" and len(exp) == n0 + 2, d
+    assert learner.observe(frame_at(world, compose(world_from_M, compose(far_M, [0.3, 0, 0]))),
+                           compose(far_M, [0.3, 0, 0])).action == "budget"  # the overflow (1 view here) is full
+    u = learner.utilities()
+    per_place = {pl: sum(exp.info(v)["place"] == pl for v in exp.view_ids) for pl in places_before}
+    may_go = [v for v in exp.view_ids if per_place[exp.info(v)["place"]] > 1 and v != d.view_id]  # d: new
+    (gone,) = learner.settle()
+    assert gone == min(may_go, key=lambda v: (u[v], v))  # the least useful view that may go
+    assert len(exp) == n0 + 1 and gone not in exp and d.view_id in exp and learner.evicted == [gone]
+    assert places_before == {exp.info(v)["place"] for v in exp.view_ids}  # every place keeps a view
+    assert learner.counts == {"known": 2, "unverified": 1, "learnt-added": 2, "budget": 1}
+    stats = exp.view_stats()
+    assert stats[new]["origin"] == "learnt" and stats[d.view_id]["origin"] == "learnt"
+    assert stats[again_d.retrieved]["confirmed"] >= 1  # the counts reached the store with the learnt frame
     exp.close()
     with VisualExperience.open(tmp_path / "memory.sqlite", read_only=True) as again:  # the learnt state survives
-        assert len(again) == n0 + 1 and again.stored_model("ikpca").n_samples_seen_ == ik.n_samples_seen_
+        assert len(again) == n0 + 1 and gone not in again
+        assert again.stored_model("ikpca").n_samples_seen_ > seen
+        assert again.view_stats()[d.view_id]["origin"] == "learnt"
     world.close()
 
 
@@ -542,6 +569,47 @@ def test_eval_learning_runs_its_passes_on_a_copy_and_leaves_the_memory_as_it_was
     with VisualExperience.open(tmp_path / "memory-learning" / "memory.sqlite", read_only=True) as copy:
         assert len(copy) == p["views_on"]
     assert (tmp_path / "learning.png").stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_learn_writes_a_learnt_memory_within_its_budget_and_leaves_the_given_one_as_it_was(line_world, tmp_path):
+    """``visnav learn`` for one pass of one mission on the line memory, with
+    the budget at the explored views and a similarity floor that makes
+    every frame a candidate: the learnt memory (schema 3) stays within the
+    budget (a new view evicts one), its truth.json gives a true pose for
+    each view it now holds, the counts of retrievals reached its store, and
+    the given memory's bytes do not change."""
+    import hashlib
+    import json
+
+    from visnav.experiments.eval_learning import LearnConfig, learn
+    from visnav.geometry.pose import compose as comp
+    from visnav.learning import LearningConfig
+
+    world, exp, truth, fronts = line_world
+    mem = exp.db.path.parent
+    fwd = exp.camera_forward_m
+    cams = [comp(truth[v], [fwd, 0.0, exp.info(v)["pan_rad"]]).tolist() for v in exp.view_ids]
+    (mem / "truth.json").write_text(json.dumps({"view_base_pose": [truth[v].tolist() for v in exp.view_ids],
+                                                "view_camera_pose": cams}))
+    before = hashlib.sha256(exp.db.path.read_bytes()).hexdigest()
+    cfg = LearnConfig(layout="lab-open", seed=0, memory=str(mem), passes=1, missions=1, schedule=("warm",),
+                      learning=LearningConfig(budget=1.0, min_similarity=0.99, min_interval_s=1.0))
+    r = learn(cfg, tmp_path, progress=False)
+    (p,) = r["passes"]
+    assert p["condition"] == "warm" and p["navigation_success"] == 1.0
+    assert r["views_start"] == len(exp) == r["budget_views"] and r["views_end"] <= r["budget_views"]
+    assert sum(n for a, n in p["learner"].items() if a.startswith("learnt")) >= 1, p["learner"]
+    # the views learnt in the pass survive its settles (none had a chance to be retrieved yet)
+    assert r["evicted_views"] == len(p["evicted"]) and r["learnt_views"] == p["learner"].get("learnt-added", 0)
+    assert hashlib.sha256(exp.db.path.read_bytes()).hexdigest() == before
+    t = json.loads((tmp_path / "memory" / "truth.json").read_text())
+    with VisualExperience.open(tmp_path / "memory" / "memory.sqlite", read_only=True) as learnt:
+        assert learnt.db.schema_version == 3 and len(learnt) == r["views_end"] == len(t["view_base_pose"])
+        assert all(v not in learnt for v in p["evicted"])
+        stats = learnt.view_stats()
+        assert sum(s_["retrieved"] for s_ in stats.values()) >= 1
+        assert sum(s_["origin"] == "learnt" for s_ in stats.values()) == r["learnt_views"]
 
 
 @pytest.mark.slow

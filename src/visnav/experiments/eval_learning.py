@@ -26,6 +26,8 @@ Protocol (Sect. 5.5, and the week of a robot that works in one place)
 
 from __future__ import annotations
 
+import json
+import shutil
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -52,7 +54,7 @@ from visnav.sim.oracle import Oracle
 from visnav.sim.robot import SimRobot
 from visnav.sim.world import SimWorld
 
-__all__ = ["LearningEvalConfig", "eval_learning", "condition_options"]
+__all__ = ["LearningEvalConfig", "LearnConfig", "eval_learning", "learn", "condition_options", "read_schedule"]
 
 CONDITION_WORDS = ("normal", *(p for p in LIGHTING_PRESETS if p != "normal"), "moved", "person")
 
@@ -109,6 +111,123 @@ class LearningEvalConfig:
         self.navigation.validate()
 
 
+def read_schedule(path) -> tuple[str, ...]:
+    """The conditions of a schedule file: one per line (e.g. ``dim+moved``),
+    blank lines and ``#`` comments ignored; InvalidInputError naming the
+    line of an unknown condition, or for an unreadable or empty file."""
+    try:
+        lines = Path(path).read_text().splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InvalidInputError(f"schedule {path}: cannot be read ({exc})") from None
+    out = []
+    for i, line in enumerate(lines, 1):
+        text = line.split("#", 1)[0].strip()
+        if not text:
+            continue
+        try:
+            condition_options(text)
+        except InvalidInputError as exc:
+            raise InvalidInputError(f"schedule {path}, line {i}: {exc}") from None
+        out.append(text)
+    if not out:
+        raise InvalidInputError(f"schedule {path} holds no condition")
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class LearnConfig:
+    """``visnav learn``: ``passes`` passes of ``missions`` missions in the
+    world, learning on, each under the next condition of the schedule
+    (``schedule_file`` when given, else ``schedule``; repeated when the
+    passes outnumber it)."""
+
+    layout: str | None = None
+    seed: int = 0
+    #: the memory folder to learn from (memory.sqlite + truth.json); it is copied, never written
+    memory: str | None = None
+    passes: int = 7
+    schedule: tuple[str, ...] = LearningEvalConfig.schedule
+    schedule_file: str | None = None
+    missions: int = 4
+    learning: LearningConfig = field(default_factory=LearningConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    navigation: NavigationConfig = field(default_factory=NavigationConfig)
+
+    def conditions(self) -> tuple[str, ...]:
+        """The condition of every pass."""
+        base = read_schedule(self.schedule_file) if self.schedule_file else tuple(self.schedule)
+        return tuple(base[k % len(base)] for k in range(self.passes))
+
+    def validate(self) -> None:
+        check_world(self.layout, self.seed, None, self.robot)
+        if self.memory is None:
+            raise InvalidInputError("learn needs --memory (a memory folder from visnav explore)")
+        if self.passes < 1 or self.missions < 1:
+            raise InvalidInputError("passes and missions must be >= 1")
+        if not self.schedule_file and not self.schedule:
+            raise InvalidInputError("the schedule needs at least one condition")
+        for c in self.conditions():
+            condition_options(c)
+        self.learning.validate()
+        self.navigation.validate()
+
+
+def learn(cfg: LearnConfig, out_dir, *, progress: bool = True) -> dict:
+    """Run the passes with learning on (module docs, item 3) on a copy of
+    ``cfg.memory`` in ``<out_dir>/memory`` (memory.sqlite, and truth.json
+    with the true poses of every view it now holds, for the evaluations);
+    the given memory is never written. Returns per pass the navigation
+    success, what the learner did, the views held and evicted."""
+    t0 = time.perf_counter()
+    cfg.validate()
+    say = Progress("learn", progress)
+    out = prepare_out_dir(out_dir)
+    dest_dir = out / "memory"
+    if (dest_dir / "memory.sqlite").exists():
+        raise InvalidInputError(f"{dest_dir} holds a memory from an earlier run; use another --out")
+    memory_dir, src, base_truth, cam_truth = open_eval_memory(cfg.layout, cfg.seed, cfg.robot, cfg.memory, out, say,
+                                                              progress)
+    src.db.copy_to(dest_dir / "memory.sqlite")
+    truth = json.loads((memory_dir / "truth.json").read_text())
+    with SimWorld(cfg.layout, cfg.seed, robot_config=cfg.robot) as w0:
+        dests = pick_destinations(src, w0, Oracle(w0), base_truth, 250, 0.35, cfg.navigation.birdseye)
+    dests = {d: int(src.info(d)["place"]) for d in dests}
+    n0 = len(src)
+    src.close()
+    mem = VisualExperience.open(dest_dir / "memory.sqlite")
+    try:
+        loc = Localizer(mem)
+        learner = SelectiveLearner(mem, loc, cfg.learning, forward_m=cfg.robot.camera.forward_m)
+        conditions = cfg.conditions()
+        run_cfg = replace(cfg, schedule=conditions)
+        rng = np.random.default_rng([cfg.seed, 53])
+        bar = say.bar(len(conditions), "passes")
+        passes = []
+        for k, condition in enumerate(conditions):
+            before, gone = dict(learner.counts), len(learner.evicted)
+            runs = _missions(run_cfg, k, mem, loc, base_truth, dests, learner, cam_truth, rng, say)
+            did = {a: n - before.get(a, 0) for a, n in learner.counts.items() if n - before.get(a, 0)}
+            passes.append({"pass": k + 1, "condition": condition, "views": len(mem), "learner": did,
+                           "evicted": learner.evicted[gone:],
+                           "navigation_success": float(np.mean([r["success"] for r in runs])), "missions": runs})
+            bar.step(f"pass {k + 1} ({condition}): navigation {passes[-1]['navigation_success']:.2f}; "
+                     f"{len(mem)} views; " + ", ".join(f"{a} {n}" for a, n in did.items()))
+        bar.close()
+        truth["view_base_pose"] = [np.asarray(base_truth[v], float).tolist() for v in mem.view_ids]
+        truth["view_camera_pose"] = [np.asarray(cam_truth[v], float).tolist() for v in mem.view_ids]
+        result = {"passes": passes, "views_start": n0, "views_end": len(mem), "budget_views": learner.max_views,
+                  "learnt_views": sum(st["origin"] == "learnt" for st in mem.view_stats().values()),
+                  "evicted_views": len(learner.evicted), "memory": str(memory_dir), "learnt_memory": str(dest_dir),
+                  "world": {"layout": cfg.layout, "seed": cfg.seed}, "schedule": list(conditions),
+                  "wall_time_s": time.perf_counter() - t0, "versions": versions()}
+    finally:
+        mem.close()
+    tmp = dest_dir / "truth.json.part"
+    tmp.write_text(json.dumps(truth))
+    shutil.move(tmp, dest_dir / "truth.json")
+    return result
+
+
 def _pass_options(schedule, k: int) -> WorldOptions:
     """Pass ``k``'s world: its condition, with the furniture moved if any earlier pass moved it."""
     opts = condition_options(schedule[k])
@@ -145,15 +264,21 @@ def _render(layout, seed, options, robot_cfg, poses) -> tuple[list, np.ndarray]:
     return images, np.array(cams)
 
 
-def _missions(cfg, k: int, exp: VisualExperience, localizer: Localizer, base_truth: dict, dests, learner,
+def _missions(cfg, k: int, exp: VisualExperience, localizer: Localizer, base_truth: dict, dests: dict, learner,
               view_cams: dict, rng, say) -> list[dict]:
-    """Pass ``k``'s missions in its world; frames go to ``learner`` when given."""
+    """Pass ``k``'s missions in its world; frames go to ``learner`` when
+    given. ``dests``: ``{destination view: its place}``; a destination that
+    learning evicted is stood in for by its place's first view (every place
+    keeps one). ``base_truth`` and ``view_cams`` gain the true base
+    and camera pose of every view learnt (they score it, and a learnt
+    memory's truth.json holds them)."""
     world = SimWorld(cfg.layout, cfg.seed, _pass_options(cfg.schedule, k), robot_config=cfg.robot)
     oracle = Oracle(world)
-    places = first_view_per_place(exp, [v for v in exp.view_ids if v in base_truth])  # not the learnt views
     runs = []
     for m in range(cfg.missions):
-        goal = dests[int(rng.integers(len(dests)))]
+        places = first_view_per_place(exp, [v for v in exp.view_ids if v in base_truth])
+        dest = list(dests)[int(rng.integers(len(dests)))]
+        goal = dest if dest in exp else places[dests[dest]]
         far = [v for v in places.values() if np.hypot(*(base_truth[v][:2] - base_truth[goal][:2])) > 1.5]
         start = base_truth[int(rng.choice(far))] if far else base_truth[places[min(places)]]
         world.reset(tuple(start))
@@ -161,12 +286,15 @@ def _missions(cfg, k: int, exp: VisualExperience, localizer: Localizer, base_tru
 
         def on_fix(frame, pose_M, truth=truth):
             d = learner.observe(frame, pose_M)
-            if d.learnt:  # the learnt view's true camera, for scoring
-                view_cams[d.view_id] = np.asarray(truth.captures[(round(frame.timestamp_s, 6),
-                                                                  round(frame.pan_rad, 3))]["camera"], float)
+            if d.learnt:  # the learnt view's true poses, for scoring
+                rec = truth.captures[(round(frame.timestamp_s, 6), round(frame.pan_rad, 3))]
+                view_cams[d.view_id] = np.asarray(rec["camera"], float)
+                base_truth[d.view_id] = np.asarray(rec["base"], float)
 
         nav = Navigator(truth, exp, cfg.navigation, localizer=localizer, on_fix=on_fix if learner else None)
         res = nav.navigate(goal)
+        if learner is not None:
+            learner.settle()  # between missions: evictions to the budget
         sc = score_run(base_truth[goal], oracle.robot_pose())
         ok = sc["translational_error_mm"] <= SUCCESS_MM and sc["rotational_error_deg"] <= SUCCESS_DEG and \
             not truth.bumps
@@ -194,12 +322,14 @@ def eval_learning(cfg: LearningEvalConfig, out_dir, *, memory_dir=None, progress
     loc_on, loc_off = Localizer(on), Localizer(off)
     learner = SelectiveLearner(on, loc_on, cfg.learning, forward_m=cfg.robot.camera.forward_m)
     cams_on, cams_off = dict(cam_truth), dict(cam_truth)
+    base_on = dict(base_truth)  # gains the learnt views
     rng = np.random.default_rng([cfg.seed, 51])
     say(f"{len(off)} views; drawing {cfg.queries} floor queries and the mission goals")
     with SimWorld(cfg.layout, cfg.seed, robot_config=cfg.robot) as w0:
         oracle0 = Oracle(w0)
         poses = floor_query_poses(oracle0, cfg.queries, cfg.floor_clearance_m, rng)
         dests = pick_destinations(off, w0, oracle0, base_truth, 250, 0.35, cfg.navigation.birdseye, localizer=loc_off)
+    dests = {d: int(off.info(d)["place"]) for d in dests}
     passes = []
     bar = say.bar(len(cfg.schedule), "passes")
     images, cams = _render(cfg.layout, cfg.seed, _pass_options(cfg.schedule, 0), cfg.robot, poses)
@@ -207,14 +337,15 @@ def eval_learning(cfg: LearningEvalConfig, out_dir, *, memory_dir=None, progress
             "off": _localization(loc_off, images, cams, cams_off, cfg.methods)}
     say(f"day 0 under {cfg.schedule[0]}: " + ", ".join(f"{m} {r:.2f}" for m, r in day0["off"].items()))
     for k, condition in enumerate(cfg.schedule):
-        runs = _missions(cfg, k, on, loc_on, base_truth, dests, learner, cams_on, rng, say)
+        runs = _missions(cfg, k, on, loc_on, base_on, dests, learner, cams_on, rng, say)
         nxt = min(k + 1, len(cfg.schedule) - 1)
         images, cams = _render(cfg.layout, cfg.seed, _pass_options(cfg.schedule, nxt), cfg.robot, poses)
         rec = {"pass": k + 1, "condition": condition, "measured_under": cfg.schedule[nxt],
                "navigation_success": float(np.mean([r["success"] for r in runs])), "missions": runs,
                "localization_on": _localization(loc_on, images, cams, cams_on, cfg.methods),
                "localization_off": _localization(loc_off, images, cams, cams_off, cfg.methods),
-               "views_on": len(on), "views_off": len(off), "learner": dict(learner.counts)}
+               "views_on": len(on), "views_off": len(off), "learner": dict(learner.counts),
+               "evicted_on": len(learner.evicted)}
         passes.append(rec)
         bar.step(f"pass {k + 1} ({condition}): navigation {rec['navigation_success']:.2f}; " + ", ".join(
             f"{m} {rec['localization_on'][m]:.2f} on / {rec['localization_off'][m]:.2f} off" for m in cfg.methods)

@@ -44,7 +44,9 @@ def _explore(m: dict) -> list[Row]:
 
 def _navigation(m: dict) -> list[Row]:
     mis = m.get("missions") or {}
-    servo = {"visnav": "", "thesis": " with the thesis's pipeline (KPCA, image homography)"}.get(m.get("servo", "visnav"), "")
+    servo = {"visnav": "", "thesis": " with the thesis's pipeline (KPCA, image homography)",
+             "essential": " with KPCA and the essential matrix (scene triangulated, PnP near the goal)"}.get(
+        m.get("servo", "visnav"), "")
     rows = [(f"Table 4.1 runs{servo}, success (100 mm, 10 deg, no collision)", f"{len(m['runs'])}, {_f(m['success_rate'])}", "-"),
             ("median error at arrival", f"{m['translational_error_mm_median']:.1f} mm, "
                                         f"{m['rotational_error_deg_median']:.2f} deg", "74-102 mm, 4-7 deg"),
@@ -54,6 +56,12 @@ def _navigation(m: dict) -> list[Row]:
         rows.append((f"the same runs with servo {c['label']}: success, median error", f"{_f(c['success_rate'])}, "
                      f"{c['translational_error_mm_median']:.1f} mm, {c['rotational_error_deg_median']:.2f} deg",
                      "74-102 mm, 4-7 deg"))
+    for model, pair in (m.get("by_scene") or {}).items():
+        a, b = pair["this"], pair["compared"]
+        rows.append((f"destinations GRIC calls {'in depth (E)' if model == 'essential' else model} "
+                     f"({len(a['destinations'])}): successes, mean error, this / {c['label']}",
+                     f"{a['successes']}/{a['runs']}, {a['translational_error_mm_mean']:.1f} mm / "
+                     f"{b['successes']}/{b['runs']}, {b['translational_error_mm_mean']:.1f} mm", "-"))
     if mis.get("runs"):
         rows.append(("long missions: success, median path ratio", f"{_f(mis['success_rate'])}, "
                                                                   f"{_f(mis.get('path_ratio_median'), 2)}", "-"))

@@ -16,7 +16,7 @@ from pathlib import Path
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import check_world
 from visnav.experiments.eval_faults import FaultEvalConfig
-from visnav.experiments.eval_learning import LearningEvalConfig
+from visnav.experiments.eval_learning import LearnConfig, LearningEvalConfig
 from visnav.experiments.eval_localization import LocalizationEvalConfig
 from visnav.experiments.eval_navigation import NavigationEvalConfig
 from visnav.experiments.explore import ExploreConfig
@@ -489,6 +489,19 @@ def _learning(cfg: LearningEvalConfig, out: Path, progress: bool) -> dict:
     return eval_learning(cfg, out, memory_dir=cfg.memory, progress=progress)
 
 
+def _learn(cfg: LearnConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.eval_learning import learn  # noqa: PLC0415
+
+    return learn(cfg, out, progress=progress)
+
+
+def _learn_line(r: dict) -> str:
+    nav = min(p["navigation_success"] for p in r["passes"])
+    return (f"learn: {len(r['passes'])} passes, navigation success >= {nav:.2f}; {r['views_start']} -> "
+            f"{r['views_end']} views (budget {r['budget_views']}; {r['learnt_views']} learnt, {r['evicted_views']} "
+            f"evicted); learnt memory in {r['learnt_memory']}")
+
+
 def _learning_line(r: dict) -> str:
     last = r["passes"][-1]
     rates = ", ".join(f"{m} {r['day0']['off'][m]:.2f} -> {last['localization_on'][m]:.2f} on / "
@@ -659,6 +672,7 @@ for _stage in (
     Stage("eval localization", LocalizationEvalConfig, _localization, _localization_line, "localization in a world"),
     Stage("eval navigation", NavigationEvalConfig, _navigation, _navigation_line, "Table 4.1 and long missions"),
     Stage("eval faults", FaultEvalConfig, _faults, _faults_line, "navigation with sensors failing on the way"),
+    Stage("learn", LearnConfig, _learn, _learn_line, "passes of missions with learning on; writes the learnt memory"),
     Stage("eval learning", LearningEvalConfig, _learning, _learning_line,
           "passes through a changing world, learning on and off"),
     Stage("eval exploration", ExplorationEvalConfig, _exploration, _exploration_line, "exploration over worlds"),

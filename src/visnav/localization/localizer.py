@@ -142,7 +142,7 @@ class Localizer:
         for kind, key in log[self._seen:]:
             if kind == "add":
                 self._voting.clear()
-            elif kind == "replace":
+            elif kind in ("replace", "remove"):
                 self._hybrid, self._voting = None, {}
                 for matcher in self._floor_matchers.values():
                     matcher.forget(key)

@@ -223,7 +223,7 @@ class VisualExperience:
         #: the stored visual words of ``hybrid`` and how many views they were learned from
         self._vocabulary: tuple[Vocabulary, int] | None = None
         self._models: dict[str, object] = {}  # the stored appearance models
-        #: what changed since opening, oldest first: ("add" | "replace", view id) or ("model", name)
+        #: what changed since opening, oldest first: ("add" | "replace" | "remove", view id) or ("model", name)
         self.change_log: list[tuple[str, int | str]] = []
         self.read_only = db.read_only
         self._odometry: dict[int, np.ndarray] = {}  # view id -> odometry pose, for views whose pose was corrected
@@ -417,6 +417,61 @@ class VisualExperience:
         self._remember_derived(sv, derived)
         self.change_log.append(("replace", view_id))
 
+    def remove_view(self, view_id: int) -> list[int]:
+        """Forget one view (online learning's eviction), keeping the graph's
+        paths through it: every pair of its neighbours ``a``, ``b`` not yet
+        joined gets an edge ``a -> b`` of kind ``"bridged"`` whose relative
+        pose is the composition of ``a -> view`` and ``view -> b``, whose
+        length and time are the sums, and whose route (``info["via"]``, xy in
+        the odometry frame F) is the two edges' routes through the view's
+        position (the path is still drivable: it is the one driven before;
+        ``info["bridged_over"]`` names the view). The view's arrays, edges
+        and statistics go with it; all in one transaction. Returns the ids of
+        the bridging edges. InvalidInputError for an unknown view or the last
+        view of the memory."""
+        self._writable()
+        if view_id not in self._views:
+            raise InvalidInputError(f"no view {view_id} in this memory")
+        if len(self._ids) == 1:
+            raise InvalidInputError("the last view of a memory cannot be removed")
+        # per neighbour, over its cheapest edge: its pose in the view's frame, length, time, route from the view
+        via = {}
+        for _, nb, d in self.graph.edges(view_id, data=True):
+            if nb == view_id:
+                continue
+            out = d["a"] == view_id
+            rel = d["rel_pose"] if out else inverse(d["rel_pose"])
+            route = [list(map(float, q)) for q in (d.get("info") or {}).get("via", [])]
+            if nb not in via or d["length_m"] < via[nb][1]:
+                via[nb] = (np.asarray(rel, float), d["length_m"], d["time_s"], route if out else route[::-1])
+        here = [float(c) for c in self.odometry_pose(view_id)[:2]]
+        nbs = sorted(via)
+        new = []
+        with self.db.transaction():
+            for i, a in enumerate(nbs):
+                for b in nbs[i + 1:]:
+                    if self.graph.has_edge(a, b):
+                        continue
+                    (ra, la, ta, va), (rb, lb, tb, vb) = via[a], via[b]
+                    rel = compose(inverse(ra), rb)  # b in a's frame, through the removed view
+                    info = {"source": "bridged", "via": va[::-1] + [here] + vb, "bridged_over": int(view_id)}
+                    eid = self.db.add_edge(a, b, rel, length_m=la + lb, time_s=ta + tb, kind="bridged", info=info)
+                    new.append((eid, a, b, rel, la + lb, ta + tb, info))
+            self.db.remove_view(view_id)
+        self.graph.remove_node(view_id)
+        for eid, a, b, rel, length, t, info in new:
+            self._add_graph_edge(eid, a, b, rel, length, t, "bridged", info)
+        self._ids.remove(view_id)
+        for cache in (self._views, self._features, self._landmarks, self._landmark_xy, self._descriptors,
+                      self._odometry):
+            cache.pop(view_id, None)
+        self.change_log.append(("remove", view_id))
+        return [e[0] for e in new]
+
+    def view_stats(self) -> dict[int, dict]:
+        """What learning counted for each view (:meth:`ImageDatabase.view_stats`)."""
+        return self.db.view_stats()
+
     def odometry_pose(self, view_id: int) -> np.ndarray:
         """The base pose odometry gave when ``view_id`` was stored (3,), frame
         F: its stored pose, unless :meth:`set_poses` corrected that."""
@@ -452,6 +507,10 @@ class VisualExperience:
 
     def __len__(self) -> int:
         return len(self._ids)
+
+    def __contains__(self, view_id) -> bool:
+        """Whether ``view_id`` is a view of this memory."""
+        return view_id in self._views
 
     @property
     def view_ids(self) -> list[int]:

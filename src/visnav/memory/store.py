@@ -7,6 +7,12 @@ adds what the visual experience derives from them: named arrays per view
 (landmark patches, feature points and descriptors, the whole-image
 descriptor), the edges of the topological graph, appearance models as named
 arrays with JSON parameters, and the configuration they were made with.
+Schema 3 adds what online learning keeps per view (``view_stats``: how often
+it was retrieved, confirmed and contradicted, when it was last used, and
+whether exploration or learning stored it). A schema-2 store opened for
+writing is migrated in one transaction (it gains the table; nothing else
+changes); opened read-only it is read as it is, with every view's counts
+zero.
 
 Safety rules (DESIGN.md): images are PNG bytes, arrays ``.npy`` bytes read
 with ``allow_pickle=False``; every change is one transaction, so a crash in
@@ -33,9 +39,11 @@ import numpy as np
 from visnav.errors import InvalidInputError, StoreError
 from visnav.geometry.camera import CameraIntrinsics
 
-__all__ = ["SCHEMA_VERSION", "StoredView", "StoredEdge", "ImageDatabase", "encode_png", "decode_png", "array_to_bytes", "array_from_bytes"]
+__all__ = ["SCHEMA_VERSION", "MIGRATES_FROM", "VIEW_COUNTERS", "VIEW_ORIGINS", "StoredView", "StoredEdge", "ImageDatabase", "encode_png", "decode_png", "array_to_bytes", "array_from_bytes"]
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
+#: the earlier versions this visnav opens (and migrates when opened for writing)
+MIGRATES_FROM = (2,)
 APPLICATION = "visnav-memory"
 #: how long (s) a write waits for another process's write to finish before it gives up with StoreError
 #: (readers never wait: the store is in WAL mode)
@@ -71,6 +79,14 @@ CREATE TABLE edges (
 CREATE INDEX edges_a ON edges(a);
 CREATE INDEX edges_b ON edges(b);
 CREATE TABLE models (name TEXT PRIMARY KEY, params TEXT NOT NULL);
+CREATE TABLE view_stats (
+    view_id INTEGER PRIMARY KEY REFERENCES views(id) ON DELETE CASCADE,
+    retrieved INTEGER NOT NULL DEFAULT 0,
+    confirmed INTEGER NOT NULL DEFAULT 0,
+    failed INTEGER NOT NULL DEFAULT 0,
+    last_used REAL NOT NULL DEFAULT 0,
+    origin TEXT NOT NULL DEFAULT 'explored'
+);
 CREATE TABLE model_arrays (
     model TEXT NOT NULL REFERENCES models(name) ON DELETE CASCADE,
     key TEXT NOT NULL,
@@ -78,6 +94,13 @@ CREATE TABLE model_arrays (
     PRIMARY KEY (model, key)
 );
 """
+
+#: what a schema-2 store lacks: the statements that make it a schema-3 one
+_MIGRATE_2_TO_3 = [stmt for stmt in _SCHEMA.split(";") if "CREATE TABLE view_stats" in stmt]
+
+#: the counters of ``view_stats`` and the origins a view may have
+VIEW_COUNTERS = ("retrieved", "confirmed", "failed")
+VIEW_ORIGINS = ("explored", "learnt")
 
 
 def encode_png(image: np.ndarray) -> bytes:
@@ -177,6 +200,8 @@ class ImageDatabase:
         self.path = path
         #: opened with ``read_only=True``: SQLite refuses every write, and so do the methods here
         self.read_only = read_only
+        #: the schema of the file as opened (an older one only when opened read-only; see the module docs)
+        self.schema_version = SCHEMA_VERSION
         self._depth = 0
         conn.execute("PRAGMA foreign_keys=ON")
 
@@ -274,9 +299,10 @@ class ImageDatabase:
             conn.close()
             raise StoreError(f"{p} is an SQLite file but not a visnav memory store")
         version = rows.get("schema_version")
-        if version != str(SCHEMA_VERSION):
+        readable = [str(v) for v in (*MIGRATES_FROM, SCHEMA_VERSION)]
+        if version not in readable:
             conn.close()
-            raise StoreError(f"{p} has schema version {version}; this visnav reads version {SCHEMA_VERSION}")
+            raise StoreError(f"{p} has schema version {version}; this visnav reads versions {', '.join(readable)}")
         try:
             ok = conn.execute("PRAGMA quick_check").fetchone()[0]
         except sqlite3.DatabaseError as exc:
@@ -286,12 +312,23 @@ class ImageDatabase:
             conn.close()
             raise StoreError(f"{p} is corrupt: {' '.join(str(ok).split())[:300]}")
         db = cls(conn, p, read_only=read_only)
+        db.schema_version = int(version)
         try:
             db._validate(rows)
+            if db.schema_version < SCHEMA_VERSION and not read_only:
+                db._migrate()
         except StoreError:
             conn.close()
             raise
         return db
+
+    def _migrate(self) -> None:
+        """Bring a schema-2 store to schema 3 in one transaction (all of it, or nothing)."""
+        with self.transaction():
+            for stmt in _MIGRATE_2_TO_3:
+                self._conn.execute(stmt)
+            self._conn.execute("UPDATE meta SET value=? WHERE key='schema_version'", (str(SCHEMA_VERSION),))
+        self.schema_version = SCHEMA_VERSION
 
     # columns of the rows a store holds, and the SQL types each may have
     _VIEW_COLUMNS = {"image_png": ("blob",), "x": ("real", "integer"), "y": ("real", "integer"),
@@ -382,15 +419,16 @@ class ImageDatabase:
         rows = [r[0] for r in self._conn.execute("PRAGMA integrity_check").fetchall()]
         if rows != ["ok"]:
             raise StoreError(f"{self.path} is damaged: {' '.join('; '.join(map(str, rows[:5])).split())[:300]}")
-        count = {t: int(self._conn.execute(f"SELECT COUNT(*) FROM {t}").fetchone()[0])
-                 for t in ("views", "view_arrays", "edges", "models", "model_arrays")}
+        tables = ("views", "view_arrays", "edges", "models", "model_arrays") + \
+            (("view_stats",) if self.schema_version >= 3 else ())
+        count = {t: int(self._conn.execute(f"SELECT COUNT(*) FROM {t}").fetchone()[0]) for t in tables}
         for (data,) in self._conn.execute("SELECT data FROM view_arrays"):
             array_from_bytes(data)
         for (data,) in self._conn.execute("SELECT data FROM model_arrays"):
             array_from_bytes(data)
         for (png,) in self._conn.execute("SELECT image_png FROM views"):
             decode_png(png)
-        return {"integrity": "ok", "schema_version": SCHEMA_VERSION, **count}
+        return {"integrity": "ok", "schema_version": self.schema_version, **count}
 
     def __enter__(self) -> "ImageDatabase":
         return self
@@ -530,6 +568,58 @@ class ImageDatabase:
         rows = self._conn.execute("SELECT id, a, b, dx, dy, dtheta, length_m, time_s, kind, info FROM edges ORDER BY id")
         return [StoredEdge(int(i), int(a), int(b), np.array([dx, dy, dt]), lm, ts, k, json.loads(inf))
                 for i, a, b, dx, dy, dt, lm, ts, k, inf in rows]
+
+    # ------------------------------------------------------------ what learning keeps per view
+    def view_stats(self) -> dict[int, dict]:
+        """``{view id: {"retrieved", "confirmed", "failed": counts, "last_used":
+        robot time (s), "origin": "explored" | "learnt"}}`` for every view
+        (zeros and "explored" for a view with no record, and for every view
+        of a schema-2 store opened read-only)."""
+        out = {vid: {"retrieved": 0, "confirmed": 0, "failed": 0, "last_used": 0.0, "origin": "explored"}
+               for vid in self.view_ids()}
+        if self.schema_version < 3:
+            return out
+        for vid, r, c, f, t, o in self._conn.execute(
+                "SELECT view_id, retrieved, confirmed, failed, last_used, origin FROM view_stats"):
+            out[int(vid)] = {"retrieved": int(r), "confirmed": int(c), "failed": int(f), "last_used": float(t),
+                             "origin": str(o)}
+        return out
+
+    def update_view_stats(self, counts: dict[int, dict], *, origin: dict[int, str] | None = None) -> None:
+        """Add ``counts`` (``{view id: {counter: increment}}``, counters of
+        :data:`VIEW_COUNTERS`, plus an optional ``"last_used"`` time that
+        replaces the stored one when later) and set ``origin`` (``{view id:
+        one of VIEW_ORIGINS}``), in one transaction; InvalidInputError for an
+        unknown view, counter or origin, or a negative increment."""
+        rows = []
+        for vid, c in counts.items():
+            bad = set(c) - {*VIEW_COUNTERS, "last_used"}
+            inc = [int(c.get(k, 0)) for k in VIEW_COUNTERS]
+            if bad or min(inc) < 0:
+                raise InvalidInputError(f"view {vid}: counters must be {', '.join(VIEW_COUNTERS)} (>= 0) and "
+                                        f"last_used; got {c}")
+            rows.append((int(vid), *inc, float(c.get("last_used", 0.0))))
+        for o in (origin or {}).values():
+            if o not in VIEW_ORIGINS:
+                raise InvalidInputError(f"a view's origin is one of {', '.join(VIEW_ORIGINS)}, got {o!r}")
+        with self.transaction():
+            try:
+                self._conn.executemany(
+                    "INSERT INTO view_stats(view_id, retrieved, confirmed, failed, last_used) VALUES (?,?,?,?,?) "
+                    "ON CONFLICT(view_id) DO UPDATE SET retrieved=retrieved+excluded.retrieved, "
+                    "confirmed=confirmed+excluded.confirmed, failed=failed+excluded.failed, "
+                    "last_used=max(last_used, excluded.last_used)", rows)
+                self._conn.executemany(
+                    "INSERT INTO view_stats(view_id, origin) VALUES (?,?) ON CONFLICT(view_id) DO UPDATE SET "
+                    "origin=excluded.origin", [(int(v), o) for v, o in (origin or {}).items()])
+            except sqlite3.IntegrityError as exc:
+                raise InvalidInputError(f"view statistics name a view that is not stored ({exc})") from None
+
+    def remove_view(self, view_id: int) -> None:
+        """Delete one view with its arrays, edges and statistics (one transaction)."""
+        with self.transaction():
+            if self._conn.execute("DELETE FROM views WHERE id=?", (int(view_id),)).rowcount != 1:
+                raise InvalidInputError(f"no view {view_id} in {self.path}")
 
     # ------------------------------------------------------------ models and config
     def put_model(self, name: str, params: dict, arrays: dict[str, np.ndarray]) -> None:
