@@ -84,6 +84,27 @@ def test_essential_goal_refuses_a_motion_off_the_floor_and_too_few_matches():
     assert few.measure(frame_at(cur), goal_hint=hint) is None and few.models["none"] == 1
 
 
+def test_a_turn_on_the_spot_teaches_nothing_and_is_measured_on_the_known_scene():
+    """At the goal's position, turned 4 degrees: the cameras share their
+    centre (the base turns about its own axis, the camera 0.1 m ahead of it:
+    a 7 mm baseline), so no depth can be triangulated: without a known scene
+    there is no measurement, and the scene learns nothing; with the scene
+    known from a frame 0.5 m back, PnP measures the turn."""
+    robot, goal_px, frame_at = _setup(seed=8)
+    cfg = ViewServoConfig(plane="wall")
+    turned = np.array([0.0, 0.0, math.radians(4)])
+    hint = relative(turned, np.zeros(3))
+    fresh = EssentialGoal(robot, cfg, 0.0, TILT, matches=lambda b: (goal_px, b))
+    assert fresh.measure(frame_at(turned), goal_hint=hint) is None and fresh.depths == {}
+    meter = EssentialGoal(robot, cfg, 0.0, TILT, matches=lambda b: (goal_px, b))
+    back = np.array([-0.5, 0.05, 0.0])
+    assert meter.measure(frame_at(back), goal_hint=relative(back, np.zeros(3))) is not None
+    known = {k: list(v) for k, v in meter.depths.items()}
+    est, _ = meter.measure(frame_at(turned))
+    assert meter.models["structure"] == 1 and meter.depths == known
+    assert np.linalg.norm(est[:2] - hint[:2]) < 0.005 and abs(est[2] - hint[2]) < math.radians(0.2)
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_essential_goal_holds_under_other_noise_draws(seed):
     """The first two measurements of the hinted approach hold for other

@@ -654,3 +654,19 @@ def test_the_navigators_servo_mode_is_checked():
         NavigationConfig(servo="wall").validate()
     with pytest.raises(InvalidInputError, match="thesis_retrieval"):
         NavigationConfig(servo="thesis", thesis_retrieval="sift").validate()
+
+
+def test_gric_judges_a_goal_views_scene_from_the_stored_views_around_it(line_world):
+    """:func:`goal_scene_model`: the front view of the middle place, against
+    the front views of the places before and after it on the line (1.4 m
+    away, looking the same way), gets GRIC's verdict on each pair; a radius
+    that holds no stored view gives no verdict."""
+    from visnav.experiments.eval_navigation import goal_scene_model
+    from visnav.localization import Localizer
+
+    _, exp, _, fronts = line_world
+    loc = Localizer(exp)
+    m = goal_scene_model(exp, loc, fronts[1], radius_m=(1.0, 1.6))
+    assert m["pairs"] == 2 and m["essential"] + m["homography"] >= 1 and m["model"] in ("essential", "homography")
+    none = goal_scene_model(exp, loc, fronts[1], radius_m=(5.0, 6.0))
+    assert none == {"pairs": 0, "essential": 0, "homography": 0, "model": None}

@@ -151,6 +151,17 @@ def _steps() -> None:
                        needs=("ch3-exploration", "ch4-table-4.1"),
                        target="within the thesis's 74-102 mm and 4-7 deg or better, where the goal view's homography holds",
                        minutes=20, quick_minutes=2))
+    register_step(Step("ch4-table-4.1-essential", "eval navigation",
+                       "Ch. 4.4 Table 4.1 with the essential matrix for goal views that are not one plane "
+                       "(the scene triangulated, PnP on it near the goal), drawn beside the homography pipeline",
+                       lambda quick, root, data: NavigationEvalConfig(
+                           **world, memory=memory(root), destinations=2 if quick else 8,
+                           starts_per_destination=2 if quick else 10, missions=0,
+                           navigation=NavigationConfig(servo="essential"),
+                           compare=str(root / "ch4-table-4.1-thesis")),
+                       needs=("ch3-exploration", "ch4-table-4.1-thesis"),
+                       target="on goals GRIC calls non-planar, at least the homography pipeline's success",
+                       minutes=20, quick_minutes=2))
     register_step(Step("ch4-servo", "eval servo-sim",
                        "Ch. 4.5 Figs. 4.9-4.12 and App. B Figs. 3-5: homography-based servoing, the robust "
                        "multi-plane homography and the visibility law",

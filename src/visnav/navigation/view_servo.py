@@ -88,7 +88,7 @@ class ViewServoConfig:
     fallback: FeatureConfig | None = FeatureConfig(detector="sift", max_features=2000)
     #: the essential-matrix measurement (:class:`EssentialGoal`): GRIC's noise level (px), the least goal features
     #: with a triangulated depth that scale an essential matrix or measure by PnP, the least camera baseline (m)
-    #: whose triangulations enter the goal scene's depths, the PnP inlier threshold (px), and how far from planar
+    #: whose triangulations enter the goal scene's depths, the PnP inlier threshold (px), how far from planar
     #: a decomposed motion may be (the camera centre's height change over its displacement; the rotation's tilt, deg)
     gric_sigma_px: float = 1.0
     structure_min_points: int = 12
@@ -96,6 +96,8 @@ class ViewServoConfig:
     pnp_threshold_px: float = 3.0
     planar_max_rise: float = 0.35
     planar_max_tilt_deg: float = 6.0
+    #: least median angle (deg) at which an essential matrix's inliers meet, for it to be used
+    min_parallax_deg: float = 1.0
 
 
 def _homography(a: np.ndarray, b: np.ndarray, threshold_px: float, min_inliers: int) -> HomographyFit | None:
@@ -269,10 +271,11 @@ class HomographyGoal:
 class EssentialGoal:
     """The goal base pose from one frame when the goal view's scene is not
     one plane (thesis Sect. 4.4): the essential matrix of the matches with
-    the goal view, scaled by the goal scene's triangulated depths, and PnP on
-    those depths where the baseline is too short for an essential matrix.
-    The final approach of the navigator's ``servo="essential"``; one
-    instance serves one approach (it keeps the scene's depths).
+    the goal view gives the relative pose while the goal scene is unknown,
+    and triangulates that scene; once enough of it is known, PnP on it
+    gives the metric pose at any baseline. The final approach of the
+    navigator's ``servo="essential"``; one instance serves one approach (it
+    keeps the scene).
 
     Each :meth:`measure`:
 
@@ -281,26 +284,28 @@ class EssentialGoal:
        example :meth:`visnav.localization.Localizer.matched_pixels`) and lets
        Torr's GRIC choose between a homography and an essential matrix
        (:func:`visnav.geometry.epipolar.choose_model`);
-    2. **essential** (``X_cur = R X_goal + t``, ``|t| = 1``,
+    2. **essential** (GRIC chose it; ``X_cur = R X_goal + t``, ``|t| = 1``,
        ``cv2.recoverPose``): a motion that is not planar (the camera centre
        rising more than ``planar_max_rise`` of its displacement, or the
-       rotation tilted more than ``planar_max_tilt_deg``) is refused. The
-       inliers are triangulated with the unit baseline
-       (:func:`~visnav.geometry.epipolar.triangulate`), and the metric
-       baseline ``s`` is the median ratio of the depths already known for
-       the same goal features to these (at least
-       ``structure_min_points``); before any are known, the distance between
-       the cameras that ``goal_hint`` implies, once it is at least
-       ``hint_baseline_m``. Frames with ``s >= structure_baseline_m`` add
-       their depths ``s Z`` to the goal scene's (its structure, in the goal
-       camera's frame);
-    3. **structure** (GRIC chooses the homography: the baseline is short, or
-       the scene is planar after all; or the essential matrix is refused):
-       the goal features with known depths are 3-D points of the goal
-       camera, and ``cv2.solvePnPRansac`` with those points and the frame's
-       pixels gives the metric pose (Hartley and Zisserman Sect. 7.1). An
-       error in the hinted scale scales the structure and so the pose, but
-       not the place where the images coincide, which is the goal;
+       rotation tilted more than ``planar_max_tilt_deg``) or whose inliers
+       meet at a median angle under ``min_parallax_deg`` (a turn on the
+       spot: the direction of ``t`` is noise) is not used. The inliers are
+       triangulated with the unit baseline
+       (:func:`~visnav.geometry.epipolar.triangulate`); the metric baseline
+       ``s`` is the median ratio of the depths already known for the same
+       goal features to these (at least ``structure_min_points``), or,
+       before any are known, the distance between the cameras that
+       ``goal_hint`` implies once it is at least ``hint_baseline_m``. Frames
+       with ``s >= structure_baseline_m`` add their depths ``s Z`` to the
+       goal scene (in the goal camera's frame, a median per feature);
+    3. **structure** (at least ``structure_min_points`` matched goal
+       features with depths known before this frame): they are 3-D points of the goal camera,
+       and ``cv2.solvePnPRansac`` with the frame's pixels, refined by
+       Levenberg-Marquardt, gives the metric pose (Hartley and Zisserman
+       Sect. 7.1). This is the measurement whenever it exists; the
+       essential matrix's pose is used only without it. An error in the
+       hinted scale scales the scene and so the pose, but not the place
+       where the images coincide, which is the goal;
     4. the pose (cur_from_goal camera) becomes the goal base pose in the
        base frame (:func:`~visnav.control.unicycle.goal_pose_in_base`).
 
@@ -336,24 +341,22 @@ class EssentialGoal:
         a, b = self.matches(frame.image)
         a, b = np.asarray(a, float).reshape(-1, 2), np.asarray(b, float).reshape(-1, 2)
         T_bc = base_from_camera(self.mount.height_m, self.mount.forward_m, frame.tilt_rad, frame.pan_rad)
-        out = None
+        out = route = None
         if len(a) >= 8:
             keys = self._keys(a)
+            pnp = self._from_structure(a, b, keys, T_bc)  # on the scene as known before this frame
             try:
                 choice = choose_model(a, b, self.K, sigma_px=self.cfg.gric_sigma_px)
             except DegenerateGeometryError:
                 choice = None
             if choice is not None and choice.model == "essential" and choice.essential is not None:
-                out = self._from_essential(choice.essential, a, b, keys, T_bc, goal_hint)
-                if out is not None:
-                    self.models["essential"] += 1
-            if out is None:
-                out = self._from_structure(a, b, keys, T_bc)
-                if out is not None:
-                    self.models["structure"] += 1
+                out, route = self._from_essential(choice.essential, a, b, keys, T_bc, goal_hint), "essential"
+            if pnp is not None:
+                out, route = pnp, "structure"
         if out is None:
             self.models["none"] += 1
             return None
+        self.models[route] += 1
         est, inliers = out
         self.min_inliers = min(self.min_inliers, int(inliers.sum()))
         return est, float(np.linalg.norm(a[inliers] - b[inliers], axis=1).mean())
@@ -375,9 +378,14 @@ class EssentialGoal:
         X = triangulate(self.K, e.R, e.t, a[idx], b[idx])
         zg, zc = X[:, 2], (X @ e.R.T + e.t)[:, 2]
         ok = np.isfinite(zg) & (zg > 1e-3) & (zc > 1e-3) & (zg < 1e3)
-        idx, zg = idx[ok], zg[ok]
+        idx, zg, X = idx[ok], zg[ok], X[ok]
         if len(idx) < 8:
             return None
+        centre = -e.R.T @ e.t  # the current camera's centre in the goal camera's frame (unit baseline)
+        cos = np.sum(X * (X - centre), axis=1) / np.maximum(
+            np.linalg.norm(X, axis=1) * np.linalg.norm(X - centre, axis=1), 1e-12)
+        if math.degrees(float(np.median(np.arccos(np.clip(cos, -1.0, 1.0))))) < cfg.min_parallax_deg:
+            return None  # (almost) a turn on the spot: the baseline's direction is noise
         ratios = [float(np.median(self.depths[keys[i]])) / z for i, z in zip(idx, zg, strict=True) if keys[i] in self.depths]
         if len(ratios) >= cfg.structure_min_points:
             s = float(np.median(ratios))
