@@ -285,8 +285,11 @@ def _add_benches(sub) -> None:
               "same seed with no bound)")
     _common(bgeo, out=None, json=True)
     bgeo.set_defaults(stage="bench geometry")
-    bmem = bsub.add_parser("memory", help="retrieval latency, recall and bytes per view at 100, 1000, 10000 views")
+    bmem = bsub.add_parser("memory", help="retrieval latency, recall and bytes per view at 100, 1000, 10000 views; "
+                                          "opening and planning on stores of 5000 and 20000 views")
     _cfg(bmem, "--sizes", "sizes", type=_ints, help="comma-separated memory sizes (default 100,1000,10000)")
+    _cfg(bmem, "--store-sizes", "store_sizes", type=_ints,
+         help="comma-separated sizes of the stores written whole to time opening and planning (default 5000,20000)")
     _cfg(bmem, "--queries", "queries", type=int, help="queries per size (default 200)")
     _common(bmem, out=None, json=True)
     bmem.set_defaults(stage="bench memory")

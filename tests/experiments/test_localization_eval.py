@@ -108,7 +108,7 @@ def test_unknown_query_source_is_rejected(tmp_path):
 
 @pytest.mark.slow
 def test_bench_memory_small(tmp_path, gl_backend):
-    res = bench_memory(tmp_path / "m.json", sizes=(20, 60), queries=10, progress=False)
+    res = bench_memory(tmp_path / "m.json", sizes=(20, 60), queries=10, store_sizes=(40, 200), plans=5, progress=False)
     for n in ("20", "60"):
         row = res["sizes"][n]
         assert row["exact"]["recall@1"] >= row["hnsw"]["recall@1"] - 0.2
@@ -119,3 +119,7 @@ def test_bench_memory_small(tmp_path, gl_backend):
             assert r["descriptor_ms_median"] > 0 and r["search_ms_median"] >= 0
             assert r["descriptor_ms_median"] <= r["ms_per_query_median"]
     assert res["bytes_per_view"]["total"] > res["bytes_per_view"]["png"] > 1000
+    for n in (40, 200):  # the stores written whole: they open with every view and plan across the grid of places
+        st = res["stores"][str(n)]
+        assert st["views"] == n and st["edges"] >= n - 1 and st["open_s"] > 0 and st["planning_ms_median"] > 0
+    assert res["stores"]["200"]["file_bytes"] > 4 * res["stores"]["40"]["file_bytes"]

@@ -670,3 +670,31 @@ def test_gric_judges_a_goal_views_scene_from_the_stored_views_around_it(line_wor
     assert m["pairs"] == 2 and m["essential"] + m["homography"] >= 1 and m["model"] in ("essential", "homography")
     none = goal_scene_model(exp, loc, fronts[1], radius_m=(5.0, 6.0))
     assert none == {"pairs": 0, "essential": 0, "homography": 0, "model": None}
+
+
+def test_the_learner_refuses_frames_it_cannot_read_and_changes_nothing(line_world, tmp_path):
+    """A frame of the wrong size or dtype, or a pose that is not finite: a
+    typed error, and the store's bytes as they were."""
+    import hashlib
+    from dataclasses import replace as dc_replace
+
+    from visnav.learning import LearningConfig, SelectiveLearner
+    from visnav.sim.robot import SimRobot
+
+    world, exp, truth, fronts = line_world
+    with VisualExperience.open(exp.db.path, read_only=True) as ro:
+        ro.db.copy_to(tmp_path / "memory.sqlite")
+    world.place_robot(truth[fronts[1]], 0.0)
+    frame = SimRobot(world, 3).capture()
+    pose = np.asarray(exp.info(fronts[1])["odom_pose"], float)
+    before = hashlib.sha256((tmp_path / "memory.sqlite").read_bytes()).hexdigest()
+    mem = VisualExperience.open(tmp_path / "memory.sqlite")
+    learner = SelectiveLearner(mem, config=LearningConfig(min_interval_s=0.0))
+    bad = [(dc_replace(frame, image=frame.image[:100]), pose), (dc_replace(frame, image=frame.image.astype(float)), pose),
+           (frame, np.array([np.nan, 0.0, 0.0]))]
+    for f, p in bad:
+        with pytest.raises(InvalidInputError):
+            learner.observe(f, p)
+    learner.flush()
+    mem.close()
+    assert hashlib.sha256((tmp_path / "memory.sqlite").read_bytes()).hexdigest() == before

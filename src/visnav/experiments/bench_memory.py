@@ -18,12 +18,25 @@ memory size (default 100, 1 000 and 10 000 views) it measures, per query:
   search's dot products included);
 * bytes per view: the PNG and each derived array as stored, and the HNSW
   index's resident size.
+
+And for each store size (``store_sizes``, default 5 000 and 20 000 views), a
+memory of that many views is written (images and derived arrays repeated
+from rendered samples, two views per place, places on a grid 0.5 m apart
+joined to their four neighbours, as an exploration of a large floor would
+join them) and measured: its file size, the time to open it
+(:meth:`VisualExperience.open`, read-only: every value validated, every
+array and the graph loaded), the process's peak memory after opening, and
+planning (:func:`visnav.planning.view_path`, Dijkstra) between random pairs
+of views.
 """
 
 from __future__ import annotations
 
 import math
+import resource
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -35,7 +48,9 @@ from visnav.appearance.sequence import SequenceMatcher
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, versions, write_json
 from visnav.experiments.eval_localization import correct_views
+from visnav.memory.experience import VisualExperience
 from visnav.memory.store import array_to_bytes, encode_png
+from visnav.planning import view_path
 from visnav.sim.oracle import Oracle
 from visnav.sim.world import SimWorld
 
@@ -135,11 +150,64 @@ def _time_indexes(D: np.ndarray, q_images: list, q_cams: list, Cw: np.ndarray, c
     return row, hnsw
 
 
+def _store_scale(n: int, images: list, work: Path, rng: np.random.Generator, plans: int, say) -> dict:
+    """Write a memory of ``n`` views (module docs) into ``work`` and time
+    opening it and planning on it."""
+    from visnav.geometry.camera import intrinsics_from_hfov  # noqa: PLC0415
+
+    h, w = images[0].shape[:2]
+    path = work / f"memory-{n}.sqlite"
+    t0 = time.perf_counter()
+    exp = VisualExperience.create(path, intrinsics_from_hfov(w, h, math.radians(60)), camera_height_m=0.5,
+                                  camera_tilt_rad=0.26)
+    derived = [exp._derive(im) for im in images]  # noqa: SLF001 (each sample's arrays, derived once)
+    side = math.ceil(math.sqrt(n / 2))
+    ids = []
+    with exp.db.transaction():
+        for k in range(n):
+            place = k // 2
+            pose = [0.5 * (place % side), 0.5 * (place // side), 0.0]
+            (vid,) = exp.db.add_views([{"image": images[k % len(images)], "odom_pose": pose, "pan_rad": math.pi * (k % 2),
+                                        "tilt_rad": 0.26, "timestamp_s": float(k), "place": place,
+                                        "facing": "front" if k % 2 == 0 else "rear"}])
+            exp.db.put_view_arrays(vid, derived[k % len(images)])
+            ids.append(vid)
+        for k in range(0, n - 1, 2):
+            exp.db.add_edge(ids[k], ids[k + 1], [0.0, 0.0, math.pi], length_m=0.0, time_s=4.0, kind="turn")
+        for place in range(math.ceil(n / 2)):
+            for nb in ((place + 1) if (place + 1) % side else None, place + side):
+                if nb is not None and 2 * nb < n:
+                    exp.db.add_edge(ids[2 * place], ids[2 * nb], [0.5, 0.0, 0.0], length_m=0.5, time_s=2.5)
+    exp.close()
+    build_s = time.perf_counter() - t0
+    peak_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    t1 = time.perf_counter()
+    exp = VisualExperience.open(path, read_only=True)
+    open_s = time.perf_counter() - t1
+    peak_after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    times = []
+    for _ in range(plans):
+        a, b = (int(x) for x in rng.choice(exp.view_ids, 2, replace=False))
+        ts = time.perf_counter()
+        view_path(exp.graph, a, b)
+        times.append((time.perf_counter() - ts) * 1000)
+    row = {"views": len(exp), "edges": exp.graph.number_of_edges(), "file_bytes": path.stat().st_size,
+           "build_s": build_s, "open_s": open_s, "peak_rss_growth_mb_on_open": (peak_after - peak_before) / 1024,
+           "planning_ms_median": float(np.median(times)), "planning_ms_max": float(np.max(times))}
+    exp.close()
+    path.unlink()
+    say(f"store of {n} views: {row['file_bytes'] / 1e6:.0f} MB, opened in {open_s:.2f} s, planning "
+        f"{row['planning_ms_median']:.1f} ms median")
+    return row
+
+
 def bench_memory(json_path, *, sizes=(100, 1000, 10000), queries: int = 200, seed: int = 0,
-                 progress: bool = True) -> dict:
+                 store_sizes=(5000, 20000), plans: int = 50, progress: bool = True) -> dict:
     """Run the benchmark and write the JSON report."""
     if not sizes or min(sizes) < 10:
         raise InvalidInputError(f"memory sizes must be >= 10, got {sizes}")
+    if store_sizes and min(store_sizes) < 4:
+        raise InvalidInputError(f"store sizes must be >= 4 views, got {store_sizes}")
     say = Progress("bench memory", progress)
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
@@ -179,8 +247,19 @@ def bench_memory(json_path, *, sizes=(100, 1000, 10000), queries: int = 200, see
             f"hnsw {row['hnsw']['ms_per_query_median']:.2f} ms (search {row['hnsw']['search_ms_median']:.2f}) "
             f"recall {row['hnsw']['recall@1']:.3f}; "
             f"hybrid {row['hybrid_ms_per_query_median']:.1f} ms; sequence {row['sequence_ms_per_frame_median']:.1f} ms")
+    stores = {}
+    if store_sizes:
+        samples = []
+        with SimWorld(*WORLDS[0]) as world:
+            for pose in _sample_poses(Oracle(world), 20, rng):
+                world.place_robot(pose, 0.0)
+                samples.append(world.render("head"))
+        with tempfile.TemporaryDirectory(prefix="visnav-bench-store-") as work:
+            for n in sorted(store_sizes):
+                stores[str(n)] = _store_scale(int(n), samples, Path(work), rng, plans, say)
     payload = {
         "sizes": results,
+        "stores": stores,
         "bytes_per_view": {"png": sample_png, **sample_arrays, "total": sample_png + sum(sample_arrays.values())},
         "queries_per_size": queries,
         "worlds": [list(w) for w in WORLDS],

@@ -242,10 +242,17 @@ class BenchGeometryConfig:
 class BenchMemoryConfig:
     sizes: tuple[int, ...] = (100, 1000, 10000)
     queries: int = 200
+    #: memories written whole to time opening and planning (views; empty: none)
+    store_sizes: tuple[int, ...] = (5000, 20000)
+    plans: int = 50
 
     def validate(self) -> None:
         if not self.sizes or min(self.sizes) < 2 or max(self.sizes) > 1_000_000:
             raise InvalidInputError(f"sizes must be between 2 and 1000000 views, got {self.sizes}")
+        if self.store_sizes and (min(self.store_sizes) < 4 or max(self.store_sizes) > 200_000):
+            raise InvalidInputError(f"store sizes must be between 4 and 200000 views, got {self.store_sizes}")
+        if self.plans < 1:
+            raise InvalidInputError(f"plans must be >= 1, got {self.plans}")
         if self.queries < 1:
             raise InvalidInputError(f"queries must be >= 1, got {self.queries}")
 
@@ -591,15 +598,18 @@ def _bench_geometry_line(r: dict) -> str:
 def _bench_memory(cfg: BenchMemoryConfig, out: Path, progress: bool) -> dict:
     from visnav.experiments.bench_memory import bench_memory  # noqa: PLC0415
 
-    return bench_memory(None, sizes=cfg.sizes, queries=cfg.queries, progress=progress)
+    return bench_memory(None, sizes=cfg.sizes, queries=cfg.queries, store_sizes=cfg.store_sizes, plans=cfg.plans,
+                        progress=progress)
 
 
 def _bench_memory_line(r: dict) -> str:
     big_n = max(int(k) for k in r["sizes"])
     big = r["sizes"][str(big_n)]
+    stores = "".join(f"; a store of {n} views opens in {st['open_s']:.2f} s, plans in {st['planning_ms_median']:.1f} ms"
+                     for n, st in (r.get("stores") or {}).items())
     return (f"bench memory: {big_n} views, hnsw {big['hnsw']['ms_per_query_median']:.2f} ms "
             f"(exact {big['exact']['ms_per_query_median']:.2f} ms), recall difference "
-            f"{big['recall_difference']:+.3f}")
+            f"{big['recall_difference']:+.3f}{stores}")
 
 
 def _bench_learning(cfg: BenchLearningConfig, out: Path, progress: bool) -> dict:
