@@ -280,9 +280,9 @@ class VisualExperience:
         self._odometry = self.db.arrays_named("odometry_pose")
         self._poses_source = self.db.poses_source
         missing = []
-        for v in self.db.views():
+        for v in self.db.views(images=False):  # images are decoded only where arrays must be derived
             if v.id not in arrays["global"]:
-                missing.append(v)
+                missing.append(self.db.view(v.id))
                 continue
             self._check_arrays(v.id, arrays)
             self._remember(v, arrays["landmarks"][v.id], arrays["landmark_xy"][v.id],

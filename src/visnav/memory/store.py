@@ -135,15 +135,36 @@ def array_to_bytes(a: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
+#: .npy headers already parsed: header bytes -> (its length, dtype, shape, Fortran order). A store holds
+#: thousands of arrays of a few kinds, and parsing each header again (``ast.literal_eval``) was most of the
+#: time a large memory took to open
+_NPY_HEADERS: dict[bytes, tuple[int, np.dtype, tuple, bool]] = {}
+_NPY_MAGIC = b"\x93NUMPY\x01\x00"  # format 1.0: a 2-byte header length follows
+
+
 def array_from_bytes(data: bytes) -> np.ndarray:
     """Inverse of :func:`array_to_bytes`; never unpickles. StoreError for
-    anything that is not a plain ``.npy`` array."""
+    anything that is not a plain ``.npy`` array. A header seen before is not
+    parsed again (the data must then fill exactly the shape it names)."""
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise StoreError(f"stored array is a {type(data).__name__}, not .npy bytes")
+    raw = bytes(data)
+    if raw[:8] == _NPY_MAGIC and len(raw) >= 10:
+        end = 10 + int.from_bytes(raw[8:10], "little")
+        known = _NPY_HEADERS.get(raw[:end])
+        if known is not None:
+            _, dtype, shape, fortran = known
+            if len(raw) - end != dtype.itemsize * math.prod(shape):
+                raise StoreError(f"stored array holds {len(raw) - end} bytes, not the {shape} {dtype} its header names")
+            return np.frombuffer(raw, dtype, offset=end).reshape(shape, order="F" if fortran else "C").copy()
     try:
-        return np.load(io.BytesIO(data), allow_pickle=False)
+        arr = np.load(io.BytesIO(raw), allow_pickle=False)
     except (ValueError, OSError, EOFError) as exc:
         raise StoreError(f"stored array is not a plain .npy array: {exc}") from exc
+    if raw[:8] == _NPY_MAGIC and not arr.dtype.hasobject and len(_NPY_HEADERS) < 4096:
+        end = 10 + int.from_bytes(raw[8:10], "little")
+        _NPY_HEADERS[raw[:end]] = (end, arr.dtype, arr.shape, bool(np.isfortran(arr) and arr.ndim > 1))
+    return arr
 
 
 @dataclass(frozen=True)
@@ -155,11 +176,12 @@ class StoredView:
     :meth:`ImageDatabase.set_poses` (which keeps the odometry's as the view's
     ``odometry_pose`` array); ``place`` groups the views taken at one stop (front and rear);
     ``facing`` is ``"front"`` (pan 0), ``"rear"`` (pan pi) or ``"side"``
-    (another pan of a look-around).
+    (another pan of a look-around). ``image`` is None where the view was read
+    without it (:meth:`ImageDatabase.views` with ``images=False``).
     """
 
     id: int
-    image: np.ndarray
+    image: np.ndarray | None
     odom_pose: np.ndarray
     pan_rad: float
     tilt_rad: float
@@ -668,7 +690,14 @@ class ImageDatabase:
             raise InvalidInputError(f"no view {view_id} in {self.path}")
         return self._row(row)
 
-    def views(self) -> Iterator[StoredView]:
+    def views(self, *, images: bool = True) -> Iterator[StoredView]:
+        """Every view in id order; ``images=False`` leaves the PNGs undecoded
+        (``image`` None), which makes reading a large store's poses cheap."""
+        if not images:
+            for vid, x, y, th, pan, tilt, ts, place, facing in self._conn.execute(
+                    "SELECT id, x, y, theta, pan, tilt, timestamp, place, facing FROM views ORDER BY id"):
+                yield StoredView(int(vid), None, np.array([x, y, th]), pan, tilt, ts, int(place), facing)
+            return
         for row in self._conn.execute(
             "SELECT id, image_png, x, y, theta, pan, tilt, timestamp, place, facing FROM views ORDER BY id"
         ):
