@@ -109,7 +109,7 @@ def plot_table_4_1(result: dict, path: Path) -> Path:
         a.yaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
         a.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         a.set_xticks(x, [f"{c['destination']}\n{c['successes']}/{c['runs']}{_scene_tag(c)}" for c in cases], fontsize=7)
-        a.set_xlabel("destination view (successes/runs of this run; GRIC's model of its scene: E in depth, H planar)")
+        a.set_xlabel("destination view (successes/runs; GRIC on its scene: E in depth, H planar)", fontsize=8)
     handles, labels = a1.get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=7, frameon=False)
     fig.suptitle("Table 4.1 protocol: starts 80-100 cm from each destination", fontsize=10)

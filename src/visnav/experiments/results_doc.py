@@ -160,9 +160,13 @@ def _homography(m: dict) -> list[Row]:
 
 
 def _bench_memory(m: dict) -> list[Row]:
-    return [(f"{n} views: HNSW / exact, ms per query (median)", f"{v['hnsw']['ms_per_query_median']:.1f} / "
+    rows = [(f"{n} views: HNSW / exact, ms per query (median)", f"{v['hnsw']['ms_per_query_median']:.1f} / "
                                                                  f"{v['exact']['ms_per_query_median']:.1f}", "-")
             for n, v in m["sizes"].items()]
+    rows += [(f"a store of {n} views: file, opening, planning (median / max)",
+              f"{st['file_bytes'] / 1e9:.2f} GB, {st['open_s']:.1f} s, {st['planning_ms_median']:.0f} / "
+              f"{st['planning_ms_max']:.0f} ms", "-") for n, st in (m.get("stores") or {}).items()]
+    return rows
 
 
 def _faults(m: dict) -> list[Row]:
