@@ -240,6 +240,7 @@ def _cases():
         ("servo-nonrigid-slow-camera", ["eval", "servo-nonrigid", "--track-hz", "5", "--out", "{o}"], "track_hz"),
         ("servo-essential-negative-noise", ["eval", "servo-essential", "--noise", "-1", "--out", "{o}"], "noise"),
         ("eval-navigation-unknown-servo", [*evn, "--memory", "{d}/mem", "--servo", "telepathy"], "invalid choice"),
+        ("planning-negative-noise", ["eval", "planning", "--noise", "-1", "--out", "{o}"], "noise"),
         ("learn-no-memory", [*lrn], "--memory"),
         ("learn-other-world", [*lrn, "--memory", "{d}/mem-corridor"], "was built in corridor seed 2"),
         ("learn-bad-schedule", [*lrn, "--memory", "{d}/mem", "--schedule", "{d}/schedule-bad.txt"], "line 2"),

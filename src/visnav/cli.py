@@ -257,6 +257,12 @@ def _add_evals(sub) -> None:
     _common(es, out="output folder for figures and result.json", json=True)
     es.set_defaults(stage="eval servo-sim")
 
+    epl = esub.add_parser("planning", help="the thesis's path-planning case (Sect. 5.4.2, Figs. 5.10-5.11): a "
+                                           "potential field that keeps the target in view, and a servo tracking it")
+    _cfg(epl, "--noise", "noise_px", type=float, help="image noise, standard deviation in px (default 0)")
+    _common(epl, out="folder for result.json and the figures", json=True)
+    epl.set_defaults(stage="eval planning")
+
     ees = esub.add_parser("servo-essential", help="servoing on a scene that is not planar with the essential matrix "
                                                   "(Sect. 4.4), against the homography pipeline on the same scene")
     _cfg(ees, "--noise", "noise_px", type=float, help="image noise (px) of the comparison's runs (default 0)")

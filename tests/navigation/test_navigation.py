@@ -698,3 +698,44 @@ def test_the_learner_refuses_frames_it_cannot_read_and_changes_nothing(line_worl
     learner.flush()
     mem.close()
     assert hashlib.sha256((tmp_path / "memory.sqlite").read_bytes()).hexdigest() == before
+
+
+@pytest.mark.slow
+def test_a_pass_of_foreign_frames_changes_no_view_and_no_answer(line_world, tmp_path):
+    """Learning never makes the memory unusable: a whole pass of frames from
+    another world (a corridor), each with a pose on the line, registers on
+    no stored floor, so nothing is learnt or counted, the store's bytes stay
+    as they were, and the memory answers frames of its own world as before."""
+    import hashlib
+
+    from visnav.learning import LearningConfig, SelectiveLearner
+    from visnav.localization import Localizer
+    from visnav.sim.robot import SimRobot
+    from visnav.sim.world import SimWorld
+
+    world, exp, truth, fronts = line_world
+    with VisualExperience.open(exp.db.path, read_only=True) as ro:
+        ro.db.copy_to(tmp_path / "memory.sqlite")
+    world_from_M = compose(truth[fronts[0]], inverse(np.asarray(exp.info(fronts[0])["odom_pose"], float)))
+    poses_M = [compose(np.asarray(exp.info(f)["odom_pose"], float), [dx, dy, dth])
+               for f in fronts for dx, dy, dth in ((0.0, 0.0, 0.0), (0.3, 0.2, 0.3))]
+
+    def frames(w):
+        out = []
+        for p in poses_M:
+            w.place_robot(compose(world_from_M, p), 0.0)
+            out.append(SimRobot(w, 9).capture())
+        return out
+
+    own = frames(world)
+    before_answers = [Localizer(exp).localize(f.image).view_id for f in own]
+    before = hashlib.sha256((tmp_path / "memory.sqlite").read_bytes()).hexdigest()
+    mem = VisualExperience.open(tmp_path / "memory.sqlite")
+    learner = SelectiveLearner(mem, config=LearningConfig(min_interval_s=0.0, min_similarity=0.99))
+    with SimWorld("corridor", 3) as other:
+        decisions = [learner.observe(f, p).action for f, p in zip(frames(other), poses_M)]
+    learner.settle()
+    assert set(decisions) == {"unverified"}, decisions  # nothing learnt, nothing counted
+    assert [Localizer(mem).localize(f.image).view_id for f in own] == before_answers
+    mem.close()
+    assert hashlib.sha256((tmp_path / "memory.sqlite").read_bytes()).hexdigest() == before

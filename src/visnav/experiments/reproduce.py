@@ -93,6 +93,7 @@ def _steps() -> None:
     from visnav.experiments.eval_learning import LearningEvalConfig  # noqa: PLC0415
     from visnav.experiments.eval_localization import LocalizationEvalConfig  # noqa: PLC0415
     from visnav.experiments.eval_navigation import NavigationEvalConfig  # noqa: PLC0415
+    from visnav.experiments.eval_planning import PlanningEvalConfig  # noqa: PLC0415
     from visnav.experiments.explore import ExploreConfig  # noqa: PLC0415
     from visnav.experiments.servo_nonrigid import RenderedServoConfig  # noqa: PLC0415
     from visnav.experiments.stages import (  # noqa: PLC0415
@@ -196,6 +197,12 @@ def _steps() -> None:
                            **world, memory=memory(root), **(QUICK_LEARNING if quick else {})),
                        needs=("ch3-exploration",), target="localization rises with learning (thesis: +4-5 points)",
                        minutes=30, quick_minutes=5))
+    register_step(Step("ch5-planning", "eval planning",
+                       "Ch. 5.4.2 Figs. 5.10-5.11: a potential field that keeps the target in view, and a servo "
+                       "tracking its image trajectory",
+                       lambda quick, root, data: PlanningEvalConfig(),
+                       target="no point out of view with the visibility potential; tracking error below 10 px",
+                       minutes=0.2, quick_minutes=0.2))
 
 
 _steps()

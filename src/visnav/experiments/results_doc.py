@@ -169,6 +169,16 @@ def _bench_memory(m: dict) -> list[Row]:
     return rows
 
 
+def _planning(m: dict) -> list[Row]:
+    tk = m["tracking"]
+    return [("the thesis's case without repulsion: points out of the image, farthest", f"{m['without_repulsion']['points_left_image']} of 4, "
+             f"{-m['without_repulsion']['min_border_px']:.0f} px out", "out of view (Fig. 5.10)"),
+            ("with the visibility potential: least distance to the border", f"{m['with_repulsion']['min_border_px']:.0f} px",
+             "all in view (Fig. 5.11)"),
+            ("tracking the planned image trajectory: largest error; final error to the goal image",
+             f"{tk['max_tracking_error_px']:.1f} px; {tk['final_error_px']:.2f} px", "below 10 px")]
+
+
 def _faults(m: dict) -> list[Row]:
     rows = [(f"{kind}: successes, safe stops, median error",
              f"{round(v['success_rate'] * v['runs'])} of {v['runs']}, {v['safe_stops']}, "
@@ -209,7 +219,7 @@ def _generic(m: dict) -> list[Row]:
 FORMATS: dict[str, Callable[[dict], list[Row]]] = {
     "demo": _demo, "explore": _explore, "eval navigation": _navigation, "eval localization": _localization,
     "eval vpr": _vpr, "bench geometry": _geometry, "eval servo-sim": _servo_sim, "eval homography": _homography,
-    "bench memory": _bench_memory, "eval faults": _faults, "bench learning": _bench_learning,
+    "bench memory": _bench_memory, "eval planning": _planning, "eval faults": _faults, "bench learning": _bench_learning,
     "eval learning": _learning, "eval servo-nonrigid": _servo_nonrigid,
     "eval servo-essential": _servo_essential,
 }

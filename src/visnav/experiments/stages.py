@@ -19,6 +19,7 @@ from visnav.experiments.eval_faults import FaultEvalConfig
 from visnav.experiments.eval_learning import LearnConfig, LearningEvalConfig
 from visnav.experiments.eval_localization import LocalizationEvalConfig
 from visnav.experiments.eval_navigation import NavigationEvalConfig
+from visnav.experiments.eval_planning import PlanningEvalConfig
 from visnav.experiments.explore import ExploreConfig
 from visnav.experiments.servo_nonrigid import RenderedServoConfig
 from visnav.experiments.stage import STAGES, Stage, register
@@ -559,6 +560,20 @@ def _servo_nonrigid_line(r: dict) -> str:
             f"{rs['converged']['rigid']})")
 
 
+def _planning(cfg, out: Path, progress: bool) -> dict:
+    from visnav.experiments.eval_planning import eval_planning  # noqa: PLC0415
+
+    return eval_planning(cfg, out, progress=progress)
+
+
+def _planning_line(r: dict) -> str:
+    tk = r["tracking"]
+    return (f"eval planning: without repulsion the points leave the image by {-r['without_repulsion']['min_border_px']:.0f}"
+            f" px; with it they stay {r['with_repulsion']['min_border_px']:.0f} px inside; tracking error at most "
+            f"{tk['max_tracking_error_px']:.1f} px, {'converged' if tk['converged'] else 'NOT converged'} at "
+            f"{tk['final_error_px']:.2f} px")
+
+
 def _servo_essential(cfg: EssentialServoEvalConfig, out: Path, progress: bool) -> dict:
     from visnav.experiments.servo_essential import eval_servo_essential  # noqa: PLC0415
 
@@ -687,6 +702,8 @@ for _stage in (
           "passes through a changing world, learning on and off"),
     Stage("eval exploration", ExplorationEvalConfig, _exploration, _exploration_line, "exploration over worlds"),
     Stage("eval servo-sim", ServoSimConfig, _servo_sim, _servo_sim_line, "the thesis's servo figures"),
+    Stage("eval planning", PlanningEvalConfig, _planning, _planning_line,
+          "the thesis's path-planning case: a potential field that keeps the target in view (Sect. 5.4.2)"),
     Stage("eval servo-essential", EssentialServoEvalConfig, _servo_essential, _servo_essential_line,
           "servoing on a scene that is not planar with the essential matrix (Sect. 4.4)"),
     Stage("eval servo-nonrigid", NonRigidServoConfig, _servo_nonrigid, _servo_nonrigid_line,

@@ -10,6 +10,9 @@ on occupancy grids.
   the reference of path ratios), line-of-sight shortening (:func:`shortcut`)
   and a route through spread-out places (:func:`spread_route`, the teach
   route's planner).
+* :mod:`visnav.planning.camera_path`: camera paths that keep a planar target
+  in view, on a potential field in the camera's pose space (Sect. 5.4.2), and
+  their image trajectories.
 """
 
 from visnav.planning.graph import checkpoints, edge_between, view_path
