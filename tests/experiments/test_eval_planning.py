@@ -18,5 +18,8 @@ def test_the_thesis_case_leaves_the_image_without_repulsion_and_is_tracked_with_
     assert tk["converged"] and tk["final_error_px"] < 1.0 and tk["max_tracking_error_px"] < 10.0
     assert tk["min_border_px"] > 0  # the tracked points never left the image either
     assert tk["camera_path_m"] >= tk["straight_line_m"] * 0.99
-    for name in ("fig5_10_no_repulsion.png", "fig5_11_potential_field.png"):
+    q = m["q_learning"]  # Fig. 5.12: learning keeps the points in view and does not raise the acceleration energy
+    assert q["converged"] and 1 <= q["episodes"] <= 20 and q["min_border_px_after"] > 0
+    assert q["energy_after"]["acceleration"] <= q["energy_before"]["acceleration"] * 1.01
+    for name in ("fig5_10_no_repulsion.png", "fig5_11_potential_field.png", "fig5_12_q_learning.png"):
         assert (tmp_path / name).stat().st_size > 20_000

@@ -84,3 +84,20 @@ def test_bad_targets_and_starts_are_refused():
         CameraPathConfig(step=0.0).validate()
     with pytest.raises(InvalidInputError):
         image_trajectory(np.zeros((1, 6)), np.zeros((4, 2)), K, [0, 0, 1], 0.0)
+
+
+def test_q_learning_over_the_field_keeps_the_target_in_view_and_settles():
+    """Episode 0 is the potential field's path (Q = F); later episodes walk
+    along Q_k = F + gamma (Q_{k+1} - Q_k); every path keeps the points in
+    view, ends at the goal, has about 100 poses, and the episodes stop when
+    the path stops changing."""
+    from visnav.planning.camera_path import QLearningConfig, learn_camera_path
+
+    lp = learn_camera_path(THESIS_START, SQUARE, K, SIZE)
+    assert lp.converged and 1 <= lp.episodes <= 20 and len(lp.paths) == lp.episodes + 1
+    for path in lp.paths:
+        assert path.converged and path.min_border_px > 0 and np.allclose(path.poses[-1], 0.0)
+        assert 90 <= len(path.poses) <= 130
+    assert lp.energies[-1]["acceleration"] <= lp.energies[0]["acceleration"] * 1.01
+    with pytest.raises(InvalidInputError):
+        QLearningConfig(gamma=1.0).validate()

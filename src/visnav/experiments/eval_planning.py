@@ -20,6 +20,10 @@ target is in view at the start).
    Hutchinson 2007, Sect. 3). Measured: the tracking error
    ``|s - s*|`` (the thesis: below 10 px), the final error to the goal
    image, the least distance of a point to the border, and the camera path.
+3. **Fig. 5.12**: Q-learning over the potential field
+   (:func:`~visnav.planning.camera_path.learn_camera_path`, gamma 0.7, about
+   100 poses): the energy measures of eq. 5.41 per episode, the episodes to
+   converge, and the camera paths before and after learning.
 """
 
 from __future__ import annotations
@@ -35,7 +39,14 @@ from visnav.control.laws import interaction_matrix
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, prepare_out_dir, versions
 from visnav.geometry.rotation import matrix_from_angle_axis
-from visnav.planning.camera_path import CameraPathConfig, image_trajectory, plan_camera_path, project_points
+from visnav.planning.camera_path import (
+    CameraPathConfig,
+    QLearningConfig,
+    image_trajectory,
+    learn_camera_path,
+    plan_camera_path,
+    project_points,
+)
 from visnav.sim.camera_sim import FreeCamera
 
 __all__ = ["PlanningEvalConfig", "eval_planning", "track_trajectory"]
@@ -52,6 +63,7 @@ class PlanningEvalConfig:
     square_m: float = 0.1
     target_distance_m: float = 0.4
     path: CameraPathConfig = field(default_factory=CameraPathConfig)
+    learning: QLearningConfig = field(default_factory=QLearningConfig)
     gain: float = 2.0
     settle_steps: int = 250
     converged_px: float = 1.0
@@ -59,6 +71,7 @@ class PlanningEvalConfig:
 
     def validate(self) -> None:
         self.path.validate()
+        self.learning.validate()
         if not (self.square_m > 0 and self.target_distance_m > 0 and self.gain > 0 and self.settle_steps >= 0
                 and self.converged_px > 0 and self.noise_px >= 0):
             raise InvalidInputError("square_m, target_distance_m, gain and converged_px must be > 0, "
@@ -136,6 +149,10 @@ def eval_planning(cfg: PlanningEvalConfig, out_dir, *, progress: bool = True) ->
                                              size[1] - tracked[..., 1]]))) if len(tracked) else -math.inf
     xyz = np.array(tr["cam_xyz"])
     length = float(np.linalg.norm(np.diff(xyz, axis=0), axis=1).sum()) if len(xyz) > 1 else 0.0
+    learnt = learn_camera_path(Y0, points, K, size, cfg.path, cfg.learning)
+
+    def trans_len(path):
+        return float(np.linalg.norm(np.diff(path.poses[:, :3], axis=0), axis=1).sum())
     metrics = {
         "thesis_case": {"start_t_m": list(cfg.start_t_m), "start_u_theta_deg": list(cfg.start_u_theta_deg)},
         "without_repulsion": {"min_border_px": plain.min_border_px, "poses": len(plain.poses),
@@ -145,10 +162,16 @@ def eval_planning(cfg: PlanningEvalConfig, out_dir, *, progress: bool = True) ->
                      "final_error_px": run["final_error_px"], "converged": run["converged"],
                      "periods": run["periods"], "min_border_px": border, "camera_path_m": length,
                      "straight_line_m": float(np.linalg.norm(Y0[:3]))},
-        "thesis": {"tracking_error_px": "below 10", "features_out_of_view_with_repulsion": 0},
+        "q_learning": {"episodes": learnt.episodes, "converged": learnt.converged,
+                       "energy_before": learnt.energies[0], "energy_after": learnt.energies[-1],
+                       "translation_path_m_before": trans_len(learnt.paths[0]),
+                       "translation_path_m_after": trans_len(learnt.paths[-1]),
+                       "min_border_px_after": learnt.paths[-1].min_border_px},
+        "thesis": {"tracking_error_px": "below 10", "features_out_of_view_with_repulsion": 0, "episodes": 20},
         "wall_time_s": time.perf_counter() - t0, "versions": versions(),
     }
     _plot(plain, safe, desired, tracked, tr, size, out)
+    _plot_learning(learnt, out)
     say(f"tracked: largest tracking error {metrics['tracking']['max_tracking_error_px']:.1f} px, final error "
         f"{run['final_error_px']:.2f} px after {run['periods']} periods")
     return metrics
@@ -212,4 +235,28 @@ def _plot(plain, safe, desired, tracked, tr, size, out: Path) -> None:
     a3.legend(fontsize=7)
     fig.suptitle("Fig. 5.11: the potential field with the visibility constraint, planned and tracked", fontsize=10)
     fig.savefig(out / "fig5_11_potential_field.png", dpi=110)
+    plt.close(fig)
+
+
+def _plot_learning(learnt, out: Path) -> None:
+    from visnav.experiments.figures import plt  # noqa: PLC0415
+
+    fig = plt.figure(figsize=(11, 4.2), layout="constrained")
+    a = fig.add_subplot(1, 2, 1)
+    ep = np.arange(len(learnt.energies))
+    a.plot(ep, [e["acceleration"] for e in learnt.energies], "o-", label="sum dF^T dF (eq. 5.41, discrete)")
+    a.set_xlabel("episode (0: the potential field)")
+    a.set_ylabel("energy")
+    a.set_xticks(ep)
+    a.legend(fontsize=7)
+    a.set_title(f"Q-learning: {learnt.episodes} episodes, {'converged' if learnt.converged else 'not converged'}",
+                fontsize=9)
+    a3 = fig.add_subplot(1, 2, 2, projection="3d")
+    for path, label in ((learnt.paths[0], "potential field"), (learnt.paths[-1], "after Q-learning")):
+        a3.plot(path.poses[:, 0], path.poses[:, 1], path.poses[:, 2], label=label)
+    a3.scatter(0, 0, 0, color="r", marker="*", s=80, label="goal")
+    a3.set_title("camera trajectory (goal frame, m)", fontsize=9)
+    a3.legend(fontsize=7)
+    fig.suptitle("Fig. 5.12: Q-learning over the potential field", fontsize=10)
+    fig.savefig(out / "fig5_12_q_learning.png", dpi=110)
     plt.close(fig)

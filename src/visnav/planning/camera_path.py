@@ -42,8 +42,9 @@ import numpy as np
 from visnav.errors import DegenerateGeometryError, InvalidInputError
 from visnav.geometry.rotation import matrix_from_angle_axis, skew
 
-__all__ = ["CameraPathConfig", "CameraPath", "visibility_potential", "potential_force", "plan_camera_path",
-           "image_trajectory", "project_points"]
+__all__ = ["CameraPathConfig", "CameraPath", "QLearningConfig", "LearntPath", "visibility_potential",
+           "potential_force", "plan_camera_path", "learn_camera_path", "path_energy", "image_trajectory",
+           "project_points"]
 
 
 @dataclass(frozen=True)
@@ -214,6 +215,139 @@ def plan_camera_path(Y0, points_goal: np.ndarray, K: np.ndarray, size: tuple[int
         if converged:
             break
     return CameraPath(np.array(poses), np.array(pixels), converged, border)
+
+
+def path_energy(forces: np.ndarray) -> dict:
+    """The energy measures of eq. 5.41 over a path's net forces (k, 6):
+    ``sum F^T F`` and the discrete acceleration ``sum dF^T dF``."""
+    F = np.asarray(forces, float).reshape(-1, 6)
+    dF = np.diff(F, axis=0)
+    return {"force": float(np.sum(F * F)), "acceleration": float(np.sum(dF * dF))}
+
+
+@dataclass(frozen=True)
+class QLearningConfig:
+    """Q-learning over the potential field (Sect. 5.4.2's algorithm):
+    ``gamma`` the discount (the thesis: 0.7), ``points`` how many
+    intermediate poses the path has (the thesis: about 100; the step
+    ``epsilon`` is the start's distance ``|Y0|`` over ``points``), at most
+    ``episodes`` episodes (the thesis used 20), stopping when no pose of a
+    path moves more than ``tol`` (``Y``'s units) from the previous episode's."""
+
+    gamma: float = 0.7
+    points: int = 100
+    episodes: int = 20
+    tol: float = 1e-3
+
+    def validate(self) -> None:
+        if not (0 <= self.gamma < 1 and self.points >= 2 and self.episodes >= 1 and self.tol > 0):
+            raise InvalidInputError("gamma in [0, 1), points >= 2, episodes >= 1 and tol > 0 are needed")
+
+
+@dataclass(frozen=True)
+class LearntPath:
+    """What :func:`learn_camera_path` did: ``paths`` the potential field's
+    path (episode 0) and each episode's, ``energies`` their
+    :func:`path_energy`, and ``episodes`` until the path stopped changing
+    (``converged``) or the limit."""
+
+    paths: list
+    energies: list
+    episodes: int
+    converged: bool
+
+
+def _walk(Y0, P, K, size, cfg: CameraPathConfig, direction) -> tuple[CameraPath, np.ndarray]:
+    """Steps of ``cfg.step`` from ``Y0`` along ``direction(k, Y, F)`` (the
+    force ``F`` at ``Y`` given), halved where a point would leave the image,
+    until the goal is within a step; returns the path and its net forces."""
+    Y = np.asarray(Y0, float).reshape(6).copy()
+    px, Z = project_points(Y, P, K)
+    poses, pixels, forces, border = [Y.copy()], [px], [], _border(px, Z, size)
+    converged = False
+    for k in range(cfg.max_steps):
+        F = potential_force(Y, P, K, size, cfg)
+        forces.append(F)
+        if np.linalg.norm(Y) <= cfg.step:
+            Y, converged = np.zeros(6), True
+        else:
+            d = direction(k, Y, F)
+            eps = cfg.step
+            while True:
+                cand = Y + eps * d / max(float(np.linalg.norm(d)), 1e-12)
+                if math.isfinite(visibility_potential(cand, P, K, size, cfg.alpha_px)):
+                    break
+                eps /= 2.0
+                if eps < 1e-6 * cfg.step:
+                    return CameraPath(np.array(poses), np.array(pixels), False, border), np.array(forces)
+            Y = cand
+        px, Z = project_points(Y, P, K)
+        poses.append(Y.copy())
+        pixels.append(px)
+        border = min(border, _border(px, Z, size))
+        if converged:
+            forces.append(np.zeros(6))
+            break
+    return CameraPath(np.array(poses), np.array(pixels), converged, border), np.array(forces)
+
+
+def learn_camera_path(Y0, points_goal: np.ndarray, K: np.ndarray, size: tuple[int, int],
+                      cfg: CameraPathConfig | None = None, qcfg: QLearningConfig | None = None) -> LearntPath:
+    """Q-learning over the potential field (Sect. 5.4.2; eq. 5.1 in the
+    standard form of ``../shared/thesis/READING-NOTES.md``, the algorithm's
+    update read as ``Q_k = F_k + gamma (Q_{k+1} - Q_k)``).
+
+    Episode 0 is the potential field's path (eq. 5.26) with ``Q_k = F_k``,
+    the net force at its ``k``-th pose. Each later episode walks from ``Y0``
+    again: at its ``k``-th pose the force ``F`` there updates
+    ``Q_k <- F + gamma (Q_{k+1} - Q_k)`` (the previous episode's values),
+    and the step goes along ``Q_k`` (eq. 5.38); past the previous episode's
+    last pose, along the force alone. The goal's value is 0 (absorbing).
+    Steps that would put a point outside the image are halved, as in
+    :func:`plan_camera_path`. ``cfg.step`` is replaced by ``|Y0| /
+    qcfg.points``."""
+    qcfg = qcfg or QLearningConfig()
+    qcfg.validate()
+    cfg = cfg or CameraPathConfig()
+    cfg.validate()
+    P = np.asarray(points_goal, float)
+    Y0 = np.asarray(Y0, float).reshape(6)
+    if P.ndim != 2 or P.shape[1] != 3 or len(P) < 3 or not np.isfinite(Y0).all():
+        raise InvalidInputError("points_goal must be (N >= 3, 3) and the start finite")
+    cfg = CameraPathConfig(**{**cfg.__dict__, "step": float(np.linalg.norm(Y0)) / qcfg.points, "repulsion": True})
+    path, Q = _walk(Y0, P, K, size, cfg, lambda k, Y, F: F)
+    paths, energies = [path], [path_energy(Q)]
+    converged = False
+    episodes = 0
+    for _ in range(qcfg.episodes):
+        episodes += 1
+        newQ = []
+
+        def direction(k, Y, F, Q=Q, newQ=newQ):
+            if k + 1 < len(Q):
+                q = F + qcfg.gamma * (Q[k + 1] - Q[k])
+            else:
+                q = F
+            newQ.append(q)
+            return q
+
+        path, forces = _walk(Y0, P, K, size, cfg, direction)
+        Q = np.array(newQ + [np.zeros(6)])
+        move = _path_change(paths[-1].poses, path.poses)
+        paths.append(path)
+        energies.append(path_energy(forces))
+        if move < qcfg.tol:
+            converged = True
+            break
+    return LearntPath(paths, energies, episodes, converged)
+
+
+def _path_change(a: np.ndarray, b: np.ndarray) -> float:
+    """The largest distance between the poses of two paths at the same step (the shorter padded with its end)."""
+    n = max(len(a), len(b))
+    pa = np.vstack([a, np.repeat(a[-1:], n - len(a), axis=0)])
+    pb = np.vstack([b, np.repeat(b[-1:], n - len(b), axis=0)])
+    return float(np.linalg.norm(pa - pb, axis=1).max())
 
 
 def image_trajectory(poses: np.ndarray, goal_pixels: np.ndarray, K: np.ndarray, n_goal, d_goal: float) -> np.ndarray:
