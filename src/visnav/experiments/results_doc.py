@@ -176,7 +176,11 @@ def _planning(m: dict) -> list[Row]:
             ("with the visibility potential: least distance to the border", f"{m['with_repulsion']['min_border_px']:.0f} px",
              "all in view (Fig. 5.11)"),
             ("tracking the planned image trajectory: largest error; final error to the goal image",
-             f"{tk['max_tracking_error_px']:.1f} px; {tk['final_error_px']:.2f} px", "below 10 px")]
+             f"{tk['max_tracking_error_px']:.1f} px; {tk['final_error_px']:.2f} px", "below 10 px")] + (
+        [("Q-learning (Fig. 5.12): episodes; acceleration energy before -> after",
+          f"{m['q_learning']['episodes']}; {m['q_learning']['energy_before']['acceleration']:.3f} -> "
+          f"{m['q_learning']['energy_after']['acceleration']:.3f}", "20 episodes; lower energy")]
+        if m.get("q_learning") else [])
 
 
 def _faults(m: dict) -> list[Row]:
