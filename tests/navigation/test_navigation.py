@@ -542,23 +542,28 @@ def test_a_read_only_memory_cannot_learn(line_world):
         LearningConfig(budget=0.5).validate()
 
 
+def _write_truth(exp, truth):
+    """The line memory's truth.json (the true base and camera pose of each view); returns its folder."""
+    import json
+
+    mem = exp.db.path.parent
+    cams = [compose(truth[v], [exp.camera_forward_m, 0.0, exp.info(v)["pan_rad"]]).tolist() for v in exp.view_ids]
+    (mem / "truth.json").write_text(json.dumps({"view_base_pose": [truth[v].tolist() for v in exp.view_ids],
+                                                "view_camera_pose": cams}))
+    return mem
+
+
 @pytest.mark.slow
 def test_eval_learning_runs_its_passes_on_a_copy_and_leaves_the_memory_as_it_was(line_world, tmp_path):
     """One pass of ``eval learning`` on the line memory: the missions run on
     a copy that learning may grow, localization is scored on both, and the
     original memory's bytes do not change."""
     import hashlib
-    import json
 
     from visnav.experiments.eval_learning import LearningEvalConfig, eval_learning
-    from visnav.geometry.pose import compose as comp
 
     world, exp, truth, fronts = line_world
-    mem = exp.db.path.parent
-    fwd = exp.camera_forward_m
-    cams = [comp(truth[v], [fwd, 0.0, exp.info(v)["pan_rad"]]).tolist() for v in exp.view_ids]
-    (mem / "truth.json").write_text(json.dumps({"view_base_pose": [truth[v].tolist() for v in exp.view_ids],
-                                                "view_camera_pose": cams}))
+    mem = _write_truth(exp, truth)
     before = hashlib.sha256(exp.db.path.read_bytes()).hexdigest()
     cfg = LearningEvalConfig(layout="lab-open", seed=0, schedule=("dim",), missions=1, queries=6, methods=("hybrid",))
     r = eval_learning(cfg, tmp_path, memory_dir=mem, progress=False)
@@ -583,15 +588,10 @@ def test_learn_writes_a_learnt_memory_within_its_budget_and_leaves_the_given_one
     import json
 
     from visnav.experiments.eval_learning import LearnConfig, learn
-    from visnav.geometry.pose import compose as comp
     from visnav.learning import LearningConfig
 
     world, exp, truth, fronts = line_world
-    mem = exp.db.path.parent
-    fwd = exp.camera_forward_m
-    cams = [comp(truth[v], [fwd, 0.0, exp.info(v)["pan_rad"]]).tolist() for v in exp.view_ids]
-    (mem / "truth.json").write_text(json.dumps({"view_base_pose": [truth[v].tolist() for v in exp.view_ids],
-                                                "view_camera_pose": cams}))
+    mem = _write_truth(exp, truth)
     before = hashlib.sha256(exp.db.path.read_bytes()).hexdigest()
     cfg = LearnConfig(layout="lab-open", seed=0, memory=str(mem), passes=1, missions=1, schedule=("warm",),
                       learning=LearningConfig(budget=1.0, min_similarity=0.99, min_interval_s=1.0))

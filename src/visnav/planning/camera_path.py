@@ -191,30 +191,7 @@ def plan_camera_path(Y0, points_goal: np.ndarray, K: np.ndarray, size: tuple[int
     px, Z = project_points(Y, P, K)
     if (Z <= 0).any():
         raise InvalidInputError("the start pose has target points behind the camera")
-    poses, pixels, border = [Y.copy()], [px], _border(px, Z, size)
-    converged = False
-    for _ in range(cfg.max_steps):
-        if np.linalg.norm(Y) <= cfg.step:
-            Y = np.zeros(6)
-            converged = True
-        else:
-            F = potential_force(Y, P, K, size, cfg)
-            eps = cfg.step
-            while True:
-                cand = Y + eps * F / max(float(np.linalg.norm(F)), 1e-12)
-                if not cfg.repulsion or math.isfinite(visibility_potential(cand, P, K, size, cfg.alpha_px)):
-                    break
-                eps /= 2.0
-                if eps < 1e-6 * cfg.step:
-                    return CameraPath(np.array(poses), np.array(pixels), False, border)
-            Y = cand
-        px, Z = project_points(Y, P, K)
-        poses.append(Y.copy())
-        pixels.append(px)
-        border = min(border, _border(px, Z, size))
-        if converged:
-            break
-    return CameraPath(np.array(poses), np.array(pixels), converged, border)
+    return _walk(Y, P, K, size, cfg, lambda k, Y_, F: F)[0]
 
 
 def path_energy(forces: np.ndarray) -> dict:
@@ -259,8 +236,9 @@ class LearntPath:
 
 def _walk(Y0, P, K, size, cfg: CameraPathConfig, direction) -> tuple[CameraPath, np.ndarray]:
     """Steps of ``cfg.step`` from ``Y0`` along ``direction(k, Y, F)`` (the
-    force ``F`` at ``Y`` given), halved where a point would leave the image,
-    until the goal is within a step; returns the path and its net forces."""
+    force ``F`` at ``Y`` given), halved where a point would leave the image
+    (with ``cfg.repulsion``), until the goal is within a step; returns the
+    path and its net forces."""
     Y = np.asarray(Y0, float).reshape(6).copy()
     px, Z = project_points(Y, P, K)
     poses, pixels, forces, border = [Y.copy()], [px], [], _border(px, Z, size)
@@ -275,7 +253,7 @@ def _walk(Y0, P, K, size, cfg: CameraPathConfig, direction) -> tuple[CameraPath,
             eps = cfg.step
             while True:
                 cand = Y + eps * d / max(float(np.linalg.norm(d)), 1e-12)
-                if math.isfinite(visibility_potential(cand, P, K, size, cfg.alpha_px)):
+                if not cfg.repulsion or math.isfinite(visibility_potential(cand, P, K, size, cfg.alpha_px)):
                     break
                 eps /= 2.0
                 if eps < 1e-6 * cfg.step:
