@@ -232,3 +232,27 @@ def test_a_reader_in_one_process_sees_only_whole_updates_while_another_process_w
     assert any(4 < n < 124 for n in readings), "no reading fell between the writer's first and last update"
     with ImageDatabase.open(path, read_only=True) as db:
         assert len(db) == 124 and db.check()["views"] == 124
+
+
+def test_an_image_that_is_no_png_or_of_another_size_is_refused_on_opening(tmp_path):
+    """Opening reads each image's PNG header (not the whole image): bytes that
+    are no PNG, or a PNG of another size than the store's camera, are a
+    StoreError naming the view, and the file is left as it was."""
+    import hashlib
+
+    from visnav.memory.store import encode_png
+
+    rng = np.random.default_rng(3)
+    with ImageDatabase.create(tmp_path / "m.sqlite", intrinsics=K) as db:
+        db.add_views([_view(i, rng) for i in range(3)])
+    for name, blob in (("junk", b"\x00\xff\x00" * 20), ("big", encode_png(np.zeros((48, 64, 3), np.uint8)))):
+        path = tmp_path / f"{name}.sqlite"
+        path.write_bytes((tmp_path / "m.sqlite").read_bytes())
+        con = sqlite3.connect(path)
+        con.execute("UPDATE views SET image_png=? WHERE id=2", (blob,))
+        con.commit()
+        con.close()
+        sha = hashlib.sha256(path.read_bytes()).hexdigest()
+        with pytest.raises(StoreError, match="view 2's image"):
+            ImageDatabase.open(path, read_only=True)
+        assert hashlib.sha256(path.read_bytes()).hexdigest() == sha

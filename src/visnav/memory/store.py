@@ -140,6 +140,7 @@ def array_to_bytes(a: np.ndarray) -> bytes:
 #: time a large memory took to open
 _NPY_HEADERS: dict[bytes, tuple[int, np.dtype, tuple, bool]] = {}
 _NPY_MAGIC = b"\x93NUMPY\x01\x00"  # format 1.0: a 2-byte header length follows
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 def array_from_bytes(data: bytes) -> np.ndarray:
@@ -400,6 +401,15 @@ class ImageDatabase:
                                  "LIMIT 1").fetchone()
         if bad is not None:
             raise StoreError(f"{where}: view {bad[0]} faces {bad[1]!r} (expected front, rear or side)")
+        # each image's PNG header (its first 24 bytes: signature and IHDR size), not the whole image: decoding
+        # every image made opening a large store slow; a PNG damaged further in is a StoreError when it is read
+        K = self._intrinsics
+        for vid, head in self._conn.execute("SELECT id, substr(image_png, 1, 24) FROM views"):
+            if not isinstance(head, bytes) or len(head) < 24 or head[:8] != _PNG_SIGNATURE or head[12:16] != b"IHDR":
+                raise StoreError(f"{where}: view {vid}'s image is not a PNG")
+            w, h = int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+            if (w, h) != (K.width, K.height):
+                raise StoreError(f"{where}: view {vid}'s image is {w} x {h} px, not the camera's {K.width} x {K.height}")
         for eid, info in self._conn.execute("SELECT id, info FROM edges"):
             try:
                 if not isinstance(json.loads(info), dict):
