@@ -138,6 +138,17 @@ def _wall_fit(a, b, fit, K, T_bc, T_goal, threshold_px: float, min_inliers: int)
     return HomographyFit(wall.H, inliers, wall.rms_px), sols, sol
 
 
+def _camera_in_goal_camera(goal_hint, T_bc: np.ndarray, T_goal: np.ndarray) -> np.ndarray:
+    """The current camera's centre (3,) in the goal camera's frame (m) when
+    the goal base is at ``goal_hint`` (x, y, theta) in the current base
+    frame; ``T_bc``, ``T_goal`` (4, 4): base-from-camera now and at the goal."""
+    x, y, th = (float(v) for v in inverse(np.asarray(goal_hint, float)))  # current base in the goal base frame
+    B = np.eye(4)
+    B[:2, :2] = [[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]]
+    B[:2, 3] = (x, y)
+    return (np.linalg.inv(T_goal) @ B @ T_bc)[:3, 3]
+
+
 class HomographyGoal:
     """The goal base pose from one frame by the image homography to the goal
     view and its decomposition (the thesis's pipeline, Sect. 4.3 and App. B):
@@ -257,11 +268,7 @@ class HomographyGoal:
         """The wall's distance ``d*`` (m) that puts the camera where the metric
         goal pose ``goal_hint`` does (see :meth:`measure`), or None when the
         camera is nearer the goal camera than ``baseline_m`` (or 1 cm)."""
-        x, y, th = (float(v) for v in inverse(np.asarray(goal_hint, float)))  # current base in the goal base frame
-        B = np.eye(4)
-        B[:2, :2] = [[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]]
-        B[:2, 3] = (x, y)
-        metric = (np.linalg.inv(self.T_goal) @ B @ T_bc)[:3, 3]  # current camera in the goal camera's frame (m)
+        metric = _camera_in_goal_camera(goal_hint, T_bc, self.T_goal)
         unit = -np.asarray(sol.R, float).T @ np.asarray(sol.t_over_d, float)  # the same in units of d*
         if np.linalg.norm(metric) >= max(baseline_m, 0.01) and np.linalg.norm(unit) > 1e-6:
             return float(np.clip(np.linalg.norm(metric) / np.linalg.norm(unit), *self.distance.bounds_m))
@@ -406,11 +413,7 @@ class EssentialGoal:
     def _hint_baseline(self, goal_hint: np.ndarray, T_bc: np.ndarray) -> float | None:
         """The metric distance (m) between the goal camera and the current one
         that ``goal_hint`` implies, or None under ``hint_baseline_m``."""
-        x, y, th = (float(v) for v in inverse(np.asarray(goal_hint, float)))  # current base in the goal base frame
-        B = np.eye(4)
-        B[:2, :2] = [[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]]
-        B[:2, 3] = (x, y)
-        d = float(np.linalg.norm((np.linalg.inv(self.T_goal) @ B @ T_bc)[:3, 3]))
+        d = float(np.linalg.norm(_camera_in_goal_camera(goal_hint, T_bc, self.T_goal)))
         return d if d >= self.hint_baseline_m else None
 
     def _from_structure(self, a, b, keys, T_bc):
