@@ -257,9 +257,12 @@ def _add_evals(sub) -> None:
     _common(es, out="output folder for figures and result.json", json=True)
     es.set_defaults(stage="eval servo-sim")
 
-    epl = esub.add_parser("planning", help="the thesis's path-planning case (Sect. 5.4.2, Figs. 5.10-5.11): a "
-                                           "potential field that keeps the target in view, and a servo tracking it")
-    _cfg(epl, "--noise", "noise_px", type=float, help="image noise, standard deviation in px (default 0)")
+    epl = esub.add_parser("planning", help="the thesis's path-planning case (Sect. 5.4.2, Figs. 5.10-5.13): a "
+                                           "potential field that keeps the target in view, a servo tracking it, "
+                                           "Q-learning, and random large displacements against the classical laws")
+    _cfg(epl, "--noise", "noise_px", type=float, help="image noise of the thesis case, standard deviation in px "
+                                                        "(default 0)")
+    _cfg(epl, "--random", "random.count", type=int, help="random large displacements compared (default 200; 0: none)")
     _common(epl, out="folder for result.json and the figures", json=True)
     epl.set_defaults(stage="eval planning")
 

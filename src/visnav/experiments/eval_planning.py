@@ -24,6 +24,13 @@ target is in view at the start).
    (:func:`~visnav.planning.camera_path.learn_camera_path`, gamma 0.7, about
    100 poses): the energy measures of eq. 5.41 per episode, the episodes to
    converge, and the camera paths before and after learning.
+4. **Fig. 5.13**: the same from a second start (``second_start_*``, read
+   like the thesis case): the start and goal images, the image trajectories
+   and the camera paths of the potential field and of Q-learning.
+5. **The random set** (:mod:`visnav.experiments.planning_compare`): 200
+   random large displacements, every classical law against the potential
+   field with and without Q-learning, exact and with image noise and a focal
+   error; one table and a comparison figure.
 """
 
 from __future__ import annotations
@@ -37,7 +44,8 @@ import numpy as np
 
 from visnav.control.laws import interaction_matrix
 from visnav.errors import InvalidInputError
-from visnav.experiments.common import Progress, prepare_out_dir, versions
+from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
+from visnav.experiments.planning_compare import RandomSetConfig, compare_random, scene_for
 from visnav.geometry.rotation import matrix_from_angle_axis
 from visnav.planning.camera_path import (
     CameraPathConfig,
@@ -60,6 +68,8 @@ class PlanningEvalConfig:
 
     start_t_m: tuple[float, float, float] = (0.30, 0.55, 0.12)
     start_u_theta_deg: tuple[float, float, float] = (28.0, 78.0, 147.0)
+    second_start_t_m: tuple[float, float, float] = (-0.35, 0.25, 0.30)
+    second_start_u_theta_deg: tuple[float, float, float] = (-38.0, 5.0, 118.0)
     square_m: float = 0.1
     target_distance_m: float = 0.4
     path: CameraPathConfig = field(default_factory=CameraPathConfig)
@@ -68,10 +78,12 @@ class PlanningEvalConfig:
     settle_steps: int = 250
     converged_px: float = 1.0
     noise_px: float = 0.0
+    random: RandomSetConfig = field(default_factory=RandomSetConfig)
 
     def validate(self) -> None:
         self.path.validate()
         self.learning.validate()
+        self.random.validate()
         if not (self.square_m > 0 and self.target_distance_m > 0 and self.gain > 0 and self.settle_steps >= 0
                 and self.converged_px > 0 and self.noise_px >= 0):
             raise InvalidInputError("square_m, target_distance_m, gain and converged_px must be > 0, "
@@ -92,17 +104,19 @@ def track_trajectory(cam: FreeCamera, points: np.ndarray, desired: np.ndarray, d
     feed-forward image-based law (module docs), then hold the last image for
     up to ``settle_steps`` periods until the mean error is below
     ``converged_px``. ``depths`` (k, N): the planned depths. Returns the
-    traces (errors, velocities, camera positions) and the outcome."""
+    traces (errors, velocities, camera positions) and the outcome (stopped
+    early with ``left_view`` when a point left the image)."""
     K = cam.K
     f = np.array([K[0, 0], K[1, 1]])
     c = np.array([K[0, 2], K[1, 2]])
     trace = {"tracking_px": [], "goal_px": [], "nu": [], "omega": [], "cam_xyz": [], "tracked": []}
     n_plan = len(desired)
-    converged, k = False, 0
+    converged, left_view, k = False, False, 0
     for k in range(n_plan + settle_steps):
         i = min(k, n_plan - 1)
         s, _, vis = cam.observe(points)
         if not vis.all():
+            left_view = True
             break
         s_star = desired[i]
         ds = (desired[min(i + 1, n_plan - 1)] - s_star) / cam.dt
@@ -120,7 +134,7 @@ def track_trajectory(cam: FreeCamera, points: np.ndarray, desired: np.ndarray, d
             converged = True
             break
         cam.step(v[:3], v[3:])
-    return {"trace": trace, "converged": converged, "periods": k + 1,
+    return {"trace": trace, "converged": converged, "left_view": left_view, "periods": k + 1,
             "final_error_px": trace["goal_px"][-1] if trace["goal_px"] else math.inf}
 
 
@@ -163,10 +177,10 @@ def eval_planning(cfg: PlanningEvalConfig, out_dir, *, progress: bool = True) ->
                      "periods": run["periods"], "min_border_px": border, "camera_path_m": length,
                      "straight_line_m": float(np.linalg.norm(Y0[:3]))},
         "q_learning": {"episodes": learnt.episodes, "converged": learnt.converged,
-                       "energy_before": learnt.energies[0], "energy_after": learnt.energies[-1],
+                       "energy_before": learnt.energies[0], "energy_after": learnt.energy, "best_episode": learnt.best,
                        "translation_path_m_before": trans_len(learnt.paths[0]),
-                       "translation_path_m_after": trans_len(learnt.paths[-1]),
-                       "min_border_px_after": learnt.paths[-1].min_border_px},
+                       "translation_path_m_after": trans_len(learnt.path),
+                       "min_border_px_after": learnt.path.min_border_px},
         "thesis": {"tracking_error_px": "below 10", "features_out_of_view_with_repulsion": 0, "episodes": 20},
         "wall_time_s": time.perf_counter() - t0, "versions": versions(),
     }
@@ -174,6 +188,26 @@ def eval_planning(cfg: PlanningEvalConfig, out_dir, *, progress: bool = True) ->
     _plot_learning(learnt, out)
     say(f"tracked: largest tracking error {metrics['tracking']['max_tracking_error_px']:.1f} px, final error "
         f"{run['final_error_px']:.2f} px after {run['periods']} periods")
+    Y1 = np.r_[-np.asarray(cfg.second_start_t_m, float), np.radians(cfg.second_start_u_theta_deg)]
+    second = learn_camera_path(Y1, points, K, size, cfg.path, cfg.learning)
+    _plot_second_start(second, points, K, size, cfg.target_distance_m, out / "fig5_13_second_start.png")
+    metrics["second_start"] = {"start_t_m": list(cfg.second_start_t_m),
+                               "start_u_theta_deg": list(cfg.second_start_u_theta_deg),
+                               "episodes": second.episodes, "converged": second.converged,
+                               "energy_before": second.energies[0], "energy_after": second.energy, "best_episode": second.best,
+                               "translation_path_m_before": trans_len(second.paths[0]),
+                               "translation_path_m_after": trans_len(second.path),
+                               "min_border_px_after": second.path.min_border_px}
+    if cfg.random.count:
+        say(f"the random set: {cfg.random.count} starts x {len(cfg.random.methods)} methods, exact and noisy")
+        comp = compare_random(cfg.random, scene_for(cfg, points, K, size), say=say)
+        write_json(out / "random_runs.json", {"runs": comp["runs"]})
+        metrics["random"] = {k: v for k, v in comp.items() if k != "runs"}
+        _plot_random(comp["table"], cfg.random.methods, out / "random_comparison.png")
+        for cond, rows in comp["table"].items():
+            say(f"{cond}: " + "; ".join(f"{m} {rows[m]['converged']}/{rows[m]['runs']} ({rows[m]['left_view']} left "
+                                           f"the image)" for m in cfg.random.methods))
+    metrics["wall_time_s"] = time.perf_counter() - t0
     return metrics
 
 
@@ -238,6 +272,72 @@ def _plot(plain, safe, desired, tracked, tr, size, out: Path) -> None:
     plt.close(fig)
 
 
+def _plot_second_start(learnt, points, K, size, distance_m: float, path: Path) -> None:
+    """Fig. 5.13: start and goal images, image trajectories and camera paths before and after Q-learning."""
+    from visnav.experiments.figures import plt  # noqa: PLC0415
+
+    W, H = size
+    goal_px, _ = project_points(np.zeros(6), points, K)
+    fig = plt.figure(figsize=(14, 3.8), layout="constrained")
+    before, after = learnt.paths[0], learnt.path
+    panels = (("(a) start image", before.pixels[:1]), ("(b) goal image", goal_px[None]))
+    for i, (title, px) in enumerate(panels):
+        a = fig.add_subplot(1, 4, i + 1)
+        a.plot(px[0, :, 0], px[0, :, 1], "o", color="g" if i == 0 else "r")
+        a.set_title(title, fontsize=9)
+    a = fig.add_subplot(1, 4, 3)
+    for planned, style, label in ((before, "-", "potential field"), (after, "--", "after Q-learning")):
+        traj = image_trajectory(planned.poses, goal_px, K, [0.0, 0.0, 1.0], distance_m)
+        for j in range(traj.shape[1]):
+            a.plot(traj[:, j, 0], traj[:, j, 1], style, lw=1, color=f"C{j}", label=label if j == 0 else None)
+    a.legend(fontsize=7)
+    a.set_title("(c) image trajectories", fontsize=9)
+    for a in fig.axes:
+        a.add_patch(plt.Rectangle((0, 0), W, H, fill=False, color="k", lw=1.2))
+        a.set_xlim(-10, W + 10)
+        a.set_ylim(H + 10, -10)
+        a.set_aspect("equal")
+    a3 = fig.add_subplot(1, 4, 4, projection="3d")
+    for p, label in ((before, "potential field"), (after, f"after Q-learning ({learnt.episodes} episodes)")):
+        a3.plot(p.poses[:, 0], p.poses[:, 1], p.poses[:, 2], label=label)
+    a3.scatter(0, 0, 0, color="r", marker="*", s=80, label="goal")
+    a3.set_title("(d) camera trajectory (goal frame, m)", fontsize=9)
+    a3.legend(fontsize=7)
+    fig.suptitle("Fig. 5.13: a second start", fontsize=10)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _plot_random(table: dict, methods, path: Path) -> None:
+    """Per method and condition: convergence, runs with a point out of view, the path ratio's median and the
+    commanded screw's energy (medians over the converged runs, bars to the 90th percentile)."""
+    from visnav.experiments.figures import plt  # noqa: PLC0415
+
+    conds = list(table)
+    fig, axs = plt.subplots(1, 4, figsize=(15, 3.8), layout="constrained")
+    x = np.arange(len(methods))
+    w = 0.8 / max(len(conds), 1)
+    for ci, cond in enumerate(conds):
+        rows = [table[cond][m] for m in methods]
+        off = x + (ci - (len(conds) - 1) / 2) * w
+        axs[0].bar(off, [r["convergence_rate"] for r in rows], w, label=cond)
+        axs[1].bar(off, [r["left_view"] for r in rows], w, label=cond)
+        for ax, key in ((axs[2], "path_ratio"), (axs[3], "energy")):
+            med = np.array([np.nan if r[key]["median"] is None else r[key]["median"] for r in rows])
+            p90 = np.array([np.nan if r[key]["p90"] is None else r[key]["p90"] for r in rows])
+            ax.bar(off, med, w, yerr=[np.zeros_like(med), np.nan_to_num(p90 - med)], capsize=2, label=cond)
+    titles = ("converged (mean error < 1 px)", "runs with a point out of the image",
+              "camera path / straight line (median, to p90)", "screw energy sum |dv|^2 (median, to p90)")
+    for ax, title in zip(axs, titles, strict=True):
+        ax.set_xticks(x, [m.replace("_", " ") for m in methods], rotation=35, fontsize=7)
+        ax.set_title(title, fontsize=9)
+        ax.legend(fontsize=7)
+    axs[3].set_yscale("log")
+    fig.suptitle("Random large displacements: the classical laws against the potential field", fontsize=10)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def _plot_learning(learnt, out: Path) -> None:
     from visnav.experiments.figures import plt  # noqa: PLC0415
 
@@ -252,7 +352,7 @@ def _plot_learning(learnt, out: Path) -> None:
     a.set_title(f"Q-learning: {learnt.episodes} episodes, {'converged' if learnt.converged else 'not converged'}",
                 fontsize=9)
     a3 = fig.add_subplot(1, 2, 2, projection="3d")
-    for path, label in ((learnt.paths[0], "potential field"), (learnt.paths[-1], "after Q-learning")):
+    for path, label in ((learnt.paths[0], "potential field"), (learnt.path, f"learnt (episode {learnt.best})")):
         a3.plot(path.poses[:, 0], path.poses[:, 1], path.poses[:, 2], label=label)
     a3.scatter(0, 0, 0, color="r", marker="*", s=80, label="goal")
     a3.set_title("camera trajectory (goal frame, m)", fontsize=9)

@@ -41,6 +41,8 @@ __all__ = ["STEPS", "Step", "ReproduceConfig", "register_step", "reproduce", "de
 REPRODUCE_FILE = "reproduce.json"
 #: the quick run's learning: two passes of two missions through a changed world, 20 queries each
 QUICK_LEARNING = {"schedule": ("dim+moved", "warm+moved+person"), "missions": 2, "queries": 20}
+#: the quick run's random large displacements for the path planner (the full run: 200)
+QUICK_RANDOM_STARTS = 40
 SKIP = "skip"  # a step's config factory returns (SKIP, why) when it cannot run here
 
 
@@ -95,6 +97,7 @@ def _steps() -> None:
     from visnav.experiments.eval_navigation import NavigationEvalConfig  # noqa: PLC0415
     from visnav.experiments.eval_planning import PlanningEvalConfig  # noqa: PLC0415
     from visnav.experiments.explore import ExploreConfig  # noqa: PLC0415
+    from visnav.experiments.planning_compare import RandomSetConfig  # noqa: PLC0415
     from visnav.experiments.servo_nonrigid import RenderedServoConfig  # noqa: PLC0415
     from visnav.experiments.stages import (  # noqa: PLC0415
         BenchGeometryConfig,
@@ -198,11 +201,14 @@ def _steps() -> None:
                        needs=("ch3-exploration",), target="localization rises with learning (thesis: +4-5 points)",
                        minutes=30, quick_minutes=5))
     register_step(Step("ch5-planning", "eval planning",
-                       "Ch. 5.4.2 Figs. 5.10-5.11: a potential field that keeps the target in view, and a servo "
-                       "tracking its image trajectory",
-                       lambda quick, root, data: PlanningEvalConfig(),
-                       target="no point out of view with the visibility potential; tracking error below 10 px",
-                       minutes=0.2, quick_minutes=0.2))
+                       "Ch. 5.4.2 Figs. 5.10-5.13: a potential field that keeps the target in view, a servo "
+                       "tracking its image trajectory, Q-learning, and random large displacements against the "
+                       "classical laws",
+                       lambda quick, root, data: PlanningEvalConfig(
+                           random=RandomSetConfig(count=QUICK_RANDOM_STARTS if quick else RandomSetConfig.count)),
+                       target="no point out of view with the visibility potential; tracking error below 10 px; "
+                              "on random starts, no point out of view and at least 98 % converged",
+                       minutes=3.5, quick_minutes=0.8))
 
 
 _steps()

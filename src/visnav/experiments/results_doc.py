@@ -180,7 +180,31 @@ def _planning(m: dict) -> list[Row]:
         [("Q-learning (Fig. 5.12): episodes; acceleration energy before -> after",
           f"{m['q_learning']['episodes']}; {m['q_learning']['energy_before']['acceleration']:.3f} -> "
           f"{m['q_learning']['energy_after']['acceleration']:.3f}", "20 episodes; lower energy")]
-        if m.get("q_learning") else [])
+        if m.get("q_learning") else []) + _planning_random(m.get("random"))
+
+
+def _planning_random(r: dict | None) -> list[Row]:
+    """The random set: per condition and method, converged and out of view, and the path ratio's median."""
+    if not r:
+        return []
+    st = r["starts"]
+    rows: list[Row] = [("random starts: count; rotation median / max; translation median / max",
+                        f"{r['cases']}; {st['rotation_deg']['median']:.0f} / {st['rotation_deg']['max']:.0f} deg; "
+                        f"{st['translation_m']['median']:.2f} / {st['translation_m']['max']:.2f} m", "-")]
+    for cond, table in r["table"].items():
+        for name, t in table.items():
+            if name == "q_learning_change":
+                e, ln = t["plan_energy_relative"], t["plan_translation_relative"]
+                rows.append((f"{cond}: Q-learning against the potential field alone, planned energy and "
+                             f"translation (mean +- sd)", f"{100 * e['mean']:+.2f} +- {100 * e['std']:.2f} %; "
+                             f"{100 * ln['mean']:+.2f} +- {100 * ln['std']:.2f} %; learnt path kept on "
+                             f"{t['cases_learnt_path_kept']} of {t['cases']}", "lower energy"))
+                continue
+            pr = t["path_ratio"]["median"]
+            rows.append((f"{cond}, {name}: converged below 1 px; runs with a point out of view; path ratio (median)",
+                         f"{t['converged']}/{t['runs']}; {t['left_view']}; {_f(pr, 2) if pr is not None else '-'}",
+                         "-"))
+    return rows
 
 
 def _faults(m: dict) -> list[Row]:

@@ -56,7 +56,7 @@ from visnav.geometry.homography import (
 from visnav.geometry.rotation import angle_axis_from_matrix
 from visnav.sim.camera_sim import FreeCamera, contour_points, look_at, plane_points
 
-__all__ = ["ServoConfig", "run_servo", "eval_servo_sim", "LAWS"]
+__all__ = ["ServoConfig", "run_servo", "servo_to_goal", "eval_servo_sim", "LAWS"]
 
 LAWS = ("3d", "visibility", "2half_d", "ibvs")
 
@@ -140,52 +140,76 @@ def run_servo(cfg: ServoConfig) -> dict:
         pts = plane_points((0, 0, 0), (0, 0, 1), cfg.target_size_m, cfg.n_points)
     goal = look_at((0.0, 0.0, cfg.goal_distance_m), (0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0))
     start = look_at(cfg.start_eye_m, cfg.start_target_m, up=(0.0, 1.0, 0.0), roll=math.radians(cfg.start_roll_deg))
-    cam_goal = FreeCamera.thesis_camera(goal)
-    px_goal, Z_goal, vis_goal = cam_goal.observe(pts)
-    if not vis_goal.all():
-        raise DegenerateGeometryError("target not fully visible from the goal pose")
-    K_true = cam_goal.intrinsics.K
-    K_bel = K_true.copy()
+    K_bel = FreeCamera.thesis_camera(goal).intrinsics.K.copy()
     K_bel[0, 0] *= 1 + cfg.focal_error
     K_bel[1, 1] *= 1 + cfg.focal_error
     cam = FreeCamera.thesis_camera(start, noise_px=cfg.noise_px, K_believed=K_bel, rng=rng)
+    return {"config": cfg} | servo_to_goal(cfg.law, cam, pts, goal, cfg.goal_distance_m * (1 + cfg.d_goal_error),
+                                           gain=cfg.gain, max_iterations=cfg.max_iterations)
+
+
+def servo_to_goal(law: str, cam: FreeCamera, pts: np.ndarray, goal: np.ndarray, d_hat: float, *, gain: float,
+                  max_iterations: int, n_prior=(0.0, 0.0, 1.0), converged_px: float = 1.0,
+                  at_rest: bool = True) -> dict:
+    """Servo ``cam`` (moved in place) from its pose to ``goal`` (4, 4
+    world_from_cam) by ``law`` (one of :data:`LAWS`), on the planar target
+    ``pts`` (N, 3; world, metres) that the goal camera sees whole. Every
+    period: the homography from the goal image to the current one (DLT on
+    the visible points), its decomposition with the camera's believed ``K``
+    and the plane's believed distance ``d_hat`` (m), the law's velocity
+    screw. ``n_prior`` (3,): the plane's normal in the goal camera, for the
+    first decomposition. Stops on convergence (the mean error to the goal
+    image below ``converged_px`` and, with ``at_rest``, the speed below 1
+    mm/s and 0.1 deg/s), when fewer than
+    4 points are in view or the homography has no decomposition with the
+    points in front of both cameras, or after ``max_iterations`` periods. Returns the
+    outcome, the errors to the goal pose and the trace."""
+    if law not in LAWS:
+        raise ValueError(f"unknown law {law!r}")
+    cam_goal = FreeCamera.thesis_camera(goal)
+    px_goal, _, vis_goal = cam_goal.observe(pts)
+    if not vis_goal.all():
+        raise DegenerateGeometryError("target not fully visible from the goal pose")
+    cfg = ServoConfig(law=law, gain=gain)
+    K_bel = cam.K
     Kinv = np.linalg.inv(K_bel)
     m_goal = np.c_[px_goal, np.ones(len(px_goal))] @ Kinv.T
-    d_hat = cfg.goal_distance_m * (1 + cfg.d_goal_error)
-    n_prior = np.array([0.0, 0.0, 1.0])  # the target faces the goal camera
+    n_prior = np.asarray(n_prior, float)
     tr = ServoTrace()
     prev = None
     converged = False
     lost = 0
     it = 0
-    for it in range(cfg.max_iterations):
+    for it in range(max_iterations):
         px, Z_true, vis = cam.observe(pts)
+        lost = max(lost, int((~vis).sum()))
         if vis.sum() < 4:
             break
-        lost = max(lost, int((~vis).sum()))
         err = float(np.linalg.norm(px[vis] - px_goal[vis], axis=1).mean())
         G, _ = cv2.findHomography(px_goal[vis], px[vis], 0)
         if G is None:
             break
-        sols = decompose(G, K=K_bel, points_ref=px_goal[vis])
-        sol = _choose(sols, prev, n_prior)
+        try:
+            sol = _choose(decompose(G, K=K_bel, points_ref=px_goal[vis]), prev, n_prior)
+            Hn = normalize_homography(Kinv @ G @ K_bel, positive_det=True)
+            m_cur = np.c_[px, np.ones(len(px))] @ Kinv.T
+            nu, om = _velocity(cfg, sol, Hn, m_cur, m_goal, vis, d_hat, n_prior)
+        except DegenerateGeometryError:  # no decomposition puts the points in front of both cameras
+            break
         prev = sol
-        Hn = normalize_homography(Kinv @ G @ K_bel, positive_det=True)
-        m_cur = np.c_[px, np.ones(len(px))] @ Kinv.T
-        nu, om = _velocity(cfg, sol, Hn, m_cur, m_goal, vis, d_hat, n_prior)
         tr.times.append(it * cam.dt)
         tr.error_px.append(err)
         tr.nu.append(nu.tolist())
         tr.omega.append(om.tolist())
         tr.cam_xyz.append(cam.world_from_cam[:3, 3].tolist())
         tr.pixels.append(px.tolist())
-        if err < 1.0 and np.linalg.norm(nu) < 1e-3 and np.linalg.norm(om) < math.radians(0.1):
+        if err < converged_px and (not at_rest or (np.linalg.norm(nu) < 1e-3
+                                                    and np.linalg.norm(om) < math.radians(0.1))):
             converged = True
             break
         cam.step(nu, om)
     T_err = np.linalg.inv(goal) @ cam.world_from_cam
     return {
-        "config": cfg,
         "converged": converged,
         "iterations": it + 1,
         "time_s": (it + 1) * cam.dt,

@@ -568,10 +568,16 @@ def _planning(cfg, out: Path, progress: bool) -> dict:
 
 def _planning_line(r: dict) -> str:
     tk = r["tracking"]
-    return (f"eval planning: without repulsion the points leave the image by {-r['without_repulsion']['min_border_px']:.0f}"
+    line = (f"eval planning: without repulsion the points leave the image by {-r['without_repulsion']['min_border_px']:.0f}"
             f" px; with it they stay {r['with_repulsion']['min_border_px']:.0f} px inside; tracking error at most "
             f"{tk['max_tracking_error_px']:.1f} px, {'converged' if tk['converged'] else 'NOT converged'} at "
             f"{tk['final_error_px']:.2f} px")
+    rnd = r.get("random")
+    if rnd:
+        t = rnd["table"].get("noisy") or next(iter(rnd["table"].values()))
+        line += ("; on " + str(rnd["cases"]) + " random starts (noisy): " + ", ".join(
+            f"{m} {t[m]['converged']} converged, {t[m]['left_view']} out of view" for m in t if m != "q_learning_change"))
+    return line
 
 
 def _servo_essential(cfg: EssentialServoEvalConfig, out: Path, progress: bool) -> dict:

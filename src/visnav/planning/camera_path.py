@@ -226,12 +226,27 @@ class LearntPath:
     """What :func:`learn_camera_path` did: ``paths`` the potential field's
     path (episode 0) and each episode's, ``energies`` their
     :func:`path_energy`, and ``episodes`` until the path stopped changing
-    (``converged``) or the limit."""
+    (``converged``) or the limit. ``best`` indexes the learnt path: of the
+    paths that reach the goal, the one of least acceleration energy (eq.
+    5.41), so that an episode whose Q-values ran away (near the image
+    border the visibility force is steep, and its differences grow from
+    episode to episode) never replaces a better path."""
 
     paths: list
     energies: list
     episodes: int
     converged: bool
+    best: int = 0
+
+    @property
+    def path(self) -> "CameraPath":
+        """The learnt path, ``paths[best]``."""
+        return self.paths[self.best]
+
+    @property
+    def energy(self) -> dict:
+        """The learnt path's :func:`path_energy`."""
+        return self.energies[self.best]
 
 
 def _walk(Y0, P, K, size, cfg: CameraPathConfig, direction) -> tuple[CameraPath, np.ndarray]:
@@ -317,7 +332,9 @@ def learn_camera_path(Y0, points_goal: np.ndarray, K: np.ndarray, size: tuple[in
         if move < qcfg.tol:
             converged = True
             break
-    return LearntPath(paths, energies, episodes, converged)
+    reach = [i for i, p in enumerate(paths) if p.converged] or [0]
+    best = min(reach, key=lambda i: (energies[i]["acceleration"], i))
+    return LearntPath(paths, energies, episodes, converged, best)
 
 
 def _path_change(a: np.ndarray, b: np.ndarray) -> float:
