@@ -49,7 +49,45 @@ from visnav.geometry.pose import compose, inverse
 from visnav.memory.store import ImageDatabase, StoredView
 from visnav.vision.features import FeatureConfig, Features
 
-__all__ = ["METHODS", "HEADING_WEIGHT_M_PER_RAD", "ExperienceConfig", "VisualExperience", "fit_appearance_models", "join_route_graph"]
+__all__ = ["METHODS", "HEADING_WEIGHT_M_PER_RAD", "ExperienceConfig", "FloorMap", "VisualExperience", "fit_appearance_models",
+           "join_route_graph", "FLOOR_UNKNOWN", "FLOOR_FREE", "FLOOR_OBSTACLE"]
+
+#: the cell states of a :class:`FloorMap`
+FLOOR_UNKNOWN, FLOOR_FREE, FLOOR_OBSTACLE = 0, 1, 2
+#: the model name a floor map is stored under
+FLOOR_MAP = "floor_map"
+
+
+@dataclass(frozen=True)
+class FloorMap:
+    """What the explorer saw of the floor, in the odometry frame F.
+
+    ``state`` (rows, cols) uint8: :data:`FLOOR_UNKNOWN`, :data:`FLOOR_FREE`
+    or :data:`FLOOR_OBSTACLE` per cell; cell ``(r, c)`` covers ``x`` from
+    ``origin_m[0] + c * resolution_m`` and ``y`` from ``origin_m[1] + r *
+    resolution_m`` (metres, frame F)."""
+
+    state: np.ndarray
+    origin_m: tuple[float, float]
+    resolution_m: float
+
+    def __post_init__(self) -> None:
+        s = np.asarray(self.state)
+        if s.ndim != 2 or s.dtype != np.uint8 or s.size == 0 or int(s.max(initial=0)) > FLOOR_OBSTACLE:
+            raise InvalidInputError(f"a floor map is a 2-D uint8 grid of 0, 1 and 2, got {s.dtype} {s.shape}")
+        o = np.asarray(self.origin_m, float)
+        if o.shape != (2,) or not np.isfinite(o).all() or not (math.isfinite(self.resolution_m) and self.resolution_m > 0):
+            raise InvalidInputError(f"a floor map needs a finite (2,) origin and a resolution > 0, got {self.origin_m}, "
+                                    f"{self.resolution_m}")
+
+    def cells(self, xy) -> tuple[np.ndarray, np.ndarray]:
+        """(rows, cols) of points (N, 2) in frame F; off-map points get -1."""
+        p = np.asarray(xy, float).reshape(-1, 2)
+        c = np.floor((p[:, 0] - self.origin_m[0]) / self.resolution_m).astype(int)
+        r = np.floor((p[:, 1] - self.origin_m[1]) / self.resolution_m).astype(int)
+        off = (r < 0) | (c < 0) | (r >= self.state.shape[0]) | (c >= self.state.shape[1])
+        r[off], c[off] = -1, -1
+        return r, c
 
 METHODS = ("hybrid", "kpca", "ikpca", "pca", "orb")
 #: how much a turn of the camera counts against a displacement when telling which view is nearest a
@@ -220,6 +258,11 @@ class VisualExperience:
         self._landmark_xy: dict[int, np.ndarray] = {}
         self._descriptors: dict[int, np.ndarray] = {}
         self.graph = nx.MultiGraph()
+        # the same graph with one edge per pair of views, carrying the least length and time of its parallel
+        # edges, built in the same order (so that Dijkstra on it finds the multigraph's own paths, ties
+        # included): what visnav.planning.view_path plans on (graph attribute "routing")
+        self._routing = nx.Graph()
+        self.graph.graph["routing"] = self._routing
         #: the stored visual words of ``hybrid`` and how many views they were learned from
         self._vocabulary: tuple[Vocabulary, int] | None = None
         self._models: dict[str, object] = {}  # the stored appearance models
@@ -374,6 +417,7 @@ class VisualExperience:
         self._features[v.id] = feats
         self._descriptors[v.id] = desc
         self.graph.add_node(v.id, place=v.place, facing=v.facing, odom_pose=tuple(map(float, v.odom_pose)))
+        self._routing.add_node(v.id)
 
     def add_view(self, image: np.ndarray, odom_pose, *, pan_rad: float = 0.0, tilt_rad: float = 0.0,
                  timestamp_s: float = 0.0, place: int = 0, facing: str = "front") -> int:
@@ -459,6 +503,7 @@ class VisualExperience:
                     new.append((eid, a, b, rel, la + lb, ta + tb, info))
             self.db.remove_view(view_id)
         self.graph.remove_node(view_id)
+        self._routing.remove_node(view_id)
         for eid, a, b, rel, length, t, info in new:
             self._add_graph_edge(eid, a, b, rel, length, t, "bridged", info)
         self._ids.remove(view_id)
@@ -578,6 +623,17 @@ class VisualExperience:
     def _add_graph_edge(self, eid, a, b, rel, length, time_s, kind, info) -> None:
         self.graph.add_edge(a, b, key=eid, a=a, b=b, rel_pose=np.asarray(rel, float), length_m=float(length),
                             time_s=float(time_s), kind=kind, info=info)
+        self._route_pair(a, b)
+
+    def _route_pair(self, a: int, b: int) -> None:
+        """Refresh the routing graph's edge between ``a`` and ``b`` from the multigraph's parallel edges."""
+        data = self.graph.get_edge_data(a, b)
+        if not data:
+            if self._routing.has_edge(a, b):
+                self._routing.remove_edge(a, b)
+            return
+        self._routing.add_edge(a, b, length_m=min(d["length_m"] for d in data.values()),
+                               time_s=min(d["time_s"] for d in data.values()))
 
     def add_edge(self, a: int, b: int, rel_pose=None, *, length_m: float | None = None, time_s: float | None = None,
                  kind: str = "drive", info: dict | None = None, speed_m_s: float = 0.2,
@@ -609,6 +665,45 @@ class VisualExperience:
             eid = -1 - sum(1 for *_, k in self.graph.edges(keys=True) if k < 0)
         self._add_graph_edge(eid, a, b, rel, length_m, time_s, kind, info or {})
         return eid
+
+    def remove_edge(self, edge_id: int) -> None:
+        """Forget one edge of the graph (and the store); InvalidInputError when there is none of that id."""
+        self._writable()
+        for a, b, k in self.graph.edges(keys=True):
+            if k == edge_id:
+                self.db.remove_edge(edge_id)
+                self.graph.remove_edge(a, b, key=k)
+                self._route_pair(a, b)
+                return
+        raise InvalidInputError(f"no edge {edge_id} in this memory")
+
+    def set_edge_info(self, edge_id: int, info: dict) -> None:
+        """Replace one edge's ``info`` in the graph and the store."""
+        self._writable()
+        for a, b, k, d in self.graph.edges(keys=True, data=True):
+            if k == edge_id:
+                self.db.set_edge_info(edge_id, info)
+                d["info"] = dict(info)
+                return
+        raise InvalidInputError(f"no edge {edge_id} in this memory")
+
+    def put_floor_map(self, floor_map: FloorMap) -> None:
+        """Store the explorer's floor map (one per memory; replaces the previous one)."""
+        self._writable()
+        self.db.put_model(FLOOR_MAP, {"origin_m": [float(v) for v in floor_map.origin_m],
+                                      "resolution_m": float(floor_map.resolution_m), "frame": "F"},
+                          {"state": np.ascontiguousarray(floor_map.state)})
+
+    def floor_map(self) -> FloorMap | None:
+        """The stored floor map, or None when the memory has none (StoreError when it cannot be read)."""
+        st = self.db.model(FLOOR_MAP)
+        if st is None:
+            return None
+        params, arrays = st
+        try:
+            return FloorMap(arrays["state"], tuple(params["origin_m"]), float(params["resolution_m"]))
+        except (KeyError, TypeError, ValueError, InvalidInputError) as exc:
+            raise StoreError(f"{self.db.path}: the stored floor map cannot be read ({type(exc).__name__}: {exc})") from None
 
     def neighbours(self, view_id: int) -> list[int]:
         if view_id not in self.graph:

@@ -3,7 +3,13 @@
 The graph is the memory's networkx ``MultiGraph`` (nodes: view ids with a
 ``place`` attribute; edges: traversable paths with ``a``, ``b``, ``rel_pose``
 (``b``'s base pose in ``a``'s base frame, m and rad), ``length_m`` and
-``time_s``). Planning uses networkx's own Dijkstra.
+``time_s``). Planning uses networkx's own Dijkstra. A memory's multigraph
+carries (graph attribute ``"routing"``) a simple graph of the same nodes
+with one edge per pair, holding the least ``length_m`` and ``time_s`` of its
+parallel edges and built in the same order; Dijkstra on it visits the same
+neighbours in the same order with the same costs, so it finds the same
+path, about four times faster (the multigraph's cost of an edge is a
+minimum over its parallel edges, taken on every relaxation).
 """
 
 from __future__ import annotations
@@ -32,6 +38,9 @@ def view_path(graph: nx.MultiGraph, start: int, goal: int, weight: str = "length
     edges) does not join them.
     """
     cut = {frozenset(e) for e in blocked}
+    routing = graph.graph.get("routing") if graph.is_multigraph() else None
+    if routing is not None and routing.number_of_nodes() == graph.number_of_nodes():
+        graph = routing  # kept in step with the multigraph by VisualExperience (module docs)
     if cut:
         graph = nx.subgraph_view(graph, filter_edge=lambda u, v, *k: frozenset((u, v)) not in cut)
     if weight not in WEIGHTS:
