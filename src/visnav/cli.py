@@ -26,7 +26,7 @@ SUPPRESS = argparse.SUPPRESS
 #: config fields that must be given (by a flag, --config or --set), per stage
 REQUIRED = {
     "teach": ("layout",), "explore": ("layout",), "navigate": ("layout", "memory", "goal"),
-    "world show": ("layout",), "eval navigation": ("layout",), "eval faults": ("layout",), "eval learning": ("layout",), "learn": ("layout", "memory"), "eval localization": ("layout", "seed"),
+    "world show": ("layout",), "eval navigation": ("layout",), "eval faults": ("layout",), "eval routes": ("layout",), "eval learning": ("layout",), "learn": ("layout", "memory"), "eval localization": ("layout", "seed"),
     "eval homography": ("dataset",), "sweep": ("stage", "layouts", "seeds"),
     "memory close-loops": ("memory",), "memory build-index": ("memory",), "memory check": ("memory",),
 }
@@ -217,6 +217,18 @@ def _add_evals(sub) -> None:
               "the other --servo: drawn beside this run in table_4_1.png")
     _common(en, out="folder for result.json, figures (and the memory when exploring)", json=True)
     en.set_defaults(stage="eval navigation")
+
+    ert = esub.add_parser("routes", help="the same long missions round after round while the memory learns "
+                                         "shortcuts through the explorer's floor map (Sect. 5.4.2 on the robot)")
+    _world_args(ert)
+    _cfg(ert, "--memory", "memory", help="memory folder (memory.sqlite + truth.json) instead of exploring first; "
+                                         "it is copied, never changed")
+    _cfg(ert, "--rounds", "rounds", type=int, help="passes over the missions (default 3)")
+    _cfg(ert, "--missions", "missions", type=int, help="long missions (default 8)")
+    ert.add_argument("--no-learning", dest="cfg.learn", action="store_false", default=SUPPRESS,
+                     help="run the rounds without learning (the reference)")
+    _common(ert, out="folder for result.json, route_learning.png and the learning memory", json=True)
+    ert.set_defaults(stage="eval routes")
 
     ef = esub.add_parser("faults", help="navigation missions with a camera, odometry or sonar fault injected on the "
                                         "way, a kidnap, or a box on the goal")

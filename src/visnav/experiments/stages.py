@@ -20,6 +20,7 @@ from visnav.experiments.eval_learning import LearnConfig, LearningEvalConfig
 from visnav.experiments.eval_localization import LocalizationEvalConfig
 from visnav.experiments.eval_navigation import NavigationEvalConfig
 from visnav.experiments.eval_planning import PlanningEvalConfig
+from visnav.experiments.eval_routes import RouteEvalConfig
 from visnav.experiments.explore import ExploreConfig
 from visnav.experiments.servo_nonrigid import RenderedServoConfig
 from visnav.experiments.stage import STAGES, Stage, register
@@ -478,6 +479,21 @@ def _navigation_line(r: dict) -> str:
             f"and {r['rotational_error_deg_median']:.2f} deg, {r['collisions']} collisions")
 
 
+def _routes(cfg, out: Path, progress: bool) -> dict:
+    from visnav.experiments.eval_routes import eval_routes  # noqa: PLC0415
+
+    return eval_routes(cfg, out, progress=progress)
+
+
+def _routes_line(r: dict) -> str:
+    last = r["rounds"][-1]
+    first = r["rounds"][0]
+    return (f"eval routes: {r['missions']} missions x {len(r['rounds'])} rounds; path ratio median "
+            f"{first['path_ratio_median']:.2f} -> {last['path_ratio_median']:.2f}, max {first['path_ratio_max']:.2f} -> "
+            f"{last['path_ratio_max']:.2f}; success {first['success_rate']:.2f} -> {last['success_rate']:.2f}; "
+            f"{len(r['shortcuts'])} shortcuts learnt")
+
+
 def _faults(cfg: FaultEvalConfig, out: Path, progress: bool) -> dict:
     from visnav.experiments.eval_faults import eval_faults  # noqa: PLC0415
 
@@ -703,6 +719,8 @@ for _stage in (
     Stage("eval localization", LocalizationEvalConfig, _localization, _localization_line, "localization in a world"),
     Stage("eval navigation", NavigationEvalConfig, _navigation, _navigation_line, "Table 4.1 and long missions"),
     Stage("eval faults", FaultEvalConfig, _faults, _faults_line, "navigation with sensors failing on the way"),
+    Stage("eval routes", RouteEvalConfig, _routes, _routes_line,
+          "the same long missions round after round, the memory learning shortcuts between them"),
     Stage("learn", LearnConfig, _learn, _learn_line, "passes of missions with learning on; writes the learnt memory"),
     Stage("eval learning", LearningEvalConfig, _learning, _learning_line,
           "passes through a changing world, learning on and off"),

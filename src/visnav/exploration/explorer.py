@@ -44,7 +44,7 @@ from visnav.errors import InvalidInputError
 from visnav.exploration.grid import FREE, UNKNOWN, ExplorationMap, MapConfig
 from visnav.geometry.pose import compose, inverse
 from visnav.localization import Localizer
-from visnav.memory.experience import VisualExperience
+from visnav.memory.experience import FloorMap, VisualExperience
 from visnav.memory.posegraph import PoseGraphConfig, close_loops
 from visnav.robot import Robot
 
@@ -598,7 +598,9 @@ class _Explorer:
 
 def explore(robot: Robot, experience: VisualExperience, segment, config: ExplorerConfig | None = None,
             progress=None) -> tuple[ExplorationResult, ExplorationMap]:
-    """Explore with ``robot`` until no horizon is left; views go into ``experience``.
+    """Explore with ``robot`` until no horizon is left; views go into
+    ``experience``, and at the end the explorer's map of the floor
+    (:meth:`VisualExperience.put_floor_map`, frame F).
 
     ``segment`` maps an RGB image to a boolean floor mask (H, W), e.g.
     ``GeometricContext.segment`` or ``TemplateFloor.segment``. ``progress``
@@ -617,6 +619,8 @@ def explore(robot: Robot, experience: VisualExperience, segment, config: Explore
         if progress is not None:
             progress(f"loop closure: {report.accepted} floor edges, stored poses moved by up to "
                      f"{report.max_shift_m:.2f} m ({report.wall_time_s:.0f} s)")
+    m = ex.map
+    experience.put_floor_map(FloorMap(m.state(), (m.origin, m.origin), m.config.resolution_m))
     res.wall_time_s = time.perf_counter() - t0
     return res, ex.map
 

@@ -596,6 +596,22 @@ class ImageDatabase:
                 raise InvalidInputError(f"edge {a} -> {b} names a view that is not stored") from exc
         return int(cur.lastrowid)
 
+    def remove_edge(self, edge_id: int) -> None:
+        """Delete one edge (InvalidInputError when there is none of that id)."""
+        with self.transaction():
+            if self._conn.execute("DELETE FROM edges WHERE id=?", (int(edge_id),)).rowcount != 1:
+                raise InvalidInputError(f"no edge {edge_id} in {self.path}")
+
+    def set_edge_info(self, edge_id: int, info: dict) -> None:
+        """Replace one edge's ``info`` (JSON); InvalidInputError for an unknown edge or an info that is not JSON."""
+        try:
+            text = json.dumps(info, allow_nan=False)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError(f"edge info must be JSON, got {info!r} ({exc})") from None
+        with self.transaction():
+            if self._conn.execute("UPDATE edges SET info=? WHERE id=?", (text, int(edge_id))).rowcount != 1:
+                raise InvalidInputError(f"no edge {edge_id} in {self.path}")
+
     def edges(self) -> list[StoredEdge]:
         rows = self._conn.execute("SELECT id, a, b, dx, dy, dtheta, length_m, time_s, kind, info FROM edges ORDER BY id")
         return [StoredEdge(int(i), int(a), int(b), np.array([dx, dy, dt]), lm, ts, k, json.loads(inf))

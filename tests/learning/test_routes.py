@@ -1,0 +1,144 @@
+"""Shortcuts learnt through the explorer's floor map (visnav.learning.routes)."""
+
+import cv2
+import numpy as np
+import pytest
+from skimage import data
+
+from visnav.errors import InvalidInputError
+from visnav.exploration.grid import FREE, OBSTACLE, UNKNOWN
+from visnav.geometry.camera import intrinsics_from_hfov
+from visnav.learning.routes import SHORTCUT, RouteLearner, RouteLearningConfig
+from visnav.memory.experience import FLOOR_FREE, FLOOR_OBSTACLE, FLOOR_UNKNOWN, FloorMap, VisualExperience
+from visnav.planning import view_path
+
+K = intrinsics_from_hfov(320, 240, np.radians(60))
+RES = 0.05
+ORIGIN = (-1.0, -1.0)
+# a U: out along y = 0, up at x = 3, back along y = 2; places 0 and 6 are 2 m apart, 8 m by the graph
+U = [(0, 0), (1, 0), (2, 0), (3, 0), (3, 1), (3, 2), (0, 2)]
+
+
+def _image(k):
+    img = cv2.resize(data.astronaut(), (400, 300))
+    return np.ascontiguousarray(np.roll(img, 37 * k, axis=1)[30:270, 40:360])
+
+
+def _map(wall=False):
+    state = np.full((100, 120), FLOOR_FREE, np.uint8)  # x -1..5, y -1..4
+    if wall:  # a wall across x = 0 between the two arms
+        c = int((0.0 - ORIGIN[0]) / RES)
+        r0, r1 = int((0.8 - ORIGIN[1]) / RES), int((1.2 - ORIGIN[1]) / RES)
+        state[r0:r1, max(0, c - 30):c + 30] = FLOOR_OBSTACLE
+    return FloorMap(state, ORIGIN, RES)
+
+
+def _memory(path, wall=False, floor_map=True):
+    exp = VisualExperience.create(path, K)
+    ids = [exp.add_view(_image(k), [float(x), float(y), 0.0], place=k) for k, (x, y) in enumerate(U)]
+    for a, b in zip(ids[:-1], ids[1:]):
+        exp.add_edge(a, b)
+    if floor_map:
+        exp.put_floor_map(_map(wall))
+    return exp, ids
+
+
+def test_the_floor_map_states_are_the_explorers():
+    assert (FLOOR_UNKNOWN, FLOOR_FREE, FLOOR_OBSTACLE) == (UNKNOWN, FREE, OBSTACLE)
+
+
+def test_a_shortcut_on_free_floor_is_learnt_used_and_kept(tmp_path):
+    """After a mission through place 0, the learner joins it to place 6 (2 m
+    away, 8 m by the graph) over free floor; the planner then takes it; a
+    mission that arrived along it counts one use; all of it persists."""
+    exp, ids = _memory(tmp_path / "m.sqlite")
+    assert view_path(exp.graph, ids[0], ids[6]) == ids
+    learner = RouteLearner(exp)
+    up = learner.learn({"plan": ids[:2], "blocked_edges": [], "reached": True})
+    assert len(up.added) >= 1
+    assert view_path(exp.graph, ids[0], ids[6]) == [ids[0], ids[6]]
+    (eid, a, b, info), = [s for s in learner.shortcuts() if {s[1], s[2]} == {ids[0], ids[6]}]
+    assert info["uses"] == 0 and info["saving_m"] == pytest.approx(6.0)
+    e = [d for _, _, k, d in exp.graph.edges(keys=True, data=True) if k == eid][0]
+    assert e["kind"] == SHORTCUT and e["length_m"] == pytest.approx(2.0)
+    learner.learn({"plan": [ids[0], ids[6]], "blocked_edges": [], "reached": True})
+    assert [s[3]["uses"] for s in learner.shortcuts() if s[0] == eid] == [1]
+    exp.close()
+    with VisualExperience.open(tmp_path / "m.sqlite", read_only=True) as again:
+        assert view_path(again.graph, ids[0], ids[6]) == [ids[0], ids[6]]
+        assert again.floor_map().state.shape == (100, 120)
+
+
+def test_no_shortcut_through_a_wall_or_unseen_floor(tmp_path):
+    """A wall on the map between the arms, or floor the explorer never saw
+    there, keeps the graph as it was."""
+    exp, ids = _memory(tmp_path / "m.sqlite", wall=True)
+    learner = RouteLearner(exp)
+    learner.learn({"plan": ids, "blocked_edges": [], "reached": True})
+    assert all({a, b} != {ids[0], ids[6]} for _, a, b, _ in learner.shortcuts())
+    assert not learner.segment_clear(U[0], U[6]) and learner.segment_clear(U[0], U[1])
+    state = _map().state.copy()
+    state[:, :20] = FLOOR_UNKNOWN  # x < 0: never seen
+    exp.put_floor_map(FloorMap(state, ORIGIN, RES))
+    assert not RouteLearner(exp).segment_clear((-0.5, 0.0), (-0.5, 2.0))
+    exp.close()
+
+
+def test_a_blocked_shortcut_is_forgotten_for_good(tmp_path):
+    """The navigator found the shortcut blocked: the learner removes it and
+    does not propose that pair again, also after the memory is reopened."""
+    exp, ids = _memory(tmp_path / "m.sqlite")
+    learner = RouteLearner(exp)
+    learner.learn({"plan": [ids[0]], "blocked_edges": [], "reached": False})
+    assert any({a, b} == {ids[0], ids[6]} for _, a, b, _ in learner.shortcuts())
+    up = learner.learn({"plan": [ids[0], ids[6]], "blocked_edges": [[ids[0], ids[6]]], "reached": False})
+    assert up.removed and all({a, b} != {ids[0], ids[6]} for _, a, b, _ in learner.shortcuts())
+    exp.close()
+    exp = VisualExperience.open(tmp_path / "m.sqlite")
+    learner = RouteLearner(exp)
+    learner.learn({"plan": ids, "blocked_edges": [], "reached": True})
+    assert all({a, b} != {ids[0], ids[6]} for _, a, b, _ in learner.shortcuts())
+    assert view_path(exp.graph, ids[0], ids[6])[-2] != ids[0]
+    exp.close()
+
+
+def test_shortcuts_per_place_are_bounded(tmp_path):
+    exp, ids = _memory(tmp_path / "m.sqlite")
+    learner = RouteLearner(exp, RouteLearningConfig(max_per_place=1, min_ratio=1.0, min_saving_m=0.0, radius_m=10))
+    for _ in range(3):
+        learner.learn({"plan": ids, "blocked_edges": [], "reached": True})
+    per_place = {}
+    for _, a, b, _ in learner.shortcuts():
+        for v in (a, b):
+            per_place[v] = per_place.get(v, 0) + 1
+    assert learner.shortcuts() and max(per_place.values()) == 1
+    exp.close()
+
+
+def test_route_learning_refuses_what_it_cannot_use(tmp_path):
+    """A read-only memory, one without a floor map, a bad config or a bad
+    floor map: typed errors, nothing stored changes."""
+    exp, ids = _memory(tmp_path / "m.sqlite", floor_map=False)
+    with pytest.raises(InvalidInputError, match="floor map"):
+        RouteLearner(exp)
+    with pytest.raises(InvalidInputError):
+        RouteLearner(exp, RouteLearningConfig(radius_m=0))
+    for bad in (np.zeros((4, 4), np.float32), np.full((4, 4), 7, np.uint8), np.zeros(4, np.uint8)):
+        with pytest.raises(InvalidInputError):
+            exp.put_floor_map(FloorMap(bad, ORIGIN, RES))
+    with pytest.raises(InvalidInputError):
+        FloorMap(np.zeros((4, 4), np.uint8), ORIGIN, 0.0)
+    assert exp.floor_map() is None
+    exp.put_floor_map(_map())
+    edges = len(exp.graph.edges)
+    exp.close()
+    with VisualExperience.open(tmp_path / "m.sqlite", read_only=True) as ro:
+        with pytest.raises(InvalidInputError, match="writable"):
+            RouteLearner(ro)
+        assert len(ro.graph.edges) == edges
+    with VisualExperience.open(tmp_path / "m.sqlite") as rw:
+        with pytest.raises(InvalidInputError):
+            rw.remove_edge(10_000)
+        with pytest.raises(InvalidInputError):
+            rw.set_edge_info(10_000, {})
+        assert len(rw.graph.edges) == edges
