@@ -128,6 +128,7 @@ def _cases():
     vpr = ["eval", "vpr", "--ref", "{d}/ref", "--query", "{d}/query", "--out", "{o}"]
     hom = ["eval", "homography", "--out", "{o}"]
     lrn = ["learn", "--layout", "lab-open", "--seed", "0", "--out", "{o}"]
+    rts = ["eval", "routes", "--layout", "lab-open", "--seed", "0", "--out", "{o}"]
     out = []
     stores = [("mem-no-intrinsics", "intrinsics"), ("mem-meta-not-json", "metadata"), ("mem-text-pose", "x"),
               ("mem-bad-image", "image"), ("mem-inf-edge", "edge"), ("mem-not-sqlite", "not a visnav memory"),
@@ -141,6 +142,10 @@ def _cases():
         ("navigate-other-world", [*nav, "--memory", "{d}/mem-corridor"], "was built in corridor seed 2"),
         ("eval-navigation-other-world", [*evn, "--memory", "{d}/mem-corridor"], "was built in corridor seed 2"),
         ("eval-faults-other-world", [*evf, "--memory", "{d}/mem-corridor"], "was built in corridor seed 2"),
+        ("eval-routes-other-world", [*rts, "--memory", "{d}/mem-corridor"], "was built in corridor seed 2"),
+        ("eval-routes-no-floor-map", [*rts, "--memory", "{d}/mem"], "no floor map"),
+        ("eval-routes-zero-rounds", [*rts, "--memory", "{d}/mem", "--rounds", "0"], "rounds"),
+        ("eval-routes-radius-zero", [*rts, "--memory", "{d}/mem", "--set", "routes.radius_m=0"], "radius_m"),
         ("eval-localization-other-world", [*evl, "--memory", "{d}/mem-corridor"], "corridor"),
         ("eval-navigation-truth-not-json", [*evn, "--memory", "{d}/mem-bad-truth"], "truth.json"),
         ("eval-faults-truth-too-short", [*evf, "--memory", "{d}/mem-short-truth"], "truth.json"),

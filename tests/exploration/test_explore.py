@@ -7,7 +7,8 @@ import pytest
 
 from visnav.experiments.explore import ExploreConfig, run_explore
 from visnav.exploration.explorer import ExplorerConfig
-from visnav.memory.experience import VisualExperience
+from visnav.learning.routes import RouteLearner
+from visnav.memory.experience import FLOOR_FREE, VisualExperience
 from visnav.planning import view_path
 from visnav.sim.config import WorldOptions
 
@@ -44,6 +45,17 @@ def test_explores_a_lab_without_collisions(tmp_path, gl_backend):
         assert len(view_path(exp.graph, first, last)) >= 2  # the graph joins the first and the last place
         facings = {exp.info(v)["facing"] for v in exp.view_ids}
         assert facings == {"front", "rear", "side"}
+        # the explorer's floor map is stored with the memory: the robot stood on floor it saw free
+        fm = exp.floor_map()
+        r, c = fm.cells([exp.odometry_pose(v)[:2] for v in exp.view_ids])
+        assert (r >= 0).all() and np.mean(fm.state[r, c] == FLOOR_FREE) > 0.95
+        # and routes can be learnt on it: every shortcut runs on free floor and saves what the rule asks
+        learner = RouteLearner(exp)
+        added = learner.propose(exp.view_ids)
+        for _, a, b, info in learner.shortcuts():
+            pa, pb = exp.odometry_pose(a)[:2], exp.odometry_pose(b)[:2]
+            assert learner.segment_clear(pa, pb) and info["saving_m"] >= learner.cfg.min_saving_m
+        assert len(added) == len(learner.shortcuts())
 
 
 @pytest.mark.slow

@@ -114,7 +114,11 @@ def eval_routes(cfg: RouteEvalConfig, out_dir, *, progress: bool = True) -> dict
     say = Progress("eval routes", progress)
     out = prepare_out_dir(out_dir)
     src, exp0, _, _ = open_eval_memory(cfg.layout, cfg.seed, cfg.robot, cfg.memory, out / "explore", say, progress)
+    has_map = exp0.floor_map() is not None
     exp0.close()
+    if cfg.learn and not has_map:
+        raise InvalidInputError(f"the memory in {src} has no floor map (explored by an older visnav, or taught): "
+                                f"explore the world again to learn routes")
     mem = _copy_memory(Path(src), out / "memory")
     _, ro, base_truth, cam_truth = open_eval_memory(cfg.layout, cfg.seed, cfg.robot, mem, out, say, progress)
     ro.close()

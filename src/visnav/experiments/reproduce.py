@@ -96,6 +96,7 @@ def _steps() -> None:
     from visnav.experiments.eval_localization import LocalizationEvalConfig  # noqa: PLC0415
     from visnav.experiments.eval_navigation import NavigationEvalConfig  # noqa: PLC0415
     from visnav.experiments.eval_planning import PlanningEvalConfig  # noqa: PLC0415
+    from visnav.experiments.eval_routes import RouteEvalConfig  # noqa: PLC0415
     from visnav.experiments.explore import ExploreConfig  # noqa: PLC0415
     from visnav.experiments.planning_compare import RandomSetConfig  # noqa: PLC0415
     from visnav.experiments.servo_nonrigid import RenderedServoConfig  # noqa: PLC0415
@@ -200,6 +201,14 @@ def _steps() -> None:
                            **world, memory=memory(root), **(QUICK_LEARNING if quick else {})),
                        needs=("ch3-exploration",), target="localization rises with learning (thesis: +4-5 points)",
                        minutes=30, quick_minutes=5))
+    register_step(Step("ch5-routes", "eval routes",
+                       "Ch. 5.4.2 on the robot: the same long missions round after round while the memory learns "
+                       "shortcuts through the explorer's floor map",
+                       lambda quick, root, data: RouteEvalConfig(**world, memory=memory(root),
+                                                                 missions=2 if quick else 8, rounds=2 if quick else 3),
+                       needs=("ch3-exploration",),
+                       target="after three rounds, path ratio median <= 1.3 and every mission <= 2.0, success >= 0.95",
+                       minutes=10, quick_minutes=2))
     register_step(Step("ch5-planning", "eval planning",
                        "Ch. 5.4.2 Figs. 5.10-5.13: a potential field that keeps the target in view, a servo "
                        "tracking its image trajectory, Q-learning, and random large displacements against the "

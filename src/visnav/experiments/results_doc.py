@@ -207,6 +207,17 @@ def _planning_random(r: dict | None) -> list[Row]:
     return rows
 
 
+def _routes(m: dict) -> list[Row]:
+    rows: list[Row] = []
+    for r in m["rounds"]:
+        rows.append((f"round {r['round']}{' (learning on)' if m['learn'] else ' (no learning)'}: success; path ratio "
+                     f"median / max; error at the goal, median; shortcuts in the memory",
+                     f"{r['success_rate']:.2f}; {r['path_ratio_median']:.2f} / {r['path_ratio_max']:.2f}; "
+                     f"{r['translational_error_mm_median']:.1f} mm; {r['shortcuts']}",
+                     "shorter paths with use" if r is m["rounds"][-1] else "-"))
+    return rows
+
+
 def _faults(m: dict) -> list[Row]:
     rows = [(f"{kind}: successes, safe stops, median error",
              f"{round(v['success_rate'] * v['runs'])} of {v['runs']}, {v['safe_stops']}, "
@@ -247,7 +258,7 @@ def _generic(m: dict) -> list[Row]:
 FORMATS: dict[str, Callable[[dict], list[Row]]] = {
     "demo": _demo, "explore": _explore, "eval navigation": _navigation, "eval localization": _localization,
     "eval vpr": _vpr, "bench geometry": _geometry, "eval servo-sim": _servo_sim, "eval homography": _homography,
-    "bench memory": _bench_memory, "eval planning": _planning, "eval faults": _faults, "bench learning": _bench_learning,
+    "bench memory": _bench_memory, "eval planning": _planning, "eval routes": _routes, "eval faults": _faults, "bench learning": _bench_learning,
     "eval learning": _learning, "eval servo-nonrigid": _servo_nonrigid,
     "eval servo-essential": _servo_essential,
 }
