@@ -142,3 +142,41 @@ def test_route_learning_refuses_what_it_cannot_use(tmp_path):
         with pytest.raises(InvalidInputError):
             rw.set_edge_info(10_000, {})
         assert len(rw.graph.edges) == edges
+
+
+def _trace(points, step=0.05):
+    """A trace (rows of t, x, y, theta, phase) along straight legs through ``points``, a sample every ``step`` m."""
+    rows, t = [], 0.0
+    for (x0, y0), (x1, y1) in zip(points[:-1], points[1:]):
+        n = max(1, int(np.hypot(x1 - x0, y1 - y0) / step))
+        for k in range(n):
+            rows.append([t, x0 + (x1 - x0) * k / n, y0 + (y1 - y0) * k / n, 0.0, "feed-forward"])
+            t += 0.1
+    rows.append([t, *points[-1], 0.0, "feedback"])
+    return rows
+
+
+def test_a_shortcut_that_needed_a_detour_is_weighed_at_what_it_cost(tmp_path):
+    """The robot drove the 2 m shortcut but had to go around something: the
+    edge's length becomes the 5 m it drove (the planner still takes it
+    against the 8 m way); after a 10 m detour the planner goes the old way.
+    A mission that did not arrive changes nothing."""
+    exp, ids = _memory(tmp_path / "m.sqlite")
+    learner = RouteLearner(exp, RouteLearningConfig(radius_m=2.1))  # only places 0 and 6 are that close
+    learner.learn({"plan": [ids[0]], "blocked_edges": [], "reached": False})
+    plan = [ids[0], ids[6]]
+    learner.learn({"plan": plan, "blocked_edges": [], "reached": False,
+                   "trace": _trace([(0, 0), (1.5, 0), (1.5, 2), (0, 2)])})
+    eid = next(s[0] for s in learner.shortcuts() if {s[1], s[2]} == set(plan))
+    assert exp.graph.edges[ids[0], ids[6], eid]["length_m"] == pytest.approx(2.0)
+    up = learner.learn({"plan": plan, "blocked_edges": [], "reached": True,
+                        "trace": _trace([(0, 0), (1.5, 0), (1.5, 2), (0, 2)])})
+    assert up.measured == [eid] and exp.graph.edges[ids[0], ids[6], eid]["length_m"] == pytest.approx(5.0, abs=0.06)
+    assert view_path(exp.graph, ids[0], ids[6]) == plan
+    learner.learn({"plan": plan, "blocked_edges": [], "reached": True,
+                   "trace": _trace([(0, 0), (4, 0), (4, 2), (0, 2)])})
+    assert exp.graph.edges[ids[0], ids[6], eid]["length_m"] == pytest.approx(10.0, abs=0.06)
+    assert view_path(exp.graph, ids[0], ids[6]) == ids
+    straight = learner.learn({"plan": ids, "blocked_edges": [], "reached": True, "trace": _trace(U)})
+    assert eid not in straight.measured
+    exp.close()

@@ -271,10 +271,11 @@ def _destinations(world: SimWorld, oracle: Oracle, localizer: Localizer, cfg: Na
 
 
 def _run_mission(world: SimWorld, oracle: Oracle, localizer: Localizer, cfg: NavigationEvalConfig, base_truth: dict,
-                 start, goal_vid: int, label: str, rng: np.random.Generator, say) -> dict:
+                 start, goal_vid: int, label: str, rng: np.random.Generator, say, *, keep_trace: bool = False) -> dict:
     """One mission from the true pose ``start`` to view ``goal_vid``, scored
     by the oracle (the navigator sees only the robot and the memory). The
-    missions share ``localizer``, whose index and top views are built once."""
+    missions share ``localizer``, whose index and top views are built once.
+    ``keep_trace``: also return the navigator's trace of its estimated poses."""
     world.reset(start)
     sim_robot = SimRobot(world, int(rng.integers(1 << 30)))
     robot = TruthRecorder(sim_robot, oracle)
@@ -292,6 +293,8 @@ def _run_mission(world: SimWorld, oracle: Oracle, localizer: Localizer, cfg: Nav
            "plan": res.plan, "checkpoints": res.checkpoints,
            "path_length_m": res.path_length_m, "sim_time_s": res.time_s, "wall_time_s": res.wall_time_s,
            "true_path": robot.path}
+    if keep_trace:  # the navigator's own estimate of its path (frame M), for learning
+        rec["trace"] = res.trace
     say(f"{label}: {sc['translational_error_mm']:.1f} mm, {sc['rotational_error_deg']:.2f} deg, "
         f"{bumps} bumps ({res.reason}; {res.time_s:.0f} s sim, {res.wall_time_s:.0f} s wall)")
     return rec

@@ -13,7 +13,8 @@ Protocol
 3. Rounds: ``rounds`` passes over the missions. With ``learn``, after each
    mission the :class:`~visnav.learning.routes.RouteLearner` updates the
    memory from what the navigator reported (its plan, the edges it found
-   blocked, whether it believed it arrived: no ground truth).
+   blocked, whether it believed it arrived, the trace of its estimated
+   poses: no ground truth).
 4. Scoring (oracle), per mission as in ``eval navigation``: success (within
    100 mm and 10 degrees, no contact), the errors, and the path ratio (the
    true path driven over the shortest collision-free path on the oracle's
@@ -144,14 +145,15 @@ def eval_routes(cfg: RouteEvalConfig, out_dir, *, progress: bool = True) -> dict
         recs = []
         for m, ((start, goal), best) in enumerate(zip(plan, shortest, strict=True)):
             rec = _run_mission(world, oracle, localizer, ncfg, base_truth, start, goal,
-                               f"round {rnd + 1} mission {m}", rng, bar.step)
+                               f"round {rnd + 1} mission {m}", rng, bar.step, keep_trace=True)
             rec["shortest_path_m"] = best
             rec["true_path_length_m"] = float(np.sum(np.linalg.norm(np.diff(np.array(rec["true_path"]), axis=0), axis=1)))
             rec["path_ratio"] = rec["true_path_length_m"] / best if best else None
             rec.pop("true_path")
+            trace = rec.pop("trace")
             if learner is not None:
                 rec["learnt"] = learner.learn({"plan": rec["plan"], "blocked_edges": rec["blocked_edges"],
-                                               "reached": rec["believed_reached"]}).to_dict()
+                                               "reached": rec["believed_reached"], "trace": trace}).to_dict()
             recs.append(rec)
         rounds.append(_round_summary(rnd + 1, recs, exp))
         say(f"round {rnd + 1}: success {rounds[-1]['success_rate']:.2f}, path ratio median "

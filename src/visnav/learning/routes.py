@@ -18,7 +18,12 @@ checks. What the next missions do with it decides whether it stays:
   is removed, and that pair of places is not proposed again (the refused
   pairs are stored with the memory);
 * a shortcut on the plan of a mission that arrived counts one use
-  (``info["uses"]``).
+  (``info["uses"]``), and its length becomes what the robot drove between
+  its two ends when that was more than ``detour_ratio`` times the straight
+  line (the robot had to go around something the map did not show; from
+  the navigator's own trace of its estimated poses, frame M): the planner
+  then weighs it at what it cost, and takes the old way where that is
+  shorter.
 
 So the planner finds shorter routes as the robot works, and shortcuts that
 do not hold are forgotten. At most ``max_per_place`` shortcuts touch one
@@ -55,25 +60,29 @@ class RouteLearningConfig:
     min_saving_m: float = 0.5
     clearance_m: float = 0.3
     max_per_place: int = 3
+    detour_ratio: float = 1.2
 
     def validate(self) -> None:
         if not (self.radius_m > 0 and self.min_ratio >= 1 and self.min_saving_m >= 0 and self.clearance_m >= 0
-                and self.max_per_place >= 1):
-            raise InvalidInputError("radius_m > 0, min_ratio >= 1, min_saving_m and clearance_m >= 0, and "
-                                    "max_per_place >= 1 are needed")
+                and self.max_per_place >= 1 and self.detour_ratio >= 1):
+            raise InvalidInputError("radius_m > 0, min_ratio >= 1, min_saving_m and clearance_m >= 0, "
+                                    "max_per_place >= 1 and detour_ratio >= 1 are needed")
 
 
 @dataclass
 class RouteUpdate:
     """What one :meth:`RouteLearner.learn` changed: edge ids added and
-    removed, and the shortcuts whose use was counted."""
+    removed, the shortcuts whose use was counted, and those whose length
+    became the length driven."""
 
     added: list = field(default_factory=list)
     removed: list = field(default_factory=list)
     used: list = field(default_factory=list)
+    measured: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
-        return {"added": list(self.added), "removed": list(self.removed), "used": list(self.used)}
+        return {"added": list(self.added), "removed": list(self.removed), "used": list(self.used),
+                "measured": list(self.measured)}
 
 
 class RouteLearner:
@@ -134,20 +143,22 @@ class RouteLearner:
 
     def propose(self, near_views) -> list[int]:
         """Add the shortcuts (module docs) from the places of ``near_views``
-        to every place within ``radius_m``, best saving first; returns the
-        new edges' ids."""
+        to every place within ``radius_m`` not joined by one already (a
+        shortcut weighed at its detour stays as it is), best saving first;
+        returns the new edges' ids."""
         cfg = self.cfg
         views = self._place_views()
         pos = {p: np.asarray(self.exp.info(v)["odom_pose"][:2], float) for p, v in views.items()}
         odo = {p: self.exp.odometry_pose(v)[:2] for p, v in views.items()}
         count = self._shortcut_count()
+        joined = {frozenset(int(self.exp.info(v)["place"]) for v in (a, b)) for _, a, b, _ in self.shortcuts()}
         added: list[int] = []
         sources = sorted({int(self.exp.info(v)["place"]) for v in near_views if v in self.exp})
         for pa in sources:
             dist = nx.single_source_dijkstra_path_length(self.exp.graph, views[pa], weight="length_m")
             cands = []
             for pb, vb in views.items():
-                if pb == pa or frozenset((pa, pb)) in self._refused:
+                if pb == pa or frozenset((pa, pb)) in self._refused or frozenset((pa, pb)) in joined:
                     continue
                 straight = float(np.linalg.norm(pos[pb] - pos[pa]))
                 if straight > cfg.radius_m:
@@ -173,16 +184,34 @@ class RouteLearner:
                 eid = self.exp.add_edge(va, vb, rel, length_m=straight, kind=SHORTCUT,
                                         info={"source": "floor map", "uses": 0, "saving_m": float(way - straight)})
                 added.append(eid)
+                joined.add(frozenset((pa, pb)))
                 count[pa] = count.get(pa, 0) + 1
                 count[pb] = count.get(pb, 0) + 1
         return added
 
+    def _driven_between(self, trace: np.ndarray, a: int, b: int) -> float | None:
+        """The length driven (m) along ``trace`` (k, 2; frame M) from where
+        it passed nearest view ``a``'s base to where it then passed nearest
+        ``b``'s (either way round); None when it did not pass within 0.5 m
+        of both."""
+        if len(trace) < 2:
+            return None
+        pa, pb = (np.asarray(self.exp.info(v)["odom_pose"][:2], float) for v in (a, b))
+        da, db = np.linalg.norm(trace - pa, axis=1), np.linalg.norm(trace - pb, axis=1)
+        i, j = int(np.argmin(da)), int(np.argmin(db))
+        if min(da[i], db[j]) > 0.5:
+            return None
+        lo, hi = min(i, j), max(i, j)
+        return float(np.linalg.norm(np.diff(trace[lo:hi + 1], axis=0), axis=1).sum())
+
     # ------------------------------------------------------------ after a mission
     def learn(self, result) -> RouteUpdate:
         """Update the shortcuts from one mission (a ``NavigationResult`` or its
-        ``to_dict()``): remove those found blocked, count the uses of those on
-        the plan of a mission that arrived, and propose new ones from the
-        places its plan went through."""
+        ``to_dict()``; ``plan``, ``blocked_edges``, ``reached`` and ``trace``
+        are read): remove those found blocked, count the uses of those on the
+        plan of a mission that arrived (and weigh them at the length driven,
+        module docs), and propose new ones from the places its plan went
+        through."""
         get = result.get if isinstance(result, dict) else lambda k, d=None: getattr(result, k, d)
         plan = [int(v) for v in (get("plan") or []) if int(v) in self.exp]
         blocked = [frozenset(map(int, e)) for e in (get("blocked_edges") or [])]
@@ -197,10 +226,19 @@ class RouteLearner:
             self.exp.db.put_model(REFUSED, {"refused": sorted(sorted(p) for p in self._refused)}, {})
         if get("reached"):
             on_plan = {frozenset(p) for p in zip(plan[:-1], plan[1:])}
+            trace = np.asarray([row[1:3] for row in (get("trace") or [])], float).reshape(-1, 2)
             for eid, a, b, info in self.shortcuts():
-                if frozenset((a, b)) in on_plan:
-                    self.exp.set_edge_info(eid, {**info, "uses": int(info.get("uses", 0)) + 1})
-                    up.used.append(eid)
+                if frozenset((a, b)) not in on_plan:
+                    continue
+                info = {**info, "uses": int(info.get("uses", 0)) + 1}
+                driven = self._driven_between(trace, a, b)
+                e = self.exp.graph.edges[a, b, eid]
+                if driven is not None and driven > self.cfg.detour_ratio * e["length_m"]:
+                    info["driven_m"] = driven
+                    self.exp.set_edge_cost(eid, length_m=driven, time_s=e["time_s"] * driven / max(e["length_m"], 1e-9))
+                    up.measured.append(eid)
+                self.exp.set_edge_info(eid, info)
+                up.used.append(eid)
         up.added = self.propose(plan)
         return up
 

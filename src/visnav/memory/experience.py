@@ -677,6 +677,17 @@ class VisualExperience:
                 return
         raise InvalidInputError(f"no edge {edge_id} in this memory")
 
+    def set_edge_cost(self, edge_id: int, *, length_m: float, time_s: float) -> None:
+        """Replace one edge's length (m) and time (s) in the graph and the store."""
+        self._writable()
+        for a, b, k, d in self.graph.edges(keys=True, data=True):
+            if k == edge_id:
+                self.db.set_edge_cost(edge_id, length_m=length_m, time_s=time_s)
+                d["length_m"], d["time_s"] = float(length_m), float(time_s)
+                self._route_pair(a, b)
+                return
+        raise InvalidInputError(f"no edge {edge_id} in this memory")
+
     def set_edge_info(self, edge_id: int, info: dict) -> None:
         """Replace one edge's ``info`` in the graph and the store."""
         self._writable()

@@ -602,6 +602,15 @@ class ImageDatabase:
             if self._conn.execute("DELETE FROM edges WHERE id=?", (int(edge_id),)).rowcount != 1:
                 raise InvalidInputError(f"no edge {edge_id} in {self.path}")
 
+    def set_edge_cost(self, edge_id: int, *, length_m: float, time_s: float) -> None:
+        """Replace one edge's costs (finite, >= 0); InvalidInputError for an unknown edge or a bad cost."""
+        if not (np.isfinite(length_m) and np.isfinite(time_s) and length_m >= 0 and time_s >= 0):
+            raise InvalidInputError(f"edge costs must be finite and >= 0, got {length_m} m, {time_s} s")
+        with self.transaction():
+            if self._conn.execute("UPDATE edges SET length_m=?, time_s=? WHERE id=?",
+                                  (float(length_m), float(time_s), int(edge_id))).rowcount != 1:
+                raise InvalidInputError(f"no edge {edge_id} in {self.path}")
+
     def set_edge_info(self, edge_id: int, info: dict) -> None:
         """Replace one edge's ``info`` (JSON); InvalidInputError for an unknown edge or an info that is not JSON."""
         try:
