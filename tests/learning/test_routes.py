@@ -180,3 +180,24 @@ def test_a_shortcut_that_needed_a_detour_is_weighed_at_what_it_cost(tmp_path):
     straight = learner.learn({"plan": ids, "blocked_edges": [], "reached": True, "trace": _trace(U)})
     assert eid not in straight.measured
     exp.close()
+
+
+def test_an_explored_edge_found_blocked_costs_more_and_stays(tmp_path):
+    """Furniture moved onto an explored edge: the edge stays (it holds the
+    chain together) but costs the penalty more each time it is found
+    blocked, and the planner goes another way where there is one."""
+    exp, ids = _memory(tmp_path / "m.sqlite", wall=True)  # no shortcut across the wall
+    exp.add_edge(ids[2], ids[4], length_m=2.5)  # a second way around place 3
+    learner = RouteLearner(exp, RouteLearningConfig(blocked_penalty_m=2.0))
+    assert view_path(exp.graph, ids[2], ids[4]) == [ids[2], ids[3], ids[4]]
+    up = learner.learn({"plan": ids[2:5], "blocked_edges": [[ids[2], ids[3]]], "reached": False})
+    (eid,) = up.penalized
+    e = exp.graph.edges[ids[2], ids[3], eid]
+    assert e["length_m"] == pytest.approx(3.0) and e["info"]["blocked"] == 1
+    assert view_path(exp.graph, ids[2], ids[4]) == [ids[2], ids[4]]
+    learner.learn({"plan": ids[2:5], "blocked_edges": [[ids[3], ids[2]]], "reached": False})
+    assert exp.graph.edges[ids[2], ids[3], eid]["length_m"] == pytest.approx(5.0)
+    exp.close()
+    with VisualExperience.open(tmp_path / "m.sqlite", read_only=True) as again:
+        assert again.graph.edges[ids[2], ids[3], eid]["info"]["blocked"] == 2
+        assert again.graph.has_edge(ids[2], ids[3])  # kept: no edge is removed for being blocked once

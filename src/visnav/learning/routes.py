@@ -14,9 +14,12 @@ edge (kind ``"shortcut"``) has no recorded route, so the navigator drives it
 straight, between the two places' stored positions, with its usual sonar
 checks. What the next missions do with it decides whether it stays:
 
-* an edge the navigator found blocked (``NavigationResult.blocked_edges``)
+* a shortcut the navigator found blocked (``NavigationResult.blocked_edges``)
   is removed, and that pair of places is not proposed again (the refused
-  pairs are stored with the memory);
+  pairs are stored with the memory); an explored edge found blocked (the
+  furniture moved since) is kept, since it may hold the graph together, but
+  each time costs ``blocked_penalty_m`` more (``info["blocked"]`` counts),
+  so the planner takes another way where there is one;
 * a shortcut on the plan of a mission that arrived counts one use
   (``info["uses"]``), and its length becomes what the robot drove between
   its two ends when that was more than ``detour_ratio`` times the straight
@@ -61,28 +64,31 @@ class RouteLearningConfig:
     clearance_m: float = 0.3
     max_per_place: int = 3
     detour_ratio: float = 1.2
+    blocked_penalty_m: float = 3.0
 
     def validate(self) -> None:
         if not (self.radius_m > 0 and self.min_ratio >= 1 and self.min_saving_m >= 0 and self.clearance_m >= 0
-                and self.max_per_place >= 1 and self.detour_ratio >= 1):
+                and self.max_per_place >= 1 and self.detour_ratio >= 1 and self.blocked_penalty_m >= 0):
             raise InvalidInputError("radius_m > 0, min_ratio >= 1, min_saving_m and clearance_m >= 0, "
-                                    "max_per_place >= 1 and detour_ratio >= 1 are needed")
+                                    "max_per_place >= 1, detour_ratio >= 1 and blocked_penalty_m >= 0 are needed")
 
 
 @dataclass
 class RouteUpdate:
     """What one :meth:`RouteLearner.learn` changed: edge ids added and
-    removed, the shortcuts whose use was counted, and those whose length
-    became the length driven."""
+    removed, the shortcuts whose use was counted, those whose length
+    became the length driven, and the explored edges that cost more since
+    they were found blocked."""
 
     added: list = field(default_factory=list)
     removed: list = field(default_factory=list)
     used: list = field(default_factory=list)
     measured: list = field(default_factory=list)
+    penalized: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return {"added": list(self.added), "removed": list(self.removed), "used": list(self.used),
-                "measured": list(self.measured)}
+                "measured": list(self.measured), "penalized": list(self.penalized)}
 
 
 class RouteLearner:
@@ -143,15 +149,16 @@ class RouteLearner:
 
     def propose(self, near_views) -> list[int]:
         """Add the shortcuts (module docs) from the places of ``near_views``
-        to every place within ``radius_m`` not joined by one already (a
-        shortcut weighed at its detour stays as it is), best saving first;
-        returns the new edges' ids."""
+        to every place within ``radius_m`` that no edge joins already (an
+        edge weighed at its detour or found blocked stays as it is), best
+        saving first; returns the new edges' ids."""
         cfg = self.cfg
         views = self._place_views()
         pos = {p: np.asarray(self.exp.info(v)["odom_pose"][:2], float) for p, v in views.items()}
         odo = {p: self.exp.odometry_pose(v)[:2] for p, v in views.items()}
         count = self._shortcut_count()
-        joined = {frozenset(int(self.exp.info(v)["place"]) for v in (a, b)) for _, a, b, _ in self.shortcuts()}
+        place = {v: int(self.exp.info(v)["place"]) for v in self.exp.view_ids}
+        joined = {frozenset((place[a], place[b])) for a, b in self.exp.graph.edges()}  # one edge a pair at most
         added: list[int] = []
         sources = sorted({int(self.exp.info(v)["place"]) for v in near_views if v in self.exp})
         for pa in sources:
@@ -206,9 +213,10 @@ class RouteLearner:
 
     # ------------------------------------------------------------ after a mission
     def learn(self, result) -> RouteUpdate:
-        """Update the shortcuts from one mission (a ``NavigationResult`` or its
+        """Update the memory from one mission (a ``NavigationResult`` or its
         ``to_dict()``; ``plan``, ``blocked_edges``, ``reached`` and ``trace``
-        are read): remove those found blocked, count the uses of those on the
+        are read): remove the shortcuts found blocked and make the explored
+        edges found blocked cost more, count the uses of the shortcuts on the
         plan of a mission that arrived (and weigh them at the length driven,
         module docs), and propose new ones from the places its plan went
         through."""
@@ -224,6 +232,18 @@ class RouteLearner:
                 up.removed.append(eid)
         if up.removed:
             self.exp.db.put_model(REFUSED, {"refused": sorted(sorted(p) for p in self._refused)}, {})
+        for pair in blocked:
+            a, b = tuple(pair) if len(pair) == 2 else (next(iter(pair)),) * 2
+            for eid, d in list((self.exp.graph.get_edge_data(a, b) or {}).items()):
+                if d.get("kind") == SHORTCUT:
+                    continue
+                info = dict(d.get("info") or {})
+                info["blocked"] = int(info.get("blocked", 0)) + 1
+                grow = (d["length_m"] + self.cfg.blocked_penalty_m) / max(d["length_m"], 1e-9)
+                self.exp.set_edge_cost(eid, length_m=d["length_m"] + self.cfg.blocked_penalty_m,
+                                       time_s=d["time_s"] * grow if d["length_m"] > 0 else d["time_s"])
+                self.exp.set_edge_info(eid, info)
+                up.penalized.append(eid)
         if get("reached"):
             on_plan = {frozenset(p) for p in zip(plan[:-1], plan[1:])}
             trace = np.asarray([row[1:3] for row in (get("trace") or [])], float).reshape(-1, 2)
