@@ -160,8 +160,7 @@ def test_a_shortcut_that_needed_a_detour_is_weighed_at_what_it_cost(tmp_path):
     """The robot drove the 2 m shortcut but had to go around something: the
     edge's length becomes the 5 m it drove (the planner still takes it
     against the 8 m way); after a 10 m detour the planner goes the old way.
-    A mission that did not arrive changes nothing; the edges of the old way
-    are weighed at what was driven on them too."""
+    A mission that did not arrive changes nothing."""
     exp, ids = _memory(tmp_path / "m.sqlite")
     learner = RouteLearner(exp, RouteLearningConfig(radius_m=2.1))  # only places 0 and 6 are that close
     learner.learn({"plan": [ids[0]], "blocked_edges": [], "reached": False})
@@ -172,18 +171,14 @@ def test_a_shortcut_that_needed_a_detour_is_weighed_at_what_it_cost(tmp_path):
     assert exp.graph.edges[ids[0], ids[6], eid]["length_m"] == pytest.approx(2.0)
     up = learner.learn({"plan": plan, "blocked_edges": [], "reached": True,
                         "trace": _trace([(0, 0), (1.5, 0), (1.5, 2), (0, 2)])})
-    assert up.measured == [eid] and up.used == [eid]
-    assert exp.graph.edges[ids[0], ids[6], eid]["length_m"] == pytest.approx(5.0, abs=0.06)
+    assert up.measured == [eid] and exp.graph.edges[ids[0], ids[6], eid]["length_m"] == pytest.approx(5.0, abs=0.06)
     assert view_path(exp.graph, ids[0], ids[6]) == plan
     learner.learn({"plan": plan, "blocked_edges": [], "reached": True,
                    "trace": _trace([(0, 0), (4, 0), (4, 2), (0, 2)])})
     assert exp.graph.edges[ids[0], ids[6], eid]["length_m"] == pytest.approx(10.0, abs=0.06)
     assert view_path(exp.graph, ids[0], ids[6]) == ids
-    along = learner.learn({"plan": ids, "blocked_edges": [], "reached": True,
-                           "trace": _trace([(0, 0), (3, 0), (3, 2), (0, 2)])})  # cutting the corner at (3, 1)
-    assert eid not in along.measured and len(along.measured) == 6
-    (leg,) = exp.graph.get_edge_data(ids[2], ids[3]).values()
-    assert leg["length_m"] == pytest.approx(1.0, abs=0.06) and leg["info"]["uses"] == 1
+    straight = learner.learn({"plan": ids, "blocked_edges": [], "reached": True, "trace": _trace(U)})
+    assert eid not in straight.measured
     exp.close()
 
 

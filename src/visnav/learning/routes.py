@@ -20,15 +20,13 @@ checks. What the next missions do with it decides whether it stays:
   furniture moved since) is kept, since it may hold the graph together, but
   each time costs ``blocked_penalty_m`` more (``info["blocked"]`` counts),
   so the planner takes another way where there is one;
-* every edge a mission that arrived drove (shortcut or explored) is then
-  weighed at what it cost: its length becomes what the robot drove between
-  its two ends, from the navigator's own trace of its estimated poses
-  (frame M; ``info["driven_m"]``, and ``info["uses"]`` counts). A shortcut
-  that made the robot go around something the map did not show costs that
-  detour from then on, and an explored leg whose recorded route wandered
-  costs what the robot now drives on it (it cuts corners), so the planner
-  compares ways by what they cost the robot, and takes the old way where
-  that is shorter.
+* a shortcut on the plan of a mission that arrived counts one use
+  (``info["uses"]``), and its length becomes what the robot drove between
+  its two ends when that was more than ``detour_ratio`` times the straight
+  line (the robot had to go around something the map did not show; from
+  the navigator's own trace of its estimated poses, frame M): the planner
+  then weighs it at what it cost, and takes the old way where that is
+  shorter.
 
 So the planner finds shorter routes as the robot works, and shortcuts that
 do not hold are forgotten. At most ``max_per_place`` shortcuts touch one
@@ -65,21 +63,22 @@ class RouteLearningConfig:
     min_saving_m: float = 0.5
     clearance_m: float = 0.3
     max_per_place: int = 3
+    detour_ratio: float = 1.2
     blocked_penalty_m: float = 3.0
 
     def validate(self) -> None:
         if not (self.radius_m > 0 and self.min_ratio >= 1 and self.min_saving_m >= 0 and self.clearance_m >= 0
-                and self.max_per_place >= 1 and self.blocked_penalty_m >= 0):
+                and self.max_per_place >= 1 and self.detour_ratio >= 1 and self.blocked_penalty_m >= 0):
             raise InvalidInputError("radius_m > 0, min_ratio >= 1, min_saving_m and clearance_m >= 0, "
-                                    "max_per_place >= 1 and blocked_penalty_m >= 0 are needed")
+                                    "max_per_place >= 1, detour_ratio >= 1 and blocked_penalty_m >= 0 are needed")
 
 
 @dataclass
 class RouteUpdate:
     """What one :meth:`RouteLearner.learn` changed: edge ids added and
-    removed, the shortcuts the mission drove, the edges whose length became
-    the length driven, and the explored edges that cost more since they
-    were found blocked."""
+    removed, the shortcuts whose use was counted, those whose length
+    became the length driven, and the explored edges that cost more since
+    they were found blocked."""
 
     added: list = field(default_factory=list)
     removed: list = field(default_factory=list)
@@ -217,9 +216,10 @@ class RouteLearner:
         """Update the memory from one mission (a ``NavigationResult`` or its
         ``to_dict()``; ``plan``, ``blocked_edges``, ``reached`` and ``trace``
         are read): remove the shortcuts found blocked and make the explored
-        edges found blocked cost more, weigh the edges a mission that arrived
-        drove at the length driven (module docs), and propose shortcuts from
-        the places its plan went through."""
+        edges found blocked cost more, count the uses of the shortcuts on the
+        plan of a mission that arrived (and weigh them at the length driven,
+        module docs), and propose new ones from the places its plan went
+        through."""
         get = result.get if isinstance(result, dict) else lambda k, d=None: getattr(result, k, d)
         plan = [int(v) for v in (get("plan") or []) if int(v) in self.exp]
         blocked = [frozenset(map(int, e)) for e in (get("blocked_edges") or [])]
@@ -245,22 +245,20 @@ class RouteLearner:
                 self.exp.set_edge_info(eid, info)
                 up.penalized.append(eid)
         if get("reached"):
+            on_plan = {frozenset(p) for p in zip(plan[:-1], plan[1:])}
             trace = np.asarray([row[1:3] for row in (get("trace") or [])], float).reshape(-1, 2)
-            for a, b in zip(plan[:-1], plan[1:]):
-                data = self.exp.graph.get_edge_data(a, b)
-                if not data or self.exp.info(a)["place"] == self.exp.info(b)["place"]:
+            for eid, a, b, info in self.shortcuts():
+                if frozenset((a, b)) not in on_plan:
                     continue
-                eid, e = min(data.items(), key=lambda kv: (kv[1]["length_m"], kv[0]))  # the one the plan took
-                info = {**(e.get("info") or {}), "uses": int((e.get("info") or {}).get("uses", 0)) + 1}
+                info = {**info, "uses": int(info.get("uses", 0)) + 1}
                 driven = self._driven_between(trace, a, b)
-                if driven is not None:
+                e = self.exp.graph.edges[a, b, eid]
+                if driven is not None and driven > self.cfg.detour_ratio * e["length_m"]:
                     info["driven_m"] = driven
-                    time_s = e["time_s"] * driven / e["length_m"] if e["length_m"] > 0 else e["time_s"]
-                    self.exp.set_edge_cost(eid, length_m=driven, time_s=time_s)
+                    self.exp.set_edge_cost(eid, length_m=driven, time_s=e["time_s"] * driven / max(e["length_m"], 1e-9))
                     up.measured.append(eid)
                 self.exp.set_edge_info(eid, info)
-                if e.get("kind") == SHORTCUT:
-                    up.used.append(eid)
+                up.used.append(eid)
         up.added = self.propose(plan)
         return up
 
