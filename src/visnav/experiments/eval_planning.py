@@ -45,8 +45,7 @@ import numpy as np
 from visnav.control.laws import interaction_matrix
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
-from visnav.experiments.planning_compare import RandomSetConfig, compare_random, scene_for
-from visnav.geometry.rotation import matrix_from_angle_axis
+from visnav.experiments.planning_compare import RandomSetConfig, camera_at, compare_random, scene_for
 from visnav.planning.camera_path import (
     CameraPathConfig,
     QLearningConfig,
@@ -88,14 +87,6 @@ class PlanningEvalConfig:
                 and self.converged_px > 0 and self.noise_px >= 0):
             raise InvalidInputError("square_m, target_distance_m, gain and converged_px must be > 0, "
                                     "settle_steps and noise_px >= 0")
-
-
-def _camera_at(Y) -> np.ndarray:
-    """world_from_cam (4, 4) of pose ``Y`` with the goal camera as the world frame."""
-    T = np.eye(4)
-    T[:3, :3] = matrix_from_angle_axis(np.asarray(Y)[3:])
-    T[:3, 3] = np.asarray(Y)[:3]
-    return T
 
 
 def track_trajectory(cam: FreeCamera, points: np.ndarray, desired: np.ndarray, depths: np.ndarray, gain: float,
@@ -147,7 +138,7 @@ def eval_planning(cfg: PlanningEvalConfig, out_dir, *, progress: bool = True) ->
     s = cfg.square_m / 2
     points = np.array([[x, y, cfg.target_distance_m] for x in (-s, s) for y in (-s, s)])
     Y0 = np.r_[-np.asarray(cfg.start_t_m, float), np.radians(cfg.start_u_theta_deg)]
-    cam = FreeCamera.thesis_camera(_camera_at(Y0), noise_px=cfg.noise_px)
+    cam = FreeCamera.thesis_camera(camera_at(Y0), noise_px=cfg.noise_px)
     K, size = cam.intrinsics.K, (cam.intrinsics.width, cam.intrinsics.height)
     plain = plan_camera_path(Y0, points, K, size, CameraPathConfig(**{**cfg.path.__dict__, "repulsion": False}))
     safe = plan_camera_path(Y0, points, K, size, cfg.path)

@@ -57,7 +57,8 @@ from visnav.planning.camera_path import (
 )
 from visnav.sim.camera_sim import FreeCamera
 
-__all__ = ["RandomSetConfig", "METHODS", "sample_displacements", "run_case", "compare_random", "scene_for"]
+__all__ = ["RandomSetConfig", "METHODS", "sample_displacements", "run_case", "compare_random", "scene_for",
+           "camera_at"]
 
 METHODS = ("3d", "2half_d", "ibvs", "visibility", "potential", "potential_q")
 
@@ -166,7 +167,8 @@ def sample_displacements(cfg: RandomSetConfig, points: np.ndarray, K: np.ndarray
     return np.array(out).reshape(-1, 6)
 
 
-def _camera_at(Y) -> np.ndarray:
+def camera_at(Y) -> np.ndarray:
+    """world_from_cam (4, 4) of the camera at pose ``Y`` (6,), the goal camera's frame as the world."""
     T = np.eye(4)
     T[:3, :3] = matrix_from_angle_axis(np.asarray(Y)[3:])
     T[:3, 3] = np.asarray(Y)[:3]
@@ -257,7 +259,7 @@ def run_case(Y0: np.ndarray, scene: _Scene, cfg: RandomSetConfig, condition: str
 
     def camera(offset: int) -> FreeCamera:
         rng = np.random.default_rng([cfg.seed, case, offset])
-        return FreeCamera.thesis_camera(_camera_at(Y0), noise_px=cfg.noise_px if noisy else 0.0, K_believed=K_bel,
+        return FreeCamera.thesis_camera(camera_at(Y0), noise_px=cfg.noise_px if noisy else 0.0, K_believed=K_bel,
                                         rng=rng)
 
     rows = {}

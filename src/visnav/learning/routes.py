@@ -162,16 +162,17 @@ class RouteLearner:
         added: list[int] = []
         sources = sorted({int(self.exp.info(v)["place"]) for v in near_views if v in self.exp})
         for pa in sources:
-            dist = nx.single_source_dijkstra_path_length(self.exp.graph, views[pa], weight="length_m")
+            to_place: dict[int, float] = {}  # the graph's distance from pa's view to each place's nearest view
+            for v, d in nx.single_source_dijkstra_path_length(self.exp.graph, views[pa], weight="length_m").items():
+                to_place[place[v]] = min(d, to_place.get(place[v], math.inf))
             cands = []
-            for pb, vb in views.items():
+            for pb in views:
                 if pb == pa or frozenset((pa, pb)) in self._refused or frozenset((pa, pb)) in joined:
                     continue
                 straight = float(np.linalg.norm(pos[pb] - pos[pa]))
                 if straight > cfg.radius_m:
                     continue
-                way = min((dist.get(v, math.inf) for v in self.exp.view_ids
-                           if int(self.exp.info(v)["place"]) == pb), default=math.inf)
+                way = to_place.get(pb, math.inf)
                 if way < cfg.min_ratio * straight or way < straight + cfg.min_saving_m:
                     continue
                 cands.append((way - straight, pb, straight))
