@@ -160,7 +160,7 @@ class RouteLearner:
         place = {v: int(self.exp.info(v)["place"]) for v in self.exp.view_ids}
         joined = {frozenset((place[a], place[b])) for a, b in self.exp.graph.edges()}  # one edge a pair at most
         added: list[int] = []
-        sources = sorted({int(self.exp.info(v)["place"]) for v in near_views if v in self.exp})
+        sources = sorted({place[v] for v in near_views if v in place})
         for pa in sources:
             to_place: dict[int, float] = {}  # the graph's distance from pa's view to each place's nearest view
             for v, d in nx.single_source_dijkstra_path_length(self.exp.graph, views[pa], weight="length_m").items():
@@ -182,8 +182,10 @@ class RouteLearner:
                 if count.get(pb, 0) >= cfg.max_per_place or not self.segment_clear(odo[pa], odo[pb]):
                     continue
                 # another shortcut added just now may have made this one pointless
-                way = nx.dijkstra_path_length(self.exp.graph, views[pa], views[pb], weight="length_m") \
-                    if nx.has_path(self.exp.graph, views[pa], views[pb]) else math.inf
+                try:
+                    way = nx.dijkstra_path_length(self.exp.graph, views[pa], views[pb], weight="length_m")
+                except nx.NetworkXNoPath:
+                    way = math.inf
                 if way < cfg.min_ratio * straight or way < straight + cfg.min_saving_m:
                     continue
                 va, vb = views[pa], views[pb]
