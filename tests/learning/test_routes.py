@@ -201,3 +201,16 @@ def test_an_explored_edge_found_blocked_costs_more_and_stays(tmp_path):
     with VisualExperience.open(tmp_path / "m.sqlite", read_only=True) as again:
         assert again.graph.edges[ids[2], ids[3], eid]["info"]["blocked"] == 2
         assert again.graph.has_edge(ids[2], ids[3])  # kept: no edge is removed for being blocked once
+
+
+def test_a_trace_that_missed_one_end_of_a_shortcut_measures_nothing(tmp_path):
+    """The length driven between a shortcut's ends is read only from a trace
+    that passed within 0.5 m of both: one that came near place 0 but ended
+    a metre short of place 6 says nothing about the shortcut."""
+    exp, ids = _memory(tmp_path / "m.sqlite")
+    learner = RouteLearner(exp, RouteLearningConfig(radius_m=2.1))
+    assert learner._driven_between(np.array(_trace([(0, 0), (1.5, 0), (1.5, 2), (0, 2)]))[:, 1:3].astype(float),
+                                   ids[0], ids[6]) == pytest.approx(5.0, abs=0.06)
+    short = np.array(_trace([(0, 0), (1.5, 0), (1.5, 1.0)]))[:, 1:3].astype(float)
+    assert learner._driven_between(short, ids[0], ids[6]) is None
+    exp.close()

@@ -202,14 +202,14 @@ class RouteLearner:
     def _driven_between(self, trace: np.ndarray, a: int, b: int) -> float | None:
         """The length driven (m) along ``trace`` (k, 2; frame M) from where
         it passed nearest view ``a``'s base to where it then passed nearest
-        ``b``'s (either way round); None when it did not pass within 0.5 m
-        of both."""
+        ``b``'s (either way round); None when it missed either by more than
+        0.5 m."""
         if len(trace) < 2:
             return None
         pa, pb = (np.asarray(self.exp.info(v)["odom_pose"][:2], float) for v in (a, b))
         da, db = np.linalg.norm(trace - pa, axis=1), np.linalg.norm(trace - pb, axis=1)
         i, j = int(np.argmin(da)), int(np.argmin(db))
-        if min(da[i], db[j]) > 0.5:
+        if max(da[i], db[j]) > 0.5:
             return None
         lo, hi = min(i, j), max(i, j)
         return float(np.linalg.norm(np.diff(trace[lo:hi + 1], axis=0), axis=1).sum())
