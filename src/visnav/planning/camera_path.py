@@ -42,7 +42,7 @@ import numpy as np
 from visnav.errors import DegenerateGeometryError, InvalidInputError
 from visnav.geometry.rotation import matrix_from_angle_axis, skew
 
-__all__ = ["CameraPathConfig", "CameraPath", "QLearningConfig", "LearntPath", "visibility_potential",
+__all__ = ["CameraPathConfig", "CameraPath", "QLearningConfig", "LearntPath", "band_potential", "visibility_potential",
            "potential_force", "plan_camera_path", "learn_camera_path", "path_energy", "image_trajectory",
            "project_points"]
 
@@ -113,36 +113,50 @@ def _band(size: tuple[int, int], alpha_px: float) -> float:
     return 1.0 / b
 
 
+def band_potential(pixels: np.ndarray, size: tuple[int, int], alpha_px: float, *, gradient: bool = False):
+    """The visibility potential of image points (module docs) from their
+    pixels (N, 2) in a ``size`` = (W, H) image: ``V`` (infinite where a point
+    is outside the image or not finite); with ``gradient``, ``(V, dV/dpixels
+    (N, 2))`` (zero where ``V`` is infinite)."""
+    W, H = size
+    px = np.asarray(pixels, float).reshape(-1, 2)
+    u, v = px[:, 0], px[:, 1]
+    with np.errstate(invalid="ignore"):
+        inside = np.isfinite(px).all(axis=1) & (u > 0) & (u < W) & (v > 0) & (v < H)
+    if not inside.all():
+        return (math.inf, np.zeros_like(px)) if gradient else math.inf
+    c = 1.0 / ((W / 2.0) ** 2 * (H / 2.0) ** 2)
+    fu, fv = u * (W - u), v * (H - v)
+    b = c * fu * fv
+    phi = np.maximum(1.0 / b - _band(size, alpha_px), 0.0)
+    V = 0.5 * float(np.sum(phi**2))
+    if not gradient:
+        return V
+    # d(1/b)/d(u, v), weighted by phi (zero outside the band)
+    dinv = -np.column_stack([c * (W - 2 * u) * fv, c * fu * (H - 2 * v)]) / b[:, None] ** 2
+    return V, phi[:, None] * dinv
+
+
 def visibility_potential(Y, points_goal: np.ndarray, K: np.ndarray, size: tuple[int, int], alpha_px: float,
                          *, gradient: bool = False):
     """``V_r(Y)`` (module docs) for the camera at ``Y``; with ``gradient``,
     ``(V_r, grad V_r (6,))``. ``size``: image ``(W, H)`` px. Infinite (and a
     zero gradient) where a point is behind the camera or outside the image."""
-    W, H = size
     px, Z = project_points(Y, points_goal, K)
-    u, v = px[:, 0], px[:, 1]
-    inside = (Z > 1e-9) & (u > 0) & (u < W) & (v > 0) & (v < H)
-    if not inside.all():
+    if (Z <= 1e-9).any():
         return (math.inf, np.zeros(6)) if gradient else math.inf
-    c = 1.0 / ((W / 2.0) ** 2 * (H / 2.0) ** 2)
-    fu, fv = u * (W - u), v * (H - v)
-    b = c * fu * fv
-    inv_a = _band(size, alpha_px)
-    phi = np.maximum(1.0 / b - inv_a, 0.0)
-    V = 0.5 * float(np.sum(phi**2))
     if not gradient:
-        return V
-    act = phi > 0
+        return band_potential(px, size, alpha_px)
+    V, dpx = band_potential(px, size, alpha_px, gradient=True)
+    if not math.isfinite(V):
+        return V, np.zeros(6)
+    act = np.flatnonzero(np.any(dpx != 0, axis=1))
     g = np.zeros(6)
-    if act.any():
+    if len(act):
         t, R = _pose(Y)
         Xc = (np.asarray(points_goal, float)[act] - t) @ R
         Jr = _right_jacobian(np.asarray(Y, float)[3:])
-        # d(1/b)/d(u, v) per active point
-        db_du = c * (W - 2 * u[act]) * fv[act]
-        db_dv = c * fu[act] * (H - 2 * v[act])
-        dinv = -np.column_stack([db_du, db_dv]) / b[act, None] ** 2
-        for X, w in zip(Xc, phi[act, None] * dinv, strict=True):
+        for X, w in zip(Xc, dpx[act], strict=True):
             x, y, z = X
             dpi = np.array([[K[0, 0] / z, 0.0, -K[0, 0] * x / z**2], [0.0, K[1, 1] / z, -K[1, 1] * y / z**2]])
             dX = np.hstack([-R.T, skew(X) @ Jr])  # (3, 6): dX_c / dY
