@@ -278,6 +278,17 @@ def _add_evals(sub) -> None:
     _common(epl, out="folder for result.json and the figures", json=True)
     epl.set_defaults(stage="eval planning")
 
+    evs = esub.add_parser("servo-visibility", help="the robot's potential field (the visibility constraint under the "
+                                                   "non-holonomic one, Sect. 5.4.2) against the plain wall servo: on "
+                                                   "the robot's kinematics, then on the MuJoCo robot from images")
+    _cfg(evs, "--layout", "layout", help="world layout of the robot runs (default lab-open)")
+    _cfg(evs, "--seed", "seed", type=int, help="world seed (default 0)")
+    _cfg(evs, "--goals", "goals", type=int, help="goal views on the robot (default 6; 0: kinematics only)")
+    _cfg(evs, "--starts", "starts_per_goal", type=int, help="starts per goal view (default 3)")
+    _cfg(evs, "--kinematic", "kinematic", type=int, help="random starts on the robot's kinematics (default 200)")
+    _common(evs, out="output folder for the figure and result.json", json=True)
+    evs.set_defaults(stage="eval servo-visibility")
+
     ees = esub.add_parser("servo-essential", help="servoing on a scene that is not planar with the essential matrix "
                                                   "(Sect. 4.4), against the homography pipeline on the same scene")
     _cfg(ees, "--noise", "noise_px", type=float, help="image noise (px) of the comparison's runs (default 0)")

@@ -23,6 +23,7 @@ from visnav.experiments.eval_planning import PlanningEvalConfig
 from visnav.experiments.eval_routes import RouteEvalConfig
 from visnav.experiments.explore import ExploreConfig
 from visnav.experiments.servo_nonrigid import RenderedServoConfig
+from visnav.experiments.servo_visibility import VisibilityServoConfig
 from visnav.experiments.stage import STAGES, Stage, register
 from visnav.experiments.sweep import SweepConfig
 from visnav.experiments.teach import TeachConfig
@@ -596,6 +597,29 @@ def _planning_line(r: dict) -> str:
     return line
 
 
+def _servo_visibility(cfg, out: Path, progress: bool) -> dict:
+    from visnav.experiments.servo_visibility import eval_servo_visibility, plot_servo_visibility  # noqa: PLC0415
+
+    r = eval_servo_visibility(cfg, progress=progress)
+    plot_servo_visibility(r, out / "servo_visibility.png")
+    return r
+
+
+def _servo_visibility_line(r: dict) -> str:
+    parts = []
+    for head in ("fast_head", "slow_head"):
+        k = (r.get("kinematic") or {}).get(head)
+        if k:
+            t = k["table"]
+            parts.append(f"kinematics ({head.replace('_', ' ')}), {k['starts']} starts: target out of view plain "
+                         f"{t['plain']['left_view']}, potential field {t['potential']['left_view']} "
+                         f"({t['potential']['converged']} converged)")
+    for mode, v in r["summary"].items():
+        parts.append(f"robot {mode}: {v['success']}/{v['runs']} within 100 mm and 10 deg, {v['left_view']} with the "
+                     "target partly out of view")
+    return "eval servo-visibility: " + "; ".join(parts)
+
+
 def _servo_essential(cfg: EssentialServoEvalConfig, out: Path, progress: bool) -> dict:
     from visnav.experiments.servo_essential import eval_servo_essential  # noqa: PLC0415
 
@@ -728,6 +752,8 @@ for _stage in (
     Stage("eval servo-sim", ServoSimConfig, _servo_sim, _servo_sim_line, "the thesis's servo figures"),
     Stage("eval planning", PlanningEvalConfig, _planning, _planning_line,
           "the thesis's path-planning case: a potential field that keeps the target in view (Sect. 5.4.2)"),
+    Stage("eval servo-visibility", VisibilityServoConfig, _servo_visibility, _servo_visibility_line,
+          "the robot's potential field keeping the goal view's features in view, against the plain servo"),
     Stage("eval servo-essential", EssentialServoEvalConfig, _servo_essential, _servo_essential_line,
           "servoing on a scene that is not planar with the essential matrix (Sect. 4.4)"),
     Stage("eval servo-nonrigid", NonRigidServoConfig, _servo_nonrigid, _servo_nonrigid_line,

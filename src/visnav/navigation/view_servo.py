@@ -31,7 +31,7 @@ the wall also when the matched features move less than 1 px), or after
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -50,6 +50,7 @@ from visnav.geometry.epipolar import choose_model, triangulate
 from visnav.geometry.estimation import HomographyFit, estimate_homography, seed_robust_fit
 from visnav.geometry.homography import HomographySolution, decompose
 from visnav.geometry.pose import compose, inverse, relative, wrap_angle
+from visnav.navigation.base_path import BasePathConfig, MountGeometry, base_command
 from visnav.robot import Robot
 from visnav.vision.birdseye import BirdsEye, FloorMatcher
 from visnav.vision.features import FeatureConfig, detect, match
@@ -98,6 +99,12 @@ class ViewServoConfig:
     planar_max_tilt_deg: float = 6.0
     #: least median angle (deg) at which an essential matrix's inliers meet, for it to be used
     min_parallax_deg: float = 1.0
+    #: the wall loop steers by the robot's potential field (:mod:`visnav.navigation.base_path`): the polar law and
+    #: the pan rule plus the visibility potential of the goal's matched features, so they stay in view
+    visibility: bool = False
+    visibility_path: BasePathConfig = field(default_factory=BasePathConfig)
+    #: the features kept in view: at most this many of the goal's inliers, all at least the band inside the goal image
+    visibility_points: int = 60
 
 
 def _homography(a: np.ndarray, b: np.ndarray, threshold_px: float, min_inliers: int) -> HomographyFit | None:
@@ -185,6 +192,8 @@ class HomographyGoal:
         self.hint_baseline_m = 0.3
         #: fewest homography inliers of any measured frame
         self.min_inliers = 10**9
+        #: the last measurement's plane: (normal in the goal camera's frame, d* m, goal inlier pixels (M, 2)), or None
+        self.last_plane = None
 
     def measure(self, frame, goal_hint: np.ndarray | None = None) -> tuple[np.ndarray, float] | None:
         """``(goal pose (x m, y m, theta rad) in the base frame at the frame's
@@ -249,7 +258,31 @@ class HomographyGoal:
             d_goal = self.distance.update(sol, frame.odom_pose[:2] + rot @ T_bc[:2, 3])
         est = goal_pose_in_base(sol, d_goal, T_bc, self.T_goal)
         disp = float(np.linalg.norm(a[fit.inliers] - b[fit.inliers], axis=1).mean())
+        self.last_plane = (None if sol.n is None else np.asarray(sol.n, float), d_goal, a[fit.inliers], b[fit.inliers])
         return est, disp
+
+    def target_points(self, band_px: float, size: tuple[int, int], most: int):
+        """The last measured frame's inlier features of the goal view that lie
+        at least ``band_px`` inside the goal image of ``size`` (W, H):
+        ``(points (M <= most, 3) on the measured plane in the goal camera's
+        frame (m), their pixels in that frame (M, 2))``, or None (no plane
+        yet, or fewer than 3 such points). A feature at goal pixel ``a`` is
+        ``d* r / (n^T r)``, ``r = K^-1 (a, 1)``."""
+        if self.last_plane is None or self.last_plane[0] is None:
+            return None
+        n, d, a, b = self.last_plane
+        W, H = size
+        keep = (a[:, 0] >= band_px) & (a[:, 0] <= W - band_px) & (a[:, 1] >= band_px) & (a[:, 1] <= H - band_px)
+        a, b = a[keep], b[keep]
+        if len(a) > most:
+            pick = np.linspace(0, len(a) - 1, most).round().astype(int)
+            a, b = a[pick], b[pick]
+        r = np.column_stack([a, np.ones(len(a))]) @ np.linalg.inv(self.K).T
+        den = r @ n
+        ok = den > 1e-6
+        if ok.sum() < 3:
+            return None
+        return d * r[ok] / den[ok, None], b[ok]
 
     def _distance(self, sol, floor: bool, goal_hint, T_bc: np.ndarray) -> float:
         """``d*`` (m) for solution ``sol``: the camera height for the floor;
@@ -464,7 +497,8 @@ def servo_robot_to_view(robot: Robot, goal_image: np.ndarray, cfg: ViewServoConf
     it = 0
     est = np.zeros(3)
     for it in range(cfg.max_iterations):
-        m = goal.measure(robot.capture())
+        frame = robot.capture()
+        m = goal.measure(frame)
         if m is None:
             failures += 1
             if failures >= 5:
@@ -474,7 +508,11 @@ def servo_robot_to_view(robot: Robot, goal_image: np.ndarray, cfg: ViewServoConf
             continue
         failures = 0
         est, disp = m
-        if _act(robot, steer, est, cfg, goal_pan, goal_tilt, pan_lim, on_step, still=disp < 1.0):
+        if cfg.visibility:
+            done = _act_visibility(robot, goal, frame.pan_rad, steer, est, cfg, goal_pan, goal_tilt, pan_lim, on_step, still=disp < 1.0)
+        else:
+            done = _act(robot, steer, est, cfg, goal_pan, goal_tilt, pan_lim, on_step, still=disp < 1.0)
+        if done:
             reason = "converged"
             break
     robot.set_pan_tilt(goal_pan, goal_tilt)
@@ -494,6 +532,32 @@ def _act(robot: Robot, steer: UnicycleServo, est: np.ndarray, cfg: ViewServoConf
         return True
     # keep the camera looking along the goal's heading: the goal view's features (or floor) stay in view
     robot.set_pan_tilt(float(np.clip(est[2] + goal_pan, -pan_lim, pan_lim)), goal_tilt, wait=False)
+    robot.drive(v, w, cfg.period_s, stop_on_bump=True)
+    if on_step is not None:
+        on_step()
+    return False
+
+
+def _act_visibility(robot: Robot, goal: HomographyGoal, pan: float, steer: UnicycleServo, est: np.ndarray, cfg: ViewServoConfig,
+                    goal_pan: float, goal_tilt: float, pan_lim: float, on_step, still: bool = False) -> bool:
+    """One period of :func:`_act` steered by the robot's potential field
+    (:func:`visnav.navigation.base_path.base_command`) on the goal's matched
+    features (:meth:`HomographyGoal.target_points`); where too few of them
+    lie inside the band, the plain law drives this period."""
+    if still or (math.hypot(est[0], est[1]) < cfg.stop_translation_m and abs(math.degrees(est[2])) < cfg.stop_rotation_deg):
+        return True
+    intr, mount = robot.intrinsics, robot.camera_mount
+    pcfg = cfg.visibility_path
+    target = goal.target_points(pcfg.band_px(intr.width), (intr.width, intr.height), cfg.visibility_points)
+    if target is None:
+        return _act(robot, steer, est, cfg, goal_pan, goal_tilt, pan_lim, on_step, still)
+    P, pixels = target
+    geom = MountGeometry(mount.height_m, mount.forward_m, goal_tilt, goal_pan)
+    v, w, pan_rate = base_command(np.array([*est, pan]), steer, P, intr.K, (intr.width, intr.height), geom,
+                                  BasePathConfig(**{**pcfg.__dict__, "period_s": cfg.period_s}), pixels=pixels)
+    if steer.done:
+        return True
+    robot.set_pan_tilt(float(np.clip(pan + pan_rate * cfg.period_s, -pan_lim, pan_lim)), goal_tilt, wait=False)
     robot.drive(v, w, cfg.period_s, stop_on_bump=True)
     if on_step is not None:
         on_step()
