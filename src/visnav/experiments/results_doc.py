@@ -160,8 +160,11 @@ def _homography(m: dict) -> list[Row]:
 
 
 def _bench_memory(m: dict) -> list[Row]:
-    rows = [(f"{n} views: HNSW / exact, ms per query (median)", f"{v['hnsw']['ms_per_query_median']:.1f} / "
-                                                                 f"{v['exact']['ms_per_query_median']:.1f}", "-")
+    rows = [(f"{n} views: HNSW / exact, ms per query (median); recall@1 HNSW less exact; the default (hybrid), "
+             f"ms per query", f"{v['hnsw']['ms_per_query_median']:.1f} / {v['exact']['ms_per_query_median']:.1f}; "
+             f"{v['recall_difference']:+.3f}; {v['hybrid_ms_per_query_median']:.0f}"
+             if "hybrid_ms_per_query_median" in v else
+             f"{v['hnsw']['ms_per_query_median']:.1f} / {v['exact']['ms_per_query_median']:.1f}", "-")
             for n, v in m["sizes"].items()]
     rows += [(f"a store of {n} views: file, opening, planning (median / max)",
               f"{st['file_bytes'] / 1e9:.2f} GB, {st['open_s']:.1f} s, {st['planning_ms_median']:.0f} / "
@@ -218,6 +221,37 @@ def _routes(m: dict) -> list[Row]:
     return rows
 
 
+def _servo_visibility(m: dict) -> list[Row]:
+    rows: list[Row] = []
+    kin = m.get("kinematic") or {}
+    for head in ("fast_head", "slow_head"):
+        if not kin.get(head):
+            continue
+        k, t = kin[head], kin[head]["table"]
+        w = t["potential_where_plain_left_view"]
+        name = "slow head ({:.1f} s)".format(kin.get("slow_head_s", 0)) if head == "slow_head" else "fast head"
+        rows.append((f"the robot's kinematics, {name}, {k['starts']} starts: converged; target "
+                     f"out of view, plain servo / potential field; path length, median",
+                     f"{t['plain']['converged']} / {t['potential']['converged']}; {t['plain']['left_view']} / "
+                     f"{t['potential']['left_view']}; {t['plain']['path_length_m_median']:.2f} / "
+                     f"{t['potential']['path_length_m_median']:.2f} m", "features kept in view (Sect. 5.4.2)"))
+        if w["starts"]:
+            rows.append((f"{name}: the potential field on the starts where the plain servo lost "
+                         "the target: converged, out of view; path length over the plain servo's (median)",
+                         f"{w['converged']} / {w['starts']}, {w['left_view']}; {_f(w['path_length_ratio_median'], 3)}",
+                         "-"))
+    for mode, v in (m.get("summary") or {}).items():
+        rows.append((f"MuJoCo robot, {mode}: within 100 mm and 10 deg; target partly out of view; error, median",
+                     f"{v['success']} / {v['runs']}; {v['left_view']}; {v['translational_error_mm_median']:.0f} mm, "
+                     f"{v['rotational_error_deg_median']:.2f} deg", "-"))
+    if m.get("starts_where_plain_left_view"):
+        p = m["potential_on_those"]
+        rows.append(("MuJoCo robot, the starts where the plain servo lost the target: the potential field's "
+                     "successes, out of view", f"{p['success']} / {m['starts_where_plain_left_view']}, "
+                                               f"{p['left_view']}", "-"))
+    return rows
+
+
 def _faults(m: dict) -> list[Row]:
     rows = [(f"{kind}: successes, safe stops, median error",
              f"{round(v['success_rate'] * v['runs'])} of {v['runs']}, {v['safe_stops']}, "
@@ -260,7 +294,7 @@ FORMATS: dict[str, Callable[[dict], list[Row]]] = {
     "eval vpr": _vpr, "bench geometry": _geometry, "eval servo-sim": _servo_sim, "eval homography": _homography,
     "bench memory": _bench_memory, "eval planning": _planning, "eval routes": _routes, "eval faults": _faults, "bench learning": _bench_learning,
     "eval learning": _learning, "eval servo-nonrigid": _servo_nonrigid,
-    "eval servo-essential": _servo_essential,
+    "eval servo-essential": _servo_essential, "eval servo-visibility": _servo_visibility,
 }
 
 
