@@ -214,3 +214,65 @@ def test_a_trace_that_missed_one_end_of_a_shortcut_measures_nothing(tmp_path):
     short = np.array(_trace([(0, 0), (1.5, 0), (1.5, 1.0)]))[:, 1:3].astype(float)
     assert learner._driven_between(short, ids[0], ids[6]) is None
     exp.close()
+
+
+def _frame(k, pose, pan_rad=0.0):
+    from visnav.robot import Frame
+
+    return Frame(_image(k), 1.0, np.asarray(pose, float), pan_rad, 0.0)
+
+
+def test_a_driven_shortcut_becomes_a_chain_of_route_views(tmp_path):
+    """The 2 m shortcut from place 0 to place 6 gets one route view at its
+    middle, from the frame taken nearest (0, 1) whose camera faces along it
+    (either way, whatever the base's heading); a frame facing across the
+    shortcut or off its line is not taken. The chain
+    replaces the shortcut, persists, and its view is marked "route"."""
+    exp, ids = _memory(tmp_path / "m.sqlite")
+    learner = RouteLearner(exp, RouteLearningConfig(radius_m=2.1))
+    learner.learn({"plan": [ids[0]], "blocked_edges": [], "reached": True})
+    (eid, *_), = learner.shortcuts()
+    learner.observe(_frame(20, (0.0, 1.05, 0.0)), (0.0, 1.05, 0.0), tag="across")  # faces across the line
+    learner.observe(_frame(21, (0.4, 1.0, 1.57)), (0.4, 1.0, 1.57), tag="off the line")
+    learner.observe(_frame(22, (0.05, 0.8, 1.5)), (0.05, 0.8, 1.5), tag="near")
+    # the base faces across, the head turns the camera along the line (the other way): the camera is what counts
+    learner.observe(_frame(23, (0.02, 0.97, 0.0), pan_rad=-1.6), (0.02, 0.97, 0.0), tag="nearest")
+    up = learner.learn({"plan": [ids[0], ids[6]], "blocked_edges": [], "reached": True})
+    (vid, tag), = up.route_views
+    assert tag == "nearest"
+    assert up.chains == [[ids[0], vid, ids[6]]]
+    assert view_path(exp.graph, ids[0], ids[6]) == [ids[0], vid, ids[6]]
+    assert not exp.graph.has_edge(ids[0], ids[6])
+    assert all(s[3].get("route") and s[3]["uses"] == 1 for s in learner.shortcuts())
+    exp.close()
+    with VisualExperience.open(tmp_path / "m.sqlite", read_only=True) as again:
+        assert again.db.view_stats()[vid]["origin"] == "route"
+        assert view_path(again.graph, ids[0], ids[6]) == [ids[0], vid, ids[6]]
+        assert np.allclose(again.info(vid)["odom_pose"], (0.02, 0.97, 0.0)) and again.info(vid)["pan_rad"] == -1.6
+
+
+def test_route_views_keep_to_the_budget_and_reuse_stored_views(tmp_path):
+    """With the budget at the explored views no route view is added (the
+    shortcut stays as it is); with a stored view within view_reuse_m of the
+    point facing along the line, the chain goes through it and adds nothing
+    (a nearer one facing across the line is passed over); a mission that did
+    not arrive adds nothing either."""
+    for cfg, expect in ((RouteLearningConfig(radius_m=2.1, view_budget=1.0), "none"),
+                        (RouteLearningConfig(radius_m=2.1), "reuse")):
+        exp, ids = _memory(tmp_path / f"{expect}.sqlite")
+        if expect == "reuse":
+            along = exp.add_view(_image(8), [0.3, 1.1, -1.5], place=7)  # 0.32 m from (0, 1), facing down the line
+            exp.add_view(_image(9), [0.1, 0.95, 0.0], place=8)  # nearer, facing across
+        stored = len(exp.view_ids)
+        learner = RouteLearner(exp, cfg)
+        learner.learn({"plan": [ids[0]], "blocked_edges": [], "reached": True})
+        learner.observe(_frame(22, (0.0, 1.0, 1.57)), (0.0, 1.0, 1.57))
+        assert learner.learn({"plan": [ids[0], ids[6]], "blocked_edges": [], "reached": False}).chains == []
+        learner.observe(_frame(22, (0.0, 1.0, 1.57)), (0.0, 1.0, 1.57))
+        up = learner.learn({"plan": [ids[0], ids[6]], "blocked_edges": [], "reached": True})
+        assert up.route_views == [] and len(exp.view_ids) == stored
+        if expect == "none":
+            assert up.chains == [] and exp.graph.has_edge(ids[0], ids[6])
+        else:
+            assert up.chains == [[ids[0], along, ids[6]]]
+        exp.close()

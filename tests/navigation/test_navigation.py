@@ -134,10 +134,17 @@ def test_feed_forward_chains_through_places_to_the_goal(line_world):
             return robot.drive(v, w, *a, **kw)
 
     fixes = []  # what an online learner would be shown: each believed frame and its fixed pose
-    res = Navigator(Watch(), exp, on_fix=lambda frame, pose: fixes.append((frame.timestamp_s, pose))).navigate(fronts[-1])
+    frames = []  # what a route learner is shown: every feed-forward frame and the pose estimated for it
+    nav = Navigator(Watch(), exp, on_fix=lambda frame, pose: fixes.append((frame.timestamp_s, pose)),
+                    on_frame=lambda frame, pose: frames.append((frame.timestamp_s, np.array(pose))))
+    res = nav.navigate(fronts[-1])
     assert res.reached, res.reason
     assert res.checkpoints == [fronts[1], fronts[2]]
     assert len(fixes) == res.corrections and np.all(np.diff([t for t, _ in fixes]) >= 0)
+    assert len(frames) >= 2 and np.all(np.diff([t for t, _ in frames]) >= nav.cfg.correct_every_s - 1e-6)
+    start_M = np.asarray(exp.info(fronts[0])["odom_pose"], float)
+    along = [np.hypot(*(p[:2] - start_M[:2])) for _, p in frames]
+    assert along[-1] > along[0] + 0.3  # the frames follow the robot down the line
     goal_M = np.asarray(exp.info(fronts[-1])["odom_pose"], float)
     assert np.hypot(*(fixes[-1][1][:2] - goal_M[:2])) < 0.05  # the last fix: at the goal
     assert speeds_near_middle and min(speeds_near_middle) > 0.05  # no stop at the checkpoint

@@ -271,15 +271,19 @@ def _destinations(world: SimWorld, oracle: Oracle, localizer: Localizer, cfg: Na
 
 
 def _run_mission(world: SimWorld, oracle: Oracle, localizer: Localizer, cfg: NavigationEvalConfig, base_truth: dict,
-                 start, goal_vid: int, label: str, rng: np.random.Generator, say, *, keep_trace: bool = False) -> dict:
+                 start, goal_vid: int, label: str, rng: np.random.Generator, say, *, keep_trace: bool = False,
+                 on_frame=None) -> dict:
     """One mission from the true pose ``start`` to view ``goal_vid``, scored
     by the oracle (the navigator sees only the robot and the memory). The
     missions share ``localizer``, whose index and top views are built once.
-    ``keep_trace``: also return the navigator's trace of its estimated poses."""
+    ``keep_trace``: also return the navigator's trace of its estimated poses.
+    ``on_frame(frame, pose_M, true_pose)``: the navigator's ``on_frame`` hook,
+    with the base's true pose (3,) at the frame (for the experiment's books)."""
     world.reset(start)
     sim_robot = SimRobot(world, int(rng.integers(1 << 30)))
     robot = TruthRecorder(sim_robot, oracle)
-    nav = Navigator(robot, localizer.memory, cfg.navigation, localizer=localizer)
+    hook = None if on_frame is None else (lambda frame, pose: on_frame(frame, pose, oracle.robot_pose()))
+    nav = Navigator(robot, localizer.memory, cfg.navigation, localizer=localizer, on_frame=hook)
     res = nav.navigate(goal_vid)
     sc = score_run(base_truth[goal_vid], oracle.robot_pose())
     bumps = len(robot.bumps)

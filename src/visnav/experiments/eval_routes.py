@@ -14,7 +14,9 @@ Protocol
    mission the :class:`~visnav.learning.routes.RouteLearner` updates the
    memory from what the navigator reported (its plan, the edges it found
    blocked, whether it believed it arrived, the trace of its estimated
-   poses: no ground truth).
+   poses: no ground truth), and the frames it took on the way are offered
+   as route views (:meth:`~visnav.learning.routes.RouteLearner.observe`;
+   the oracle's pose of each is kept for the scoring and the figure only).
 4. Scoring (oracle), per mission as in ``eval navigation``: success (within
    100 mm and 10 degrees, no contact), the errors, and the path ratio (the
    true path driven over the shortest collision-free path on the oracle's
@@ -144,26 +146,35 @@ def eval_routes(cfg: RouteEvalConfig, out_dir, *, progress: bool = True) -> dict
     for rnd in range(cfg.rounds):
         recs = []
         for m, ((start, goal), best) in enumerate(zip(plan, shortest, strict=True)):
+            seen = None if learner is None else (lambda frame, pose, true: learner.observe(frame, pose, tag=true))
             rec = _run_mission(world, oracle, localizer, ncfg, base_truth, start, goal,
-                               f"round {rnd + 1} mission {m}", rng, bar.step, keep_trace=True)
+                               f"round {rnd + 1} mission {m}", rng, bar.step, keep_trace=True, on_frame=seen)
             rec["shortest_path_m"] = best
             rec["true_path_length_m"] = float(np.sum(np.linalg.norm(np.diff(np.array(rec["true_path"]), axis=0), axis=1)))
             rec["path_ratio"] = rec["true_path_length_m"] / best if best else None
             rec.pop("true_path")
             trace = rec.pop("trace")
             if learner is not None:
-                rec["learnt"] = learner.learn({"plan": rec["plan"], "blocked_edges": rec["blocked_edges"],
-                                               "reached": rec["believed_reached"], "trace": trace}).to_dict()
+                up = learner.learn({"plan": rec["plan"], "blocked_edges": rec["blocked_edges"],
+                                    "reached": rec["believed_reached"], "trace": trace})
+                for vid, true in up.route_views:
+                    base_truth[vid] = np.asarray(true, float)
+                rec["learnt"] = up.to_dict()
             recs.append(rec)
         rounds.append(_round_summary(rnd + 1, recs, exp))
         say(f"round {rnd + 1}: success {rounds[-1]['success_rate']:.2f}, path ratio median "
             f"{rounds[-1]['path_ratio_median']:.2f}, max {rounds[-1]['path_ratio_max']:.2f}; "
-            f"{rounds[-1]['shortcuts']} shortcuts in the memory")
+            f"{rounds[-1]['shortcuts']} shortcut edges and {rounds[-1]['views']} views in the memory")
     bar.close()
     shortcuts = [{"edge": eid, "a": a, "b": b, "a_true": base_truth[a][:2].tolist(), "b_true": base_truth[b][:2].tolist(),
                   **info} for eid, a, b, info in (learner.shortcuts() if learner is not None else [])]
+    route_views = [{"view": v, "true": base_truth[v][:2].tolist()} for v, st in exp.db.view_stats().items()
+                   if st["origin"] == "route"]
     result = {"rounds": rounds, "missions": len(plan), "learn": cfg.learn, "shortcuts": shortcuts,
+              "route_views": route_views,
               "edges_explored": sum(1 for *_, d in exp.graph.edges(data=True) if d.get("kind") != SHORTCUT),
+              "views_explored": sum(st["origin"] == "explored" for st in exp.db.view_stats().values()),
+              "views_last_round": len(exp.view_ids),
               "memory": str(mem), "source_memory": str(src),
               "targets": {"path_ratio_median_last_round": 1.3, "path_ratio_max_last_round": 2.0, "success_rate": 0.95},
               "wall_time_s": time.perf_counter() - t_wall, "versions": versions()}
@@ -182,6 +193,8 @@ def _round_summary(rnd: int, recs: list[dict], exp: VisualExperience) -> dict:
             "rotational_error_deg_median": float(np.median([r["rotational_error_deg"] for r in recs])),
             "collisions": int(sum(r["collisions"] for r in recs)),
             "shortcuts": sum(1 for *_, d in exp.graph.edges(data=True) if d.get("kind") == SHORTCUT),
+            "views": len(exp.view_ids),
+            "route_views": sum(len(r.get("learnt", {}).get("route_views", [])) for r in recs),
             "driven_m": float(sum(r["true_path_length_m"] for r in recs))}
 
 
@@ -211,6 +224,9 @@ def _plot(result: dict, world, exp: VisualExperience, base_truth: dict, path: Pa
         b.plot([p[0], q[0]], [p[1], q[1]], "-", color="#bbbbbb", lw=0.8)
     for s in result["shortcuts"]:
         b.plot([s["a_true"][0], s["b_true"][0]], [s["a_true"][1], s["b_true"][1]], "-", color="C1", lw=1.5)
+    if result.get("route_views"):
+        P = np.array([r["true"] for r in result["route_views"]])
+        b.plot(P[:, 0], P[:, 1], "o", ms=3, color="C1", label=f"route views ({len(P)})")
     b.plot([], [], "-", color="#bbbbbb", label="explored edges")
     b.plot([], [], "-", color="C1", label=f"learnt shortcuts ({len(result['shortcuts'])})")
     b.set_aspect("equal")

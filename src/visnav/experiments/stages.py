@@ -492,7 +492,8 @@ def _routes_line(r: dict) -> str:
     return (f"eval routes: {r['missions']} missions x {len(r['rounds'])} rounds; path ratio median "
             f"{first['path_ratio_median']:.2f} -> {last['path_ratio_median']:.2f}, max {first['path_ratio_max']:.2f} -> "
             f"{last['path_ratio_max']:.2f}; success {first['success_rate']:.2f} -> {last['success_rate']:.2f}; "
-            f"{len(r['shortcuts'])} shortcuts learnt")
+            f"{len(r['shortcuts'])} shortcut edges, {len(r.get('route_views', []))} route views; views "
+            f"{r.get('views_explored', '?')} explored -> {r.get('views_last_round', '?')}")
 
 
 def _faults(cfg: FaultEvalConfig, out: Path, progress: bool) -> dict:

@@ -31,6 +31,22 @@ checks. What the next missions do with it decides whether it stays:
 So the planner finds shorter routes as the robot works, and shortcuts that
 do not hold are forgotten. At most ``max_per_place`` shortcuts touch one
 place, which bounds the edges the memory gains.
+
+*Route views.* A shortcut is driven blind between its two ends (nothing
+stored lies along it to correct the odometry on). While a mission drives
+one, the frames the navigator takes (``Navigator(on_frame=...)``, one per
+correction period, with the pose it estimated) are offered to
+:meth:`RouteLearner.observe`; it keeps, for each point every
+``view_spacing_m`` along the shortcut, the frame taken nearest it (within
+``view_offset_m`` of the line, its camera facing along it within
+``view_heading_deg``).
+When the mission arrives, the shortcut becomes a chain through those
+frames, stored as views of new places (origin ``"route"``), so the next
+missions correct their pose on the way as on an explored route; where a
+stored view already lies within ``view_reuse_m`` of a point, the chain goes
+through that view instead of adding one (the memory's view serves there).
+Route views stop at ``view_budget`` times the views exploration stored (as
+:class:`~visnav.learning.selective.LearningConfig`'s budget).
 """
 
 from __future__ import annotations
@@ -65,12 +81,24 @@ class RouteLearningConfig:
     max_per_place: int = 3
     detour_ratio: float = 1.2
     blocked_penalty_m: float = 3.0
+    #: route views (module docs): one every ``view_spacing_m`` along a driven shortcut (0: none), taken within
+    #: ``view_offset_m`` of its line and ``view_heading_deg`` of its direction; a stored view within
+    #: ``view_reuse_m`` serves instead; at most ``view_budget`` x the explored views in the memory
+    view_spacing_m: float = 1.0
+    view_offset_m: float = 0.25
+    view_heading_deg: float = 30.0
+    view_reuse_m: float = 0.5
+    view_budget: float = 1.5
 
     def validate(self) -> None:
         if not (self.radius_m > 0 and self.min_ratio >= 1 and self.min_saving_m >= 0 and self.clearance_m >= 0
                 and self.max_per_place >= 1 and self.detour_ratio >= 1 and self.blocked_penalty_m >= 0):
             raise InvalidInputError("radius_m > 0, min_ratio >= 1, min_saving_m and clearance_m >= 0, "
                                     "max_per_place >= 1, detour_ratio >= 1 and blocked_penalty_m >= 0 are needed")
+        if not (self.view_spacing_m >= 0 and self.view_offset_m > 0 and 0 < self.view_heading_deg <= 90
+                and self.view_reuse_m >= 0 and self.view_budget >= 1):
+            raise InvalidInputError("view_spacing_m and view_reuse_m >= 0, view_offset_m > 0, view_heading_deg in "
+                                    "(0, 90] and view_budget >= 1 are needed")
 
 
 @dataclass
@@ -85,10 +113,15 @@ class RouteUpdate:
     used: list = field(default_factory=list)
     measured: list = field(default_factory=list)
     penalized: list = field(default_factory=list)
+    #: route views: ``(view id, the tag given to observe())`` of each new view, and the chains that replaced
+    #: shortcuts (view ids from one end to the other)
+    route_views: list = field(default_factory=list)
+    chains: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return {"added": list(self.added), "removed": list(self.removed), "used": list(self.used),
-                "measured": list(self.measured), "penalized": list(self.penalized)}
+                "measured": list(self.measured), "penalized": list(self.penalized),
+                "route_views": [v for v, _ in self.route_views], "chains": [list(c) for c in self.chains]}
 
 
 class RouteLearner:
@@ -109,6 +142,8 @@ class RouteLearner:
         self.map: FloorMap = fmap
         # metres from each cell to the nearest cell not seen free (unknown or obstacle)
         self._free_m = ndimage.distance_transform_edt(fmap.state == FLOOR_FREE) * fmap.resolution_m
+        # route-view candidates of the mission being driven: {(edge id, slot): (error m, frame, pose, tag)}
+        self._candidates: dict[tuple[int, int], tuple] = {}
         st = experience.db.model(REFUSED)
         try:
             self._refused = {frozenset(map(int, pair)) for pair in (st[0].get("refused", []) if st else [])}
@@ -214,6 +249,97 @@ class RouteLearner:
         lo, hi = min(i, j), max(i, j)
         return float(np.linalg.norm(np.diff(trace[lo:hi + 1], axis=0), axis=1).sum())
 
+    # ------------------------------------------------------------ route views
+    def _slots(self, a: int, b: int) -> tuple[np.ndarray, np.ndarray, float, int]:
+        """A shortcut's ends (frame of the views' poses), its length and its number of spans."""
+        A, B = (np.asarray(self.exp.info(v)["odom_pose"][:2], float) for v in (a, b))
+        L = float(np.linalg.norm(B - A))
+        n = int(round(L / self.cfg.view_spacing_m)) if self.cfg.view_spacing_m > 0 else 0
+        return A, B, L, n
+
+    def observe(self, frame, pose_M, tag=None) -> None:
+        """Offer one frame of the mission being driven (a :class:`~visnav.robot.Frame`
+        and its estimated base pose (3,), frame M) as a route view (module
+        docs). ``tag``: anything the caller wants back with the view if it
+        is stored (an experiment's ground truth)."""
+        cfg = self.cfg
+        if cfg.view_spacing_m <= 0:
+            return
+        p = np.asarray(pose_M, float).reshape(3)
+        for eid, a, b, info in self.shortcuts():
+            if info.get("route"):
+                continue
+            A, B, L, n = self._slots(a, b)
+            if n < 2:
+                continue
+            d = (B - A) / L
+            along = float((p[:2] - A) @ d)
+            lateral = abs(float(d[0] * (p[1] - A[1]) - d[1] * (p[0] - A[0])))
+            if lateral > cfg.view_offset_m or not 0 < along < L:
+                continue
+            # the camera's heading (base heading + pan) along the line, in either direction
+            if _off_line_deg(p[2] + float(frame.pan_rad), math.atan2(d[1], d[0])) > cfg.view_heading_deg:
+                continue
+            k = int(round(along / (L / n)))
+            err = abs(along - k * L / n)
+            if not 1 <= k <= n - 1 or err > 0.5 * cfg.view_spacing_m:
+                continue
+            key = (eid, k)
+            if key not in self._candidates or err + lateral < self._candidates[key][0]:
+                self._candidates[key] = (err + lateral, frame, p.copy(), tag)
+
+    def _route_views(self, eid: int, a: int, b: int, info: dict, up: RouteUpdate) -> None:
+        """Replace shortcut ``eid`` by the chain through its route views, if every point has one (module docs)."""
+        cfg = self.cfg
+        A, B, L, n = self._slots(a, b)
+        if n < 2 or any((eid, k) not in self._candidates for k in range(1, n)):
+            return
+        stats = self.exp.db.view_stats()
+        explored = sum(st["origin"] == "explored" for st in stats.values())
+        heading = math.atan2(*(B - A)[::-1])
+        new = [k for k in range(1, n) if self._reuse(self._candidates[(eid, k)][2], (a, b), heading) is None]
+        if len(self.exp.view_ids) + len(new) > cfg.view_budget * explored:
+            return
+        place = max(int(self.exp.info(v)["place"]) for v in self.exp.view_ids) + 1
+        chain, origin = [a], {}
+        with self.exp.db.transaction():
+            for k in range(1, n):
+                _, frame, pose, tag = self._candidates[(eid, k)]
+                vid = self._reuse(pose, (a, b), heading)
+                if vid is None:
+                    vid = self.exp.add_view(frame.image, pose, pan_rad=frame.pan_rad, tilt_rad=frame.tilt_rad,
+                                            timestamp_s=frame.timestamp_s, place=place, facing="front")
+                    place += 1
+                    origin[vid] = "route"
+                    up.route_views.append((vid, tag))
+                chain.append(vid)
+            chain.append(b)
+            self.exp.remove_edge(eid)
+            for u, v in zip(chain[:-1], chain[1:]):
+                pu, pv = (np.asarray(self.exp.info(x)["odom_pose"], float) for x in (u, v))
+                self.exp.add_edge(u, v, relative(pu, pv), length_m=float(np.linalg.norm(pv[:2] - pu[:2])),
+                                  kind=SHORTCUT, info={"source": "route views", "uses": int(info.get("uses", 0)),
+                                                       "route": True})
+            if origin:
+                self.exp.db.update_view_stats({}, origin=origin)
+        up.chains.append(chain)
+
+    def _reuse(self, pose: np.ndarray, ends, heading_rad: float) -> int | None:
+        """A stored view (not an end of the shortcut) within ``view_reuse_m``
+        of ``pose`` whose camera faces along ``heading_rad`` (either way,
+        within ``view_heading_deg``: a view facing across the line shows the
+        robot nothing of the way), nearest first, or None."""
+        best, vid = self.cfg.view_reuse_m, None
+        for v in self.exp.view_ids:
+            if v in ends:
+                continue
+            info = self.exp.info(v)
+            d = float(np.linalg.norm(np.asarray(info["odom_pose"][:2], float) - pose[:2]))
+            if d <= best and _off_line_deg(float(info["odom_pose"][2]) + float(info["pan_rad"]), heading_rad) \
+                    <= self.cfg.view_heading_deg:
+                best, vid = d, v
+        return vid
+
     # ------------------------------------------------------------ after a mission
     def learn(self, result) -> RouteUpdate:
         """Update the memory from one mission (a ``NavigationResult`` or its
@@ -221,8 +347,10 @@ class RouteLearner:
         are read): remove the shortcuts found blocked and make the explored
         edges found blocked cost more, count the uses of the shortcuts on the
         plan of a mission that arrived (and weigh them at the length driven,
-        module docs), and propose new ones from the places its plan went
-        through."""
+        module docs; and, where :meth:`observe` saw the whole of one, turn it
+        into a chain of route views), and propose new ones from the places
+        its plan went through. The frames observed during the mission are
+        dropped."""
         get = result.get if isinstance(result, dict) else lambda k, d=None: getattr(result, k, d)
         plan = [int(v) for v in (get("plan") or []) if int(v) in self.exp]
         blocked = [frozenset(map(int, e)) for e in (get("blocked_edges") or [])]
@@ -262,6 +390,13 @@ class RouteLearner:
                     up.measured.append(eid)
                 self.exp.set_edge_info(eid, info)
                 up.used.append(eid)
+                if not info.get("route"):
+                    self._route_views(eid, a, b, info, up)
+        self._candidates.clear()
         up.added = self.propose(plan)
         return up
 
+
+def _off_line_deg(heading_rad: float, line_rad: float) -> float:
+    """How far (deg, 0-90) a heading is from a line's direction, either way along it."""
+    return math.degrees(abs((heading_rad - line_rad + math.pi / 2) % math.pi - math.pi / 2))

@@ -100,7 +100,7 @@ _MIGRATE_2_TO_3 = [stmt for stmt in _SCHEMA.split(";") if "CREATE TABLE view_sta
 
 #: the counters of ``view_stats`` and the origins a view may have
 VIEW_COUNTERS = ("retrieved", "confirmed", "failed")
-VIEW_ORIGINS = ("explored", "learnt")
+VIEW_ORIGINS = ("explored", "learnt", "route")
 
 
 def encode_png(image: np.ndarray) -> bytes:
@@ -629,7 +629,7 @@ class ImageDatabase:
     # ------------------------------------------------------------ what learning keeps per view
     def view_stats(self) -> dict[int, dict]:
         """``{view id: {"retrieved", "confirmed", "failed": counts, "last_used":
-        robot time (s), "origin": "explored" | "learnt"}}`` for every view
+        robot time (s), "origin": "explored" | "learnt" | "route"}}`` for every view
         (zeros and "explored" for a view with no record, and for every view
         of a schema-2 store opened read-only)."""
         out = {vid: {"retrieved": 0, "confirmed": 0, "failed": 0, "last_used": 0.0, "origin": "explored"}

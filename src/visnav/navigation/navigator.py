@@ -252,7 +252,7 @@ class Navigator:
     """Runs missions for one robot over one memory (see the module docs)."""
 
     def __init__(self, robot: Robot, experience: VisualExperience, config: NavigationConfig | None = None,
-                 progress=None, localizer: Localizer | None = None, on_fix=None, on_plan=None):
+                 progress=None, localizer: Localizer | None = None, on_fix=None, on_plan=None, on_frame=None):
         self.cfg = cfg = config or NavigationConfig()
         cfg.validate()
         self.robot, self.exp, self.say = robot, experience, progress
@@ -261,6 +261,9 @@ class Navigator:
         self.on_fix = on_fix
         #: called as ``on_plan(views, checkpoints)`` with every plan (view ids of its path and checkpoints), for live views
         self.on_plan = on_plan
+        #: called as ``on_frame(frame, pose_M)`` with every frame the feed-forward takes (one per ``correct_every_s``)
+        #: and the base pose estimated for it after its correction ((3,) in M): the views of a route as it is driven
+        self.on_frame = on_frame
         #: reads the memory; the navigator never writes to it
         self.localizer = localizer if localizer is not None else Localizer(experience)
         m = robot.camera_mount
@@ -776,6 +779,8 @@ class Navigator:
                     fixed = self._correct(self._view_facing(view, here[2]), res, frame) is not None
                 if not fixed:
                     self._correct(self.nearest_view(self.pose_M(frame.odom_pose), frame.pan_rad), res, frame)
+                if self.on_frame is not None:
+                    self.on_frame(frame, self.pose_M(frame.odom_pose))
                 if self._lost():
                     return "lost"
             if v > 0 and not self._obstacle(res):
