@@ -182,6 +182,34 @@ def test_a_shortcut_that_needed_a_detour_is_weighed_at_what_it_cost(tmp_path):
     exp.close()
 
 
+def test_a_mission_a_shortcut_made_longer_is_charged_to_it(tmp_path):
+    """The shortcut was driven straight (2 m, no detour), but the robot then
+    looped 3.4 m to park on the goal's heading: that extra is charged to the
+    shortcut. Not after a mission that was relocalized on the way; not
+    again after the same mission (its plan's length is what it drove now);
+    after a mission that looped twice the shortcut costs more than the 8 m
+    way, and the planner goes the old way."""
+    exp, ids = _memory(tmp_path / "m.sqlite")
+    learner = RouteLearner(exp, RouteLearningConfig(radius_m=2.1))
+    learner.learn({"plan": [ids[0]], "blocked_edges": [], "reached": True})
+    plan = [ids[0], ids[6]]
+    eid = next(s[0] for s in learner.shortcuts() if {s[1], s[2]} == set(plan))
+    looped = _trace([(0, 0), (0, 1), (0, 2), (0.6, 2.6), (0, 3.2), (-0.6, 2.6), (0, 2)])
+    loop_m = 4 * np.hypot(0.6, 0.6)
+    up = learner.learn({"plan": plan, "blocked_edges": [], "reached": True, "trace": looped, "relocalizations": 1})
+    assert up.charged == [] and exp.graph.edges[ids[0], ids[6], eid]["length_m"] == pytest.approx(2.0)
+    up = learner.learn({"plan": plan, "blocked_edges": [], "reached": True, "trace": looped})
+    assert up.measured == [] and up.charged == [eid]
+    assert exp.graph.edges[ids[0], ids[6], eid]["length_m"] == pytest.approx(2.0 + loop_m, abs=0.01)
+    assert dict(exp.graph.edges[ids[0], ids[6], eid]["info"])["excess_m"] == pytest.approx(loop_m, abs=0.01)
+    assert view_path(exp.graph, ids[0], ids[6]) == plan
+    assert learner.learn({"plan": plan, "blocked_edges": [], "reached": True, "trace": looped}).charged == []
+    twice = _trace([(0, 0), (0, 2)] + [(0.6, 2.6), (0, 3.2), (-0.6, 2.6), (0, 2)] * 2)
+    assert learner.learn({"plan": plan, "blocked_edges": [], "reached": True, "trace": twice}).charged == [eid]
+    assert view_path(exp.graph, ids[0], ids[6]) == ids
+    exp.close()
+
+
 def test_an_explored_edge_found_blocked_costs_more_and_stays(tmp_path):
     """Furniture moved onto an explored edge: the edge stays (it holds the
     chain together) but costs the penalty more each time it is found

@@ -156,7 +156,8 @@ def eval_routes(cfg: RouteEvalConfig, out_dir, *, progress: bool = True) -> dict
             trace = rec.pop("trace")
             if learner is not None:
                 up = learner.learn({"plan": rec["plan"], "blocked_edges": rec["blocked_edges"],
-                                    "reached": rec["believed_reached"], "trace": trace})
+                                    "reached": rec["believed_reached"], "trace": trace,
+                                    "relocalizations": rec["relocalizations"]})
                 for vid, true in up.route_views:
                     base_truth[vid] = np.asarray(true, float)
                 rec["learnt"] = up.to_dict()

@@ -26,7 +26,15 @@ checks. What the next missions do with it decides whether it stays:
   line (the robot had to go around something the map did not show; from
   the navigator's own trace of its estimated poses, frame M): the planner
   then weighs it at what it cost, and takes the old way where that is
-  shorter.
+  shorter;
+* a mission that took shortcuts, arrived without being relocalized or
+  finding an edge blocked, and drove (its trace) more than ``detour_ratio``
+  times its plan's length in the graph, had its extra distance charged
+  to the shortcuts on its plan, shared equally (``info["excess_m"]``
+  sums it): a learnt way changes the direction a place is reached from,
+  and a goal reached against its heading costs the polar law's parking
+  arc, which the graph's lengths do not show. So a mission that a learnt
+  way made longer goes back to the old way the next time.
 
 So the planner finds shorter routes as the robot works, and shortcuts that
 do not hold are forgotten. At most ``max_per_place`` shortcuts touch one
@@ -117,10 +125,12 @@ class RouteUpdate:
     #: shortcuts (view ids from one end to the other)
     route_views: list = field(default_factory=list)
     chains: list = field(default_factory=list)
+    #: shortcuts charged a share of the mission's extra distance (module docs)
+    charged: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return {"added": list(self.added), "removed": list(self.removed), "used": list(self.used),
-                "measured": list(self.measured), "penalized": list(self.penalized),
+                "measured": list(self.measured), "penalized": list(self.penalized), "charged": list(self.charged),
                 "route_views": [v for v, _ in self.route_views], "chains": [list(c) for c in self.chains]}
 
 
@@ -249,6 +259,26 @@ class RouteLearner:
         lo, hi = min(i, j), max(i, j)
         return float(np.linalg.norm(np.diff(trace[lo:hi + 1], axis=0), axis=1).sum())
 
+    def _charge_excess(self, plan: list[int], trace: np.ndarray, up: RouteUpdate) -> None:
+        """Charge what the mission drove beyond ``detour_ratio`` times its
+        plan's length to the shortcuts it used (module docs)."""
+        planned = 0.0
+        for u, v in zip(plan[:-1], plan[1:]):
+            data = self.exp.graph.get_edge_data(u, v)
+            planned += min(d["length_m"] for d in data.values()) if data else 0.0
+        driven = float(np.linalg.norm(np.diff(trace, axis=0), axis=1).sum()) if len(trace) > 1 else 0.0
+        if planned <= 0 or driven <= self.cfg.detour_ratio * planned:
+            return
+        share = (driven - planned) / len(up.used)
+        for eid, a, b, info in self.shortcuts():
+            if eid not in up.used:
+                continue
+            e = self.exp.graph.edges[a, b, eid]
+            grow = (e["length_m"] + share) / max(e["length_m"], 1e-9)
+            self.exp.set_edge_cost(eid, length_m=e["length_m"] + share, time_s=e["time_s"] * grow)
+            self.exp.set_edge_info(eid, {**info, "excess_m": float(info.get("excess_m", 0.0)) + share})
+            up.charged.append(eid)
+
     # ------------------------------------------------------------ route views
     def _slots(self, a: int, b: int) -> tuple[np.ndarray, np.ndarray, float, int]:
         """A shortcut's ends (frame of the views' poses), its length and its number of spans."""
@@ -343,10 +373,11 @@ class RouteLearner:
     # ------------------------------------------------------------ after a mission
     def learn(self, result) -> RouteUpdate:
         """Update the memory from one mission (a ``NavigationResult`` or its
-        ``to_dict()``; ``plan``, ``blocked_edges``, ``reached`` and ``trace``
-        are read): remove the shortcuts found blocked and make the explored
-        edges found blocked cost more, count the uses of the shortcuts on the
-        plan of a mission that arrived (and weigh them at the length driven,
+        ``to_dict()``; ``plan``, ``blocked_edges``, ``reached``, ``trace``
+        and ``relocalizations`` are read): remove the shortcuts found blocked
+        and make the explored edges found blocked cost more, count the uses
+        of the shortcuts on the plan of a mission that arrived (weigh them at
+        the length driven and charge them the mission's extra distance,
         module docs; and, where :meth:`observe` saw the whole of one, turn it
         into a chain of route views), and propose new ones from the places
         its plan went through. The frames observed during the mission are
@@ -390,7 +421,10 @@ class RouteLearner:
                     up.measured.append(eid)
                 self.exp.set_edge_info(eid, info)
                 up.used.append(eid)
-                if not info.get("route"):
+            if up.used and not blocked and not get("relocalizations", 0):
+                self._charge_excess(plan, trace, up)
+            for eid, a, b, info in self.shortcuts():
+                if eid in up.used and not info.get("route"):
                     self._route_views(eid, a, b, info, up)
         self._candidates.clear()
         up.added = self.propose(plan)
