@@ -205,6 +205,9 @@ def test_a_mission_a_shortcut_made_longer_is_charged_to_it(tmp_path):
     assert view_path(exp.graph, ids[0], ids[6]) == plan
     assert learner.learn({"plan": plan, "blocked_edges": [], "reached": True, "trace": looped}).charged == []
     twice = _trace([(0, 0), (0, 2)] + [(0.6, 2.6), (0, 3.2), (-0.6, 2.6), (0, 2)] * 2)
+    # the odometry's count of the distance, where the navigator gives it, is what counts (the trace's jumps do not)
+    assert learner.learn({"plan": plan, "blocked_edges": [], "reached": True, "trace": twice,
+                          "path_length_m": 2.0 + loop_m}).charged == []
     assert learner.learn({"plan": plan, "blocked_edges": [], "reached": True, "trace": twice}).charged == [eid]
     assert view_path(exp.graph, ids[0], ids[6]) == ids
     exp.close()

@@ -157,7 +157,7 @@ def eval_routes(cfg: RouteEvalConfig, out_dir, *, progress: bool = True) -> dict
             if learner is not None:
                 up = learner.learn({"plan": rec["plan"], "blocked_edges": rec["blocked_edges"],
                                     "reached": rec["believed_reached"], "trace": trace,
-                                    "relocalizations": rec["relocalizations"]})
+                                    "relocalizations": rec["relocalizations"], "path_length_m": rec["path_length_m"]})
                 for vid, true in up.route_views:
                     base_truth[vid] = np.asarray(true, float)
                 rec["learnt"] = up.to_dict()

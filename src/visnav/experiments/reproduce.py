@@ -100,6 +100,7 @@ def _steps() -> None:
     from visnav.experiments.explore import ExploreConfig  # noqa: PLC0415
     from visnav.experiments.planning_compare import RandomSetConfig  # noqa: PLC0415
     from visnav.experiments.servo_nonrigid import RenderedServoConfig  # noqa: PLC0415
+    from visnav.experiments.servo_visibility import VisibilityServoConfig  # noqa: PLC0415
     from visnav.experiments.stages import (  # noqa: PLC0415
         BenchGeometryConfig,
         BenchLearningConfig,
@@ -209,6 +210,14 @@ def _steps() -> None:
                        needs=("ch3-exploration",),
                        target="after three rounds, path ratio median <= 1.3 and every mission <= 2.0, success >= 0.95",
                        minutes=10, quick_minutes=2))
+    register_step(Step("ch5-servo-visibility", "eval servo-visibility",
+                       "Ch. 5.4.2 on the robot: the visibility potential under the base's non-holonomic constraint "
+                       "and the pan head, against the plain servo, on its kinematics and on goal views of the world",
+                       lambda quick, root, data: VisibilityServoConfig(**world, goals=1 if quick else 6,
+                                                                       starts_per_goal=2 if quick else 3,
+                                                                       kinematic=40 if quick else 200),
+                       target="no start of the kinematics with the target out of view under the potential field",
+                       minutes=5, quick_minutes=1))
     register_step(Step("ch5-planning", "eval planning",
                        "Ch. 5.4.2 Figs. 5.10-5.13: a potential field that keeps the target in view, a servo "
                        "tracking its image trajectory, Q-learning, and random large displacements against the "

@@ -28,7 +28,8 @@ checks. What the next missions do with it decides whether it stays:
   then weighs it at what it cost, and takes the old way where that is
   shorter;
 * a mission that took shortcuts, arrived without being relocalized or
-  finding an edge blocked, and drove (its trace) more than ``detour_ratio``
+  finding an edge blocked, and drove (by odometry,
+  ``NavigationResult.path_length_m``: the trace's corrections jump) more than ``detour_ratio``
   times its plan's length in the graph, had its extra distance charged
   to the shortcuts on its plan, shared equally (``info["excess_m"]``
   sums it): a learnt way changes the direction a place is reached from,
@@ -259,14 +260,13 @@ class RouteLearner:
         lo, hi = min(i, j), max(i, j)
         return float(np.linalg.norm(np.diff(trace[lo:hi + 1], axis=0), axis=1).sum())
 
-    def _charge_excess(self, plan: list[int], trace: np.ndarray, up: RouteUpdate) -> None:
-        """Charge what the mission drove beyond ``detour_ratio`` times its
-        plan's length to the shortcuts it used (module docs)."""
+    def _charge_excess(self, plan: list[int], driven: float, up: RouteUpdate) -> None:
+        """Charge what the mission drove (``driven``, m) beyond ``detour_ratio``
+        times its plan's length to the shortcuts it used (module docs)."""
         planned = 0.0
         for u, v in zip(plan[:-1], plan[1:]):
             data = self.exp.graph.get_edge_data(u, v)
             planned += min(d["length_m"] for d in data.values()) if data else 0.0
-        driven = float(np.linalg.norm(np.diff(trace, axis=0), axis=1).sum()) if len(trace) > 1 else 0.0
         if planned <= 0 or driven <= self.cfg.detour_ratio * planned:
             return
         share = (driven - planned) / len(up.used)
@@ -373,8 +373,8 @@ class RouteLearner:
     # ------------------------------------------------------------ after a mission
     def learn(self, result) -> RouteUpdate:
         """Update the memory from one mission (a ``NavigationResult`` or its
-        ``to_dict()``; ``plan``, ``blocked_edges``, ``reached``, ``trace``
-        and ``relocalizations`` are read): remove the shortcuts found blocked
+        ``to_dict()``; ``plan``, ``blocked_edges``, ``reached``, ``trace``,
+        ``path_length_m`` and ``relocalizations`` are read): remove the shortcuts found blocked
         and make the explored edges found blocked cost more, count the uses
         of the shortcuts on the plan of a mission that arrived (weigh them at
         the length driven and charge them the mission's extra distance,
@@ -422,7 +422,10 @@ class RouteLearner:
                 self.exp.set_edge_info(eid, info)
                 up.used.append(eid)
             if up.used and not blocked and not get("relocalizations", 0):
-                self._charge_excess(plan, trace, up)
+                driven = get("path_length_m")
+                if driven is None:  # no odometry's count: the trace's length
+                    driven = float(np.linalg.norm(np.diff(trace, axis=0), axis=1).sum()) if len(trace) > 1 else 0.0
+                self._charge_excess(plan, float(driven), up)
             for eid, a, b, info in self.shortcuts():
                 if eid in up.used and not info.get("route"):
                     self._route_views(eid, a, b, info, up)
