@@ -152,6 +152,38 @@ def test_feed_forward_chains_through_places_to_the_goal(line_world):
     assert t < 0.03 and r < 1.0, (t, r)
 
 
+def test_a_detour_around_an_obstacle_counts_in_the_path_driven(line_world):
+    """The back-off and the drive of a detour are in path_length_m (what the
+    odometry counted), not only the net displacement: it matches the true
+    path within 2 cm."""
+    from visnav.navigation.navigator import NavigationResult
+    from visnav.sim.oracle import Oracle
+    from visnav.sim.robot import SimRobot
+
+    world, exp, _, fronts = line_world
+    world.reset(START)
+    robot, oracle = SimRobot(world, 5), Oracle(world)
+    true = [oracle.robot_pose()[:2]]
+
+    class Watch:
+        def __getattr__(self, name):
+            return getattr(robot, name)
+
+        def drive(self, *a, **kw):
+            rep = robot.drive(*a, **kw)
+            true.append(oracle.robot_pose()[:2])
+            return rep
+
+    nav = Navigator(Watch(), exp)
+    res = NavigationResult(goal_view=fronts[-1])
+    nav._last_odom = nav._counted_odom = robot.odometry()
+    nav._plan_avoidances = 0
+    assert nav._avoid(res, reverse_m=0.2)
+    assert nav._drive(0.2, 0.0, res)
+    driven = float(np.linalg.norm(np.diff(np.array(true), axis=0), axis=1).sum())
+    assert driven > 0.3 and res.path_length_m == pytest.approx(driven, abs=0.02)
+
+
 @pytest.mark.slow
 def test_relocalizes_after_a_kidnap(line_world):
     """Carried 0.4 m sideways and 0.2 m back and turned by 17 degrees on the

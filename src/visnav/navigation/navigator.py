@@ -221,6 +221,7 @@ class NavigationResult:
     avoidances: int = 0
     bumps: int = 0
     feedback_iterations: int = 0
+    #: the distance the odometry counted (m): every motion, the detours around obstacles included
     path_length_m: float = 0.0
     time_s: float = 0.0
     wall_time_s: float = 0.0
@@ -281,6 +282,7 @@ class Navigator:
                         FloorMatcher(BirdsEye(K.K, K.width, K.height, m.height_m, m.tilt_rad, cfg.birdseye)))
         self.T_M_F: np.ndarray | None = None  # memory frame from the robot's odometry frame
         self._last_odom = None
+        self._counted_odom = None  # where res.path_length_m was last counted to
         self._turning = self._backing = False
         self.settled = False  # the end game gave up parking: turned to the goal heading where it is
         self._park_attempts = 0
@@ -506,12 +508,17 @@ class Navigator:
             res.bumps += 1
             ok = self._avoid(res, reverse_m=0.25)
         odom = self.robot.odometry()
-        if self._last_odom is not None:
-            step = float(np.hypot(*(odom[:2] - self._last_odom[:2])))
-            res.path_length_m += step
-            self._path_m += step
+        if self._last_odom is not None:  # since the last period, as the crow flies (a detour in between: its net)
+            self._path_m += float(np.hypot(*(odom[:2] - self._last_odom[:2])))
+        self._count(res, odom)
         self._last_odom = odom
         return ok
+
+    def _count(self, res: NavigationResult, odom: np.ndarray) -> None:
+        """Add to ``res.path_length_m`` the odometry's displacement since the last count."""
+        if self._counted_odom is not None:
+            res.path_length_m += float(np.hypot(*(odom[:2] - self._counted_odom[:2])))
+        self._counted_odom = odom
 
     def sense(self) -> Echoes:
         """A sonar reading merged with the echoes remembered in the
@@ -527,16 +534,20 @@ class Navigator:
         return reading.corridor_clearance(self.body_radius_m, self.cfg.corridor_margin_m,
                                           math.pi if behind else 0.0)
 
-    def _drive_checked(self, v: float, distance_m: float) -> float:
+    def _drive_checked(self, v: float, distance_m: float, res: NavigationResult) -> float:
         """Drive straight ``distance_m`` at speed ``v`` (negative: backwards)
         with :func:`visnav.control.avoid.drive_checked`: it stops where the sonar ring
         finds less than ``reverse_stop_m`` (backwards) or ``sonar_stop_m``
         (forwards) free in the body's path, or on a bump. Returns the distance
-        driven (m)."""
+        driven (m); ``res.path_length_m`` counts the odometry's (a straight
+        line: its displacement)."""
         cfg = self.cfg
-        return drive_checked(self.robot, v, distance_m, stop_m=cfg.reverse_stop_m if v < 0 else cfg.sonar_stop_m,
-                             body_radius_m=self.body_radius_m, margin_m=cfg.corridor_margin_m, period_s=cfg.period_s,
-                             sense=self.sense)
+        self._count(res, self.robot.odometry())
+        driven = drive_checked(self.robot, v, distance_m, stop_m=cfg.reverse_stop_m if v < 0 else cfg.sonar_stop_m,
+                               body_radius_m=self.body_radius_m, margin_m=cfg.corridor_margin_m, period_s=cfg.period_s,
+                               sense=self.sense)
+        self._count(res, self.robot.odometry())
+        return driven
 
     def _obstacle(self, res: NavigationResult, ahead_m: float = math.inf) -> bool:
         """Sonar safety (Sect. 3.4): something in the way less than
@@ -579,7 +590,7 @@ class Navigator:
         self._plan_avoidances += 1
         if self._plan_avoidances > cfg.max_avoidances:
             return False
-        self._drive_checked(-0.15, reverse_m)
+        self._drive_checked(-0.15, reverse_m, res)
         need = cfg.sonar_stop_m + cfg.avoid_drive_m
         target = 0.0
         if self._target_M is not None and self.T_M_F is not None:
@@ -593,7 +604,7 @@ class Navigator:
             b = self.free_heading(self.sense(), float(wrap_angle(target - turned)), need)
             if b is not None:
                 self.robot.drive(0.0, math.copysign(0.8, b), abs(b) / 0.8)
-                self._drive_checked(0.2, cfg.avoid_drive_m)
+                self._drive_checked(0.2, cfg.avoid_drive_m, res)
                 return True
         return True
 
@@ -639,7 +650,7 @@ class Navigator:
         res = NavigationResult(goal_view=goal_view)
         t_wall = time.perf_counter()
         t_end = self.robot.time() + cfg.max_time_s
-        self._last_odom = self.robot.odometry()
+        self._last_odom = self._counted_odom = self.robot.odometry()
         self._blocked = set()  # edges found blocked in this mission
         self._plan_avoidances = 0
         self._echoes.reset()
