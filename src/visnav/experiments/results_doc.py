@@ -213,10 +213,10 @@ def _planning_random(r: dict | None) -> list[Row]:
 def _routes(m: dict) -> list[Row]:
     rows: list[Row] = []
     for r in m["rounds"]:
-        views = f"; {r['views']} ({r['route_views']} new route views)" if "views" in r else ""
+        views = f"; {r['views']} ({r['route_views']})" if "views" in r else ""
         rows.append((f"round {r['round']}{' (learning on)' if m['learn'] else ' (no learning)'}: success; path ratio "
                      f"median / max; error at the goal, median; shortcut edges in the memory"
-                     f"{'; views' if views else ''}",
+                     f"{'; views (route views added this round)' if views else ''}",
                      f"{r['success_rate']:.2f}; {r['path_ratio_median']:.2f} / {r['path_ratio_max']:.2f}; "
                      f"{r['translational_error_mm_median']:.1f} mm; {r['shortcuts']}{views}",
                      "shorter paths with use" if r is m["rounds"][-1] else "-"))

@@ -52,8 +52,9 @@ correction period, with the pose it estimated) are offered to
 When the mission arrives, the shortcut becomes a chain through those
 frames, stored as views of new places (origin ``"route"``), so the next
 missions correct their pose on the way as on an explored route; where a
-stored view already lies within ``view_reuse_m`` of a point, the chain goes
-through that view instead of adding one (the memory's view serves there).
+stored view facing along the line (as above) already lies within
+``view_reuse_m`` of a point, the chain goes through that view instead of
+adding one (the memory's view serves there).
 Route views stop at ``view_budget`` times the views exploration stored (as
 :class:`~visnav.learning.selective.LearningConfig`'s budget).
 """
