@@ -80,3 +80,24 @@ def test_a_store_missing_its_intrinsics_is_refused_by_name(good_store, tmp_path)
     con.close()
     with pytest.raises(StoreError, match="no 'intrinsics'"):
         VisualExperience.open(path)
+
+
+@pytest.mark.parametrize("table, column, where, value, says", [
+    ("views", "x", "id=2", "left", "view 2 has a x of type text"),
+    ("views", "place", "id=1", 1.5, "view 1 has a place of type real"),
+    ("views", "theta", "id=3", 1e300, "view 3 has a theta of type real or out of range"),
+    ("views", "facing", "id=3", "up", "view 3 faces 'up'"),
+    ("views", "image_png", "id=2", b"GIF89a" + bytes(30), "view 2's image is not a PNG"),
+    ("views", "image_png", "id=1", b"\x89PNG", "view 1's image is not a PNG"),
+    ("edges", "dx", "id=1", "far", "edge 1 has a dx of type text"),
+])
+def test_a_wrong_column_is_named_with_its_view_or_edge(good_store, tmp_path, table, column, where, value, says):
+    """All of a table's columns are checked in one scan; the message still names the first wrong one."""
+    path = tmp_path / "m.sqlite"
+    shutil.copy(good_store, path)
+    con = sqlite3.connect(path)
+    con.execute(f"UPDATE {table} SET {column}=? WHERE {where}", (value,))
+    con.commit()
+    con.close()
+    with pytest.raises(StoreError, match=says.replace("(", r"\(")):
+        VisualExperience.open(path, read_only=True)

@@ -389,23 +389,32 @@ class ImageDatabase:
         if not ok:
             raise StoreError(f"{where}: meta 'intrinsics' {d} is not a camera's (sizes 1-100000 px, focal lengths > 0)")
         self._metadata = json.loads(meta["metadata"])
+        # one scan of a table for all its columns: a view's columns after its image lie on the image's overflow
+        # pages, so each scan of the views table reads every image's pages (0.27 s a scan at 5000 views)
         for table, columns in (("views", self._VIEW_COLUMNS), ("edges", self._EDGE_COLUMNS)):
-            for col, types in columns.items():
-                allowed = ", ".join(f"'{t}'" for t in types)
-                bad = self._conn.execute(f"SELECT id, typeof({col}) FROM {table} WHERE typeof({col}) NOT IN ({allowed}) "
-                                         f"OR (typeof({col}) = 'real' AND abs({col}) > 1e12) LIMIT 1").fetchone()
-                if bad is not None:
-                    raise StoreError(f"{where}: {table[:-1]} {bad[0]} has a {col} of type {bad[1]} or out of range "
-                                     f"(expected {' or '.join(types)})")
-        bad = self._conn.execute("SELECT id, facing FROM views WHERE facing NOT IN ('front', 'rear', 'side') "
-                                 "LIMIT 1").fetchone()
-        if bad is not None:
-            raise StoreError(f"{where}: view {bad[0]} faces {bad[1]!r} (expected front, rear or side)")
+            bad_of = [f"typeof({col}) NOT IN ({', '.join(repr(t) for t in types)}) "
+                      f"OR (typeof({col}) = 'real' AND abs({col}) > 1e12)" for col, types in columns.items()]
+            if table == "views":
+                bad_of.append("facing NOT IN ('front', 'rear', 'side')")
+            row = self._conn.execute(f"SELECT id, {', '.join(f'({c})' for c in bad_of)}, "
+                                     f"{', '.join(f'typeof({col})' for col in columns)}{', facing' * (table == 'views')} "
+                                     f"FROM {table} WHERE {' OR '.join(f'({c})' for c in bad_of)} LIMIT 1").fetchone()
+            if row is None:
+                continue
+            failed = next(k for k in range(len(bad_of)) if row[1 + k])
+            if failed == len(columns):  # the facing
+                raise StoreError(f"{where}: view {row[0]} faces {row[-1]!r} (expected front, rear or side)")
+            col = list(columns)[failed]
+            raise StoreError(f"{where}: {table[:-1]} {row[0]} has a {col} of type {row[1 + len(bad_of) + failed]} "
+                             f"or out of range (expected {' or '.join(columns[col])})")
         # each image's PNG header (its first 24 bytes: signature and IHDR size), not the whole image: decoding
-        # every image made opening a large store slow; a PNG damaged further in is a StoreError when it is read
+        # every image made opening a large store slow; a PNG damaged further in is a StoreError when it is read.
+        # Read through a blob handle, which touches the image's first page only (substr() reads the whole value)
         K = self._intrinsics
-        for vid, head in self._conn.execute("SELECT id, substr(image_png, 1, 24) FROM views"):
-            if not isinstance(head, bytes) or len(head) < 24 or head[:8] != _PNG_SIGNATURE or head[12:16] != b"IHDR":
+        for (vid,) in self._conn.execute("SELECT id FROM views").fetchall():
+            with self._conn.blobopen("views", "image_png", vid, readonly=True) as blob:
+                head = blob.read(24)
+            if len(head) < 24 or head[:8] != _PNG_SIGNATURE or head[12:16] != b"IHDR":
                 raise StoreError(f"{where}: view {vid}'s image is not a PNG")
             w, h = int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
             if (w, h) != (K.width, K.height):
