@@ -32,10 +32,11 @@ checks. What the next missions do with it decides whether it stays:
   ``NavigationResult.path_length_m``: the trace's corrections jump) more than ``detour_ratio``
   times its plan's length in the graph, had its extra distance charged
   to the shortcuts on its plan, shared equally (``info["excess_m"]``
-  sums it): a learnt way changes the direction a place is reached from,
-  and a goal reached against its heading costs the polar law's parking
-  arc, which the graph's lengths do not show. So a mission that a learnt
-  way made longer goes back to the old way the next time.
+  sums it): what a learnt way costs beyond its two ends, the detours
+  around obstacles near it that the explorer's map did not show, and the
+  turns a goal reached from another direction needs, is not in the graph's
+  lengths. So a mission that a learnt way made longer goes back to the old
+  way the next time.
 
 So the planner finds shorter routes as the robot works, and shortcuts that
 do not hold are forgotten. At most ``max_per_place`` shortcuts touch one
