@@ -174,7 +174,7 @@ def eval_routes(cfg: RouteEvalConfig, out_dir, *, progress: bool = True) -> dict
     result = {"rounds": rounds, "missions": len(plan), "learn": cfg.learn, "shortcuts": shortcuts,
               "route_views": route_views,
               "edges_explored": sum(1 for *_, d in exp.graph.edges(data=True) if d.get("kind") != SHORTCUT),
-              "views_explored": sum(st["origin"] == "explored" for st in exp.db.view_stats().values()),
+              "views_explored": exp.explored_views(),
               "views_last_round": len(exp.view_ids),
               "memory": str(mem), "source_memory": str(src),
               "targets": {"path_ratio_median_last_round": 1.3, "path_ratio_max_last_round": 2.0, "success_rate": 0.95},

@@ -326,18 +326,17 @@ class RouteLearner:
         A, B, L, n = self._slots(a, b)
         if n < 2 or any((eid, k) not in self._candidates for k in range(1, n)):
             return
-        stats = self.exp.db.view_stats()
-        explored = sum(st["origin"] == "explored" for st in stats.values())
         heading = math.atan2(*(B - A)[::-1])
-        new = [k for k in range(1, n) if self._reuse(self._candidates[(eid, k)][2], (a, b), heading) is None]
-        if len(self.exp.view_ids) + len(new) > cfg.view_budget * explored:
+        # the stored view serving each point, looked up once, before any is added
+        reuse = {k: self._reuse(self._candidates[(eid, k)][2], (a, b), heading) for k in range(1, n)}
+        if len(self.exp.view_ids) + sum(v is None for v in reuse.values()) > cfg.view_budget * self.exp.explored_views():
             return
         place = max(int(self.exp.info(v)["place"]) for v in self.exp.view_ids) + 1
         chain, origin = [a], {}
         with self.exp.db.transaction():
             for k in range(1, n):
                 _, frame, pose, tag = self._candidates[(eid, k)]
-                vid = self._reuse(pose, (a, b), heading)
+                vid = reuse[k]
                 if vid is None:
                     vid = self.exp.add_view(frame.image, pose, pan_rad=frame.pan_rad, tilt_rad=frame.tilt_rad,
                                             timestamp_s=frame.timestamp_s, place=place, facing="front")

@@ -149,8 +149,7 @@ class SelectiveLearner:
         self.memory = memory
         self.localizer = localizer if localizer is not None else Localizer(memory)
         self.forward_m = memory.camera_forward_m if forward_m is None else float(forward_m)
-        explored = sum(st["origin"] == "explored" for st in memory.view_stats().values())
-        self.max_views = int(math.floor(self.cfg.budget * explored))
+        self.max_views = int(math.floor(self.cfg.budget * memory.explored_views()))
         self._last_learnt_s = -math.inf
         self.counts: dict[str, int] = {}
         #: view statistics counted since the last write to the store ({view id: {counter: increment}})

@@ -517,6 +517,10 @@ class VisualExperience:
         """What learning counted for each view (:meth:`ImageDatabase.view_stats`)."""
         return self.db.view_stats()
 
+    def explored_views(self) -> int:
+        """How many views exploration stored (origin ``"explored"``): what view budgets are multiples of."""
+        return sum(st["origin"] == "explored" for st in self.db.view_stats().values())
+
     def odometry_pose(self, view_id: int) -> np.ndarray:
         """The base pose odometry gave when ``view_id`` was stored (3,), frame
         F: its stored pose, unless :meth:`set_poses` corrected that."""
