@@ -127,6 +127,34 @@ def test_corrupt_file_is_refused(tmp_path):
         ImageDatabase.open(p)
 
 
+@pytest.mark.parametrize("table", ["views", "view_arrays", "edges"])
+def test_a_damaged_page_of_a_table_a_memory_loads_is_a_store_error_on_opening(tmp_path, table):
+    """Opening does not run SQLite's whole-file check, but it reads every row
+    of these tables: a page of theirs overwritten is a StoreError, and the
+    file is left as it was."""
+    import hashlib
+
+    from visnav.memory.experience import VisualExperience
+
+    p = tmp_path / "m.sqlite"
+    rng = np.random.default_rng(0)
+    with VisualExperience.create(p, intrinsics_from_hfov(320, 240, 1.0)) as exp:
+        ids = [exp.add_view(rng.integers(0, 255, (240, 320, 3), dtype=np.uint8), [0.5 * i, 0.0, 0.0], place=i)
+               for i in range(3)]
+        exp.add_edge(ids[0], ids[1])
+    con = sqlite3.connect(p)
+    page_size = con.execute("PRAGMA page_size").fetchone()[0]
+    root = con.execute("SELECT rootpage FROM sqlite_master WHERE type='table' AND name=?", (table,)).fetchone()[0]
+    con.close()
+    data = bytearray(p.read_bytes())
+    data[(root - 1) * page_size:root * page_size] = b"\xa5" * page_size
+    p.write_bytes(bytes(data))
+    before = hashlib.sha256(p.read_bytes()).hexdigest()
+    with pytest.raises(StoreError, match="is corrupt"):
+        VisualExperience.open(p, read_only=True)
+    assert hashlib.sha256(p.read_bytes()).hexdigest() == before
+
+
 def test_killed_writer_leaves_previous_content(tmp_path):
     """A process killed (SIGKILL) while adding views in batches of 7: the store
     opens afterwards and holds whole batches only."""

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import os
+import sqlite3
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 
@@ -311,19 +312,22 @@ class VisualExperience:
             except InvalidInputError as exc:
                 raise StoreError(f"{path}: the stored experience configuration is not valid: {exc}") from None
             exp = cls(db, config)
-            exp._load()
+            try:
+                exp._load()
+            except sqlite3.DatabaseError as exc:  # a damaged page (the store does not check the whole file)
+                raise StoreError(f"{path} is corrupt: {' '.join(str(exc).split())[:300]}") from None
         except BaseException:
             db.close()
             raise
         return exp
 
     def _load(self) -> None:
-        arrays = {name: self.db.arrays_named(name) for name in
-                  ("landmarks", "landmark_xy", "kp_xy", "kp_desc", "global")}
-        self._odometry = self.db.arrays_named("odometry_pose")
+        stored = self.db.arrays_by_name()  # one scan of the arrays table, not one a name
+        arrays = {name: stored.get(name, {}) for name in ("landmarks", "landmark_xy", "kp_xy", "kp_desc", "global")}
+        self._odometry = stored.get("odometry_pose", {})
         self._poses_source = self.db.poses_source
         missing = []
-        for v in self.db.views(images=False):  # images are decoded only where arrays must be derived
+        for v in self.db.views_at_open():  # images are decoded only where arrays must be derived
             if v.id not in arrays["global"]:
                 missing.append(self.db.view(v.id))
                 continue

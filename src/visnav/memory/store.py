@@ -19,6 +19,13 @@ with ``allow_pickle=False``; every change is one transaction, so a crash in
 the middle of a write leaves the previous content; a file that is not a
 visnav store, is corrupt or has another schema version raises
 :class:`~visnav.errors.StoreError` and is never written to.
+
+Opening reads every row of the views, edges and arrays tables (a memory
+loads them all), which walks their pages, so a damaged page there is a
+StoreError at opening; SQLite's whole-file check (``PRAGMA quick_check``)
+is not run then, since it reads every byte of the file again (0.5 s for a
+store of 5000 views, 1.2 GB). :meth:`ImageDatabase.check` runs the full
+``integrity_check`` and decodes every image.
 """
 
 from __future__ import annotations
@@ -96,6 +103,9 @@ CREATE TABLE model_arrays (
 """
 
 #: what a schema-2 store lacks: the statements that make it a schema-3 one
+#: the SQL type name of each Python value SQLite returns
+_SQL_TYPE = {int: "integer", float: "real", str: "text", bytes: "blob", type(None): "null"}
+
 _MIGRATE_2_TO_3 = [stmt for stmt in _SCHEMA.split(";") if "CREATE TABLE view_stats" in stmt]
 
 #: the counters of ``view_stats`` and the origins a view may have
@@ -226,6 +236,8 @@ class ImageDatabase:
         #: the schema of the file as opened (an older one only when opened read-only; see the module docs)
         self.schema_version = SCHEMA_VERSION
         self._depth = 0
+        #: the views' rows (no images) as read and checked by :meth:`open`; dropped at the first write
+        self._views_at_open: list[StoredView] | None = None
         conn.execute("PRAGMA foreign_keys=ON")
 
     @contextlib.contextmanager
@@ -245,6 +257,7 @@ class ImageDatabase:
         except sqlite3.OperationalError as exc:  # another process holds the write lock beyond the busy timeout
             raise StoreError(f"{self.path} is being written by another process ({exc}); wait for it to finish, "
                              f"or work on a copy") from None
+        self._views_at_open = None
         self._depth = 1
         try:
             yield self
@@ -326,20 +339,15 @@ class ImageDatabase:
         if version not in readable:
             conn.close()
             raise StoreError(f"{p} has schema version {version}; this visnav reads versions {', '.join(readable)}")
-        try:
-            ok = conn.execute("PRAGMA quick_check").fetchone()[0]
-        except sqlite3.DatabaseError as exc:
-            conn.close()
-            raise StoreError(f"{p} is corrupt: {exc}") from exc
-        if ok != "ok":
-            conn.close()
-            raise StoreError(f"{p} is corrupt: {' '.join(str(ok).split())[:300]}")
         db = cls(conn, p, read_only=read_only)
         db.schema_version = int(version)
         try:
             db._validate(rows)
             if db.schema_version < SCHEMA_VERSION and not read_only:
                 db._migrate()
+        except sqlite3.DatabaseError as exc:  # a damaged page met while reading: see the module docs
+            conn.close()
+            raise StoreError(f"{p} is corrupt: {' '.join(str(exc).split())[:300]}") from None
         except StoreError:
             conn.close()
             raise
@@ -389,29 +397,40 @@ class ImageDatabase:
         if not ok:
             raise StoreError(f"{where}: meta 'intrinsics' {d} is not a camera's (sizes 1-100000 px, focal lengths > 0)")
         self._metadata = json.loads(meta["metadata"])
-        # one scan of a table for all its columns: a view's columns after its image lie on the image's overflow
-        # pages, so each scan of the views table reads every image's pages (0.27 s a scan at 5000 views)
-        for table, columns in (("views", self._VIEW_COLUMNS), ("edges", self._EDGE_COLUMNS)):
-            bad_of = [f"typeof({col}) NOT IN ({', '.join(repr(t) for t in types)}) "
-                      f"OR (typeof({col}) = 'real' AND abs({col}) > 1e12)" for col, types in columns.items()]
-            if table == "views":
-                bad_of.append("facing NOT IN ('front', 'rear', 'side')")
-            row = self._conn.execute(f"SELECT id, {', '.join(f'({c})' for c in bad_of)}, "
-                                     f"{', '.join(f'typeof({col})' for col in columns)}{', facing' * (table == 'views')} "
-                                     f"FROM {table} WHERE {' OR '.join(f'({c})' for c in bad_of)} LIMIT 1").fetchone()
-            if row is None:
-                continue
+        # the views table is read once, here, and its rows kept for the memory's loading (views_at_open): a
+        # view's columns after its image lie on the image's overflow pages, so each scan of the table reads
+        # every image's pages (0.2-0.3 s a scan at 5000 views)
+        columns = self._VIEW_COLUMNS
+        kept = []
+        for row in self._conn.execute("SELECT id, typeof(image_png), x, y, theta, pan, tilt, timestamp, place, facing "
+                                      "FROM views ORDER BY id"):
+            vid, values = row[0], (None, *row[2:])
+            kinds = (row[1], *(_SQL_TYPE.get(type(v), "blob") for v in row[2:]))
+            for (col, allowed), kind, value in zip(columns.items(), kinds, values):
+                if kind not in allowed or (kind == "real" and not abs(value) <= 1e12):
+                    raise StoreError(f"{where}: view {vid} has a {col} of type {kind} or out of range "
+                                     f"(expected {' or '.join(allowed)})")
+            x, y, th, pan, tilt, ts, place, facing = row[2:]
+            if facing not in ("front", "rear", "side"):
+                raise StoreError(f"{where}: view {vid} faces {facing!r} (expected front, rear or side)")
+            kept.append(StoredView(int(vid), None, np.array([x, y, th], float), float(pan), float(tilt), float(ts),
+                                   int(place), facing))
+        columns = self._EDGE_COLUMNS
+        bad_of = [f"typeof({col}) NOT IN ({', '.join(repr(t) for t in types)}) "
+                  f"OR (typeof({col}) = 'real' AND abs({col}) > 1e12)" for col, types in columns.items()]
+        row = self._conn.execute(f"SELECT id, {', '.join(f'({c})' for c in bad_of)}, "
+                                 f"{', '.join(f'typeof({col})' for col in columns)} "
+                                 f"FROM edges WHERE {' OR '.join(f'({c})' for c in bad_of)} LIMIT 1").fetchone()
+        if row is not None:
             failed = next(k for k in range(len(bad_of)) if row[1 + k])
-            if failed == len(columns):  # the facing
-                raise StoreError(f"{where}: view {row[0]} faces {row[-1]!r} (expected front, rear or side)")
             col = list(columns)[failed]
-            raise StoreError(f"{where}: {table[:-1]} {row[0]} has a {col} of type {row[1 + len(bad_of) + failed]} "
+            raise StoreError(f"{where}: edge {row[0]} has a {col} of type {row[1 + len(bad_of) + failed]} "
                              f"or out of range (expected {' or '.join(columns[col])})")
         # each image's PNG header (its first 24 bytes: signature and IHDR size), not the whole image: decoding
         # every image made opening a large store slow; a PNG damaged further in is a StoreError when it is read.
         # Read through a blob handle, which touches the image's first page only (substr() reads the whole value)
         K = self._intrinsics
-        for (vid,) in self._conn.execute("SELECT id FROM views").fetchall():
+        for vid in (v.id for v in kept):
             with self._conn.blobopen("views", "image_png", vid, readonly=True) as blob:
                 head = blob.read(24)
             if len(head) < 24 or head[:8] != _PNG_SIGNATURE or head[12:16] != b"IHDR":
@@ -425,6 +444,7 @@ class ImageDatabase:
                     raise ValueError("not an object")
             except ValueError as exc:
                 raise StoreError(f"{where}: edge {eid}'s info is not a JSON object ({exc})") from None
+        self._views_at_open = kept
 
     def close(self) -> None:
         """Close the store; a writer first folds the write-ahead log into the
@@ -581,6 +601,14 @@ class ImageDatabase:
     def view_arrays(self, view_id: int) -> dict[str, np.ndarray]:
         rows = self._conn.execute("SELECT name, data FROM view_arrays WHERE view_id=?", (int(view_id),)).fetchall()
         return {n: array_from_bytes(d) for n, d in rows}
+
+    def arrays_by_name(self) -> dict[str, dict[int, np.ndarray]]:
+        """``{name: {view_id: array}}`` of every view's arrays, read in one
+        scan of the table (a scan for each name reads every array's pages)."""
+        out: dict[str, dict[int, np.ndarray]] = {}
+        for v, name, d in self._conn.execute("SELECT view_id, name, data FROM view_arrays"):
+            out.setdefault(str(name), {})[int(v)] = array_from_bytes(d)
+        return out
 
     def arrays_named(self, name: str) -> dict[int, np.ndarray]:
         """``{view_id: array}`` of one named array over all views."""
@@ -746,6 +774,14 @@ class ImageDatabase:
             "SELECT id, image_png, x, y, theta, pan, tilt, timestamp, place, facing FROM views ORDER BY id"
         ):
             yield self._row(row)
+
+    def views_at_open(self) -> list[StoredView]:
+        """The views without images (as :meth:`views` with ``images=False``),
+        as read and checked by :meth:`open` if nothing was written since (no
+        second scan of the table), else read now."""
+        if self._views_at_open is not None:
+            return list(self._views_at_open)
+        return list(self.views(images=False))
 
     def poses(self) -> np.ndarray:
         """Odometry poses of all views, ``(N, 3)``, in id order."""
