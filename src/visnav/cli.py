@@ -80,7 +80,7 @@ def _common(p: argparse.ArgumentParser, *, out: str | None, json: bool) -> None:
 def _world_args(p: argparse.ArgumentParser) -> None:
     from visnav.sim.config import LIGHTING_PRESETS  # noqa: PLC0415
 
-    _cfg(p, "--layout", "layout", help="world layout: lab-cluttered, lab-open or corridor")
+    _cfg(p, "--layout", "layout", help="world layout: lab-cluttered, lab-open, corridor or office")
     _cfg(p, "--seed", "seed", type=int, help="world seed (same seed, same world)")
     _cfg(p, "--lighting", "options.lighting", choices=LIGHTING_PRESETS, help="lighting preset (default normal)")
     _cfg(p, "--scene-change", "options.scene_change", action="store_true", help="move part of the furniture")
@@ -88,7 +88,7 @@ def _world_args(p: argparse.ArgumentParser) -> None:
          help="add a person walking back and forth")
     _cfg(p, "--floor-like-walls", "options.floor_like_walls", action="store_true",
          help="fault: the floor gets the walls' texture")
-    _cfg(p, "--door-width", "options.door_width_m", type=float, help="fault: corridor doorway width in metres")
+    _cfg(p, "--door-width", "options.door_width_m", type=float, help="fault: doorway width of the corridor and office layouts in metres")
     _cfg(p, "--width", "robot.camera.width", type=int, help="camera width in pixels (default 320)")
     _cfg(p, "--height", "robot.camera.height", type=int, help="camera height in pixels (default 240)")
 
@@ -129,7 +129,7 @@ def _add_missions(sub) -> None:
     ln = sub.add_parser("learn", help="passes of navigation missions with selective learning on, each under a "
                                       "condition of a schedule; writes the learnt memory (the given one is copied)")
     _cfg(ln, "--memory", "memory", help="memory folder (memory.sqlite + truth.json, from visnav explore)")
-    _cfg(ln, "--layout", "layout", help="world layout: lab-cluttered, lab-open or corridor")
+    _cfg(ln, "--layout", "layout", help="world layout: lab-cluttered, lab-open, corridor or office")
     _cfg(ln, "--seed", "seed", type=int, help="world seed (same seed, same world)")
     _cfg(ln, "--passes", "passes", type=int, help="passes (default 7)")
     _cfg(ln, "--missions", "missions", type=int, help="navigation missions per pass (default 4)")
@@ -244,7 +244,7 @@ def _add_evals(sub) -> None:
     elr = esub.add_parser("learning", help="passes of navigation missions through a world that changes (light, "
                                            "furniture, a person), with selective learning on and off: "
                                            "localization and navigation after each pass")
-    _cfg(elr, "--layout", "layout", help="world layout: lab-cluttered, lab-open or corridor")
+    _cfg(elr, "--layout", "layout", help="world layout: lab-cluttered, lab-open, corridor or office")
     _cfg(elr, "--seed", "seed", type=int, help="world seed (same seed, same world)")
     _cfg(elr, "--memory", "memory", help="memory folder (memory.sqlite + truth.json) instead of exploring first")
     _cfg(elr, "--schedule", "schedule", nargs="+", help="one condition per pass, e.g. dim moved warm+moved+person")

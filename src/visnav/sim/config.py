@@ -164,7 +164,8 @@ class WorldOptions:
     person_yield_distance_m: float = 0.4
     #: fault: the floor gets the walls' plaster texture (the floor looks like the walls)
     floor_like_walls: bool = False
-    #: fault: width of the corridor layout's doorways (m); None for the usual 0.95-1.1 m
+    #: fault: width of the doorways of the corridor (the opening is 0.1 m less) and office layouts (m); None for
+    #: their usual 0.95-1.1 m and 0.8-1.0 m
     door_width_m: float | None = None
     #: fault: new obstacles, cardboard boxes BLOCKER_SIZE_M wide standing at these floor points (x, y), m
     blockers: tuple[tuple[float, float], ...] = ()

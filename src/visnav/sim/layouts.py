@@ -16,6 +16,15 @@ Layouts, after the thesis's two labs (Sect. 3.4) and a third kind of place:
 ``corridor``
     a hallway of 10-12 m by 1.8-2.2 m with doors into two rooms
     (furnished) on one side and closed doors and posters on the other.
+``office``
+    a floor of 24-27 m by 14-16 m (more than 300 m2): a corridor along
+    the floor that turns at a T into a second one across it, 8-11 rooms of
+    different sizes on both sides, each with one door of 0.8-1.0 m onto a
+    corridor; offices, meeting rooms, labs and store rooms, two neighbouring
+    rooms of the same size furnished alike, a few walls of plain paint
+    with nothing on them. Every wall panel has its own texture and the
+    floor's pattern repeats only every 20 m. MuJoCo's renderer lights a scene
+    with at most 8 lights, so the floor has 8 lamps spread over it.
 
 Every layout is checked to have one connected free space for the robot
 (obstacles inflated by the robot radius plus a margin); a seed whose random
@@ -32,7 +41,7 @@ from scipy import ndimage
 
 from visnav.errors import UnknownLayoutError
 from visnav.sim.config import WorldOptions
-from visnav.sim.textures import POSTERS, poster_aspect
+from visnav.sim.textures import POSTERS, VARIANT_SEP, poster_aspect
 
 __all__ = [
     "LAYOUTS",
@@ -45,7 +54,7 @@ __all__ = [
     "relight",
 ]
 
-LAYOUTS = ("lab-cluttered", "lab-open", "corridor")
+LAYOUTS = ("lab-cluttered", "lab-open", "corridor", "office")
 
 WALL_HEIGHT = 2.6
 #: a ceiling lamp's diffuse RGB under the "normal" preset
@@ -340,6 +349,8 @@ class _Builder:
         self.lights: list[Light] = []
         self._posters = list(rng.permutation(POSTERS))
         self._proto = None
+        #: give every wall panel its own texture variant (``material__k``), so that no wall image repeats
+        self.unique_panels = False
         # grids of what is placed so far, kept up to date as walls and items are appended: a lab
         # tries hundreds of placements, and rasterizing every box again for each took about 1 s a world
         # (how many walls / items they cover, grid)
@@ -388,7 +399,8 @@ class _Builder:
                 else:
                     cx, cy = x0, min(y0, y1) + mid + (pad_hi - pad_lo) / 2
                     half = (t, (b - a) / 2 + (pad_lo + pad_hi) / 2, WALL_HEIGHT / 2)
-                self.walls.append(Box(f"wall/{name}{k // 2}-{j}", (cx, cy, WALL_HEIGHT / 2), half, 0.0, material, "wall"))
+                look = f"{material}{VARIANT_SEP}{len(self.walls)}" if self.unique_panels else material
+                self.walls.append(Box(f"wall/{name}{k // 2}-{j}", (cx, cy, WALL_HEIGHT / 2), half, 0.0, look, "wall"))
 
     def room_walls(self, x0, y0, x1, y1, material, gaps=None):
         gaps = gaps or {}
@@ -743,6 +755,222 @@ def _corridor(b: _Builder, rng) -> tuple[str, tuple]:
     return "floor_vinyl", ()
 
 
+# office: the floor's outer size (x and y ranges, m), corridor width, door width, room widths along a row
+OFFICE_SIZE_M = ((24.0, 27.0), (14.0, 16.0))
+OFFICE_CORRIDOR_M = (1.6, 2.0)
+OFFICE_DOOR_M = (0.8, 1.0)
+OFFICE_ROOM_M = (3.6, 6.5)
+#: MuJoCo's OpenGL renderer uses at most 8 lights (measured: a 9th lamp lights nothing)
+MAX_LAMPS = 8
+
+
+def _split(rng, length: float, lo: float, hi: float, pair: bool = False) -> list[float]:
+    """Widths of rooms along ``length`` m with a wall of 2t between
+    neighbours, each in [lo, hi]; with ``pair`` two neighbours are equally
+    wide (rooms furnished alike)."""
+    t2 = 2 * WALL_HALF_THICKNESS
+    k = max(2, round(length / ((lo + hi) / 2)))
+    inner = length - t2 * (k - 1)
+    for _ in range(200):
+        w = rng.dirichlet(np.full(k, 6.0)) * inner
+        if pair:
+            j = int(rng.integers(0, k - 1))
+            w[j] = w[j + 1] = (w[j] + w[j + 1]) / 2
+        if w.min() >= lo and w.max() <= hi:
+            return [float(v) for v in w]
+    return [inner / k] * k
+
+
+def _office_rooms(rng) -> list[tuple[float, float, float, float]]:
+    """Rectangles (inner wall faces) of an office floor: the corridor along
+    x (index 0), the corridor across it (1), then the south row, the north
+    row and the east column of rooms."""
+    t = WALL_HALF_THICKNESS
+    W = round(float(rng.uniform(*OFFICE_SIZE_M[0])), 2)
+    H = round(float(rng.uniform(*OFFICE_SIZE_M[1])), 2)
+    cw = round(float(rng.uniform(*OFFICE_CORRIDOR_M)), 2)
+    east = round(float(rng.uniform(5.0, 6.5)), 2)
+    xv = W - east - cw - 2 * t  # the cross corridor's west face
+    ds = round(float(rng.uniform(5.0, 6.2)), 2)  # depth of the south rooms
+    yh0, yh1 = ds + 2 * t, ds + 2 * t + cw
+    rooms = [(0.0, yh0, xv, yh1), (xv, 0.0, xv + cw, H)]
+    for y0, y1, pair in ((0.0, ds, False), (yh1 + 2 * t, H, True)):
+        x = 0.0
+        for w in _split(rng, xv - 2 * t, *OFFICE_ROOM_M, pair=pair):
+            rooms.append((x, y0, x + w, y1))
+            x += w + 2 * t
+    y = 0.0
+    for h in _split(rng, H, 4.5, 8.0):
+        rooms.append((xv + cw + 2 * t, y, W, y + h))
+        y += h + 2 * t
+    return [tuple(round(v, 4) for v in r) for r in rooms]
+
+
+def _segment(b: _Builder, name: str, axis: str, at: float, lo: float, hi: float, doors=(), material="wall_plaster"):
+    """A wall of thickness 2t whose centre line is ``axis = at`` ("x" or
+    "y") and which covers exactly ``[lo, hi]`` along the other axis (walls
+    meet face to face, never overlapping, so no two faces lie in one
+    plane); ``doors`` are (start, end) openings in the same coordinate."""
+    t = WALL_HALF_THICKNESS
+    # :meth:`_Builder.wall` grows each piece by t at its ends, doorways included: cut t more on each side
+    gaps = [(d0 - lo - 2 * t, d1 - lo) for d0, d1 in doors]
+    if axis == "y":
+        b.wall(name, lo + t, at, hi - t, at, gaps, material)
+    else:
+        b.wall(name, at, lo + t, at, hi - t, gaps, material)
+
+
+def _office_lamps(b: _Builder) -> None:
+    """:data:`MAX_LAMPS` lamps on a 4 x 2 grid over the floor, each moved to
+    the nearest point at least 0.5 m from any wall."""
+    spec = b.proto()
+    xmin, ymin, xmax, ymax = spec.bounds
+    dist = ndimage.distance_transform_edt(~b.walls_grid()) * GRID_RESOLUTION
+    X, Y = spec.cell_centers()
+    ok = dist > 0.5
+    for i in range(4):
+        for j in range(2):
+            gx, gy = xmin + (i + 0.5) * (xmax - xmin) / 4, ymin + (j + 0.5) * (ymax - ymin) / 2
+            k = int(np.argmin(np.where(ok, (X - gx) ** 2 + (Y - gy) ** 2, np.inf)))
+            b.lights.append(Light(f"lamp{len(b.lights)}", (float(X.flat[k]), float(Y.flat[k]), WALL_HEIGHT - 0.05),
+                                  LAMP_DIFFUSE))
+
+
+def _trim(wall, at_start: float, at_end: float):
+    """A wall face (xa, ya, xb, yb, yaw) shortened at its ends (m)."""
+    xa, ya, xb, yb, yaw = wall
+    L = math.hypot(xb - xa, yb - ya)
+    ux, uy = (xb - xa) / L, (yb - ya) / L
+    return (xa + ux * at_start, ya + uy * at_start, xb - ux * at_end, yb - uy * at_end, yaw)
+
+
+def _furnish_room(b: _Builder, rng, room, door_side: int, kind: str) -> None:
+    """Furniture of one office room; ``door_side`` indexes
+    :func:`_walls_inward` (0 S, 1 E, 2 N, 3 W). Nothing stands against the
+    door's wall, and the side walls stay free for 1 m from it."""
+    x0, y0, x1, y1 = room
+    walls = _walls_inward(x0, y0, x1, y1)
+    far = walls[(door_side + 2) % 4]
+    # walls are walked with the room on the left: side (door_side + 1) ends at the door's wall, (door_side + 3) starts there
+    side_a = _trim(walls[(door_side + 1) % 4], 0.15, 1.0)
+    side_b = _trim(walls[(door_side + 3) % 4], 1.0, 0.15)
+    inner = (x0 + 1.4, y0 + 1.4, x1 - 1.4, y1 - 1.4)
+    if kind == "office":
+        _wall_row(b, *far, rng, _workstation_maker("desk_laminate", 0.85), gap_range=(0.5, 1.0))
+        _wall_row(b, *side_a, rng, _workstation_maker("desk_grey", 0.7), gap_range=(0.6, 1.2))
+        _wall_row(b, *side_b, rng, _storage_maker(0.6), gap_range=(0.8, 1.6))
+    elif kind == "meeting":
+        _scatter(b, rng, int(rng.integers(1, 3)), _table_with_chairs, clearance=1.0, region=inner)
+        _wall_row(b, *far, rng, _storage_maker(0.5), gap_range=(1.0, 2.0))
+    elif kind == "lab":
+        ws = _workstation_maker("desk_grey", 0.8)
+        _wall_row(b, *far, rng, ws, gap_range=(0.6, 1.0))
+        _wall_row(b, *side_a, rng, _mix(ws, _storage_maker(0.6), rng), gap_range=(0.6, 1.0))
+        _wall_row(b, *side_b, rng, ws, gap_range=(0.6, 1.0))
+        _scatter(b, rng, int(rng.integers(1, 3)), _small_box, clearance=0.7, region=inner)
+    else:  # a store room
+        for wall in (far, side_a, side_b):
+            _wall_row(b, *wall, rng, _storage_maker(0.85), gap_range=(0.3, 0.8))
+        _scatter(b, rng, int(rng.integers(2, 5)), _small_box, clearance=0.7, region=inner)
+
+
+def _posters_between(b: _Builder, rng, wall, openings, every: float = 2.5) -> None:
+    """Posters along a corridor wall face, one in about ``every`` metres,
+    none over a doorway (``openings`` along the face's axis)."""
+    xa, ya, xb, yb, yaw = wall
+    L = math.hypot(xb - xa, yb - ya)
+    ux, uy = (xb - xa) / L, (yb - ya) / L
+    horizontal = abs(yb - ya) < 1e-9
+    s = float(rng.uniform(0.8, 1.6))
+    while s < L - 0.8:
+        x, y = xa + ux * s, ya + uy * s
+        c = x if horizontal else y
+        if all(c < d0 - 0.6 or c > d1 + 0.6 for d0, d1 in openings):
+            b.poster_on(f"{len(b.decor)}", x, y, yaw, float(rng.uniform(0.5, 0.9)), None, float(rng.uniform(0.8, 1.3)))
+            s += every * float(rng.uniform(0.8, 1.3))
+        else:
+            s += 0.3
+
+
+def _office(b: _Builder, rng) -> tuple[str, tuple]:
+    t = WALL_HALF_THICKNESS
+    b.unique_panels = True
+    hall, cross, *rooms = b.rooms
+    W, H = max(r[2] for r in b.rooms), max(r[3] for r in b.rooms)
+    xv, cw = cross[0], cross[2] - cross[0]
+    yh0, yh1 = hall[1], hall[3]
+    south = [r for r in rooms if r[3] <= yh0]
+    north = [r for r in rooms if r[1] >= yh1]
+    east = [r for r in rooms if r[0] >= xv + cw]
+    dw_range = OFFICE_DOOR_M if b.options.door_width_m is None else (b.options.door_width_m,) * 2
+
+    def door(lo, hi):  # an opening at least 0.8 m from the room's corners
+        w = float(rng.uniform(*dw_range))
+        d0 = float(rng.uniform(lo + 0.8, max(lo + 0.8, hi - 0.8 - w)))
+        return (d0, d0 + w)
+
+    # the pair of equally wide north rooms (furnished alike)
+    widths = [r[2] - r[0] for r in north]
+    pair = next((j for j in range(len(north) - 1) if abs(widths[j] - widths[j + 1]) < 1e-3), None)
+    doors_s = [door(r[0], r[2]) for r in south]
+    doors_n = [door(r[0], r[2]) for r in north]
+    if pair is not None:  # the same door, at the same place in both rooms
+        off = doors_n[pair][0] - north[pair][0]
+        doors_n[pair + 1] = (north[pair + 1][0] + off, north[pair + 1][0] + off + doors_n[pair][1] - doors_n[pair][0])
+    doors_e = [door(r[1], r[3]) for r in east]
+    # outer walls, then the corridors' walls with the doors, then the walls between rooms
+    _segment(b, "out_s", "y", -t, -2 * t, W + 2 * t, material="wall_plaster")
+    _segment(b, "out_n", "y", H + t, -2 * t, W + 2 * t, material="wall_plaster")
+    _segment(b, "out_w", "x", -t, 0.0, H, material="wall_plaster")
+    _segment(b, "out_e", "x", W + t, 0.0, H, material="wall_plaster")
+    _segment(b, "hall_s", "y", yh0 - t, 0.0, xv - 2 * t, doors_s, "wall_plaster_blue")
+    _segment(b, "hall_n", "y", yh1 + t, 0.0, xv - 2 * t, doors_n, "wall_plaster_blue")
+    _segment(b, "cross_ws", "x", xv - t, 0.0, yh0, material="wall_brick")
+    _segment(b, "cross_wn", "x", xv - t, yh1, H, material="wall_brick")
+    _segment(b, "cross_e", "x", xv + cw + t, 0.0, H, doors_e, "wall_brick")
+    # two or three of the walls between rooms are plain paint (and get no posters)
+    between = [(name, k) for row, name in ((south, "ps"), (north, "pn")) for k in range(len(row) - 1)]
+    plain = {between[i] for i in rng.permutation(len(between))[:int(rng.integers(2, 4))]}
+    for row, name in ((south, "ps"), (north, "pn")):
+        for k, r in enumerate(row[:-1]):
+            material = "wall_plain" if (name, k) in plain else "wall_plaster"
+            _segment(b, f"{name}{k}", "x", r[2] + t, r[1], r[3], material=material)
+    for k, r in enumerate(east[:-1]):
+        _segment(b, f"pe{k}", "y", r[3] + t, r[0], r[2], material="wall_plaster")
+    # posters: along the corridors between the doors, and on the rooms' walls but the door's and plain ones
+    _posters_between(b, rng, (0.0, yh0, xv - 2 * t, yh0, math.pi / 2), doors_s)
+    _posters_between(b, rng, (xv - 2 * t, yh1, 0.0, yh1, -math.pi / 2), doors_n)
+    _posters_between(b, rng, (xv + cw, 0.0, xv + cw, H, math.pi), doors_e)
+    _posters_between(b, rng, (xv, H, xv, yh1, 0.0), ())
+    _posters_between(b, rng, (xv, yh0, xv, 0.0, 0.0), ())
+    kinds = ("office", "meeting", "lab", "store")
+    groups = [(south, 2, "ps"), (north, 0, "pn"), (east, 3, None)]
+    for row, door_side, pname in groups:
+        for k, r in enumerate(row):
+            walls = _walls_inward(*r)
+            for side, wall in enumerate(walls):
+                if side == door_side:
+                    continue
+                # the walls between rooms: wall k-1 is this room's west side, wall k its east side
+                if pname is not None and ((side == 3 and (pname, k - 1) in plain) or (side == 1 and (pname, k) in plain)):
+                    continue
+                _wall_decor(b, rng, *wall, n_posters=max(1, _poster_count(rng, wall) - 1))
+            if pname == "pn" and pair is not None and k == pair + 1:
+                continue  # furnished below, as a copy of its twin
+            kind = kinds[int(rng.integers(len(kinds)))]
+            start = len(b.items)
+            _furnish_room(b, rng, r, door_side, kind)
+            if pname == "pn" and k == pair:
+                dx = row[pair + 1][0] - r[0]
+                for it in b.items[start:]:
+                    twin = _shift_item(it, dx, 0.0, 0.0)
+                    b.items.append(replace(twin, name=f"item/{len(b.items)}-{it.kind}",
+                                           boxes=tuple(replace(bx, name=bx.name.replace(it.name, f"item/{len(b.items)}-{it.kind}"))
+                                                       for bx in twin.boxes)))
+    _office_lamps(b)
+    return "floor_office", ()
+
+
 def _bench_maker():
     def make(rng):
         if rng.random() < 0.5:
@@ -776,6 +1004,8 @@ def _rooms_for(layout: str, rng) -> list[tuple[float, float, float, float]]:
         return [(0.0, 0.0, round(float(rng.uniform(6.0, 7.0)), 2), round(float(rng.uniform(5.5, 6.5)), 2))]
     if layout == "lab-open":
         return [(0.0, 0.0, round(float(rng.uniform(8.0, 9.0)), 2), round(float(rng.uniform(7.0, 8.0)), 2))]
+    if layout == "office":
+        return _office_rooms(rng)
     length = round(float(rng.uniform(10.0, 12.0)), 2)
     width = round(float(rng.uniform(1.8, 2.2)), 2)
     depth = round(float(rng.uniform(2.6, 3.2)), 2)
@@ -788,7 +1018,7 @@ def _rooms_for(layout: str, rng) -> list[tuple[float, float, float, float]]:
     ]
 
 
-_LAYOUT_FN = {"lab-cluttered": _lab_cluttered, "lab-open": _lab_open, "corridor": _corridor}
+_LAYOUT_FN = {"lab-cluttered": _lab_cluttered, "lab-open": _lab_open, "corridor": _corridor, "office": _office}
 
 
 def _connected(spec: WorldSpec) -> tuple[bool, np.ndarray]:

@@ -14,7 +14,7 @@ from xml.sax.saxutils import quoteattr
 
 from visnav.sim.config import MAX_RESOLUTION, RobotConfig
 from visnav.sim.layouts import WorldSpec
-from visnav.sim.textures import POSTERS, SURFACES, texture_png
+from visnav.sim.textures import POSTERS, SURFACES, texture_png, variant_of
 
 __all__ = ["world_xml", "assets", "used_textures", "sonar_ray_name", "lamp_look", "ROBOT_GEOM_GROUP", "CEILING_GEOM_GROUP"]
 
@@ -50,7 +50,7 @@ def _material_xml(name: str) -> str:
     the same image on every face: MuJoCo maps a 2-D texture onto the
     vertical faces of a box as streaks (one texture axis is constant there).
     """
-    if name not in POSTERS and name not in SURFACES:
+    if name not in POSTERS and variant_of(name)[0] not in SURFACES:
         raise KeyError(name)
     if name.startswith("floor"):
         # a mosaic cell (half a photograph) spans 0.625 m: the photo's stones or grass keep a real size

@@ -9,6 +9,11 @@ Surface textures (floor, walls, furniture) are tinted, contrast-reduced crops
 of grey photographs: ``gravel`` reads as a terrazzo or speckled vinyl floor,
 ``grass`` (desaturated) as a carpet, ``brick`` as a brick wall, ``moon`` as a
 painted plaster wall. Posters are the colour photographs as they are.
+
+A surface name may carry a variant number, ``"wall_plaster__17"``: the same
+recipe made as a small patchwork of other crops of the photograph (see
+:func:`variant_of`), so that walls built of many panels do not show one
+image again and again (the ``office`` layout gives every wall panel its own).
 """
 
 from __future__ import annotations
@@ -19,7 +24,14 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-__all__ = ["TextureRecipe", "SURFACES", "POSTERS", "texture_png", "texture_rgb", "poster_aspect"]
+__all__ = ["TextureRecipe", "SURFACES", "POSTERS", "VARIANT_SEP", "variant_of", "texture_png", "texture_rgb",
+           "poster_aspect"]
+
+#: separates a surface name from its variant number (``"wall_plaster__17"``)
+VARIANT_SEP = "__"
+#: side (px) and patchwork of a wall variant: a 1.3 m panel at 5 mm a texel, 2 x 2 crops
+VARIANT_SIZE = 256
+VARIANT_MOSAIC = 2
 
 # Photographs shipped in scikit-image's wheel (loader name in skimage.data).
 POSTERS = (
@@ -66,6 +78,10 @@ SURFACES: dict[str, TextureRecipe] = {
     # the fault "floor looks like the walls": the plaster, at floor size
     "floor_plaster": TextureRecipe("moon", (210, 206, 194), 0.6, size=2048, mosaic=8),
     "wall_plaster_blue": TextureRecipe("moon", (168, 186, 203), 0.6),
+    # a poorly textured wall: fresh paint, almost no grain
+    "wall_plain": TextureRecipe("moon", (214, 212, 204), 0.08, blur=2.0),
+    # an office floor: 32 x 32 mosaic cells of 0.625 m, so the pattern repeats only every 20 m
+    "floor_office": TextureRecipe("gravel", (168, 160, 146), 0.7, blur=0.5, size=4096, mosaic=32),
     "wall_brick": TextureRecipe("brick", (170, 110, 86), 0.8),
     "desk_laminate": TextureRecipe("gravel", (196, 176, 140), 0.25, blur=2.0),
     "desk_grey": TextureRecipe("gravel", (120, 124, 128), 0.3, blur=2.0),
@@ -131,20 +147,36 @@ def _mosaic(grey: np.ndarray, size: int, tiles: int, seed: int) -> np.ndarray:
     return out
 
 
+def variant_of(name: str) -> tuple[str, int | None]:
+    """``(surface, variant)`` of a texture name: ``"wall_plaster__17"`` ->
+    ``("wall_plaster", 17)``, ``"wall_brick"`` -> ``("wall_brick", None)``."""
+    base, sep, k = name.partition(VARIANT_SEP)
+    if sep and k.isdigit() and base in SURFACES:
+        return base, int(k)
+    return name, None
+
+
 @lru_cache(maxsize=None)
 def texture_rgb(name: str) -> np.ndarray:
-    """RGB texture ``(S, S, 3)`` uint8 for a surface name or a poster name.
+    """RGB texture ``(S, S, 3)`` uint8 for a surface name, a surface variant
+    (:func:`variant_of`: ``VARIANT_SIZE`` px, a ``VARIANT_MOSAIC`` patchwork
+    seeded by the variant number) or a poster name.
 
     Raises KeyError for an unknown name.
     """
-    if name in SURFACES:
-        r = SURFACES[name]
+    base, variant = variant_of(name)
+    if base in SURFACES:
+        r = SURFACES[base]
+        seed = sum(map(ord, base))
+        if variant is not None:
+            r = TextureRecipe(r.photo, r.tint, r.contrast, size=VARIANT_SIZE, blur=r.blur / 2, mosaic=VARIANT_MOSAIC)
+            seed = seed * 100_003 + variant
         grey = cv2.cvtColor(_load_photo(r.photo), cv2.COLOR_RGB2GRAY).astype(np.float32)
         h, w = grey.shape
         side = min(h, w)
         grey = grey[(h - side) // 2 : (h - side) // 2 + side, (w - side) // 2 : (w - side) // 2 + side]
         if r.mosaic > 1:
-            grey = _mosaic(grey, r.size, r.mosaic, seed=sum(map(ord, name)))
+            grey = _mosaic(grey, r.size, r.mosaic, seed=seed)
         else:
             grey = cv2.resize(grey, (r.size, r.size), interpolation=cv2.INTER_AREA)
         if r.blur > 0:
