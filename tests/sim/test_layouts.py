@@ -4,7 +4,11 @@ from scipy import ndimage
 
 from visnav.errors import InvalidInputError, UnknownLayoutError
 from visnav.sim import LAYOUTS, WorldOptions, make_world
-from visnav.sim.layouts import GRID_RESOLUTION
+from visnav.sim.layouts import GRID_RESOLUTION, door_graph, doors_between
+
+
+def _centre(r):
+    return ((r[0] + r[2]) / 2, (r[1] + r[3]) / 2)
 
 
 @pytest.mark.parametrize("layout", LAYOUTS)
@@ -87,10 +91,17 @@ def test_an_office_is_a_floor_of_rooms_off_turning_corridors_each_reached_throug
     assert hall[2] == pytest.approx(cross[0])
     areas = sorted(round((r[2] - r[0]) * (r[3] - r[1]), 1) for r in rooms)
     assert areas[-1] > 1.3 * areas[0]  # rooms of different sizes
-    doors = _openings(w.walls, "wall/hall_s", "x") + _openings(w.walls, "wall/hall_n", "x") + \
-        _openings(w.walls, "wall/cross_e", "y")
-    assert len(doors) == len(rooms)
+    walls = [("wall/hall_s", "x"), ("wall/hall_n", "x"), ("wall/cross_e", "y")]
+    walls += [(f"wall/{row}{k}", axis) for row, axis in (("ps", "y"), ("pe", "x")) for k in range(9)]  # between rooms
+    doors = [d for prefix, axis in walls for d in _openings(w.walls, prefix, axis)]
+    assert len(doors) == len(rooms)  # one door a room: two are reached only through a neighbour (a suite)
     assert all(0.8 - 1e-6 <= d1 - d0 <= 1.0 + 1e-6 for d0, d1 in doors)
+    G = door_graph(w)
+    assert G.number_of_nodes() == len(w.rooms) and G.edges[0, 1]["doors"] == 0  # the corridors meet openly
+    assert sum(d for _, _, d in G.edges(data="doors")) == len(doors)
+    # the inner room of a suite is three doors from a room across the corridor
+    far = max(doors_between(w, _centre(a), _centre(b)) for a in rooms for b in rooms)
+    assert far >= 3
     # every room is reached from the start through its door (obstacles grown by the robot's clearance)
     free = w.free_mask()
     ok = ndimage.distance_transform_edt(free) * GRID_RESOLUTION > 0.25

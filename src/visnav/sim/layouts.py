@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+import networkx as nx
 import numpy as np
 from scipy import ndimage
 
@@ -50,6 +51,8 @@ __all__ = [
     "Light",
     "WorldSpec",
     "make_world",
+    "door_graph",
+    "doors_between",
     "rasterize_boxes",
     "relight",
 ]
@@ -226,6 +229,62 @@ class WorldSpec:
         c = np.clip(np.floor((np.asarray(x) - xmin) / GRID_RESOLUTION).astype(int), 0, cols - 1)
         r = np.clip(np.floor((np.asarray(y) - ymin) / GRID_RESOLUTION).astype(int), 0, rows - 1)
         return r, c
+
+
+def _room_cells(spec: WorldSpec) -> np.ndarray:
+    """Index of the :attr:`WorldSpec.rooms` rectangle each floor cell lies
+    in, -1 elsewhere (walls, doorways, outside), int (rows, cols)."""
+    X, Y = spec.cell_centers()
+    lab = np.full(X.shape, -1, int)
+    floor = spec.floor_mask()
+    for i, (x0, y0, x1, y1) in enumerate(spec.rooms):
+        lab[floor & (X >= x0) & (X <= x1) & (Y >= y0) & (Y <= y1) & (lab < 0)] = i
+    return lab
+
+
+def door_graph(spec: WorldSpec) -> nx.Graph:
+    """The rooms of a world (indices of :attr:`WorldSpec.rooms`) joined by
+    what joins their floors: an edge of ``doors=1`` for each doorway (floor
+    between two rooms that is in neither), ``doors=0`` where two rectangles
+    meet without a wall (the corridors of the ``office``). Ground truth
+    (the sim's own geometry), for scoring only."""
+    if "door_graph" in spec._cache:
+        return spec._cache["door_graph"]
+    lab = _room_cells(spec)
+    G = nx.Graph()
+    G.add_nodes_from(range(len(spec.rooms)))
+    for a, b in ((lab[:, :-1], lab[:, 1:]), (lab[:-1, :], lab[1:, :])):  # rectangles that touch
+        pairs = {(int(u), int(v)) for u, v in zip(a.ravel(), b.ravel()) if u >= 0 and v >= 0 and u != v}
+        G.add_edges_from(pairs, doors=0)
+    gaps, n = ndimage.label(spec.floor_mask() & (lab < 0), structure=np.ones((3, 3)))
+    for k in range(1, n + 1):
+        near = lab[ndimage.binary_dilation(gaps == k, iterations=2)]
+        touched = sorted({int(v) for v in near if v >= 0})
+        for i, u in enumerate(touched):
+            for v in touched[i + 1:]:
+                if not G.has_edge(u, v):
+                    G.add_edge(u, v, doors=1)
+    spec._cache["door_graph"] = G
+    return G
+
+
+def doors_between(spec: WorldSpec, a_xy, b_xy) -> int | None:
+    """Doorways on the route between two floor points that crosses the
+    fewest (:func:`door_graph`); None when their rooms are not joined. A
+    point in a doorway counts as in the nearest room."""
+    lab = _room_cells(spec)
+    X, Y = spec.cell_centers()
+    rooms = []
+    for x, y in (a_xy, b_xy):
+        r, c = spec.world_to_cell(x, y)
+        if lab[r, c] < 0:
+            d = np.where(lab >= 0, (X - x) ** 2 + (Y - y) ** 2, np.inf)
+            r, c = np.unravel_index(int(np.argmin(d)), d.shape)
+        rooms.append(int(lab[r, c]))
+    try:
+        return int(nx.shortest_path_length(door_graph(spec), rooms[0], rooms[1], weight="doors"))
+    except nx.NetworkXNoPath:
+        return None
 
 
 def rasterize_boxes(spec: WorldSpec, boxes, inflate: float = 0.0) -> np.ndarray:
@@ -844,16 +903,18 @@ def _trim(wall, at_start: float, at_end: float):
     return (xa + ux * at_start, ya + uy * at_start, xb - ux * at_end, yb - uy * at_end, yaw)
 
 
-def _furnish_room(b: _Builder, rng, room, door_side: int, kind: str) -> None:
+def _furnish_room(b: _Builder, rng, room, door_side: int, kind: str, clear=(1.0, 1.0)) -> None:
     """Furniture of one office room; ``door_side`` indexes
     :func:`_walls_inward` (0 S, 1 E, 2 N, 3 W). Nothing stands against the
-    door's wall, and the side walls stay free for 1 m from it."""
+    door's wall, and the side walls ``door_side + 1`` and ``door_side + 3``
+    stay free for ``clear`` metres from it (more where a side has a door
+    into the next room)."""
     x0, y0, x1, y1 = room
     walls = _walls_inward(x0, y0, x1, y1)
     far = walls[(door_side + 2) % 4]
-    # walls are walked with the room on the left: side (door_side + 1) ends at the door's wall, (door_side + 3) starts there
-    side_a = _trim(walls[(door_side + 1) % 4], 0.15, 1.0)
-    side_b = _trim(walls[(door_side + 3) % 4], 1.0, 0.15)
+    # walls are walked with the room on the left: side (door_side + 1) starts at the door's wall, (door_side + 3) ends there
+    side_a = _trim(walls[(door_side + 1) % 4], clear[0], 0.15)
+    side_b = _trim(walls[(door_side + 3) % 4], 0.15, clear[1])
     inner = (x0 + 1.4, y0 + 1.4, x1 - 1.4, y1 - 1.4)
     if kind == "office":
         _wall_row(b, *far, rng, _workstation_maker("desk_laminate", 0.85), gap_range=(0.5, 1.0))
@@ -918,48 +979,64 @@ def _office(b: _Builder, rng) -> tuple[str, tuple]:
         off = doors_n[pair][0] - north[pair][0]
         doors_n[pair + 1] = (north[pair + 1][0] + off, north[pair + 1][0] + off + doors_n[pair][1] - doors_n[pair][0])
     doors_e = [door(r[1], r[3]) for r in east]
+    # a suite in the south row and one in the east column: two rooms joined by a door near the corridor, one of
+    # them reached only through the other (so some routes cross three doors)
+    suites = {}  # (row name, partition k) -> the opening along the partition
+    clear = {}  # (row name, room k) -> (clear from the door wall at side door+1, at side door+3)
+    for name, row, doors, side_lo in (("ps", south, doors_s, True), ("pe", east, doors_e, False)):
+        k = int(rng.integers(0, len(row) - 1))
+        w = float(rng.uniform(*dw_range))
+        if name == "ps":  # the partition runs along y; the corridor is at its north end (y = ds)
+            opening = (row[k][3] - 0.3 - w, row[k][3] - 0.3)
+            clear[(name, k)], clear[(name, k + 1)] = (1.0, 0.3 + w + 0.6), (0.3 + w + 0.6, 1.0)
+        else:  # along x; the corridor is at its west end
+            opening = (row[k][0] + 0.3, row[k][0] + 0.3 + w)
+            clear[(name, k)], clear[(name, k + 1)] = (1.0, 0.3 + w + 0.6), (0.3 + w + 0.6, 1.0)
+        suites[(name, k)] = opening
+        doors[k + int(rng.integers(0, 2))] = None  # the inner room of the suite
     # outer walls, then the corridors' walls with the doors, then the walls between rooms
     _segment(b, "out_s", "y", -t, -2 * t, W + 2 * t, material="wall_plaster")
     _segment(b, "out_n", "y", H + t, -2 * t, W + 2 * t, material="wall_plaster")
     _segment(b, "out_w", "x", -t, 0.0, H, material="wall_plaster")
     _segment(b, "out_e", "x", W + t, 0.0, H, material="wall_plaster")
-    _segment(b, "hall_s", "y", yh0 - t, 0.0, xv - 2 * t, doors_s, "wall_plaster_blue")
+    _segment(b, "hall_s", "y", yh0 - t, 0.0, xv - 2 * t, [d for d in doors_s if d], "wall_plaster_blue")
     _segment(b, "hall_n", "y", yh1 + t, 0.0, xv - 2 * t, doors_n, "wall_plaster_blue")
     _segment(b, "cross_ws", "x", xv - t, 0.0, yh0, material="wall_brick")
     _segment(b, "cross_wn", "x", xv - t, yh1, H, material="wall_brick")
-    _segment(b, "cross_e", "x", xv + cw + t, 0.0, H, doors_e, "wall_brick")
+    _segment(b, "cross_e", "x", xv + cw + t, 0.0, H, [d for d in doors_e if d], "wall_brick")
     # two or three of the walls between rooms are plain paint (and get no posters)
     between = [(name, k) for row, name in ((south, "ps"), (north, "pn")) for k in range(len(row) - 1)]
     plain = {between[i] for i in rng.permutation(len(between))[:int(rng.integers(2, 4))]}
     for row, name in ((south, "ps"), (north, "pn")):
         for k, r in enumerate(row[:-1]):
             material = "wall_plain" if (name, k) in plain else "wall_plaster"
-            _segment(b, f"{name}{k}", "x", r[2] + t, r[1], r[3], material=material)
+            _segment(b, f"{name}{k}", "x", r[2] + t, r[1], r[3], [suites[(name, k)]] if (name, k) in suites else (), material)
     for k, r in enumerate(east[:-1]):
-        _segment(b, f"pe{k}", "y", r[3] + t, r[0], r[2], material="wall_plaster")
+        _segment(b, f"pe{k}", "y", r[3] + t, r[0], r[2], [suites[("pe", k)]] if ("pe", k) in suites else (), "wall_plaster")
+    bare = plain | set(suites)  # walls without posters: plain paint, or a door in them
     # posters: along the corridors between the doors, and on the rooms' walls but the door's and plain ones
-    _posters_between(b, rng, (0.0, yh0, xv - 2 * t, yh0, math.pi / 2), doors_s)
+    _posters_between(b, rng, (0.0, yh0, xv - 2 * t, yh0, math.pi / 2), [d for d in doors_s if d])
     _posters_between(b, rng, (xv - 2 * t, yh1, 0.0, yh1, -math.pi / 2), doors_n)
-    _posters_between(b, rng, (xv + cw, 0.0, xv + cw, H, math.pi), doors_e)
+    _posters_between(b, rng, (xv + cw, 0.0, xv + cw, H, math.pi), [d for d in doors_e if d])
     _posters_between(b, rng, (xv, H, xv, yh1, 0.0), ())
     _posters_between(b, rng, (xv, yh0, xv, 0.0, 0.0), ())
     kinds = ("office", "meeting", "lab", "store")
-    groups = [(south, 2, "ps"), (north, 0, "pn"), (east, 3, None)]
+    groups = [(south, 2, "ps"), (north, 0, "pn"), (east, 3, "pe")]
     for row, door_side, pname in groups:
+        # the walls between rooms: partition k-1 is room k's west (south of it in the east column), k its east (north)
+        before, after = (0, 2) if pname == "pe" else (3, 1)
         for k, r in enumerate(row):
             walls = _walls_inward(*r)
             for side, wall in enumerate(walls):
-                if side == door_side:
-                    continue
-                # the walls between rooms: wall k-1 is this room's west side, wall k its east side
-                if pname is not None and ((side == 3 and (pname, k - 1) in plain) or (side == 1 and (pname, k) in plain)):
+                if side == door_side or (side == before and (pname, k - 1) in bare) or \
+                        (side == after and (pname, k) in bare):
                     continue
                 _wall_decor(b, rng, *wall, n_posters=max(1, _poster_count(rng, wall) - 1))
             if pname == "pn" and pair is not None and k == pair + 1:
                 continue  # furnished below, as a copy of its twin
             kind = kinds[int(rng.integers(len(kinds)))]
             start = len(b.items)
-            _furnish_room(b, rng, r, door_side, kind)
+            _furnish_room(b, rng, r, door_side, kind, clear.get((pname, k), (1.0, 1.0)))
             if pname == "pn" and k == pair:
                 dx = row[pair + 1][0] - r[0]
                 for it in b.items[start:]:
