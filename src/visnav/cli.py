@@ -207,6 +207,10 @@ def _add_evals(sub) -> None:
     _cfg(en, "--destinations", "destinations", type=int, help="destination views (default 8, as Table 4.1)")
     _cfg(en, "--starts", "starts_per_destination", type=int, help="starts per destination (default 10, as Table 4.1)")
     _cfg(en, "--missions", "missions", type=int, help="long missions between places (default 4)")
+    _cfg(en, "--mission-min-doors", "mission_min_doors", type=int,
+         help="long missions only between places whose route crosses at least this many doorways (default 0)")
+    _cfg(en, "--destinations-per-room", "destinations_per_room", action="store_true",
+         help="one destination in every room and corridor (a floor of many rooms) in place of --destinations")
     _cfg(en, "--servo", "navigation.servo", choices=("visnav", "thesis", "essential"),  # navigator.SERVOS
          help="visnav: the memory's retrieval and floor registration on the goal view (default); thesis: KPCA "
               "retrieval, then the image homography to the goal view, decomposed, drives the unicycle law; "

@@ -27,6 +27,33 @@ def test_a_long_mission_never_starts_on_a_place_that_moved_furniture_now_covers(
     assert len(starts) == 30 and not covered & set(starts)
 
 
+def test_long_missions_asked_to_cross_three_doors_cross_three_doors():
+    """On an office floor, missions drawn with mission_min_doors=3 go
+    between places whose route crosses at least three doorways (the suites'
+    inner rooms to rooms across the corridor), and say how many."""
+    from types import SimpleNamespace
+
+    from visnav.experiments.eval_navigation import NavigationEvalConfig, _long_missions
+    from visnav.sim.layouts import doors_between, make_world
+
+    spec = make_world("office", 7)
+    centres = [((r[0] + r[2]) / 2, (r[1] + r[3]) / 2) for r in spec.rooms]
+    info = {v: {"place": v} for v in range(len(centres))}
+    exp = SimpleNamespace(view_ids=list(info), info=lambda v: info[v])
+    truth = {v: np.array([x, y, 0.0]) for v, (x, y) in enumerate(centres)}
+    oracle = SimpleNamespace(clearance_at=lambda x, y: 1.0, accessible_grid=lambda c: spec.free_mask())
+    pairs = []
+
+    def run(start, goal, label):
+        pairs.append((tuple(start[:2]), tuple(truth[goal][:2])))
+        return {"true_path": [list(start), list(truth[goal])]}
+
+    cfg = NavigationEvalConfig(layout="office", seed=7, missions=6, mission_min_doors=3)
+    recs = _long_missions(SimpleNamespace(spec=spec), oracle, exp, cfg, truth, [0], np.random.default_rng(1), run)
+    assert len(recs) == 6 and all(r["doors"] >= 3 for r in recs)
+    assert all(doors_between(spec, a, b) >= 3 for a, b in pairs)
+
+
 def test_runs_are_compared_per_scene_kind_on_the_same_destinations():
     """``by_scene``: this run and the compared one summed over the
     destinations GRIC called in depth and over those it called planar."""
@@ -44,3 +71,24 @@ def test_runs_are_compared_per_scene_kind_on_the_same_destinations():
     assert out["essential"]["compared"]["successes"] == 12 and out["essential"]["compared"]["runs"] == 20
     assert out["homography"]["compared"]["translational_error_mm_mean"] == 10.0
     assert scene_comparison(mine, None) is None
+
+
+def test_destinations_per_room_puts_one_in_every_room_that_has_a_candidate(monkeypatch):
+    from types import SimpleNamespace
+
+    from visnav.experiments import eval_navigation as ev
+    from visnav.sim.layouts import make_world
+
+    spec = make_world("office", 7)
+    # candidate views: two in every room but the last, none in the last
+    centres = [((r[0] + r[2]) / 2, (r[1] + r[3]) / 2) for r in spec.rooms]
+    truth = {}
+    for i, (x, y) in enumerate(centres[:-1]):
+        truth[2 * i], truth[2 * i + 1] = np.array([x, y, 0.0]), np.array([x + 0.3, y, 0.0])
+    monkeypatch.setattr(ev, "pick_destinations", lambda *a, **k: sorted(truth))
+    monkeypatch.setattr(ev, "pick_starts", lambda world, oracle, base, cam, n, *a: [base] * n)
+    cfg = ev.NavigationEvalConfig(layout="office", seed=7, destinations_per_room=True, starts_per_destination=2)
+    localizer = SimpleNamespace(memory=None)
+    _, dests, starts = ev._destinations(SimpleNamespace(spec=spec), None, localizer, cfg, truth, truth,
+                                        np.random.default_rng(0))
+    assert dests == [2 * i for i in range(len(spec.rooms) - 1)] and all(len(s) == 2 for s in starts)

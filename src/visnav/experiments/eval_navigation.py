@@ -21,7 +21,14 @@ Protocol
 5. Long missions: ``missions`` goals at other places, each from a start at
    a random stored place, scored the same way; ``path_ratio`` is the driven
    length over the length of the shortest collision-free path on the
-   oracle's occupancy grid (0.35 m clearance).
+   oracle's occupancy grid (0.35 m clearance). With ``mission_min_doors``
+   the start and goal are drawn so that the route between them crosses at
+   least that many doorways (the world's own geometry,
+   :func:`visnav.sim.layouts.doors_between`), each mission's count recorded.
+
+On a floor of many rooms (the ``office``), ``destinations_per_room`` puts
+one destination in every room and corridor that has a candidate view, in
+place of ``destinations`` spread over the places.
 
 The world under test can differ from the explored one by
 ``WorldOptions.scene_change`` (moved furniture) and ``moving_obstacle`` (a
@@ -47,7 +54,7 @@ from visnav.memory.experience import VisualExperience
 from visnav.navigation import NavigationConfig, Navigator
 from visnav.planning.grid import shortest_free_path_m
 from visnav.sim.config import RobotConfig, WorldOptions, config_to_dict
-from visnav.sim.layouts import GRID_RESOLUTION
+from visnav.sim.layouts import GRID_RESOLUTION, doors_between, room_cells
 from visnav.sim.oracle import Oracle
 from visnav.sim.robot import SimRobot
 from visnav.sim.world import PERSON_RADIUS, SimWorld
@@ -66,6 +73,10 @@ class NavigationEvalConfig:
     starts_per_destination: int = 10
     start_distance_m: tuple[float, float] = (0.8, 1.0)
     missions: int = 4
+    #: long missions only between places whose route crosses at least this many doorways (0: any two places)
+    mission_min_doors: int = 0
+    #: one destination in every room (and corridor) of the world in place of ``destinations`` spread over the places
+    destinations_per_room: bool = False
     min_floor_features: int = 250
     min_floor_fraction: float = 0.35
     clearance_m: float = 0.35
@@ -80,8 +91,8 @@ class NavigationEvalConfig:
 
     def validate(self) -> None:
         check_world(self.layout, self.seed, self.options, self.robot)
-        if min(self.destinations, self.starts_per_destination) < 1 or self.missions < 0:
-            raise InvalidInputError("destinations and starts must be >= 1, missions >= 0")
+        if min(self.destinations, self.starts_per_destination) < 1 or self.missions < 0 or self.mission_min_doors < 0:
+            raise InvalidInputError("destinations and starts must be >= 1, missions and mission_min_doors >= 0")
         self.navigation.validate()
         if self.compare is not None:
             load_comparison(self)
@@ -258,14 +269,21 @@ def _destinations(world: SimWorld, oracle: Oracle, localizer: Localizer, cfg: Na
     and those starts."""
     candidates = pick_destinations(localizer.memory, world, oracle, base_truth, cfg.min_floor_features,
                                    cfg.min_floor_fraction, cfg.navigation.birdseye, localizer=localizer)
-    dests, dest_starts = [], []
-    for vid in candidates:  # the first that have room for the starts behind them
+    dests, dest_starts, rooms_done = [], [], set()
+    room_of = room_cells(world.spec) if cfg.destinations_per_room else None
+    for vid in candidates:  # the first that have room for the starts behind them (one a room, if asked)
+        room = None
+        if room_of is not None:
+            room = int(room_of[world.spec.world_to_cell(*base_truth[vid][:2])])
+            if room < 0 or room in rooms_done:
+                continue
         starts = pick_starts(world, oracle, base_truth[vid], float(cam_truth[vid][2]), cfg.starts_per_destination, rng,
                              cfg.start_distance_m, cfg.clearance_m)
         if len(starts) == cfg.starts_per_destination:
             dests.append(vid)
             dest_starts.append(starts)
-        if len(dests) == cfg.destinations:
+            rooms_done.add(room)
+        if room_of is None and len(dests) == cfg.destinations:
             break
     return candidates, dests, dest_starts
 
@@ -321,17 +339,28 @@ def _long_missions(world: SimWorld, oracle: Oracle, exp: VisualExperience, cfg: 
                                                              base_truth[places[p]][1] - person[1])
              >= PERSON_RADIUS + cfg.clearance_m]  # ...and not where the walking person stands at first
     for m in range(cfg.missions if len(free) > 1 and clear else 0):
-        if person is None:
-            a, b = rng.choice(free, 2, replace=False)
+        for _ in range(200 if cfg.mission_min_doors else 1):  # a pair whose route crosses enough doors
+            if person is None:
+                a, b = rng.choice(free, 2, replace=False)
+            else:
+                a = rng.choice(clear)
+                b = rng.choice([p for p in place_ids if p != a])
+            goal_vid = dests[m % len(dests)] if exp.info(dests[m % len(dests)])["place"] != a else places[b]
+            if not cfg.mission_min_doors:
+                doors = None
+                break
+            goal_vid = places[b]
+            doors = doors_between(world.spec, base_truth[places[a]][:2], base_truth[goal_vid][:2])
+            if doors is not None and doors >= cfg.mission_min_doors:
+                break
         else:
-            a = rng.choice(clear)
-            b = rng.choice([p for p in place_ids if p != a])
-        goal_vid = dests[m % len(dests)] if exp.info(dests[m % len(dests)])["place"] != a else places[b]
+            raise InvalidInputError(f"no two stored places of this memory are {cfg.mission_min_doors} doors apart")
         start = base_truth[places[a]]
         rec = run(tuple(start), goal_vid, f"mission {m}: place {a} -> view {goal_vid}")
         shortest = shortest_free_path_m(oracle.accessible_grid(cfg.clearance_m), world.spec.world_to_cell(*start[:2]),
                                         world.spec.world_to_cell(*base_truth[goal_vid][:2]), GRID_RESOLUTION)
         rec["shortest_path_m"] = shortest
+        rec["doors"] = doors
         rec["true_path_length_m"] = float(np.sum(np.linalg.norm(np.diff(np.array(rec["true_path"]), axis=0), axis=1)))
         rec["path_ratio"] = rec["true_path_length_m"] / shortest if shortest else None
         missions.append(rec)

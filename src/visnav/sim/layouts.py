@@ -54,6 +54,7 @@ __all__ = [
     "door_graph",
     "doors_between",
     "rasterize_boxes",
+    "room_cells",
     "relight",
 ]
 
@@ -231,14 +232,17 @@ class WorldSpec:
         return r, c
 
 
-def _room_cells(spec: WorldSpec) -> np.ndarray:
+def room_cells(spec: WorldSpec) -> np.ndarray:
     """Index of the :attr:`WorldSpec.rooms` rectangle each floor cell lies
-    in, -1 elsewhere (walls, doorways, outside), int (rows, cols)."""
+    in, -1 elsewhere (walls, doorways, outside), int (rows, cols); do not modify."""
+    if "room_cells" in spec._cache:
+        return spec._cache["room_cells"]
     X, Y = spec.cell_centers()
     lab = np.full(X.shape, -1, int)
     floor = spec.floor_mask()
     for i, (x0, y0, x1, y1) in enumerate(spec.rooms):
         lab[floor & (X >= x0) & (X <= x1) & (Y >= y0) & (Y <= y1) & (lab < 0)] = i
+    spec._cache["room_cells"] = lab
     return lab
 
 
@@ -250,7 +254,7 @@ def door_graph(spec: WorldSpec) -> nx.Graph:
     (the sim's own geometry), for scoring only."""
     if "door_graph" in spec._cache:
         return spec._cache["door_graph"]
-    lab = _room_cells(spec)
+    lab = room_cells(spec)
     G = nx.Graph()
     G.add_nodes_from(range(len(spec.rooms)))
     for a, b in ((lab[:, :-1], lab[:, 1:]), (lab[:-1, :], lab[1:, :])):  # rectangles that touch
@@ -272,7 +276,7 @@ def doors_between(spec: WorldSpec, a_xy, b_xy) -> int | None:
     """Doorways on the route between two floor points that crosses the
     fewest (:func:`door_graph`); None when their rooms are not joined. A
     point in a doorway counts as in the nearest room."""
-    lab = _room_cells(spec)
+    lab = room_cells(spec)
     X, Y = spec.cell_centers()
     rooms = []
     for x, y in (a_xy, b_xy):
