@@ -180,3 +180,21 @@ def test_the_loop_stops_when_only_slivers_were_given_up_on():
     ex._targets = lambda costs, start: ([], None)
     res = ex.run()
     assert res.horizon_retries == 0 and res.reason.startswith("no ")
+
+
+def test_a_robot_near_the_edge_of_its_map_ends_the_run_and_floor_past_the_edge_is_left_out():
+    from visnav.exploration.grid import ExplorationMap, MapConfig
+
+    m = ExplorationMap(MapConfig(size_m=4.0))
+    K = intrinsics_from_hfov(320, 240, math.radians(60)).K
+    # a camera 1.5 m from the edge looking at it: its 3 m of floor run off the map, and nothing raises
+    assert m.integrate_view([1.5, 0.0, 0.0], 0.0, np.ones((240, 320), bool), K, 0.5, math.radians(15)) > 0
+    m.mark_obstacle([[2.5, 0.0], [1.0, 0.0]])
+    assert m.occ_ev.sum() > 0 and m.contains([[1.9, 0.0], [2.1, 0.0]]).tolist() == [True, False]
+    robot, exp = StubRobot(), RecordingExperience()
+    robot.pose[:] = (6.0, 0.0, 0.0)  # 4 m from the edge of a 20 m map, the margin 4.5 m
+    cfg = ExplorerConfig(map=MapConfig(size_m=20.0), map_edge_m=4.5)
+    ex = _Explorer(robot, exp, lambda img: np.ones(img.shape[:2], bool), cfg, None)
+    ex._localizer = NoFloorLocalizer()
+    res = ex.run()
+    assert "edge of its 20 m map" in res.reason and res.legs == 0

@@ -21,7 +21,10 @@ The loop (Sect. 3.3) as :func:`explore` runs it on any :class:`~visnav.robot.Rob
    up ``backoff_m``, marks the obstacle and looks again.
 5. A horizon that cannot be reached (no path, a leg that makes no progress,
    repeated obstacles) is blacklisted around its goal; the run ends when no
-   horizon remains, or at ``max_sim_time_s`` -- it never spins in place.
+   horizon remains, at ``max_sim_time_s``, or when the robot comes within
+   ``map_edge_m`` of the edge of its map (``map.size_m`` square, centred on
+   the start) -- it never spins in place. Floor seen past the edge is left
+   out of the map.
 6. Close the loops: views of one place stored on different visits register
    on their shared floor, and a pose graph over odometry and those
    registrations corrects the stored poses
@@ -113,6 +116,8 @@ class ExplorerConfig:
     guard_max_blocked: float = 0.25
     waystation_spacing_m: float = 0.6
     waystation_min_gap_m: float = 0.35
+    #: the run ends when the robot comes this close to the edge of the map (a floor larger than ``map.size_m``)
+    map_edge_m: float = 3.5
     map: MapConfig = field(default_factory=MapConfig)
     loop_closure: PoseGraphConfig | None = field(default_factory=PoseGraphConfig)
 
@@ -461,6 +466,8 @@ class _Explorer:
         clear = self._map_clearance()
         th = pose[2] + omega * dt / 2
         nxt = pose[:2] + v * dt * np.array([math.cos(th), math.sin(th)])
+        if not self.map.contains(np.array([pose[:2], nxt])).all():
+            return True  # off the map nothing is known
         (r0, r1), (c0, c1) = self.map.cell(np.array([pose[:2], nxt]))
         need = self.body_radius_m + self.cfg.corridor_margin_m
         now, then = clear[r0, c0], clear[r1, c1]
@@ -539,6 +546,10 @@ class _Explorer:
                 self.res.reason = "time limit"
                 break
             pose = self.robot.odometry()
+            if not self.map.contains(pose[:2], cfg.map_edge_m)[0]:
+                self.res.reason = (f"the robot reached the edge of its {self.map.config.size_m:.0f} m map "
+                                   f"(ExplorerConfig.map.size_m)")
+                break
             costs = self._costs()
             start = tuple(int(v[0]) for v in self.map.cell(pose[:2]))
             targets, mcp = self._targets(costs, start)

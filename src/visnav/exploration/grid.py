@@ -63,6 +63,13 @@ class ExplorationMap:
             raise InvalidInputError(f"a point lies outside the {self.config.size_m} m map")
         return r, c
 
+    def contains(self, xy, margin_m: float = 0.0) -> np.ndarray:
+        """Whether points (N, 2) of frame F lie on the map, at least
+        ``margin_m`` inside its edge; bool (N,)."""
+        p = np.asarray(xy, float).reshape(-1, 2)
+        lo, hi = self.origin + margin_m, self.origin + self.config.size_m - margin_m
+        return ((p >= lo) & (p < hi)).all(axis=1)
+
     def center(self, r, c) -> np.ndarray:
         """Frame-F (x, y) of cell centres, shape (N, 2)."""
         res = self.config.resolution_m
@@ -86,8 +93,13 @@ class ExplorationMap:
         self.free_ev[np.clip(r0[0] + rr[sel], 0, self.shape[0] - 1), np.clip(c0[0] + cc[sel], 0, self.shape[1] - 1)] += 1.0
 
     def mark_obstacle(self, xy, weight: float = 5.0) -> None:
-        """Obstacle evidence at points (N, 2), e.g. a sonar echo or the bumper."""
-        r, c = self.cell(xy)
+        """Obstacle evidence at points (N, 2), e.g. a sonar echo or the bumper;
+        points off the map are left out."""
+        p = np.asarray(xy, float).reshape(-1, 2)
+        p = p[self.contains(p)]
+        if not len(p):
+            return
+        r, c = self.cell(p)
         np.add.at(self.occ_ev, (r, c), weight)
 
     def integrate_view(self, base_pose, pan_rad: float, mask: np.ndarray, K: np.ndarray, height_m: float,
@@ -107,11 +119,14 @@ class ExplorationMap:
         near, _ = floor_points(bottom, K, height_m, tilt_rad)
         ok = rows >= 0
         # columns whose bottom pixel is not floor: something stands closer than the nearest visible floor
-        for (x, y), blocked in zip(near, ~ok):
-            if blocked:
-                b = math.atan2(y, x)
-                d = math.hypot(x, y)
-                self.mark_obstacle([[cam[0] + d * math.cos(cam[2] + b), cam[1] + d * math.sin(cam[2] + b)]], 1.0)
+        # (math's functions, element by element, as they always were: numpy's may differ in the last bit, and a
+        # map cell more or less changes where an exploration goes)
+        if (~ok).any():
+            marks = []
+            for x, y in near[~ok]:
+                b, d = math.atan2(y, x), math.hypot(x, y)
+                marks.append([cam[0] + d * math.cos(cam[2] + b), cam[1] + d * math.sin(cam[2] + b)])
+            self.mark_obstacle(marks, 1.0)
         if not ok.any():
             return 0
         px = np.column_stack([cols[ok], np.maximum(rows[ok], math.ceil(hr + 1))]).astype(float)
@@ -121,18 +136,27 @@ class ExplorationMap:
         # the boundary is open (floor goes on, nothing to mark) at the horizon or past the trusted range
         open_end = (px[:, 1] <= hr + cfg.horizon_margin_px) | (dist > cfg.max_range_m)
         dist = np.minimum(dist, cfg.max_range_m)
-        n_cols = self.shape[1]
-        for d1, b, is_open in zip(dist, bearing, open_end):
-            # from the camera's foot: the floor between it and the bottom image row is taken as free when
-            # the bottom row itself is floor (an obstacle there would hide the bottom of the column)
-            s = np.arange(0.0, d1, res / 2)
-            ang = cam[2] + b
-            r, c = self.cell(np.column_stack([cam[0] + s * math.cos(ang), cam[1] + s * math.sin(ang)]))
-            flat = np.unique(r * n_cols + c)
-            self.free_ev[flat // n_cols, flat % n_cols] += 1.0
-            if not is_open:
-                end = [[cam[0] + (d1 + res / 2) * math.cos(ang), cam[1] + (d1 + res / 2) * math.sin(ang)]]
-                self.mark_obstacle(end, 1.0)
+        # every ray at once: samples every half cell from the camera's foot to the boundary (the floor between
+        # the foot and the bottom image row is taken as free when the bottom row itself is floor), each cell
+        # counted once a ray
+        step = res / 2
+        counts = np.array([len(np.arange(0.0, d1, step)) for d1 in dist])
+        ray = np.repeat(np.arange(len(dist)), counts)
+        k = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        cos_b = np.array([math.cos(cam[2] + b) for b in bearing])
+        sin_b = np.array([math.sin(cam[2] + b) for b in bearing])
+        s = k * step
+        xy = np.column_stack([cam[0] + s * cos_b[ray], cam[1] + s * sin_b[ray]])
+        on = self.contains(xy)  # floor seen past the map's edge is left out
+        if on.any():
+            r, c = self.cell(xy[on])
+            n_cells = self.shape[0] * self.shape[1]
+            key = np.unique(ray[on] * n_cells + r * self.shape[1] + c) % n_cells
+            np.add.at(self.free_ev.ravel(), key, 1.0)
+        closed = ~open_end
+        if closed.any():
+            e = dist[closed] + res / 2
+            self.mark_obstacle(np.column_stack([cam[0] + e * cos_b[closed], cam[1] + e * sin_b[closed]]), 1.0)
         return int(ok.sum())
 
     # ------------------------------------------------------------ queries
