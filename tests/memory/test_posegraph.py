@@ -86,9 +86,11 @@ def test_loop_closure_corrects_a_drifted_memory_of_sim_views(gl_backend, tmp_pat
     views every 0.5 m, stored with odometry whose 180 degree turn came out 8
     degrees too far (the return lane drifts sideways). The return's rear views
     see the outbound front views' floor; loop closure brings the stored poses
-    back to the truth, keeps the odometry and survives reopening."""
+    back to the truth, keeps the odometry and survives reopening. Followed
+    place by place as the views arrive (as the explorer does), it gives the
+    same poses."""
     from visnav.memory.experience import VisualExperience
-    from visnav.memory.posegraph import close_loops
+    from visnav.memory.posegraph import LoopCloser, close_loops
     from visnav.sim.robot import SimRobot
     from visnav.sim.world import SimWorld
 
@@ -108,12 +110,17 @@ def test_loop_closure_corrects_a_drifted_memory_of_sim_views(gl_backend, tmp_pat
         exp = VisualExperience.create(tmp_path / "m.sqlite", robot.intrinsics, camera_height_m=m.height_m,
                                       camera_tilt_rad=m.tilt_rad, camera_forward_m=m.forward_m)
         ids = []
+        online = LoopCloser(exp)
         for k, (t, o) in enumerate(zip(truth, odo)):
             for pan, facing in ((0.0, "front"), (math.pi, "rear")):
                 world.place_robot(t, pan)
                 ids.append(exp.add_view(robot.capture().image, o, pan_rad=pan, timestamp_s=2.0 * k + pan / 10,
                                         place=k, facing=facing))
+            online.update()
+        online_poses, online_rep = online.finish(write=False)
         poses, rep = close_loops(exp)
+        assert online_rep.accepted == rep.accepted
+        assert all(np.allclose(online_poses[v], poses[v], atol=1e-9) for v in ids)
         assert rep.accepted >= 3 and rep.rejected <= rep.accepted
         true_of = {v: truth[k // 2] for k, v in enumerate(ids)}
         after = np.array([np.hypot(*(poses[v][:2] - true_of[v][:2])) for v in ids])

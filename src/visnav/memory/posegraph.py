@@ -57,7 +57,7 @@ from visnav.errors import InvalidInputError
 from visnav.geometry.pose import compose, inverse, relative, wrap_angle
 from visnav.vision.birdseye import FloorMatcher
 
-__all__ = ["PoseGraphConfig", "LoopClosureReport", "close_loops", "solve_pose_graph"]
+__all__ = ["PoseGraphConfig", "LoopClosureReport", "LoopCloser", "close_loops", "solve_pose_graph"]
 
 
 @dataclass(frozen=True)
@@ -216,74 +216,120 @@ def close_loops(exp, config: PoseGraphConfig | None = None, *, write: bool = Tru
     ``VisualExperience.set_poses``). Returns the corrected poses ``{view id:
     (3,)}`` and a :class:`LoopClosureReport`.
     """
-    cfg = config or PoseGraphConfig()
-    cfg.validate()
-    if exp.camera_height_m is None:
-        raise InvalidInputError("loop closure needs the memory's camera height and tilt")
-    t0 = time.perf_counter()
-    ids = sorted(exp.view_ids, key=lambda v: (exp.info(v)["timestamp_s"], v))
-    rep = LoopClosureReport()
-    if len(ids) < 2:
-        return {v: np.asarray(exp.info(v)["odom_pose"], float) for v in ids}, rep
-    idx = {v: k for k, v in enumerate(ids)}
-    odo = np.array([exp.odometry_pose(v) for v in ids], float)
-    cam_off = np.array([[exp.camera_forward_m, 0.0, float(exp.info(v)["pan_rad"])] for v in ids])
-    place = np.array([int(exp.info(v)["place"]) for v in ids])
-    odom_edges = _odometry_edges(odo, cfg)
-    matcher = FloorMatcher(exp.birdseye(), max_references=exp.config.floor_cache_views)
-    x = odo.copy()
-    closures: list[tuple] = []  # (ia=query, ib=reference, inliers, z)
-    max_head = math.radians(cfg.max_heading_deg)
-    gate_rad = math.radians(cfg.gate_deg)
-    places = sorted(set(place.tolist()))
-    done = 0  # views [0, done) have been processed
-    for p in places:
-        members = np.flatnonzero(place == p)
-        if done:  # carry the corrections of earlier places forward along the odometry
-            for k in range(done, members.max() + 1):
-                x[k] = compose(x[k - 1], compose(inverse(odo[k - 1]), odo[k]))
-        new = 0
-        cams = _compose_rows(x, cam_off)
-        for j in members:
-            older = np.flatnonzero(place <= p - cfg.min_place_gap)
-            if len(older) == 0:
-                continue
-            dist = np.hypot(*(cams[older, :2] - cams[j, :2]).T)
-            turn = np.abs(wrap_angle(cams[older, 2] - cams[j, 2]))
-            near = older[(dist < cfg.search_radius_m) & (turn < max_head)]
-            near = near[np.argsort(np.hypot(*(cams[near, :2] - cams[j, :2]).T))][: cfg.candidates_per_view]
-            image_j = exp.view(ids[j]).image if len(near) else None
-            for i in near:
-                rep.tried += 1
-                vi = ids[int(i)]
-                reg = matcher.register(vi, lambda vi=vi: exp.view(vi).image, image_j)
-                if not reg.ok or reg.inliers < cfg.min_inliers:
-                    continue
-                rep.registered += 1
-                pred = relative(cams[j], cams[i])  # reference camera in the query camera's ground frame
-                if (math.hypot(*(pred[:2] - reg.pose[:2])) > cfg.gate_m
-                        or abs(wrap_angle(pred[2] - reg.pose[2])) > gate_rad):
-                    rep.gated += 1
-                    continue
-                closures.append((int(j), int(i), reg.inliers, np.asarray(reg.pose, float)))
-                new += 1
-        done = int(members.max()) + 1
-        if new:
-            x[:done], closures, dropped = _solve_rejecting(x[:done], odom_edges, closures, cam_off, cfg)
-            rep.rejected += dropped
-            if progress is not None:
-                progress(f"loop closure: place {p}, {len(closures)} floor edges")
-    rep.accepted = len(closures)
-    rep.closures = [(ids[j], ids[i], n) for j, i, n, _ in closures]
-    shift = np.hypot(*(x[:, :2] - odo[:, :2]).T)
-    rep.max_shift_m = float(shift.max())
-    rep.max_turn_rad = float(np.abs(wrap_angle(x[:, 2] - odo[:, 2])).max())
-    poses = {v: x[idx[v]] for v in ids}
-    if write:
-        exp.set_poses(poses, source="loop closure")
-        rep.loop_edges = _add_loop_edges(exp, poses, rep.closures, cfg.loop_edge_max_m)
-    rep.wall_time_s = time.perf_counter() - t0
-    return poses, rep
+    return LoopCloser(exp, config, progress=progress).finish(write=write)
+
+
+class LoopCloser:
+    """:func:`close_loops` as the views arrive: each :meth:`update` takes
+    the places stored since the last one (the explorer calls it after each
+    place, so that its map can follow the corrected poses), and
+    :meth:`finish` writes the result. The poses it gives are those
+    :func:`close_loops` would give on the memory as it is at that moment."""
+
+    def __init__(self, exp, config: PoseGraphConfig | None = None, *, progress=None):
+        self.cfg = config or PoseGraphConfig()
+        self.cfg.validate()
+        if exp.camera_height_m is None:
+            raise InvalidInputError("loop closure needs the memory's camera height and tilt")
+        self.exp, self.progress = exp, progress
+        self.rep = LoopClosureReport()
+        self.matcher = FloorMatcher(exp.birdseye(), max_references=exp.config.floor_cache_views)
+        self.ids: list[int] = []
+        self.odo = np.zeros((0, 3))
+        self.cam_off = np.zeros((0, 3))
+        self.place = np.zeros(0, int)
+        self.x = np.zeros((0, 3))
+        self.closures: list[tuple] = []  # (ia=query, ib=reference, inliers, z)
+        self.done = 0  # views [0, done) have been processed
+        self.wall_time_s = 0.0
+
+    def _take_new_views(self) -> None:
+        exp = self.exp
+        ids = sorted(exp.view_ids, key=lambda v: (exp.info(v)["timestamp_s"], v))
+        if ids[:len(self.ids)] != self.ids:
+            raise InvalidInputError("loop closure follows a memory that only grows; views were removed or inserted")
+        new = ids[len(self.ids):]
+        if not new:
+            return
+        self.ids = ids
+        odo = np.array([exp.odometry_pose(v) for v in new], float).reshape(-1, 3)
+        self.odo = np.vstack([self.odo, odo])
+        self.cam_off = np.vstack([self.cam_off, [[exp.camera_forward_m, 0.0, float(exp.info(v)["pan_rad"])] for v in new]])
+        self.place = np.concatenate([self.place, [int(exp.info(v)["place"]) for v in new]]).astype(int)
+        self.x = np.vstack([self.x, odo])
+
+    def update(self) -> dict[int, np.ndarray]:
+        """Process the places stored since the last call; returns the
+        corrected poses of every view so far ``{view id: (3,)}`` (frame F)."""
+        t0 = time.perf_counter()
+        self._take_new_views()
+        cfg, rep, x, odo, place, cam_off = self.cfg, self.rep, self.x, self.odo, self.place, self.cam_off
+        if len(self.ids) >= 2:
+            odom_edges = _odometry_edges(odo, cfg)
+            max_head = math.radians(cfg.max_heading_deg)
+            gate_rad = math.radians(cfg.gate_deg)
+            todo = sorted(set(place[self.done:].tolist()))
+            for p in todo:
+                members = np.flatnonzero(place == p)
+                if self.done:  # carry the corrections of earlier places forward along the odometry
+                    for k in range(self.done, members.max() + 1):
+                        x[k] = compose(x[k - 1], compose(inverse(odo[k - 1]), odo[k]))
+                new = 0
+                cams = _compose_rows(x, cam_off)
+                for j in members:
+                    older = np.flatnonzero(place <= p - cfg.min_place_gap)
+                    if len(older) == 0:
+                        continue
+                    dist = np.hypot(*(cams[older, :2] - cams[j, :2]).T)
+                    turn = np.abs(wrap_angle(cams[older, 2] - cams[j, 2]))
+                    near = older[(dist < cfg.search_radius_m) & (turn < max_head)]
+                    near = near[np.argsort(np.hypot(*(cams[near, :2] - cams[j, :2]).T))][: cfg.candidates_per_view]
+                    image_j = self.exp.view(self.ids[j]).image if len(near) else None
+                    for i in near:
+                        rep.tried += 1
+                        vi = self.ids[int(i)]
+                        reg = self.matcher.register(vi, lambda vi=vi: self.exp.view(vi).image, image_j)
+                        if not reg.ok or reg.inliers < cfg.min_inliers:
+                            continue
+                        rep.registered += 1
+                        pred = relative(cams[j], cams[i])  # reference camera in the query camera's ground frame
+                        if (math.hypot(*(pred[:2] - reg.pose[:2])) > cfg.gate_m
+                                or abs(wrap_angle(pred[2] - reg.pose[2])) > gate_rad):
+                            rep.gated += 1
+                            continue
+                        self.closures.append((int(j), int(i), reg.inliers, np.asarray(reg.pose, float)))
+                        new += 1
+                self.done = int(members.max()) + 1
+                if new:
+                    x[:self.done], self.closures, dropped = _solve_rejecting(x[:self.done], odom_edges, self.closures,
+                                                                             cam_off, cfg)
+                    rep.rejected += dropped
+                    if self.progress is not None:
+                        self.progress(f"loop closure: place {p}, {len(self.closures)} floor edges")
+        self.done = len(self.ids)
+        self.wall_time_s += time.perf_counter() - t0
+        return {v: x[k].copy() for k, v in enumerate(self.ids)}
+
+    def finish(self, *, write: bool = True) -> tuple[dict[int, np.ndarray], LoopClosureReport]:
+        """:meth:`update`, then the report; with ``write`` the corrected poses
+        are stored (``VisualExperience.set_poses``) and the loop edges added."""
+        poses = self.update()
+        rep = self.rep
+        if len(self.ids) < 2:
+            rep.wall_time_s = self.wall_time_s
+            return poses, rep
+        x, odo = self.x, self.odo
+        rep.accepted = len(self.closures)
+        rep.closures = [(self.ids[j], self.ids[i], n) for j, i, n, _ in self.closures]
+        shift = np.hypot(*(x[:, :2] - odo[:, :2]).T)
+        rep.max_shift_m = float(shift.max())
+        rep.max_turn_rad = float(np.abs(wrap_angle(x[:, 2] - odo[:, 2])).max())
+        t0 = time.perf_counter()
+        if write:
+            self.exp.set_poses(poses, source="loop closure")
+            rep.loop_edges = _add_loop_edges(self.exp, poses, rep.closures, self.cfg.loop_edge_max_m)
+        rep.wall_time_s = self.wall_time_s + time.perf_counter() - t0
+        return poses, rep
 
 
 def _add_loop_edges(exp, poses: dict, closures: list, max_m: float) -> int:
