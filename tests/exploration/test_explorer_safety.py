@@ -198,3 +198,45 @@ def test_a_robot_near_the_edge_of_its_map_ends_the_run_and_floor_past_the_edge_i
     ex._localizer = NoFloorLocalizer()
     res = ex.run()
     assert "edge of its 20 m map" in res.reason and res.legs == 0
+
+
+class ShiftingCloser:
+    """A loop closer whose corrected poses are the odometry moved by a
+    correction the test sets (0.3 m along y and 5 degrees, say)."""
+
+    def __init__(self, exp):
+        self.exp, self.C = exp, np.zeros(3)
+
+    def update(self):
+        from visnav.geometry.pose import compose
+
+        return {v: compose(self.C, self.exp.views[v]["odom_pose"]) for v in range(len(self.exp.views))}
+
+
+def test_online_correction_moves_the_map_and_the_robot_with_the_corrected_poses():
+    """With online correction, what was seen is put on the map through the
+    correction of the stored view it belongs to: when the loop closer moves
+    the views, the map is built again where the views now are, and the
+    robot's pose on the map follows; a correction below rebuild_shift_m
+    leaves the map as it is."""
+    from visnav.geometry.pose import compose
+
+    robot, exp = StubRobot(), RecordingExperience()
+    exp.odometry_pose = lambda v: exp.views[v]["odom_pose"]
+    exp.camera_height_m = 0.5
+    ex = _Explorer(robot, exp, lambda img: np.ones(img.shape[:2], bool), ExplorerConfig(), None)
+    ex._localizer = NoFloorLocalizer()
+    ex._closer = ShiftingCloser(exp)
+    ex.look_around(store=True)  # place 0 at the origin: the map as seen, uncorrected
+    ex._observe("obstacle", (np.array([[1.0, 0.0]]), 10.0))
+    before = ex.map.state().copy()
+    assert ex.map.state()[ex.map.cell([1.0, 0.0])][0] == OBSTACLE
+    ex._closer.C = np.array([0.0, 0.01, 0.0])  # below rebuild_shift_m: the map stays
+    ex.look_around(store=True)
+    assert ex.res.map_rebuilds == 0 and (ex.map.state() == before).all()
+    ex._closer.C = np.array([0.0, 0.3, math.radians(5)])
+    ex.look_around(store=True)
+    assert ex.res.map_rebuilds == 1
+    moved = ex._points(ex._closer.C, [[1.0, 0.0]])[0]
+    assert ex.map.state()[ex.map.cell(moved)][0] == OBSTACLE
+    assert np.allclose(ex._pose(), compose(ex._closer.C, robot.odometry()))

@@ -30,6 +30,17 @@ The loop (Sect. 3.3) as :func:`explore` runs it on any :class:`~visnav.robot.Rob
    registrations corrects the stored poses
    (:func:`~visnav.memory.posegraph.close_loops`), so that the memory's
    poses agree across visits (odometry had drifted by up to 1.5-3 m).
+
+With ``online_correction`` the loops are closed while exploring
+(:class:`~visnav.memory.posegraph.LoopCloser` after every stored place) and
+the map is kept in the corrected frame: every floor boundary and obstacle
+mark is kept with the stored view it was seen nearest to, and when a
+correction moves a stored view by more than ``rebuild_shift_m`` the map is
+built again from them; the robot's pose on the map is the correction of its
+latest stored view applied to its odometry. On a floor of many rooms the
+odometry alone drifted by metres over half an hour (its heading by 15
+degrees), and rooms came to overlap in the map and hid each other's
+horizons.
 """
 
 from __future__ import annotations
@@ -48,8 +59,9 @@ from visnav.exploration.grid import FREE, UNKNOWN, ExplorationMap, MapConfig
 from visnav.geometry.pose import compose, inverse
 from visnav.localization import Localizer
 from visnav.memory.experience import FloorMap, VisualExperience
-from visnav.memory.posegraph import PoseGraphConfig, close_loops
+from visnav.memory.posegraph import LoopCloser, PoseGraphConfig, close_loops
 from visnav.robot import Robot
+from visnav.vision.floor import floor_boundary
 
 __all__ = ["ExplorerConfig", "ExplorationResult", "explore", "STRATEGIES"]
 
@@ -120,6 +132,11 @@ class ExplorerConfig:
     map_edge_m: float = 3.5
     map: MapConfig = field(default_factory=MapConfig)
     loop_closure: PoseGraphConfig | None = field(default_factory=PoseGraphConfig)
+    #: close the loops while exploring and keep the map in the corrected frame (module docs); needs loop_closure
+    online_correction: bool = False
+    #: the map is built again when a correction moves a stored view's base by more than this (m; a heading change
+    #: counts as the shift it gives 1 m away)
+    rebuild_shift_m: float = 0.05
 
     def validate(self) -> None:
         if self.loop_closure is not None:
@@ -157,6 +174,7 @@ class ExplorationResult:
     edge_checks: list = field(default_factory=list)
     segment_ms: float = 0.0
     loop_closure: dict = field(default_factory=dict)  # LoopClosureReport.to_dict() when loop closure ran
+    map_rebuilds: int = 0  # times the map was built again in the corrected frame (online_correction)
 
     def to_dict(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k not in ("odometry_track",)}
@@ -187,6 +205,84 @@ class _Explorer:
         self._clear_cache = None  # the map's obstacle clearance, recomputed when the map changes
         self._since_view_m = 0.0  # driven since views were last stored
         self._localizer: Localizer | None = None  # measures an edge by the floor its two views share
+        # online correction (module docs): the loop closer, the correction C of frame F into the map's frame M
+        # (pose_M = C o pose_F), what the map was built from and the correction each stored view's share used
+        self._closer = None
+        if cfg.online_correction and cfg.loop_closure is not None and experience is not None \
+                and experience.camera_height_m is not None:
+            self._closer = LoopCloser(experience, cfg.loop_closure)
+        self._C = np.zeros(3)
+        self._seen: list[tuple] = []  # (kind, anchor view or None, data in frame F)
+        self._used: dict[int, np.ndarray] = {}  # anchor view -> the correction its share of the map was built with
+
+    # ------------------------------------------------------------ frames
+    def _pose(self) -> np.ndarray:
+        """The base's pose on the map: its odometry, corrected (online correction) or as it is."""
+        odo = self.robot.odometry()
+        return odo if self._closer is None else compose(self._C, odo)
+
+    @staticmethod
+    def _points(C: np.ndarray, pts) -> np.ndarray:
+        """Points (N, 2) of frame F moved by the correction ``C``."""
+        p = np.asarray(pts, float).reshape(-1, 2)
+        c, s = math.cos(C[2]), math.sin(C[2])
+        return np.column_stack([C[0] + c * p[:, 0] - s * p[:, 1], C[1] + s * p[:, 0] + c * p[:, 1]])
+
+    def _apply(self, C: np.ndarray, kind: str, data) -> None:
+        """Put one remembered observation (frame F) into the map through ``C``."""
+        if kind == "view":
+            pose, pan, cols, rows, h, tilt = data
+            self.map.integrate_boundary(compose(C, pose), pan, cols, rows, h, self.K, self.mount.height_m, tilt,
+                                        self.mount.forward_m)
+        elif kind == "disc":
+            self.map.mark_free_disc(self._points(C, data)[0], 0.2)
+        else:
+            pts, weight = data
+            self.map.mark_obstacle(self._points(C, pts), weight)
+        self._clear_cache = None
+
+    def _observe(self, kind: str, data) -> None:
+        """An observation (frame F) into the map now, and remembered for rebuilding it."""
+        if self._closer is None:
+            if kind == "view":  # without correction the map is frame F itself (as it always was)
+                pose, pan, cols, rows, h, tilt = data
+                self.map.integrate_boundary(pose, pan, cols, rows, h, self.K, self.mount.height_m, tilt,
+                                            self.mount.forward_m)
+                self._clear_cache = None
+                return
+            if kind == "disc":
+                self.map.mark_free_disc(np.asarray(data, float).reshape(-1, 2)[0], 0.2)
+            else:
+                self.map.mark_obstacle(*data)
+            self._clear_cache = None
+            return
+        self._seen.append((kind, None, data))
+        self._apply(self._C, kind, data)
+
+    def _correct(self, anchor: int) -> None:
+        """After a place is stored: the remembered observations since the last
+        one belong to view ``anchor``; close the loops on the new views, take
+        the correction of the latest, and build the map again when a stored
+        view's correction moved by more than ``rebuild_shift_m``."""
+        for k in range(len(self._seen) - 1, -1, -1):
+            kind, a, data = self._seen[k]
+            if a is not None:
+                break
+            self._seen[k] = (kind, anchor, data)
+        self._used.setdefault(anchor, self._C.copy())
+        poses = self._closer.update()
+        corr = {v: compose(poses[v], inverse(self.exp.odometry_pose(v))) for v in self._used}
+        self._C = corr[anchor]
+        moved = max(float(np.hypot(*(corr[v][:2] - self._used[v][:2])) + abs(math.remainder(corr[v][2] - self._used[v][2],
+                                                                                             2 * math.pi)))
+                    for v in self._used)
+        if moved <= self.cfg.rebuild_shift_m:
+            return
+        self.map = ExplorationMap(self.cfg.map)
+        for kind, a, data in self._seen:
+            self._apply(corr[a], kind, data)
+        self._used = corr
+        self.res.map_rebuilds += 1
 
     def _floor_localizer(self) -> Localizer:
         if self._localizer is None:
@@ -215,14 +311,12 @@ class _Explorer:
         mask = self.segment(f.image)
         self.seg_time += time.perf_counter() - t
         self.seg_count += 1
-        self.map.integrate_view(f.odom_pose, f.pan_rad, mask, self.K, self.mount.height_m, f.tilt_rad,
-                                self.mount.forward_m)
-        self._clear_cache = None
+        cols, rows = floor_boundary(mask, self.map.config.column_step)
+        self._observe("view", (np.asarray(f.odom_pose, float), f.pan_rad, cols, rows, mask.shape[0], f.tilt_rad))
         return f, mask
 
     def look_around(self, store: bool) -> None:
-        pose = self.robot.odometry()
-        self.map.mark_free_disc(pose[:2], 0.2)
+        self._observe("disc", self.robot.odometry()[:2])
         tilt = self.mount.tilt_rad
         views: dict[float, tuple] = {}
         for pan in self.cfg.pans_deg:
@@ -266,7 +360,9 @@ class _Explorer:
                                   length_m=max(driven, float(np.hypot(odo[0], odo[1]))))
         self.prev_views = ids
         self._since_view_m = 0.0
-        self.res.place_poses.append(self.robot.odometry().tolist())
+        if self._closer is not None:
+            self._correct(next(iter(ids.values())))
+        self.res.place_poses.append(self._pose().tolist())
         self.place += 1
         self.res.places = self.place
         self.res.views = len(self.exp)
@@ -397,10 +493,10 @@ class _Explorer:
         t0 = self.robot.time()
         k = 1 if len(wps) > 1 else 0
         driven = 0.0
-        last = self.robot.odometry()
+        last = self._pose()
         next_check = self.robot.time() + cfg.recheck_every_s
         while True:
-            pose = self.robot.odometry()
+            pose = self._pose()
             if self.robot.time() - t0 > cfg.leg_timeout_s:
                 return "timeout"
             k = advance(wps, k, pose[:2], cfg.lookahead_m)
@@ -444,20 +540,20 @@ class _Explorer:
                     self.res.path_blocked += 1
                     return "blocked"
                 rep = self.robot.drive(v, omega, 0.2)
-            now = self.robot.odometry()
+            now = self._pose()
             step = float(np.linalg.norm(now[:2] - last[:2]))
             driven += step
             self._since_view_m += step
             self.res.path_length_m += step
             last = now
-            self.res.odometry_track.append(now.tolist())
+            self.res.odometry_track.append(self.robot.odometry().tolist())
             if rep.bumped:
                 self.res.bumps += 1
                 self._obstacle_ahead(self.robot.sonar(), 0.0)
                 return "obstacle"
             if not turning and self._waystation_due(now, wps[-1]):
                 self._waystation()
-                last = self.robot.odometry()
+                last = self._pose()
 
     def _too_close(self, pose: np.ndarray, v: float, omega: float, dt: float = 0.4) -> bool:
         """Whether the chassis, driving ``(v, omega)`` for ``dt`` from ``pose``
@@ -517,7 +613,7 @@ class _Explorer:
         then back off ``backoff_m``, one period at a time while the
         rear sonars see room."""
         cfg = self.cfg
-        pose = self.robot.odometry()
+        pose = self.robot.odometry()  # frame F: the marks are remembered there (see _observe)
         echoes = reading.echoes_base()
         if len(echoes):
             # the echoes in the chassis's way that stopped it (not every wall the ring sees around)
@@ -530,8 +626,7 @@ class _Explorer:
             hit = pose[:2] + (ahead_m + 0.05 + self.body_radius_m) * np.array([math.cos(pose[2]), math.sin(pose[2])])
             side = np.array([-math.sin(pose[2]), math.cos(pose[2])])
             pts = np.array([hit + k * side for k in np.linspace(-0.15, 0.15, 7)])
-        self.map.mark_obstacle(pts, 10.0)
-        self._clear_cache = None
+        self._observe("obstacle", (pts, 10.0))
         self.res.path_length_m += drive_checked(self.robot, -0.15, cfg.backoff_m, stop_m=cfg.reverse_stop_m,
                                                 body_radius_m=self.body_radius_m, margin_m=cfg.corridor_margin_m)
 
@@ -545,7 +640,7 @@ class _Explorer:
             if self.robot.time() - self.t_start > cfg.max_sim_time_s:
                 self.res.reason = "time limit"
                 break
-            pose = self.robot.odometry()
+            pose = self._pose()
             if not self.map.contains(pose[:2], cfg.map_edge_m)[0]:
                 self.res.reason = (f"the robot reached the edge of its {self.map.config.size_m:.0f} m map "
                                    f"(ExplorerConfig.map.size_m)")
@@ -579,7 +674,7 @@ class _Explorer:
                 self.say(f"{self.res.legs} legs, {self.place} places, {len(self.exp)} views, "
                          f"{self.map.free_area_m2():.1f} m2 free seen, {self.robot.time() - self.t_start:.0f} s "
                          f"simulated")
-            moved = float(np.linalg.norm(self.robot.odometry()[:2] - pose[:2]))
+            moved = float(np.linalg.norm(self._pose()[:2] - pose[:2]))
             if outcome == "blocked" and moved > 0.1:
                 # the camera found the path blocked on the way: plan again from here, nothing is blacklisted
                 if moved > 0.5:
@@ -625,7 +720,10 @@ def explore(robot: Robot, experience: VisualExperience, segment, config: Explore
     if cfg.loop_closure is not None and len(experience) > 1 and experience.camera_height_m is not None:
         if progress is not None:
             progress(f"loop closure over {len(experience)} views")
-        _, report = close_loops(experience, cfg.loop_closure)
+        if ex._closer is not None:  # the loops closed while exploring: store what they found
+            _, report = ex._closer.finish()
+        else:
+            _, report = close_loops(experience, cfg.loop_closure)
         res.loop_closure = report.to_dict()
         if progress is not None:
             progress(f"loop closure: {report.accepted} floor edges, stored poses moved by up to "

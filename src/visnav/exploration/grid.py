@@ -110,12 +110,19 @@ class ExplorationMap:
         """
         from visnav.vision.floor import floor_boundary  # noqa: PLC0415 - perception helper
 
+        cols, rows = floor_boundary(mask, self.config.column_step)
+        return self.integrate_boundary(base_pose, pan_rad, cols, rows, mask.shape[0], K, height_m, tilt_rad, forward_m)
+
+    def integrate_boundary(self, base_pose, pan_rad: float, cols: np.ndarray, rows: np.ndarray, image_height: int,
+                           K: np.ndarray, height_m: float, tilt_rad: float, forward_m: float = 0.0) -> int:
+        """:meth:`integrate_view` of a mask's free-space boundary
+        (:func:`visnav.vision.floor.floor_boundary`: ``cols``, ``rows`` (M,)
+        int) in an image ``image_height`` pixels high."""
         cfg = self.config
-        cols, rows = floor_boundary(mask, cfg.column_step)
         cam = compose(np.asarray(base_pose, float), [forward_m, 0.0, pan_rad])
         res = cfg.resolution_m
         hr = horizon_row(K, tilt_rad)
-        bottom = np.column_stack([cols, np.full(len(cols), mask.shape[0] - 1)]).astype(float)
+        bottom = np.column_stack([cols, np.full(len(cols), image_height - 1)]).astype(float)
         near, _ = floor_points(bottom, K, height_m, tilt_rad)
         ok = rows >= 0
         # columns whose bottom pixel is not floor: something stands closer than the nearest visible floor
