@@ -233,10 +233,18 @@ def test_online_correction_moves_the_map_and_the_robot_with_the_corrected_poses(
     assert ex.map.state()[ex.map.cell([1.0, 0.0])][0] == OBSTACLE
     ex._closer.C = np.array([0.0, 0.01, 0.0])  # below rebuild_shift_m: the map stays
     ex.look_around(store=True)
-    assert ex.res.map_rebuilds == 0 and (ex.map.state() == before).all()
+    assert ex.res.map_corrections == 0 and (ex.map.state() == before).all()
     ex._closer.C = np.array([0.0, 0.3, math.radians(5)])
     ex.look_around(store=True)
-    assert ex.res.map_rebuilds == 1
+    assert ex.res.map_corrections == 1 and ex.res.views_moved_on_map == 3
     moved = ex._points(ex._closer.C, [[1.0, 0.0]])[0]
     assert ex.map.state()[ex.map.cell(moved)][0] == OBSTACLE
+    # the map is the one built from scratch with every view's share where it is now
+    from visnav.exploration.grid import ExplorationMap
+
+    fresh, ex.map = ex.map, ExplorationMap(ex.cfg.map)
+    for v, seen in ex._seen.items():
+        for kind, data in seen:
+            ex._apply(ex._used[v], kind, data)
+    assert np.array_equal(fresh.free_ev, ex.map.free_ev) and np.array_equal(fresh.occ_ev, ex.map.occ_ev)
     assert np.allclose(ex._pose(), compose(ex._closer.C, robot.odometry()))

@@ -35,8 +35,9 @@ With ``online_correction`` the loops are closed while exploring
 (:class:`~visnav.memory.posegraph.LoopCloser` after every stored place) and
 the map is kept in the corrected frame: every floor boundary and obstacle
 mark is kept with the stored view it was seen nearest to, and when a
-correction moves a stored view by more than ``rebuild_shift_m`` the map is
-built again from them; the robot's pose on the map is the correction of its
+correction moves a stored view by more than ``rebuild_shift_m`` the share
+of each view that moved is taken out of the map and put in again where the
+view is now; the robot's pose on the map is the correction of its
 latest stored view applied to its odometry. On a floor of many rooms the
 odometry alone drifted by metres over half an hour (its heading by 15
 degrees), and rooms came to overlap in the map and hid each other's
@@ -174,7 +175,8 @@ class ExplorationResult:
     edge_checks: list = field(default_factory=list)
     segment_ms: float = 0.0
     loop_closure: dict = field(default_factory=dict)  # LoopClosureReport.to_dict() when loop closure ran
-    map_rebuilds: int = 0  # times the map was built again in the corrected frame (online_correction)
+    map_corrections: int = 0  # times the map was moved to newly corrected poses (online_correction)
+    views_moved_on_map: int = 0  # stored views whose share of the map was moved, over all corrections
 
     def to_dict(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k not in ("odometry_track",)}
@@ -212,7 +214,8 @@ class _Explorer:
                 and experience.camera_height_m is not None:
             self._closer = LoopCloser(experience, cfg.loop_closure)
         self._C = np.zeros(3)
-        self._seen: list[tuple] = []  # (kind, anchor view or None, data in frame F)
+        self._seen: dict[int, list] = {}  # anchor view -> its observations (kind, data in frame F)
+        self._pending: list[tuple] = []  # observations since the last stored place
         self._used: dict[int, np.ndarray] = {}  # anchor view -> the correction its share of the map was built with
 
     # ------------------------------------------------------------ frames
@@ -228,17 +231,18 @@ class _Explorer:
         c, s = math.cos(C[2]), math.sin(C[2])
         return np.column_stack([C[0] + c * p[:, 0] - s * p[:, 1], C[1] + s * p[:, 0] + c * p[:, 1]])
 
-    def _apply(self, C: np.ndarray, kind: str, data) -> None:
-        """Put one remembered observation (frame F) into the map through ``C``."""
+    def _apply(self, C: np.ndarray, kind: str, data, weight: float = 1.0) -> None:
+        """Put one remembered observation (frame F) into the map through ``C``
+        (``weight=-1``: take it back out)."""
         if kind == "view":
             pose, pan, cols, rows, h, tilt = data
             self.map.integrate_boundary(compose(C, pose), pan, cols, rows, h, self.K, self.mount.height_m, tilt,
-                                        self.mount.forward_m)
+                                        self.mount.forward_m, weight)
         elif kind == "disc":
-            self.map.mark_free_disc(self._points(C, data)[0], 0.2)
+            self.map.mark_free_disc(self._points(C, data)[0], 0.2, weight)
         else:
-            pts, weight = data
-            self.map.mark_obstacle(self._points(C, pts), weight)
+            pts, w = data
+            self.map.mark_obstacle(self._points(C, pts), w * weight)
         self._clear_cache = None
 
     def _observe(self, kind: str, data) -> None:
@@ -256,33 +260,38 @@ class _Explorer:
                 self.map.mark_obstacle(*data)
             self._clear_cache = None
             return
-        self._seen.append((kind, None, data))
+        self._pending.append((kind, data))
         self._apply(self._C, kind, data)
 
     def _correct(self, anchor: int) -> None:
-        """After a place is stored: the remembered observations since the last
-        one belong to view ``anchor``; close the loops on the new views, take
-        the correction of the latest, and build the map again when a stored
-        view's correction moved by more than ``rebuild_shift_m``."""
-        for k in range(len(self._seen) - 1, -1, -1):
-            kind, a, data = self._seen[k]
-            if a is not None:
-                break
-            self._seen[k] = (kind, anchor, data)
+        """After a place is stored: the observations since the last one belong
+        to view ``anchor``; close the loops on the new views and take the
+        correction of the latest. When a stored view's correction moved by
+        more than ``rebuild_shift_m``, the map is corrected: the share of
+        every view that moved by more than half that is taken out where it
+        was put and put in where the view is now (the evidence is additive)."""
+        self._seen.setdefault(anchor, []).extend(self._pending)
+        self._pending = []
         self._used.setdefault(anchor, self._C.copy())
         poses = self._closer.update()
         corr = {v: compose(poses[v], inverse(self.exp.odometry_pose(v))) for v in self._used}
         self._C = corr[anchor]
-        moved = max(float(np.hypot(*(corr[v][:2] - self._used[v][:2])) + abs(math.remainder(corr[v][2] - self._used[v][2],
-                                                                                             2 * math.pi)))
-                    for v in self._used)
-        if moved <= self.cfg.rebuild_shift_m:
+
+        def shift(v):  # a heading change counts as the shift it gives 1 m away
+            d = corr[v] - self._used[v]
+            return float(np.hypot(d[0], d[1]) + abs(math.remainder(d[2], 2 * math.pi)))
+
+        shifts = {v: shift(v) for v in self._used}
+        if max(shifts.values()) <= self.cfg.rebuild_shift_m:
             return
-        self.map = ExplorationMap(self.cfg.map)
-        for kind, a, data in self._seen:
-            self._apply(corr[a], kind, data)
-        self._used = corr
-        self.res.map_rebuilds += 1
+        for v, d in shifts.items():
+            if d > self.cfg.rebuild_shift_m / 2:
+                for kind, data in self._seen[v]:
+                    self._apply(self._used[v], kind, data, -1.0)
+                    self._apply(corr[v], kind, data)
+                self._used[v] = corr[v]
+                self.res.views_moved_on_map += 1
+        self.res.map_corrections += 1
 
     def _floor_localizer(self) -> Localizer:
         if self._localizer is None:

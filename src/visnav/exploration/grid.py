@@ -84,13 +84,14 @@ class ExplorationMap:
         s[(self.occ_ev > 0) & (w * self.occ_ev > self.free_ev)] = OBSTACLE
         return s
 
-    def mark_free_disc(self, xy, radius_m: float) -> None:
-        """Free evidence in a disc (the floor under the robot, which it stands on)."""
+    def mark_free_disc(self, xy, radius_m: float, weight: float = 1.0) -> None:
+        """Free evidence in a disc (the floor under the robot, which it stands on);
+        a negative ``weight`` takes back what a mark with its opposite gave."""
         r0, c0 = self.cell(xy)
         k = int(math.ceil(radius_m / self.config.resolution_m))
         rr, cc = np.mgrid[-k : k + 1, -k : k + 1]
         sel = rr**2 + cc**2 <= k * k
-        self.free_ev[np.clip(r0[0] + rr[sel], 0, self.shape[0] - 1), np.clip(c0[0] + cc[sel], 0, self.shape[1] - 1)] += 1.0
+        self.free_ev[np.clip(r0[0] + rr[sel], 0, self.shape[0] - 1), np.clip(c0[0] + cc[sel], 0, self.shape[1] - 1)] += weight
 
     def mark_obstacle(self, xy, weight: float = 5.0) -> None:
         """Obstacle evidence at points (N, 2), e.g. a sonar echo or the bumper;
@@ -114,10 +115,13 @@ class ExplorationMap:
         return self.integrate_boundary(base_pose, pan_rad, cols, rows, mask.shape[0], K, height_m, tilt_rad, forward_m)
 
     def integrate_boundary(self, base_pose, pan_rad: float, cols: np.ndarray, rows: np.ndarray, image_height: int,
-                           K: np.ndarray, height_m: float, tilt_rad: float, forward_m: float = 0.0) -> int:
+                           K: np.ndarray, height_m: float, tilt_rad: float, forward_m: float = 0.0,
+                           weight: float = 1.0) -> int:
         """:meth:`integrate_view` of a mask's free-space boundary
         (:func:`visnav.vision.floor.floor_boundary`: ``cols``, ``rows`` (M,)
-        int) in an image ``image_height`` pixels high."""
+        int) in an image ``image_height`` pixels high. ``weight`` scales the
+        evidence; -1 takes back exactly what the same view added (the counts
+        are whole numbers, exact in float32)."""
         cfg = self.config
         cam = compose(np.asarray(base_pose, float), [forward_m, 0.0, pan_rad])
         res = cfg.resolution_m
@@ -133,7 +137,7 @@ class ExplorationMap:
             for x, y in near[~ok]:
                 b, d = math.atan2(y, x), math.hypot(x, y)
                 marks.append([cam[0] + d * math.cos(cam[2] + b), cam[1] + d * math.sin(cam[2] + b)])
-            self.mark_obstacle(marks, 1.0)
+            self.mark_obstacle(marks, weight)
         if not ok.any():
             return 0
         px = np.column_stack([cols[ok], np.maximum(rows[ok], math.ceil(hr + 1))]).astype(float)
@@ -159,11 +163,11 @@ class ExplorationMap:
             r, c = self.cell(xy[on])
             n_cells = self.shape[0] * self.shape[1]
             key = np.unique(ray[on] * n_cells + r * self.shape[1] + c) % n_cells
-            np.add.at(self.free_ev.ravel(), key, 1.0)
+            np.add.at(self.free_ev.reshape(-1), key, weight)
         closed = ~open_end
         if closed.any():
             e = dist[closed] + res / 2
-            self.mark_obstacle(np.column_stack([cam[0] + e * cos_b[closed], cam[1] + e * sin_b[closed]]), 1.0)
+            self.mark_obstacle(np.column_stack([cam[0] + e * cos_b[closed], cam[1] + e * sin_b[closed]]), weight)
         return int(ok.sum())
 
     # ------------------------------------------------------------ queries
