@@ -680,9 +680,10 @@ class _Explorer:
             self.res.legs += 1
             outcome = self._drive_path(wps)
             if self.say is not None and self.res.legs % 5 == 0:  # what it has done so far, every few legs
+                corrected = (f", map corrected {self.res.map_corrections} times" if self._closer is not None else "")
                 self.say(f"{self.res.legs} legs, {self.place} places, {len(self.exp)} views, "
                          f"{self.map.free_area_m2():.1f} m2 free seen, {self.robot.time() - self.t_start:.0f} s "
-                         f"simulated")
+                         f"simulated{corrected}")
             moved = float(np.linalg.norm(self._pose()[:2] - pose[:2]))
             if outcome == "blocked" and moved > 0.1:
                 # the camera found the path blocked on the way: plan again from here, nothing is blacklisted
