@@ -216,6 +216,8 @@ def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: 
         "segment_ms": res.segment_ms,
         "relative_pose_floor_vs_odometry_m_median": float(np.median(res.edge_checks)) if res.edge_checks else None,
         "loop_closure": res.loop_closure,
+        "map_corrections": res.map_corrections,
+        "views_moved_on_map": res.views_moved_on_map,
         "pose_error_m": _pose_errors(exp, truth_views, world_from_F),
         "graph": exp.stats(),
         "world": {"layout": cfg.layout, "seed": cfg.seed, "floor_area_m2": world.spec.floor_area_m2,

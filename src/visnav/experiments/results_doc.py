@@ -36,10 +36,17 @@ def _demo(m: dict) -> list[Row]:
 
 
 def _explore(m: dict) -> list[Row]:
-    return [("coverage of the reachable floor", _f(m["coverage"]), "entire workspace"),
+    rows = [("coverage of the reachable floor", _f(m["coverage"]), "entire workspace"),
             ("collisions", str(m["collisions"]), "-"),
             ("views, path driven", f"{m['views']}, {m['path_length_m']:.1f} m", "-"),
             ("simulated time", f"{m['sim_time_s'] / 60:.1f} min ({m['reason']})", "15-30 min (Sect. 3.4)")]
+    pe = m.get("pose_error_m") or {}
+    if "stored" in pe and "odometry" in pe:
+        online = (m.get("config") or {}).get("explorer", {}).get("online_correction")
+        rows.append((f"stored poses' error, median / max (the odometry's){'; loops closed while exploring' * bool(online)}",
+                     f"{pe['stored']['median']:.2f} / {pe['stored']['max']:.2f} m "
+                     f"({pe['odometry']['median']:.2f} / {pe['odometry']['max']:.2f} m)", "-"))
+    return rows
 
 
 def _navigation(m: dict) -> list[Row]:
