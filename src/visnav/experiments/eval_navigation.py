@@ -467,6 +467,7 @@ def eval_navigation(cfg: NavigationEvalConfig, json_path, out_dir=None, memory_d
         "memory": str(memory_dir), "memory_stats": exp.stats(),
         "world": {"layout": cfg.layout, "seed": cfg.seed, "options": config_to_dict(cfg.options)},
         "config": config_to_dict(cfg.navigation),
+        "destinations_per_room": cfg.destinations_per_room,
         "servo": cfg.navigation.servo,
         #: the run given by ``compare`` (same world, destinations and starts), as drawn in table_4_1.png
         "compared": compared,

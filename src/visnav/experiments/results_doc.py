@@ -70,8 +70,15 @@ def _navigation(m: dict) -> list[Row]:
                      f"{a['successes']}/{a['runs']}, {a['translational_error_mm_mean']:.1f} mm / "
                      f"{b['successes']}/{b['runs']}, {b['translational_error_mm_mean']:.1f} mm", "-"))
     if mis.get("runs"):
-        rows.append(("long missions: success, median path ratio", f"{_f(mis['success_rate'])}, "
-                                                                  f"{_f(mis.get('path_ratio_median'), 2)}", "-"))
+        rows.append((f"long missions ({len(mis['runs'])}): success, median path ratio", f"{_f(mis['success_rate'])}, "
+                     f"{_f(mis.get('path_ratio_median'), 2)}", "-"))
+        doors = [r["doors"] for r in mis["runs"] if r.get("doors") is not None]
+        paths = [r["shortest_path_m"] for r in mis["runs"] if r.get("shortest_path_m")]
+        if doors and paths:
+            rows.append(("long missions: doorways on the route, shortest path", f"{min(doors)}-{max(doors)}, "
+                         f"{min(paths):.1f}-{max(paths):.1f} m", "-"))
+    if m.get("destinations_per_room"):
+        rows.append(("destinations: one in each room and corridor explored", str(len(m["cases"])), "-"))
     return rows
 
 
