@@ -225,19 +225,21 @@ class _Explorer:
         return odo if self._closer is None else compose(self._C, odo)
 
     @staticmethod
-    def _points(C: np.ndarray, pts) -> np.ndarray:
-        """Points (N, 2) of frame F moved by the correction ``C``."""
+    def _points(C: np.ndarray | None, pts) -> np.ndarray:
+        """Points (N, 2) of frame F moved by the correction ``C`` (None: as they are)."""
         p = np.asarray(pts, float).reshape(-1, 2)
+        if C is None:
+            return p
         c, s = math.cos(C[2]), math.sin(C[2])
         return np.column_stack([C[0] + c * p[:, 0] - s * p[:, 1], C[1] + s * p[:, 0] + c * p[:, 1]])
 
-    def _apply(self, C: np.ndarray, kind: str, data, weight: float = 1.0) -> None:
-        """Put one remembered observation (frame F) into the map through ``C``
-        (``weight=-1``: take it back out)."""
+    def _apply(self, C: np.ndarray | None, kind: str, data, weight: float = 1.0) -> None:
+        """Put one observation (frame F) into the map through the correction
+        ``C`` (None: the map is frame F itself; ``weight=-1``: take it back out)."""
         if kind == "view":
             pose, pan, cols, rows, h, tilt = data
-            self.map.integrate_boundary(compose(C, pose), pan, cols, rows, h, self.K, self.mount.height_m, tilt,
-                                        self.mount.forward_m, weight)
+            self.map.integrate_boundary(pose if C is None else compose(C, pose), pan, cols, rows, h, self.K,
+                                        self.mount.height_m, tilt, self.mount.forward_m, weight)
         elif kind == "disc":
             self.map.mark_free_disc(self._points(C, data)[0], 0.2, weight)
         else:
@@ -246,19 +248,10 @@ class _Explorer:
         self._clear_cache = None
 
     def _observe(self, kind: str, data) -> None:
-        """An observation (frame F) into the map now, and remembered for rebuilding it."""
+        """An observation (frame F) into the map now, and (online correction)
+        remembered with the place it will belong to."""
         if self._closer is None:
-            if kind == "view":  # without correction the map is frame F itself (as it always was)
-                pose, pan, cols, rows, h, tilt = data
-                self.map.integrate_boundary(pose, pan, cols, rows, h, self.K, self.mount.height_m, tilt,
-                                            self.mount.forward_m)
-                self._clear_cache = None
-                return
-            if kind == "disc":
-                self.map.mark_free_disc(np.asarray(data, float).reshape(-1, 2)[0], 0.2)
-            else:
-                self.map.mark_obstacle(*data)
-            self._clear_cache = None
+            self._apply(None, kind, data)
             return
         self._pending.append((kind, data))
         self._apply(self._C, kind, data)
