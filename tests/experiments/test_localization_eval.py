@@ -122,4 +122,5 @@ def test_bench_memory_small(tmp_path, gl_backend):
     for n in (40, 200):  # the stores written whole: they open with every view and plan across the grid of places
         st = res["stores"][str(n)]
         assert st["views"] == n and st["edges"] >= n - 1 and st["open_s"] > 0 and st["planning_ms_median"] > 0
+        assert st["open_s_max"] >= st["open_s"] and st["local_arrays_first_read_ms_median"] > 0
     assert res["stores"]["200"]["file_bytes"] > 4 * res["stores"]["40"]["file_bytes"]

@@ -313,3 +313,28 @@ def test_removing_a_view_keeps_the_paths_through_it(tmp_path):
     with VisualExperience.open(tmp_path / "m.sqlite", read_only=True) as again:
         assert v not in again.view_ids and view_path(again.graph, ids[0], ids[-1]) == [i for i in ids if i != v]
         assert again.db.check()["view_stats"] == 0
+
+
+def test_a_reopened_memory_has_the_graphs_it_was_built_with_edge_for_edge_and_in_order(tmp_path):
+    """Opening builds the graphs in bulk: the same edges, data, parallel edges
+    and adjacency order as adding the edges one by one (Dijkstra's ties
+    depend on that order), and each view's local arrays read when first used."""
+    exp, ids = _build(tmp_path / "m.sqlite")
+    exp.add_edge(ids[3], ids[2], length_m=0.2, time_s=9.0)  # a parallel edge, the other way, shorter but slower
+    exp.add_edge(ids[0], ids[5], length_m=4.0, time_s=1.0)
+    exp.add_edge(ids[5], ids[0], length_m=3.0, time_s=2.0)
+
+    def shape(g):
+        return [(u, [(v, sorted((k, d.get("length_m"), d.get("time_s"), d.get("a"), d.get("b"), d.get("kind"))
+                                for k, d in (nbrs.items() if isinstance(g, type(exp.graph)) else [(0, nbrs)])))
+                     for v, nbrs in adj.items()]) for u, adj in g.adjacency()]
+
+    built, routing = shape(exp.graph), shape(exp.graph.graph["routing"])
+    feats = {v: exp.features(v).descriptors.copy() for v in ids}
+    exp.close()
+    with VisualExperience.open(tmp_path / "m.sqlite", read_only=True) as again:
+        assert shape(again.graph) == built
+        assert shape(again.graph.graph["routing"]) == routing
+        # the routing edge: the least length of the two parallel edges, and the least time
+        assert again.graph.graph["routing"][ids[2]][ids[3]] == pytest.approx({"length_m": 0.2, "time_s": 1.5})
+        assert all(np.array_equal(again.features(v).descriptors, feats[v]) for v in ids)

@@ -66,6 +66,8 @@ def test_a_store_with_a_wrong_value_opens_cleanly_or_is_refused_with_store_error
     try:
         with VisualExperience.open(path, read_only=True) as exp:
             assert len(exp) == 3
+            for v in exp.view_ids:  # the local arrays are read when first used: StoreError then, or arrays
+                assert exp.features(v).xy.shape[1:] == (2,) and exp.landmarks(v).ndim == 2
     except StoreError:
         pass
     assert _sha(path) == before
@@ -101,3 +103,47 @@ def test_a_wrong_column_is_named_with_its_view_or_edge(good_store, tmp_path, tab
     con.close()
     with pytest.raises(StoreError, match=says.replace("(", r"\(")):
         VisualExperience.open(path, read_only=True)
+
+
+def test_a_view_lacking_one_of_its_arrays_is_refused_on_opening_and_a_bad_one_when_first_used(good_store, tmp_path):
+    lacking, bad = tmp_path / "lacking.sqlite", tmp_path / "bad.sqlite"
+    for p in (lacking, bad):
+        shutil.copy(good_store, p)
+    con = sqlite3.connect(lacking)
+    con.execute("DELETE FROM view_arrays WHERE view_id=2 AND name='kp_desc'")
+    con.commit()
+    con.close()
+    before = _sha(lacking)
+    with pytest.raises(StoreError, match="view 2 lacks its derived arrays kp_desc"):
+        VisualExperience.open(lacking, read_only=True)
+    assert _sha(lacking) == before
+    con = sqlite3.connect(bad)  # landmark positions of another length than the landmarks
+    con.execute("UPDATE view_arrays SET data=(SELECT data FROM view_arrays WHERE view_id=1 AND name='kp_xy') "
+                "WHERE view_id=3 AND name='landmark_xy'")
+    con.commit()
+    con.close()
+    before = _sha(bad)
+    with VisualExperience.open(bad, read_only=True) as exp:
+        assert len(exp.features(1)) > 0
+        with pytest.raises(StoreError, match="view 3: its arrays disagree in shape"):
+            exp.landmarks(3)
+    assert _sha(bad) == before
+
+
+def test_a_store_without_the_views_index_is_read_as_it_is_and_gains_the_index_when_opened_for_writing(good_store,
+                                                                                                    tmp_path):
+    path = tmp_path / "old.sqlite"
+    shutil.copy(good_store, path)
+    con = sqlite3.connect(path)
+    con.execute("DROP INDEX views_rows")
+    con.commit()
+    con.close()
+    before = _sha(path)
+    with VisualExperience.open(path, read_only=True) as exp:
+        poses = {v: exp.info(v)["odom_pose"].tolist() for v in exp.view_ids}
+    assert _sha(path) == before
+    with VisualExperience.open(path) as exp:
+        assert {v: exp.info(v)["odom_pose"].tolist() for v in exp.view_ids} == poses
+    con = sqlite3.connect(path)
+    assert con.execute("SELECT 1 FROM sqlite_master WHERE name='views_rows'").fetchone() is not None
+    con.close()

@@ -24,10 +24,13 @@ memory of that many views is written (images and derived arrays repeated
 from rendered samples, two views per place, places on a grid 0.5 m apart
 joined to their four neighbours, as an exploration of a large floor would
 join them) and measured: its file size, the time to open it
-(:meth:`VisualExperience.open`, read-only: every value validated, every
-array and the graph loaded), the process's peak memory after opening, and
-planning (:func:`visnav.planning.view_path`, Dijkstra) between random pairs
-of views.
+(:meth:`VisualExperience.open`, read-only: every row of the views and edges
+validated, every whole-image descriptor read and checked, the graph built;
+median and largest of ``open_repeats`` openings), the process's peak memory
+after the first opening, the time to read one view's landmarks and local
+features when they are first asked for (opening leaves them in the store),
+and planning (:func:`visnav.planning.view_path`, Dijkstra) between random
+pairs of views.
 """
 
 from __future__ import annotations
@@ -150,7 +153,8 @@ def _time_indexes(D: np.ndarray, q_images: list, q_cams: list, Cw: np.ndarray, c
     return row, hnsw
 
 
-def _store_scale(n: int, images: list, work: Path, rng: np.random.Generator, plans: int, say) -> dict:
+def _store_scale(n: int, images: list, work: Path, rng: np.random.Generator, plans: int, say,
+                 open_repeats: int = 3) -> dict:
     """Write a memory of ``n`` views (module docs) into ``work`` and time
     opening it and planning on it."""
     from visnav.geometry.camera import intrinsics_from_hfov  # noqa: PLC0415
@@ -181,10 +185,21 @@ def _store_scale(n: int, images: list, work: Path, rng: np.random.Generator, pla
     exp.close()
     build_s = time.perf_counter() - t0
     peak_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    t1 = time.perf_counter()
-    exp = VisualExperience.open(path, read_only=True)
-    open_s = time.perf_counter() - t1
-    peak_after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    opens = []
+    for k in range(open_repeats):
+        if k:
+            exp.close()
+        t1 = time.perf_counter()
+        exp = VisualExperience.open(path, read_only=True)
+        opens.append(time.perf_counter() - t1)
+        if not k:
+            peak_after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    local_ms = []
+    for v in rng.choice(exp.view_ids, min(50, n), replace=False):
+        ts = time.perf_counter()
+        exp.features(int(v))
+        exp.landmarks(int(v))
+        local_ms.append((time.perf_counter() - ts) * 1000)
     times = []
     for _ in range(plans):
         a, b = (int(x) for x in rng.choice(exp.view_ids, 2, replace=False))
@@ -192,11 +207,13 @@ def _store_scale(n: int, images: list, work: Path, rng: np.random.Generator, pla
         view_path(exp.graph, a, b)
         times.append((time.perf_counter() - ts) * 1000)
     row = {"views": len(exp), "edges": exp.graph.number_of_edges(), "file_bytes": path.stat().st_size,
-           "build_s": build_s, "open_s": open_s, "peak_rss_growth_mb_on_open": (peak_after - peak_before) / 1024,
+           "build_s": build_s, "open_s": float(np.median(opens)), "open_s_max": float(np.max(opens)),
+           "open_repeats": len(opens), "peak_rss_growth_mb_on_open": (peak_after - peak_before) / 1024,
+           "local_arrays_first_read_ms_median": float(np.median(local_ms)),
            "planning_ms_median": float(np.median(times)), "planning_ms_max": float(np.max(times))}
     exp.close()
     path.unlink()
-    say(f"store of {n} views: {row['file_bytes'] / 1e6:.0f} MB, opened in {open_s:.2f} s, planning "
+    say(f"store of {n} views: {row['file_bytes'] / 1e6:.0f} MB, opened in {row['open_s']:.2f} s, planning "
         f"{row['planning_ms_median']:.1f} ms median")
     return row
 

@@ -180,9 +180,17 @@ def _bench_memory(m: dict) -> list[Row]:
              if "hybrid_ms_per_query_median" in v else
              f"{v['hnsw']['ms_per_query_median']:.1f} / {v['exact']['ms_per_query_median']:.1f}", "-")
             for n, v in m["sizes"].items()]
-    rows += [(f"a store of {n} views: file, opening, planning (median / max)",
-              f"{st['file_bytes'] / 1e9:.2f} GB, {st['open_s']:.1f} s, {st['planning_ms_median']:.0f} / "
-              f"{st['planning_ms_max']:.0f} ms", "-") for n, st in (m.get("stores") or {}).items()]
+    for n, st in (m.get("stores") or {}).items():
+        if "open_s_max" in st:
+            rows.append((f"a store of {n} views: file, opening (median / max of {st['open_repeats']}), one view's "
+                         f"local arrays read when first used, planning (median / max)",
+                         f"{st['file_bytes'] / 1e9:.2f} GB, {st['open_s']:.2f} / {st['open_s_max']:.2f} s, "
+                         f"{st['local_arrays_first_read_ms_median']:.1f} ms, {st['planning_ms_median']:.0f} / "
+                         f"{st['planning_ms_max']:.0f} ms", "-"))
+        else:
+            rows.append((f"a store of {n} views: file, opening, planning (median / max)",
+                         f"{st['file_bytes'] / 1e9:.2f} GB, {st['open_s']:.1f} s, {st['planning_ms_median']:.0f} / "
+                         f"{st['planning_ms_max']:.0f} ms", "-"))
     return rows
 
 

@@ -53,6 +53,10 @@ from visnav.vision.features import FeatureConfig, Features
 __all__ = ["METHODS", "HEADING_WEIGHT_M_PER_RAD", "ExperienceConfig", "FloorMap", "VisualExperience", "fit_appearance_models",
            "join_route_graph", "FLOOR_UNKNOWN", "FLOOR_FREE", "FLOOR_OBSTACLE"]
 
+#: the arrays derived from each view: landmarks and local features (read when first used), whole-image descriptor
+_LOCAL_ARRAYS = ("landmarks", "landmark_xy", "kp_xy", "kp_desc")
+_ARRAYS = (*_LOCAL_ARRAYS, "global")
+
 #: the cell states of a :class:`FloorMap`
 FLOOR_UNKNOWN, FLOOR_FREE, FLOOR_OBSTACLE = 0, 1, 2
 #: the model name a floor map is stored under
@@ -296,7 +300,11 @@ class VisualExperience:
 
     @classmethod
     def open(cls, path: str | os.PathLike, *, read_only: bool = False) -> "VisualExperience":
-        """Open a store and load views, derived arrays, graph and models.
+        """Open a store and load views, whole-image descriptors, graph and
+        models. Each view's landmarks and local features are read when first
+        asked for (:meth:`features`, :meth:`landmarks`); one that is damaged or
+        inconsistent is a :class:`~visnav.errors.StoreError` then, and the
+        store stays as it is.
 
         Views stored without derived arrays (a plain image database) get them
         computed, and written on opening unless ``read_only``, in which case
@@ -322,19 +330,23 @@ class VisualExperience:
         return exp
 
     def _load(self) -> None:
-        stored = self.db.arrays_by_name()  # one scan of the arrays table, not one a name
-        arrays = {name: stored.get(name, {}) for name in ("landmarks", "landmark_xy", "kp_xy", "kp_desc", "global")}
-        self._odometry = stored.get("odometry_pose", {})
+        # the whole-image descriptors (the retrieval index is built from all of them) and the odometry poses are
+        # read now; a view's landmarks and local features when first asked for (_load_local): at 20 000 views
+        # they are 1.5 GB that planning and most of localization never touch
+        stored = self.db.arrays_of(("global", "odometry_pose"))
+        incomplete = self.db.views_lacking_arrays(_ARRAYS)
+        self._odometry = stored["odometry_pose"]
         self._poses_source = self.db.poses_source
         missing = []
         for v in self.db.views_at_open():  # images are decoded only where arrays must be derived
-            if v.id not in arrays["global"]:
+            if v.id not in stored["global"]:
                 missing.append(self.db.view(v.id))
                 continue
-            self._check_arrays(v.id, arrays)
-            self._remember(v, arrays["landmarks"][v.id], arrays["landmark_xy"][v.id],
-                           Features(arrays["kp_xy"][v.id], arrays["kp_desc"][v.id], self._norm()),
-                           arrays["global"][v.id])
+            if v.id in incomplete:
+                lacking = sorted(set(_ARRAYS) - set(self.db.view_arrays(v.id)))
+                raise StoreError(f"{self.db.path}: view {v.id} lacks its derived arrays {', '.join(lacking)}")
+            self._check_global(v.id, stored["global"][v.id])
+            self._remember(v, None, None, None, stored["global"][v.id])
         derived = {v.id: self._derive(v.image) for v in missing}
         if derived and not self.read_only:
             with self.db.transaction():
@@ -342,8 +354,18 @@ class VisualExperience:
                     self.db.put_view_arrays(vid, d)
         for v in missing:
             self._remember_derived(v, derived[v.id])
-        for e in self.db.edges():
-            self._add_graph_edge(e.id, e.a, e.b, e.rel_pose, e.length_m, e.time_s, e.kind, e.info)
+        # the graphs in bulk, as _add_graph_edge would build them edge by edge in id order (the routing graph's
+        # pairs in the order they first occur, with the least length and time of their parallel edges)
+        edges = self.db.edges()
+        self.graph.add_edges_from((e.a, e.b, e.id, {"a": e.a, "b": e.b, "rel_pose": np.asarray(e.rel_pose, float),
+                                                    "length_m": float(e.length_m), "time_s": float(e.time_s),
+                                                    "kind": e.kind, "info": e.info}) for e in edges)
+        pairs: dict[tuple[int, int], list[float]] = {}
+        for e in edges:
+            key = (e.a, e.b) if (e.b, e.a) not in pairs else (e.b, e.a)
+            best = pairs.setdefault(key, [math.inf, math.inf])
+            best[0], best[1] = min(best[0], float(e.length_m)), min(best[1], float(e.time_s))
+        self._routing.add_edges_from((a, b, {"length_m": lm, "time_s": ts}) for (a, b), (lm, ts) in pairs.items())
         try:
             for name in ("kpca", "ikpca", "pca"):
                 st = self.db.model(name)
@@ -355,25 +377,38 @@ class VisualExperience:
         except (KeyError, TypeError, ValueError, InvalidInputError) as exc:
             raise StoreError(f"{self.db.path}: a stored model cannot be read ({type(exc).__name__}: {exc})") from None
 
-    def _check_arrays(self, vid: int, arrays: dict) -> None:
-        """The derived arrays of view ``vid`` are all there, numeric, finite
-        where they are measurements, and of shapes that agree (StoreError)."""
+    def _check_global(self, vid: int, g: np.ndarray) -> None:
+        """View ``vid``'s whole-image descriptor is numeric, finite and of the configured length (StoreError)."""
+        dim = self.config.retrieval.descriptor.dim
+        if g.dtype.kind not in "fiu" or g.shape != (dim,) or not np.isfinite(g).all():
+            raise StoreError(f"{self.db.path}: view {vid}: its descriptor is not {dim} finite numbers "
+                             f"({g.dtype} {g.shape})")
+
+    def _load_local(self, vid: int) -> None:
+        """Read view ``vid``'s landmarks and local features from the store
+        and check them: all there, numeric, finite where they are
+        measurements, of shapes that agree (StoreError otherwise, the store
+        unchanged)."""
         where = f"{self.db.path}: view {vid}"
-        got = {k: arrays[k].get(vid) for k in ("landmarks", "landmark_xy", "kp_xy", "kp_desc", "global")}
-        missing = [k for k, a in got.items() if a is None]
+        try:
+            got = {k: a for k, a in self.db.view_arrays(vid).items() if k in _LOCAL_ARRAYS}
+        except sqlite3.DatabaseError as exc:  # a damaged page met only now (see open)
+            raise StoreError(f"{self.db.path} is corrupt: {' '.join(str(exc).split())[:300]}") from None
+        missing = [k for k in _LOCAL_ARRAYS if k not in got]
         if missing:
             raise StoreError(f"{where} lacks its derived arrays {', '.join(missing)}")
         for k, a in got.items():
             if a.dtype.kind not in "fiu":
                 raise StoreError(f"{where}: array {k!r} is of dtype {a.dtype}, not numbers")
-        lm, lxy, kxy, kd, g = (got[k] for k in ("landmarks", "landmark_xy", "kp_xy", "kp_desc", "global"))
-        dim = self.config.retrieval.descriptor.dim
+        lm, lxy, kxy, kd = (got[k] for k in _LOCAL_ARRAYS)
         if lm.ndim != 2 or lxy.shape != (len(lm), 2) or kxy.ndim != 2 or kxy.shape[1:] != (2,) or \
-                kd.ndim != 2 or len(kd) != len(kxy) or g.shape != (dim,):
+                kd.ndim != 2 or len(kd) != len(kxy):
             raise StoreError(f"{where}: its arrays disagree in shape (landmarks {lm.shape}, landmark_xy {lxy.shape}, "
-                             f"kp_xy {kxy.shape}, kp_desc {kd.shape}, global {g.shape}; the descriptor has {dim})")
-        if not (np.isfinite(g).all() and np.isfinite(lm).all() and np.isfinite(kxy).all()):
-            raise StoreError(f"{where}: its descriptor, landmarks or keypoints are not finite")
+                             f"kp_xy {kxy.shape}, kp_desc {kd.shape})")
+        if not (np.isfinite(lm).all() and np.isfinite(kxy).all()):
+            raise StoreError(f"{where}: its landmarks or keypoints are not finite")
+        self._landmarks[vid], self._landmark_xy[vid] = lm, lxy
+        self._features[vid] = Features(kxy, kd, self._norm())
 
     def close(self) -> None:
         self.db.close()
@@ -416,9 +451,13 @@ class VisualExperience:
             self._ids.append(v.id)
         self._views[v.id] = {"odom_pose": v.odom_pose, "pan_rad": v.pan_rad, "tilt_rad": v.tilt_rad,
                              "place": v.place, "facing": v.facing, "timestamp_s": v.timestamp_s}
-        self._landmarks[v.id] = landmarks
-        self._landmark_xy[v.id] = landmark_xy
-        self._features[v.id] = feats
+        if feats is None:  # read from the store when first used (_load_local)
+            for cache in (self._landmarks, self._landmark_xy, self._features):
+                cache.pop(v.id, None)
+        else:
+            self._landmarks[v.id] = landmarks
+            self._landmark_xy[v.id] = landmark_xy
+            self._features[v.id] = feats
         self._descriptors[v.id] = desc
         self.graph.add_node(v.id, place=v.place, facing=v.facing, odom_pose=tuple(map(float, v.odom_pose)))
         self._routing.add_node(v.id)
@@ -591,11 +630,15 @@ class VisualExperience:
         """The view's stored local features (pixels of the image upscaled to
         ``retrieval.min_width``, see :func:`~visnav.appearance.retrieval.local_features`)."""
         self._known(view_id)
+        if view_id not in self._features:
+            self._load_local(view_id)
         return self._features[view_id]
 
     def landmarks(self, view_id: int) -> np.ndarray:
         """The view's landmark vectors, shape (n_landmarks, patch**2) (Sect. 2.3.2)."""
         self._known(view_id)
+        if view_id not in self._landmarks:
+            self._load_local(view_id)
         return self._landmarks[view_id]
 
     def descriptors(self, view_ids: Iterable[int]) -> np.ndarray:
@@ -769,7 +812,7 @@ class VisualExperience:
             raise LocalizationError("the memory is empty: nothing to build an index from")
         fitted = fit_appearance_models(self, models) if models else {}
         hybrid = HybridRetrieval.from_parts(self.config.retrieval, np.stack([self._descriptors[i] for i in self._ids]),
-                                            [self._features[i] for i in self._ids])
+                                            [self.features(i) for i in self._ids])
         vocab = hybrid.vocabulary_ if hybrid.words_ is not None else None
         with self.db.transaction():
             for name, m in fitted.items():

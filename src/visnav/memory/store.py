@@ -20,12 +20,17 @@ the middle of a write leaves the previous content; a file that is not a
 visnav store, is corrupt or has another schema version raises
 :class:`~visnav.errors.StoreError` and is never written to.
 
-Opening reads every row of the views, edges and arrays tables (a memory
-loads them all), which walks their pages, so a damaged page there is a
-StoreError at opening; SQLite's whole-file check (``PRAGMA quick_check``)
-is not run then, since it reads every byte of the file again (0.5 s for a
-store of 5000 views, 1.2 GB). :meth:`ImageDatabase.check` runs the full
-``integrity_check`` and decodes every image.
+Opening reads every row of the views and edges tables and the arrays a
+memory loads at once (the whole-image descriptors), which walks their
+pages, so a damaged page there is a StoreError at opening; a view's other
+arrays (landmarks, local features) and its image are read when first used,
+and damage there is a StoreError then. The views' columns other than the
+image are read through an index of their own (``views_rows``), which a
+store written before it gains when opened for writing. SQLite's whole-file
+check (``PRAGMA quick_check``) is not run at opening, since it reads every
+byte of the file again (0.5 s for a store of 5000 views, 1.2 GB).
+:meth:`ImageDatabase.check` runs the full ``integrity_check`` and decodes
+every image.
 """
 
 from __future__ import annotations
@@ -68,6 +73,7 @@ CREATE TABLE views (
     facing TEXT NOT NULL
 );
 CREATE INDEX views_place ON views(place);
+CREATE INDEX views_rows ON views(id, x, y, theta, pan, tilt, timestamp, place, facing);
 CREATE TABLE view_arrays (
     view_id INTEGER NOT NULL REFERENCES views(id) ON DELETE CASCADE,
     name TEXT NOT NULL,
@@ -103,10 +109,11 @@ CREATE TABLE model_arrays (
 """
 
 #: what a schema-2 store lacks: the statements that make it a schema-3 one
-#: the SQL type name of each Python value SQLite returns
-_SQL_TYPE = {int: "integer", float: "real", str: "text", bytes: "blob", type(None): "null"}
-
 _MIGRATE_2_TO_3 = [stmt for stmt in _SCHEMA.split(";") if "CREATE TABLE view_stats" in stmt]
+#: the views' columns other than the image, in an index of their own: reading them then does not walk each image's
+#: overflow pages (a store of 20 000 views: 0.04 s instead of 0.95). Stores written before it gain it when opened
+#: for writing; opened read-only they are read as they are, by the table
+_VIEWS_INDEX = next(stmt for stmt in _SCHEMA.split(";") if "views_rows" in stmt)
 
 #: the counters of ``view_stats`` and the origins a view may have
 VIEW_COUNTERS = ("retrieved", "confirmed", "failed")
@@ -153,10 +160,13 @@ _NPY_MAGIC = b"\x93NUMPY\x01\x00"  # format 1.0: a 2-byte header length follows
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
-def array_from_bytes(data: bytes) -> np.ndarray:
+def array_from_bytes(data: bytes, *, copy: bool = True) -> np.ndarray:
     """Inverse of :func:`array_to_bytes`; never unpickles. StoreError for
     anything that is not a plain ``.npy`` array. A header seen before is not
-    parsed again (the data must then fill exactly the shape it names)."""
+    parsed again (the data must then fill exactly the shape it names); such
+    an array is, with ``copy=False``, a read-only view of ``data`` (no second
+    allocation, which for a large memory's descriptors is most of their
+    reading time)."""
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise StoreError(f"stored array is a {type(data).__name__}, not .npy bytes")
     raw = bytes(data)
@@ -167,7 +177,8 @@ def array_from_bytes(data: bytes) -> np.ndarray:
             _, dtype, shape, fortran = known
             if len(raw) - end != dtype.itemsize * math.prod(shape):
                 raise StoreError(f"stored array holds {len(raw) - end} bytes, not the {shape} {dtype} its header names")
-            return np.frombuffer(raw, dtype, offset=end).reshape(shape, order="F" if fortran else "C").copy()
+            arr = np.frombuffer(raw, dtype, offset=end).reshape(shape, order="F" if fortran else "C")
+            return arr.copy() if copy else arr
     try:
         arr = np.load(io.BytesIO(raw), allow_pickle=False)
     except (ValueError, OSError, EOFError) as exc:
@@ -238,6 +249,7 @@ class ImageDatabase:
         self._depth = 0
         #: the views' rows (no images) as read and checked by :meth:`open`; dropped at the first write
         self._views_at_open: list[StoredView] | None = None
+        self._edges_at_open: list[StoredEdge] | None = None  # the same for the edges
         conn.execute("PRAGMA foreign_keys=ON")
 
     @contextlib.contextmanager
@@ -257,7 +269,7 @@ class ImageDatabase:
         except sqlite3.OperationalError as exc:  # another process holds the write lock beyond the busy timeout
             raise StoreError(f"{self.path} is being written by another process ({exc}); wait for it to finish, "
                              f"or work on a copy") from None
-        self._views_at_open = None
+        self._views_at_open = self._edges_at_open = None
         self._depth = 1
         try:
             yield self
@@ -345,6 +357,9 @@ class ImageDatabase:
             db._validate(rows)
             if db.schema_version < SCHEMA_VERSION and not read_only:
                 db._migrate()
+            if not read_only and not db._has_index("views_rows"):
+                with db.transaction():
+                    db._conn.execute(_VIEWS_INDEX)
         except sqlite3.DatabaseError as exc:  # a damaged page met while reading: see the module docs
             conn.close()
             raise StoreError(f"{p} is corrupt: {' '.join(str(exc).split())[:300]}") from None
@@ -352,6 +367,9 @@ class ImageDatabase:
             conn.close()
             raise
         return db
+
+    def _has_index(self, name: str) -> bool:
+        return self._conn.execute("SELECT 1 FROM sqlite_master WHERE type='index' AND name=?", (name,)).fetchone() is not None
 
     def _migrate(self) -> None:
         """Bring a schema-2 store to schema 3 in one transaction (all of it, or nothing)."""
@@ -368,6 +386,22 @@ class ImageDatabase:
     _EDGE_COLUMNS = {"a": ("integer",), "b": ("integer",), "dx": ("real", "integer"), "dy": ("real", "integer"),
                      "dtheta": ("real", "integer"), "length_m": ("real", "integer"), "time_s": ("real", "integer"),
                      "kind": ("text",), "info": ("text",)}
+
+    def _first_bad_row(self, table: str, columns: dict, what: str) -> None:
+        """StoreError naming the first row of ``table`` with a value of
+        ``columns`` ({column: allowed SQL types}) of another type, or a real
+        beyond 1e12 in size (the check runs in SQLite, over the index where
+        one covers the columns)."""
+        bad_of = [f"typeof({col}) NOT IN ({', '.join(repr(t) for t in types)}) "
+                  f"OR (typeof({col}) = 'real' AND abs({col}) > 1e12)" for col, types in columns.items()]
+        row = self._conn.execute(f"SELECT id, {', '.join(f'({c})' for c in bad_of)}, "
+                                 f"{', '.join(f'typeof({col})' for col in columns)} "
+                                 f"FROM {table} WHERE {' OR '.join(f'({c})' for c in bad_of)} LIMIT 1").fetchone()
+        if row is not None:
+            failed = next(k for k in range(len(bad_of)) if row[1 + k])
+            col = list(columns)[failed]
+            raise StoreError(f"{self.path}: {what} {row[0]} has a {col} of type {row[1 + len(bad_of) + failed]} "
+                             f"or out of range (expected {' or '.join(columns[col])})")
 
     def _validate(self, meta: dict) -> None:
         """Check what :meth:`open` will hand out: the meta values (JSON of the
@@ -397,54 +431,45 @@ class ImageDatabase:
         if not ok:
             raise StoreError(f"{where}: meta 'intrinsics' {d} is not a camera's (sizes 1-100000 px, focal lengths > 0)")
         self._metadata = json.loads(meta["metadata"])
-        # the views table is read once, here, and its rows kept for the memory's loading (views_at_open): a
-        # view's columns after its image lie on the image's overflow pages, so each scan of the table reads
-        # every image's pages (0.2-0.3 s a scan at 5000 views)
-        columns = self._VIEW_COLUMNS
-        kept = []
-        for row in self._conn.execute("SELECT id, typeof(image_png), x, y, theta, pan, tilt, timestamp, place, facing "
-                                      "FROM views ORDER BY id"):
-            vid, values = row[0], (None, *row[2:])
-            kinds = (row[1], *(_SQL_TYPE.get(type(v), "blob") for v in row[2:]))
-            for (col, allowed), kind, value in zip(columns.items(), kinds, values):
-                if kind not in allowed or (kind == "real" and not abs(value) <= 1e12):
-                    raise StoreError(f"{where}: view {vid} has a {col} of type {kind} or out of range "
-                                     f"(expected {' or '.join(allowed)})")
-            x, y, th, pan, tilt, ts, place, facing = row[2:]
-            if facing not in ("front", "rear", "side"):
-                raise StoreError(f"{where}: view {vid} faces {facing!r} (expected front, rear or side)")
-            kept.append(StoredView(int(vid), None, np.array([x, y, th], float), float(pan), float(tilt), float(ts),
-                                   int(place), facing))
-        columns = self._EDGE_COLUMNS
-        bad_of = [f"typeof({col}) NOT IN ({', '.join(repr(t) for t in types)}) "
-                  f"OR (typeof({col}) = 'real' AND abs({col}) > 1e12)" for col, types in columns.items()]
-        row = self._conn.execute(f"SELECT id, {', '.join(f'({c})' for c in bad_of)}, "
-                                 f"{', '.join(f'typeof({col})' for col in columns)} "
-                                 f"FROM edges WHERE {' OR '.join(f'({c})' for c in bad_of)} LIMIT 1").fetchone()
-        if row is not None:
-            failed = next(k for k in range(len(bad_of)) if row[1 + k])
-            col = list(columns)[failed]
-            raise StoreError(f"{where}: edge {row[0]} has a {col} of type {row[1 + len(bad_of) + failed]} "
-                             f"or out of range (expected {' or '.join(columns[col])})")
+        # the views' rows are read once, here, and kept for the memory's loading (views_at_open); through the
+        # covering index views_rows where the store has it (a view's columns after its image lie on the image's
+        # overflow pages: a scan of the table reads every image's pages). The image's type is checked below
+        columns = {k: v for k, v in self._VIEW_COLUMNS.items() if k != "image_png"}
+        self._first_bad_row("views", columns, "view")
+        bad = self._conn.execute("SELECT id, facing FROM views WHERE facing NOT IN ('front', 'rear', 'side') LIMIT 1").fetchone()
+        if bad is not None:
+            raise StoreError(f"{where}: view {bad[0]} faces {bad[1]!r} (expected front, rear or side)")
+        kept = [StoredView(int(vid), None, np.array([x, y, th], float), float(pan), float(tilt), float(ts), int(place),
+                           facing)
+                for vid, x, y, th, pan, tilt, ts, place, facing in self._conn.execute(
+                    "SELECT id, x, y, theta, pan, tilt, timestamp, place, facing FROM views ORDER BY id")]
+        self._first_bad_row("edges", self._EDGE_COLUMNS, "edge")
         # each image's PNG header (its first 24 bytes: signature and IHDR size), not the whole image: decoding
         # every image made opening a large store slow; a PNG damaged further in is a StoreError when it is read.
         # Read through a blob handle, which touches the image's first page only (substr() reads the whole value)
         K = self._intrinsics
         for vid in (v.id for v in kept):
-            with self._conn.blobopen("views", "image_png", vid, readonly=True) as blob:
-                head = blob.read(24)
+            try:
+                with self._conn.blobopen("views", "image_png", vid, readonly=True) as blob:
+                    head = blob.read(24)
+            except sqlite3.OperationalError as exc:  # the value is not a blob (SQLite: "cannot open value of type")
+                raise StoreError(f"{where}: view {vid}'s image is not a PNG ({exc})") from None
             if len(head) < 24 or head[:8] != _PNG_SIGNATURE or head[12:16] != b"IHDR":
                 raise StoreError(f"{where}: view {vid}'s image is not a PNG")
             w, h = int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
             if (w, h) != (K.width, K.height):
                 raise StoreError(f"{where}: view {vid}'s image is {w} x {h} px, not the camera's {K.width} x {K.height}")
-        for eid, info in self._conn.execute("SELECT id, info FROM edges"):
+        edges = []
+        for i, a, b, dx, dy, dt, length, t, kind, info in self._conn.execute(
+                "SELECT id, a, b, dx, dy, dtheta, length_m, time_s, kind, info FROM edges ORDER BY id"):
             try:
-                if not isinstance(json.loads(info), dict):
+                parsed = json.loads(info)
+                if not isinstance(parsed, dict):
                     raise ValueError("not an object")
             except ValueError as exc:
-                raise StoreError(f"{where}: edge {eid}'s info is not a JSON object ({exc})") from None
-        self._views_at_open = kept
+                raise StoreError(f"{where}: edge {i}'s info is not a JSON object ({exc})") from None
+            edges.append(StoredEdge(int(i), int(a), int(b), np.array([dx, dy, dt]), length, t, kind, parsed))
+        self._views_at_open, self._edges_at_open = kept, edges
 
     def close(self) -> None:
         """Close the store; a writer first folds the write-ahead log into the
@@ -610,6 +635,26 @@ class ImageDatabase:
             out.setdefault(str(name), {})[int(v)] = array_from_bytes(d)
         return out
 
+    def arrays_of(self, names) -> dict[str, dict[int, np.ndarray]]:
+        """As :meth:`arrays_by_name`, for the arrays named ``names`` only
+        (the others' bytes are not read); the arrays are read-only."""
+        names = [str(n) for n in names]
+        out: dict[str, dict[int, np.ndarray]] = {n: {} for n in names}
+        marks = ", ".join("?" * len(names))
+        for v, name, d in self._conn.execute(f"SELECT view_id, name, data FROM view_arrays WHERE name IN ({marks})",
+                                             names):
+            out[str(name)][int(v)] = array_from_bytes(d, copy=False)
+        return out
+
+    def views_lacking_arrays(self, names) -> dict[int, int]:
+        """``{view_id: how many of the arrays named names it has}`` for the
+        views that have some of them but not all, from the table's index (no
+        array is read)."""
+        names = [str(n) for n in names]
+        rows = self._conn.execute(f"SELECT view_id, count(*) FROM view_arrays WHERE name IN ({', '.join('?' * len(names))}) "
+                                  f"GROUP BY view_id HAVING count(*) < ?", (*names, len(names)))
+        return {int(v): int(n) for v, n in rows}
+
     def arrays_named(self, name: str) -> dict[int, np.ndarray]:
         """``{view_id: array}`` of one named array over all views."""
         rows = self._conn.execute("SELECT view_id, data FROM view_arrays WHERE name=? ORDER BY view_id", (name,))
@@ -659,6 +704,10 @@ class ImageDatabase:
                 raise InvalidInputError(f"no edge {edge_id} in {self.path}")
 
     def edges(self) -> list[StoredEdge]:
+        """Every edge, in id order (as read and checked by :meth:`open` if
+        nothing was written since)."""
+        if self._edges_at_open is not None:
+            return list(self._edges_at_open)
         rows = self._conn.execute("SELECT id, a, b, dx, dy, dtheta, length_m, time_s, kind, info FROM edges ORDER BY id")
         return [StoredEdge(int(i), int(a), int(b), np.array([dx, dy, dt]), lm, ts, k, json.loads(inf))
                 for i, a, b, dx, dy, dt, lm, ts, k, inf in rows]
