@@ -84,10 +84,12 @@ class MyRobot:
         self._integrate()
         self._pose = np.zeros(3)
 
-    def drive(self, v: float, omega: float, duration: float, *, stop_on_bump: bool = True) -> DriveReport:
+    def drive(self, v: float, omega: float, duration: float, *, stop_on_bump: bool = True,
+              stop: bool = True) -> DriveReport:
         v = float(np.clip(v, -self.max_speed[0], self.max_speed[0]))
         omega = float(np.clip(omega, -self.max_speed[1], self.max_speed[1]))
         half = omega * self.hw.WHEEL_BASE_M / 2
+        # (this hardware's wheels stop the moment a command ends, so ``stop`` changes nothing here)
         steps = max(1, round(duration / 0.02))  # read the encoders at 50 Hz while driving
         for _ in range(steps):
             self.hw.set_wheel_speeds(v - half, v + half, duration / steps)

@@ -26,6 +26,7 @@ class StubRobot:
         self.t = 0.0
         self.echoes = {}  # bearing (rad) -> range (m) from the base origin
         self.pan = 0.0
+        self.commands = []  # (v, omega, keyword arguments beyond stop_on_bump) of every drive command
 
     def capture(self):
         return Frame(np.zeros((240, 320, 3), np.uint8), self.t, self.pose.copy(), self.pan, math.radians(15))
@@ -45,7 +46,8 @@ class StubRobot:
         ranges = tuple(self.echoes.get(b) for b in bearings)
         return SonarReading(ranges[0], 4.0, ranges, bearings, ((0.0, 0.0), (0.0, 0.0)))
 
-    def drive(self, v, omega, duration, *, stop_on_bump=True):
+    def drive(self, v, omega, duration, *, stop_on_bump=True, **kw):
+        self.commands.append((v, omega, kw))
         self.pose[0] += v * duration * math.cos(self.pose[2])
         self.pose[1] += v * duration * math.sin(self.pose[2])
         self.t += duration
@@ -248,3 +250,19 @@ def test_online_correction_moves_the_map_and_the_robot_with_the_corrected_poses(
             ex._apply(ex._used[v], kind, data)
     assert np.array_equal(fresh.free_ev, ex.map.free_ev) and np.array_equal(fresh.occ_ev, ex.map.occ_ev)
     assert np.allclose(ex._pose(), compose(ex._closer.C, robot.odometry()))
+
+
+def test_continuous_driving_keeps_the_wheels_turning_along_a_leg_and_brakes_at_its_end():
+    for continuous in (False, True):
+        robot, exp = StubRobot(), RecordingExperience()
+        cfg = ExplorerConfig(continuous_drive=continuous, waystation_spacing_m=0.0)
+        ex = _Explorer(robot, exp, lambda img: np.ones(img.shape[:2], bool), cfg, None)
+        ex._localizer = NoFloorLocalizer()
+        assert ex._drive_path(np.array([[0.0, 0.0], [1.5, 0.0]])) == "reached"
+        moving = [c for c in robot.commands if c[0] or c[1]]
+        assert len(moving) > 10
+        if not continuous:  # a robot whose drive() knows no ``stop`` still works: it is never passed
+            assert all(kw == {} for _, _, kw in robot.commands)
+        else:
+            assert all(kw == {"stop": False} for _, _, kw in moving)
+            assert robot.commands[-1] == (0.0, 0.0, {})  # the leg ends with the robot braked

@@ -204,3 +204,29 @@ def test_bumper_and_stop_on_bump(gl_backend):
 
 def test_blocking_height_is_above_the_robot():
     assert BLOCKING_HEIGHT > RobotConfig().height_m
+
+
+def test_commands_that_keep_the_wheels_turning_drive_with_less_slip_than_braking_after_each(gl_backend):
+    """The same arc as 60 commands of 0.2 s, braking after each (the default)
+    and keeping the wheels turning (``stop=False``): without the brakes the
+    odometry's heading stays within 2 deg of the truth, and braking after every
+    command makes it several times worse (the wheels slip at every stop and
+    start); the robot moves on after a ``stop=False`` call and stands after a
+    default one."""
+    errs = {}
+    for stop in (True, False):
+        world = SimWorld("office", 16, rendering=False)
+        world.place_robot((23.0, 3.5, 0.0), 0.0)
+        oracle, bot = Oracle(world), SimRobot(world, 1)
+        p0 = oracle.robot_pose()
+        for _ in range(60):
+            bot.drive(0.2, 0.4, 0.2, stop=stop)
+        before = oracle.robot_pose()
+        bot.world.step(50)
+        rolled = float(np.hypot(*(oracle.robot_pose()[:2] - before[:2])))
+        assert (rolled > 0.01) == (not stop)
+        bot.drive(0.0, 0.0, 0.0)
+        p1, q = oracle.robot_pose(), bot.odometry()
+        errs[stop] = abs(math.degrees(math.remainder((p1[2] - p0[2]) - q[2], 2 * math.pi)))
+        world.close()
+    assert errs[False] < 2.0 and errs[True] > 3 * errs[False], errs

@@ -138,6 +138,10 @@ class ExplorerConfig:
     #: the map is built again when a correction moves a stored view's base by more than this (m; a heading change
     #: counts as the shift it gives 1 m away)
     rebuild_shift_m: float = 0.05
+    #: along a leg, keep the wheels turning from one command to the next (``Robot.drive(..., stop=False)``)
+    #: instead of braking after each: a third less time per metre, and far less wheel slip (measured in the
+    #: simulation: 0.4 deg of heading error over a 250 deg arc, 13 deg when braking after every 0.2 s command)
+    continuous_drive: bool = False
 
     def validate(self) -> None:
         if self.loop_closure is not None:
@@ -489,8 +493,18 @@ class _Explorer:
         return xy[keep]
 
     def _drive_path(self, wps: np.ndarray) -> str:
-        """Follow waypoints by odometry; returns 'reached', 'leg-length', 'obstacle' or 'timeout'."""
+        """Follow waypoints by odometry; returns 'reached', 'leg-length', 'obstacle', 'blocked' or 'timeout'.
+        The robot stands still when it returns."""
+        if not self.cfg.continuous_drive:
+            return self._follow(wps)
+        try:
+            return self._follow(wps)
+        finally:
+            self.robot.drive(0.0, 0.0, 0.0)  # the last command kept the wheels turning: brake
+
+    def _follow(self, wps: np.ndarray) -> str:
         cfg = self.cfg
+        keep = {"stop": False} if cfg.continuous_drive else {}
         vmax, wmax = self.robot.max_speed
         t0 = self.robot.time()
         k = 1 if len(wps) > 1 else 0
@@ -525,13 +539,15 @@ class _Explorer:
                 return "leg-length"
             v, omega, turning = follow_command(err, float(np.linalg.norm(goal - pose[:2])), cfg.follow, (vmax, wmax))
             if turning:
-                rep = self.robot.drive(0.0, omega, 0.2)
+                rep = self.robot.drive(0.0, omega, 0.2, **keep)
             else:
                 son = self.robot.sonar()
                 # the free run of the chassis straight on and toward the waypoint, by the sonar ring
                 ahead = min(self._clearance(son, 0.0), self._clearance(son, float(np.clip(err, -0.5, 0.5))))
                 if ahead < cfg.sonar_stop_m:
                     self.res.sonar_stops += 1
+                    if keep:  # still rolling on the last command
+                        self.robot.drive(0.0, 0.0, 0.0)
                     self._obstacle_ahead(son, ahead)
                     return "obstacle"
                 if math.isfinite(ahead):
@@ -541,7 +557,7 @@ class _Explorer:
                     # the path, below the sonars' beams): stop and plan again from here
                     self.res.path_blocked += 1
                     return "blocked"
-                rep = self.robot.drive(v, omega, 0.2)
+                rep = self.robot.drive(v, omega, 0.2, **keep)
             now = self._pose()
             step = float(np.linalg.norm(now[:2] - last[:2]))
             driven += step

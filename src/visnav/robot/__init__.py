@@ -227,10 +227,15 @@ class Robot(Protocol):
         """Make the current base pose the origin of frame F."""
         ...
 
-    def drive(self, v: float, omega: float, duration: float, *, stop_on_bump: bool = True) -> DriveReport:
+    def drive(self, v: float, omega: float, duration: float, *, stop_on_bump: bool = True,
+              stop: bool = True) -> DriveReport:
         """Drive with forward speed ``v`` (m/s) and yaw rate ``omega`` (rad/s,
         positive left) for ``duration`` seconds, then stop. Commands beyond
-        :attr:`max_speed` are clipped."""
+        :attr:`max_speed` are clipped. With ``stop=False`` the wheels keep
+        the command when the call returns, until the next one: a controller
+        that sends a command every few tenths of a second then drives
+        without braking between them (braking and speeding up again makes the
+        wheels slip, which odometry cannot see)."""
         ...
 
     def set_pan_tilt(self, pan: float, tilt: float, *, wait: bool = True) -> None:

@@ -252,7 +252,9 @@ class FaultyRobot:
             return replace(reading, range_m=ranges[0], ranges_m=tuple(ranges))
         return replace(reading, range_m=ranges[0])
 
-    def drive(self, v: float, omega: float, duration: float, *, stop_on_bump: bool = True) -> DriveReport:
-        rep = self._r.drive(v, omega, duration, stop_on_bump=stop_on_bump)
+    def drive(self, v: float, omega: float, duration: float, *, stop_on_bump: bool = True,
+              stop: bool = True) -> DriveReport:
+        # ``stop`` passed on only when asked for, so that a robot whose drive() lacks it works as before
+        rep = self._r.drive(v, omega, duration, stop_on_bump=stop_on_bump, **({} if stop else {"stop": False}))
         self._update_odometry_fault()
         return rep

@@ -141,11 +141,15 @@ class SimRobot:
         self._odom = np.zeros(3)
         self._last_ticks = self._ticks()
 
-    def drive(self, v: float, omega: float, duration: float, *, stop_on_bump: bool = True) -> DriveReport:
+    def drive(self, v: float, omega: float, duration: float, *, stop_on_bump: bool = True,
+              stop: bool = True) -> DriveReport:
         """Drive with ``(v, omega)`` for ``duration`` s (see :class:`~visnav.robot.Robot`).
 
         The wheels get ``(v -+ omega * track / 2) / r`` rad/s; the physics runs at
         its own timestep and odometry is integrated every ``control_dt_s``.
+        With ``stop`` (default) the wheels are braked to rest at the end (0.1 s
+        more); without, they keep turning at the commanded speeds until the
+        next command (a bump still stops them).
         """
         for name, val in (("v", v), ("omega", omega), ("duration", duration)):
             if not math.isfinite(float(val)):
@@ -169,6 +173,8 @@ class SimRobot:
                 if stop_on_bump and v > 0:
                     stopped = True
                     break
+        if not stop and not stopped:
+            return DriveReport(self.world.time - t0, v, omega, bumped, stopped)
         self._set_wheels(0.0, 0.0)
         # brake: let the wheels come to rest (the base is light; this takes ~0.1 s)
         for _ in range(5):
