@@ -184,7 +184,7 @@ def test_the_loop_stops_when_only_slivers_were_given_up_on():
     assert res.horizon_retries == 0 and res.reason.startswith("no ")
 
 
-def test_a_robot_near_the_edge_of_its_map_ends_the_run_and_floor_past_the_edge_is_left_out():
+def test_a_robot_near_the_edge_of_a_map_that_may_not_grow_ends_the_run_and_floor_past_the_edge_is_left_out():
     from visnav.exploration.grid import ExplorationMap, MapConfig
 
     m = ExplorationMap(MapConfig(size_m=4.0))
@@ -195,11 +195,37 @@ def test_a_robot_near_the_edge_of_its_map_ends_the_run_and_floor_past_the_edge_i
     assert m.occ_ev.sum() > 0 and m.contains([[1.9, 0.0], [2.1, 0.0]]).tolist() == [True, False]
     robot, exp = StubRobot(), RecordingExperience()
     robot.pose[:] = (6.0, 0.0, 0.0)  # 4 m from the edge of a 20 m map, the margin 4.5 m
-    cfg = ExplorerConfig(map=MapConfig(size_m=20.0), map_edge_m=4.5)
+    cfg = ExplorerConfig(map=MapConfig(size_m=20.0), map_edge_m=4.5, map_grow_m=0.0)
     ex = _Explorer(robot, exp, lambda img: np.ones(img.shape[:2], bool), cfg, None)
     ex._localizer = NoFloorLocalizer()
     res = ex.run()
     assert "edge of its 20 m map" in res.reason and res.legs == 0
+
+
+def test_the_map_grows_where_the_robot_comes_near_its_edge_and_keeps_what_it_holds():
+    from visnav.exploration.grid import ExplorationMap, MapConfig
+
+    m = ExplorationMap(MapConfig(size_m=4.0))
+    K = intrinsics_from_hfov(320, 240, math.radians(60)).K
+    m.integrate_view([0.0, 0.0, 0.0], 0.0, np.ones((240, 320), bool), K, 0.5, math.radians(15))
+    m.mark_obstacle([[1.5, -1.2]])
+    before = m.state()
+    rr, cc = np.nonzero(np.ones_like(before))
+    every_xy = m.center(rr, cc)  # each cell's centre, frame F
+    assert not m.grow([[0.5, 0.0]], 1.0, 2.0)  # 1.5 m from every edge: nothing to do
+    assert m.grow([[1.2, -1.5]], 1.0, 2.0)  # near the +x and -y edges: 2 m more on those two sides
+    assert m.extent_m.tolist() == [6.0, 6.0] and np.allclose(m.origin_xy, [-2.0, -4.0])
+    after = m.state()
+    assert (after == 1).sum() == (before == 1).sum() and (after == 2).sum() == (before == 2).sum()
+    assert (after[m.cell(every_xy)] == before[rr, cc]).all() and (before == 2).any()
+    assert m.grow([[0.0, 9.0]], 1.0, 2.0) and m.contains([[0.0, 9.0]], 1.0)[0]  # as many steps as it takes
+    robot, exp = StubRobot(), RecordingExperience()
+    robot.pose[:] = (6.0, 0.0, 0.0)  # 4 m from the edge of a 20 m map: it grows before the first leg
+    cfg = ExplorerConfig(map=MapConfig(size_m=20.0), map_edge_m=3.5, max_sim_time_s=8.0)
+    ex = _Explorer(robot, exp, lambda img: np.ones(img.shape[:2], bool), cfg, None)
+    ex._localizer = NoFloorLocalizer()
+    res = ex.run()
+    assert "edge" not in res.reason and res.map_extent_m == [30.0, 20.0]
 
 
 class ShiftingCloser:

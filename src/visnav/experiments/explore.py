@@ -218,6 +218,7 @@ def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: 
         "loop_closure": res.loop_closure,
         "map_corrections": res.map_corrections,
         "views_moved_on_map": res.views_moved_on_map,
+        "map_extent_m": res.map_extent_m,
         "pose_error_m": _pose_errors(exp, truth_views, world_from_F),
         "graph": exp.stats(),
         "world": {"layout": cfg.layout, "seed": cfg.seed, "floor_area_m2": world.spec.floor_area_m2,

@@ -21,10 +21,10 @@ The loop (Sect. 3.3) as :func:`explore` runs it on any :class:`~visnav.robot.Rob
    up ``backoff_m``, marks the obstacle and looks again.
 5. A horizon that cannot be reached (no path, a leg that makes no progress,
    repeated obstacles) is blacklisted around its goal; the run ends when no
-   horizon remains, at ``max_sim_time_s``, or when the robot comes within
-   ``map_edge_m`` of the edge of its map (``map.size_m`` square, centred on
-   the start) -- it never spins in place. Floor seen past the edge is left
-   out of the map.
+   horizon remains or at ``max_sim_time_s`` -- it never spins in place. The
+   map is ``map.size_m`` square around the start at first and grows by
+   ``map_grow_m`` on a side the robot comes near (with ``map_grow_m = 0``
+   the run ends near the edge instead, and floor seen past it is left out).
 6. Close the loops: views of one place stored on different visits register
    on their shared floor, and a pose graph over odometry and those
    registrations corrects the stored poses
@@ -129,7 +129,10 @@ class ExplorerConfig:
     guard_max_blocked: float = 0.25
     waystation_spacing_m: float = 0.6
     waystation_min_gap_m: float = 0.35
-    #: the run ends when the robot comes this close to the edge of the map (a floor larger than ``map.size_m``)
+    #: the map (``map.size_m`` square around the start at first) grows by this much on a side when the robot comes
+    #: within ``map_edge_m + max_leg_m`` of that edge; 0 keeps its size, and the run ends when the robot comes
+    #: within ``map_edge_m`` of the edge
+    map_grow_m: float = 10.0
     map_edge_m: float = 3.5
     map: MapConfig = field(default_factory=MapConfig)
     loop_closure: PoseGraphConfig | None = field(default_factory=PoseGraphConfig)
@@ -181,6 +184,7 @@ class ExplorationResult:
     loop_closure: dict = field(default_factory=dict)  # LoopClosureReport.to_dict() when loop closure ran
     map_corrections: int = 0  # times the map was moved to newly corrected poses (online_correction)
     views_moved_on_map: int = 0  # stored views whose share of the map was moved, over all corrections
+    map_extent_m: list = field(default_factory=list)  # the map's size (x, y) at the end, m (it grows, map_grow_m)
 
     def to_dict(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k not in ("odometry_track",)}
@@ -659,7 +663,10 @@ class _Explorer:
                 self.res.reason = "time limit"
                 break
             pose = self._pose()
-            if not self.map.contains(pose[:2], cfg.map_edge_m)[0]:
+            if cfg.map_grow_m > 0:
+                # a whole leg from here stays map_edge_m inside the map, so that what it sees lands on the map
+                self.map.grow(pose[:2], cfg.map_edge_m + cfg.max_leg_m, cfg.map_grow_m)
+            elif not self.map.contains(pose[:2], cfg.map_edge_m)[0]:
                 self.res.reason = (f"the robot reached the edge of its {self.map.config.size_m:.0f} m map "
                                    f"(ExplorerConfig.map.size_m)")
                 break
@@ -717,6 +724,7 @@ class _Explorer:
                 self.res.reason = f"{failures} failed legs in a row"
                 break
         self.res.sim_time_s = self.robot.time() - self.t_start
+        self.res.map_extent_m = [float(v) for v in self.map.extent_m]
         self.res.segment_ms = 1000.0 * self.seg_time / max(self.seg_count, 1)
         return self.res
 
@@ -748,7 +756,7 @@ def explore(robot: Robot, experience: VisualExperience, segment, config: Explore
             progress(f"loop closure: {report.accepted} floor edges, stored poses moved by up to "
                      f"{report.max_shift_m:.2f} m ({report.wall_time_s:.0f} s)")
     m = ex.map
-    experience.put_floor_map(FloorMap(m.state(), (m.origin, m.origin), m.config.resolution_m))
+    experience.put_floor_map(FloorMap(m.state(), tuple(map(float, m.origin_xy)), m.config.resolution_m))
     res.wall_time_s = time.perf_counter() - t0
     return res, ex.map
 

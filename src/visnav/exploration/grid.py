@@ -43,7 +43,8 @@ class MapConfig:
 
 
 class ExplorationMap:
-    """Evidence grid centred on frame F's origin."""
+    """Evidence grid, at first ``size_m`` square centred on frame F's
+    origin; :meth:`grow` extends it where the robot comes near its edge."""
 
     def __init__(self, config: MapConfig | None = None):
         self.config = config or MapConfig()
@@ -51,29 +52,59 @@ class ExplorationMap:
         self.shape = (n, n)
         self.free_ev = np.zeros(self.shape, np.float32)
         self.occ_ev = np.zeros(self.shape, np.float32)
-        self.origin = -self.config.size_m / 2.0  # world coordinate of cell edge 0 (both axes)
+        #: frame-F (x, y) of the corner of cell (0, 0), m
+        self.origin_xy = np.full(2, -self.config.size_m / 2.0)
+
+    @property
+    def extent_m(self) -> np.ndarray:
+        """The grid's size (x, y) in metres."""
+        return np.array([self.shape[1], self.shape[0]], float) * self.config.resolution_m
+
+    def grow(self, xy, margin_m: float, step_m: float) -> bool:
+        """Extend the grid by ``step_m`` (whole cells, unknown) on each side
+        that points ``xy`` (N, 2; frame F) come within ``margin_m`` of,
+        until none does; returns whether it grew. Cells keep their evidence
+        and their frame-F place."""
+        p = np.asarray(xy, float).reshape(-1, 2)
+        res = self.config.resolution_m
+        k = max(1, int(round(step_m / res)))
+        grew = False
+        while True:
+            lo, hi = self.origin_xy, self.origin_xy + self.extent_m
+            add_lo = (p.min(axis=0) - margin_m < lo).astype(int) * k  # cells to add below x, y
+            add_hi = (p.max(axis=0) + margin_m >= hi).astype(int) * k
+            if not (add_lo.any() or add_hi.any()):
+                return grew
+            pad = ((add_lo[1], add_hi[1]), (add_lo[0], add_hi[0]))  # rows are y, columns x
+            self.free_ev = np.pad(self.free_ev, pad)
+            self.occ_ev = np.pad(self.occ_ev, pad)
+            self.shape = self.free_ev.shape
+            self.origin_xy = self.origin_xy - add_lo * res
+            grew = True
 
     # ------------------------------------------------------------ coordinates
     def cell(self, xy) -> tuple[np.ndarray, np.ndarray]:
         """(rows, cols) of points (N, 2) in frame F; raises if any lies off the map."""
         p = np.asarray(xy, float).reshape(-1, 2)
-        c = np.floor((p[:, 0] - self.origin) / self.config.resolution_m).astype(int)
-        r = np.floor((p[:, 1] - self.origin) / self.config.resolution_m).astype(int)
+        c = np.floor((p[:, 0] - self.origin_xy[0]) / self.config.resolution_m).astype(int)
+        r = np.floor((p[:, 1] - self.origin_xy[1]) / self.config.resolution_m).astype(int)
         if (r < 0).any() or (c < 0).any() or (r >= self.shape[0]).any() or (c >= self.shape[1]).any():
-            raise InvalidInputError(f"a point lies outside the {self.config.size_m} m map")
+            w, h = self.extent_m
+            raise InvalidInputError(f"a point lies outside the {w:.1f} x {h:.1f} m map")
         return r, c
 
     def contains(self, xy, margin_m: float = 0.0) -> np.ndarray:
         """Whether points (N, 2) of frame F lie on the map, at least
         ``margin_m`` inside its edge; bool (N,)."""
         p = np.asarray(xy, float).reshape(-1, 2)
-        lo, hi = self.origin + margin_m, self.origin + self.config.size_m - margin_m
+        lo, hi = self.origin_xy + margin_m, self.origin_xy + self.extent_m - margin_m
         return ((p >= lo) & (p < hi)).all(axis=1)
 
     def center(self, r, c) -> np.ndarray:
         """Frame-F (x, y) of cell centres, shape (N, 2)."""
         res = self.config.resolution_m
-        return np.column_stack([self.origin + (np.asarray(c) + 0.5) * res, self.origin + (np.asarray(r) + 0.5) * res])
+        return np.column_stack([self.origin_xy[0] + (np.asarray(c) + 0.5) * res,
+                                self.origin_xy[1] + (np.asarray(r) + 0.5) * res])
 
     # ------------------------------------------------------------ state
     def state(self) -> np.ndarray:
