@@ -37,6 +37,11 @@ def test_explores_a_lab_without_collisions(tmp_path, gl_backend):
     assert s["loop_closure"]["accepted"] > 0 and pe["stored"]["pairs_p90"] < pe["odometry"]["pairs_p90"]
     on_disk = json.loads((tmp_path / "exploration.json").read_text())
     assert set(on_disk) >= {"coverage", "collisions", "stalled", "path_length_m", "sim_time_s", "wall_time_s", "views"}
+    # every leg is logged, and the robot's time is accounted for: looking around, waystations, legs
+    legs = json.loads((tmp_path / "legs.json").read_text())["legs"]
+    assert len(legs) == s["legs"] == sum(s["leg_outcomes"].values())
+    tb = s["time_budget_s"]
+    assert tb["look_around"] > 0 and tb["legs"] > 0 and sum(tb.values()) == pytest.approx(s["sim_time_s"])
     for name in ("map.png", "horizons.png", "frontier_map.png", "truth.json"):
         assert (tmp_path / name).stat().st_size > 500
     with VisualExperience.open(tmp_path / "memory.sqlite") as exp:

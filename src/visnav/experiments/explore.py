@@ -219,6 +219,10 @@ def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: 
         "map_corrections": res.map_corrections,
         "views_moved_on_map": res.views_moved_on_map,
         "map_extent_m": res.map_extent_m,
+        "leg_outcomes": {k: sum(leg["outcome"] == k for leg in res.legs_log)
+                         for k in ("reached", "leg-length", "obstacle", "blocked", "timeout")},
+        "time_budget_s": {"look_around": res.look_around_s, "waystations": res.waystation_s,
+                          "legs": res.sim_time_s - res.look_around_s - res.waystation_s},
         "pose_error_m": _pose_errors(exp, truth_views, world_from_F),
         "graph": exp.stats(),
         "world": {"layout": cfg.layout, "seed": cfg.seed, "floor_area_m2": world.spec.floor_area_m2,
@@ -229,6 +233,7 @@ def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: 
         "versions": versions(),
     }
     write_json(out / "exploration.json", summary)
+    write_json(out / "legs.json", {"frame": "F", "legs": res.legs_log})
     write_json(out / "truth.json", {"frame": "world", "world_from_F": world_from_F.tolist(),
                                     "view_camera_pose": [tv["camera"] for tv in truth_views],
                                     "view_base_pose": [tv["base"] for tv in truth_views],

@@ -185,6 +185,12 @@ class ExplorationResult:
     map_corrections: int = 0  # times the map was moved to newly corrected poses (online_correction)
     views_moved_on_map: int = 0  # stored views whose share of the map was moved, over all corrections
     map_extent_m: list = field(default_factory=list)  # the map's size (x, y) at the end, m (it grows, map_grow_m)
+    #: every leg: robot time at its start (s), goal (x, y; frame F), planned path (m), expected gain (m2),
+    #: horizon cells, outcome ("reached", "leg-length", "obstacle", "blocked", "timeout") and distance moved (m)
+    legs_log: list = field(default_factory=list)
+    #: where the robot's time went (s): looking around at places, stopping at waystations, the rest is legs
+    look_around_s: float = 0.0
+    waystation_s: float = 0.0
 
     def to_dict(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k not in ("odometry_track",)}
@@ -326,6 +332,11 @@ class _Explorer:
         return f, mask
 
     def look_around(self, store: bool) -> None:
+        t0 = self.robot.time()
+        self._look_around(store)
+        self.res.look_around_s += self.robot.time() - t0
+
+    def _look_around(self, store: bool) -> None:
         self._observe("disc", self.robot.odometry()[:2])
         tilt = self.mount.tilt_rad
         views: dict[float, tuple] = {}
@@ -391,6 +402,7 @@ class _Explorer:
 
     def _waystation(self) -> None:
         """Stop, store the front view and, with the head turned, the rear view."""
+        t0 = self.robot.time()
         tilt = self.mount.tilt_rad
         self.robot.drive(0.0, 0.0, 0.1)
         front, _ = self._sense()
@@ -399,6 +411,7 @@ class _Explorer:
         self.robot.set_pan_tilt(0.0, tilt)
         self._store({0.0: front, 180.0: rear})
         self.res.waystations += 1
+        self.res.waystation_s += self.robot.time() - t0
 
     def _route_since_last_place(self, spacing_m: float = 0.3) -> tuple[list, float]:
         """The odometry track driven since the previous place, thinned to a
@@ -694,7 +707,12 @@ class _Explorer:
             t = self._choose(targets)
             wps = self._waypoints(mcp, t["goal"])
             self.res.legs += 1
+            t_leg = self.robot.time()
             outcome = self._drive_path(wps)
+            self.res.legs_log.append({"t_s": t_leg - self.t_start, "goal_xy": [float(v) for v in t["xy"]],
+                                      "path_m": t["path_m"], "gain_m2": t["gain_m2"], "cells": t["cells"],
+                                      "outcome": outcome,
+                                      "moved_m": float(np.linalg.norm(self._pose()[:2] - pose[:2]))})
             if self.say is not None and self.res.legs % 5 == 0:  # what it has done so far, every few legs
                 corrected = (f", map corrected {self.res.map_corrections} times" if self._closer is not None else "")
                 self.say(f"{self.res.legs} legs, {self.place} places, {len(self.exp)} views, "
