@@ -14,7 +14,7 @@ from visnav.robot import CameraMount, DriveReport, Frame, RobotSpec, SonarReadin
 
 
 class StubRobot:
-    """Drives straight lines by dead reckoning; the sonar ring is a fixed
+    """Drives by dead reckoning (a straight step, then the turn); the sonar ring is a fixed
     set of (range, bearing) pairs that a test can change."""
 
     def __init__(self):
@@ -50,6 +50,7 @@ class StubRobot:
         self.commands.append((v, omega, kw))
         self.pose[0] += v * duration * math.cos(self.pose[2])
         self.pose[1] += v * duration * math.sin(self.pose[2])
+        self.pose[2] += omega * duration
         self.t += duration
         for b in list(self.echoes):  # the echoes keep their place in the world while the robot moves
             self.echoes[b] -= v * duration * math.cos(b)
@@ -292,3 +293,32 @@ def test_continuous_driving_keeps_the_wheels_turning_along_a_leg_and_brakes_at_i
         else:
             assert all(kw == {"stop": False} for _, _, kw in moving)
             assert robot.commands[-1] == (0.0, 0.0, {})  # the leg ends with the robot braked
+
+
+def test_visible_unknown_floor_stops_at_mapped_walls():
+    from visnav.exploration.grid import FREE, OBSTACLE, ExplorationMap, MapConfig
+
+    m = ExplorationMap(MapConfig(size_m=10.0))
+    r, c = m.cell([[0.0, 0.0]])
+    # a corridor 1 m wide along x, seen free, between mapped walls; unknown floor beyond its ends and walls
+    m.free_ev[r[0] - 10:r[0] + 10, c[0] - 60:c[0] + 60] = 1.0
+    m.occ_ev[r[0] + 10, :] = m.occ_ev[r[0] - 11, :] = 5.0
+    s = m.state()
+    assert s[r[0], c[0]] == FREE and s[r[0] + 10, c[0]] == OBSTACLE
+    inside = m.visible_unknown_m2([0.0, 0.0], 3.0)
+    assert inside == 0.0  # the walls hide the unknown beyond them, the corridor runs 3 m each way
+    near_end = m.visible_unknown_m2([2.0, 0.0], 3.0)  # 1 m from the corridor's end: unknown floor there
+    assert 0.3 < near_end < 1.0 * 3.0
+    m.occ_ev[:] = 0.0  # no walls: the unknown all around counts
+    assert m.visible_unknown_m2([0.0, 0.0], 3.0) > 5 * near_end
+
+
+def test_a_leg_cut_short_in_mapped_floor_goes_on_without_a_look_around():
+    robot, exp = StubRobot(), RecordingExperience()
+    cfg = ExplorerConfig(transit_unknown_m2=0.5, max_sim_time_s=60.0, max_leg_m=0.5, waystation_spacing_m=0.0)
+    ex = _Explorer(robot, exp, lambda img: np.ones(img.shape[:2], bool), cfg, None)
+    ex._localizer = NoFloorLocalizer()
+    ex.map.visible_unknown_m2 = lambda xy, rng: 0.0  # everything around is mapped
+    res = ex.run()
+    cut = sum(leg["outcome"] == "leg-length" for leg in res.legs_log)
+    assert cut > 0 and res.looks_skipped == cut and res.places == 1  # only the start's look-around stored views

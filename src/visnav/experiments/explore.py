@@ -221,6 +221,7 @@ def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: 
         "map_extent_m": res.map_extent_m,
         "leg_outcomes": {k: sum(leg["outcome"] == k for leg in res.legs_log)
                          for k in ("reached", "leg-length", "obstacle", "blocked", "timeout")},
+        "look_arounds_skipped": res.looks_skipped,
         "time_budget_s": {"look_around": res.look_around_s, "waystations": res.waystation_s,
                           "legs": res.sim_time_s - res.look_around_s - res.waystation_s},
         "pose_error_m": _pose_errors(exp, truth_views, world_from_F),

@@ -141,6 +141,10 @@ class ExplorerConfig:
     #: the map is built again when a correction moves a stored view's base by more than this (m; a heading change
     #: counts as the shift it gives 1 m away)
     rebuild_shift_m: float = 0.05
+    #: a leg cut short by ``max_leg_m`` on its way to a horizon ends without a look-around where a turn all the
+    #: way round could see less than this much unknown floor (``ExplorationMap.visible_unknown_m2``; m2; 0:
+    #: always look around)
+    transit_unknown_m2: float = 0.0
     #: along a leg, keep the wheels turning from one command to the next (``Robot.drive(..., stop=False)``)
     #: instead of braking after each: a third less time per metre, and far less wheel slip (measured in the
     #: simulation: 0.4 deg of heading error over a 250 deg arc, 13 deg when braking after every 0.2 s command)
@@ -155,6 +159,9 @@ class ExplorerConfig:
             raise InvalidInputError(f"cruise speed must be in (0, 0.3] m/s, got {self.follow.cruise_speed_m_s}")
         if self.waystation_spacing_m < 0 or self.waystation_min_gap_m < 0:
             raise InvalidInputError("waystation spacing and gap must be >= 0 m")
+        if self.transit_unknown_m2 < 0 or self.map_grow_m < 0:
+            raise InvalidInputError(f"transit_unknown_m2 and map_grow_m must be >= 0, got {self.transit_unknown_m2}, "
+                                    f"{self.map_grow_m}")
 
 
 @dataclass
@@ -190,6 +197,7 @@ class ExplorationResult:
     legs_log: list = field(default_factory=list)
     #: where the robot's time went (s): looking around at places, stopping at waystations, the rest is legs
     look_around_s: float = 0.0
+    looks_skipped: int = 0  # look-arounds left out on the way through mapped floor (transit_unknown_m2)
     waystation_s: float = 0.0
 
     def to_dict(self) -> dict:
@@ -726,6 +734,12 @@ class _Explorer:
                 continue
             if outcome in ("reached", "leg-length") and moved > 0.1:
                 failures = 0
+                if outcome == "leg-length" and cfg.transit_unknown_m2 > 0 and self.map.visible_unknown_m2(
+                        self._pose()[:2], self.map.config.max_range_m) < cfg.transit_unknown_m2:
+                    # on the way through mapped floor (a corridor seen before): a look-around would add
+                    # nothing to the map, and the waystations keep the memory's views along the way
+                    self.res.looks_skipped += 1
+                    continue
                 self.look_around(store=True)
                 if outcome == "reached":
                     # the horizon's goal is visited: if it stays a horizon it is one the camera cannot resolve

@@ -229,5 +229,26 @@ class ExplorationMap:
         """Distance (m) of each cell to the nearest obstacle cell (unknown cells ignored)."""
         return ndimage.distance_transform_edt(self.state() != OBSTACLE) * self.config.resolution_m
 
+    def visible_unknown_m2(self, xy, max_range_m: float, n_rays: int = 72) -> float:
+        """Unknown floor a camera turned all the way round at ``xy`` (frame
+        F) could see within ``max_range_m``: the unknown cells met by
+        ``n_rays`` rays that run over free and unknown cells and stop at
+        the first obstacle cell or the map's edge (each cell counted once), m2."""
+        s = self.state()
+        res = self.config.resolution_m
+        steps = np.arange(0.0, max_range_m, res / 2)
+        ang = np.arange(n_rays) * (2 * math.pi / n_rays)
+        p = np.asarray(xy, float).reshape(2)
+        pts = p + steps[None, :, None] * np.stack([np.cos(ang), np.sin(ang)], 1)[:, None, :]  # (rays, steps, 2)
+        c = np.floor((pts[..., 0] - self.origin_xy[0]) / res).astype(int)
+        r = np.floor((pts[..., 1] - self.origin_xy[1]) / res).astype(int)
+        inside = (r >= 0) & (c >= 0) & (r < self.shape[0]) & (c < self.shape[1])
+        st = np.where(inside, s[np.clip(r, 0, self.shape[0] - 1), np.clip(c, 0, self.shape[1] - 1)], OBSTACLE)
+        # a ray sees up to its first obstacle (or the edge)
+        seen = np.cumsum(st == OBSTACLE, axis=1) == 0
+        hit = seen & (st == UNKNOWN)
+        cells = np.unique(r[hit] * self.shape[1] + c[hit])
+        return float(len(cells) * res * res)
+
     def free_area_m2(self) -> float:
         return float((self.state() == FREE).sum() * self.config.resolution_m**2)
