@@ -322,3 +322,33 @@ def test_a_leg_cut_short_in_mapped_floor_goes_on_without_a_look_around():
     res = ex.run()
     cut = sum(leg["outcome"] == "leg-length" for leg in res.legs_log)
     assert cut > 0 and res.looks_skipped == cut and res.places == 1  # only the start's look-around stored views
+
+
+def test_horizons_that_show_next_to_nothing_are_left_out():
+    """Two horizons on a mapped floor: a sliver of unknown walled in behind
+    a cabinet, and the open end of the floor; with min_visible_unknown_m2
+    only the open end is a target."""
+    from visnav.exploration.grid import MapConfig
+
+    def explorer(min_m2):
+        cfg = ExplorerConfig(map=MapConfig(size_m=12.0), min_visible_unknown_m2=min_m2)
+        ex = _Explorer(StubRobot(), RecordingExperience(), lambda img: np.ones(img.shape[:2], bool), cfg, None)
+        m = ex.map
+        r0, c0 = m.cell([[0.0, 0.0]])
+        r0, c0 = int(r0[0]), int(c0[0])
+        m.free_ev[r0 - 40:r0 + 40, c0 - 40:c0 + 40] = 1.0  # 4 m x 4 m seen free; unknown beyond x = 2 m
+        m.occ_ev[r0 - 41, :] = m.occ_ev[r0 + 40, :] = m.occ_ev[:, c0 - 41] = 5.0  # three walls mapped
+        # a cabinet 1 m x 0.6 m at x = -1.5 .. -0.9 with an unknown pocket of 0.2 m x 0.5 m behind it
+        m.occ_ev[r0 + 10:r0 + 21, c0 - 30:c0 - 17] = 5.0
+        m.free_ev[r0 + 12:r0 + 19, c0 - 28:c0 - 19] = 0.0
+        m.occ_ev[r0 + 12:r0 + 19, c0 - 28:c0 - 19] = 0.0
+        m.occ_ev[r0 + 10:r0 + 21, c0 - 19] = 0.0  # the pocket opens to the free floor on one side
+        return ex, (r0, c0)
+
+    goals = {}
+    for min_m2 in (0.0, 1.0):
+        ex, start = explorer(min_m2)
+        targets, _ = ex._targets(ex._costs(), start)
+        goals[min_m2] = sorted(round(float(t["xy"][0]), 1) for t in targets)
+    assert len(goals[0.0]) == 2 and min(goals[0.0]) < 0 < max(goals[0.0])  # the pocket and the open end
+    assert len(goals[1.0]) == 1 and goals[1.0][0] > 1.0  # only the open end

@@ -141,6 +141,10 @@ class ExplorerConfig:
     #: the map is built again when a correction moves a stored view's base by more than this (m; a heading change
     #: counts as the shift it gives 1 m away)
     rebuild_shift_m: float = 0.05
+    #: horizons from whose goal a turn all the way round could see less than this much unknown floor
+    #: (``ExplorationMap.visible_unknown_m2``; m2) are left out: slivers behind furniture and in corners that
+    #: would keep the robot going back and forth across a room it has seen (0: every horizon counts)
+    min_visible_unknown_m2: float = 0.0
     #: a leg cut short by ``max_leg_m`` on its way to a horizon ends without a look-around where a turn all the
     #: way round could see less than this much unknown floor (``ExplorationMap.visible_unknown_m2``; m2; 0:
     #: always look around)
@@ -159,9 +163,9 @@ class ExplorerConfig:
             raise InvalidInputError(f"cruise speed must be in (0, 0.3] m/s, got {self.follow.cruise_speed_m_s}")
         if self.waystation_spacing_m < 0 or self.waystation_min_gap_m < 0:
             raise InvalidInputError("waystation spacing and gap must be >= 0 m")
-        if self.transit_unknown_m2 < 0 or self.map_grow_m < 0:
-            raise InvalidInputError(f"transit_unknown_m2 and map_grow_m must be >= 0, got {self.transit_unknown_m2}, "
-                                    f"{self.map_grow_m}")
+        if self.transit_unknown_m2 < 0 or self.map_grow_m < 0 or self.min_visible_unknown_m2 < 0:
+            raise InvalidInputError(f"transit_unknown_m2, min_visible_unknown_m2 and map_grow_m must be >= 0, got "
+                                    f"{self.transit_unknown_m2}, {self.min_visible_unknown_m2}, {self.map_grow_m}")
 
 
 @dataclass
@@ -492,6 +496,9 @@ class _Explorer:
             if any(np.linalg.norm(gxy - b) < self.cfg.blacklist_radius_m for b in excluded):
                 continue
             path_m = float(cum[g]) * res
+            if self.cfg.min_visible_unknown_m2 > 0 and self.map.visible_unknown_m2(
+                    gxy, self.map.config.max_range_m) < self.cfg.min_visible_unknown_m2:
+                continue  # a sliver of unknown (behind furniture, in a corner): going there would show next to nothing
             gain = float(gain_map[g]) * res * res if gain_map is not None else float(len(cells)) * res * res
             targets.append({"goal": g, "xy": gxy, "path_m": path_m, "gain_m2": gain, "cells": len(cells)})
         return targets, mcp
