@@ -337,7 +337,7 @@ class VisualExperience:
         incomplete = self.db.views_lacking_arrays(_ARRAYS)
         self._odometry = stored["odometry_pose"]
         self._poses_source = self.db.poses_source
-        missing = []
+        missing, loaded = [], []
         for v in self.db.views_at_open():  # images are decoded only where arrays must be derived
             if v.id not in stored["global"]:
                 missing.append(self.db.view(v.id))
@@ -346,7 +346,16 @@ class VisualExperience:
                 lacking = sorted(set(_ARRAYS) - set(self.db.view_arrays(v.id)))
                 raise StoreError(f"{self.db.path}: view {v.id} lacks its derived arrays {', '.join(lacking)}")
             self._check_global(v.id, stored["global"][v.id])
-            self._remember(v, None, None, None, stored["global"][v.id])
+            loaded.append(v)
+        # what _remember does for each, in bulk (the graphs' nodes in the same order)
+        nodes = []
+        for v in loaded:
+            self._ids.append(v.id)
+            self._views[v.id], node = self._record(v)
+            self._descriptors[v.id] = stored["global"][v.id]
+            nodes.append((v.id, node))
+        self.graph.add_nodes_from(nodes)
+        self._routing.add_nodes_from(v.id for v in loaded)
         derived = {v.id: self._derive(v.image) for v in missing}
         if derived and not self.read_only:
             with self.db.transaction():
@@ -446,20 +455,22 @@ class VisualExperience:
     def _remember_derived(self, v: StoredView, d: dict[str, np.ndarray]) -> None:
         self._remember(v, d["landmarks"], d["landmark_xy"], Features(d["kp_xy"], d["kp_desc"], self._norm()), d["global"])
 
+    @staticmethod
+    def _record(v: StoredView) -> tuple[dict, dict]:
+        """A view's entry in the memory and its node's attributes in the graph."""
+        return ({"odom_pose": v.odom_pose, "pan_rad": v.pan_rad, "tilt_rad": v.tilt_rad, "place": v.place,
+                 "facing": v.facing, "timestamp_s": v.timestamp_s},
+                {"place": v.place, "facing": v.facing, "odom_pose": tuple(map(float, v.odom_pose))})
+
     def _remember(self, v: StoredView, landmarks, landmark_xy, feats: Features, desc) -> None:
         if v.id not in self._views:
             self._ids.append(v.id)
-        self._views[v.id] = {"odom_pose": v.odom_pose, "pan_rad": v.pan_rad, "tilt_rad": v.tilt_rad,
-                             "place": v.place, "facing": v.facing, "timestamp_s": v.timestamp_s}
-        if feats is None:  # read from the store when first used (_load_local)
-            for cache in (self._landmarks, self._landmark_xy, self._features):
-                cache.pop(v.id, None)
-        else:
-            self._landmarks[v.id] = landmarks
-            self._landmark_xy[v.id] = landmark_xy
-            self._features[v.id] = feats
+        self._views[v.id], node = self._record(v)
+        self._landmarks[v.id] = landmarks
+        self._landmark_xy[v.id] = landmark_xy
+        self._features[v.id] = feats
         self._descriptors[v.id] = desc
-        self.graph.add_node(v.id, place=v.place, facing=v.facing, odom_pose=tuple(map(float, v.odom_pose)))
+        self.graph.add_node(v.id, **node)
         self._routing.add_node(v.id)
 
     def add_view(self, image: np.ndarray, odom_pose, *, pan_rad: float = 0.0, tilt_rad: float = 0.0,

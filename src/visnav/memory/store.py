@@ -641,8 +641,11 @@ class ImageDatabase:
         names = [str(n) for n in names]
         out: dict[str, dict[int, np.ndarray]] = {n: {} for n in names}
         marks = ", ".join("?" * len(names))
-        for v, name, d in self._conn.execute(f"SELECT view_id, name, data FROM view_arrays WHERE name IN ({marks})",
-                                             names):
+        # the rows found through the (view_id, name) index, then read by rowid: a scan of the table would read
+        # every row's first page to find their names
+        for v, name, d in self._conn.execute(
+                f"SELECT view_id, name, data FROM view_arrays WHERE rowid IN (SELECT rowid FROM view_arrays "
+                f"INDEXED BY sqlite_autoindex_view_arrays_1 WHERE name IN ({marks}))", names):
             out[str(name)][int(v)] = array_from_bytes(d, copy=False)
         return out
 
