@@ -352,3 +352,27 @@ def test_horizons_that_show_next_to_nothing_are_left_out():
         goals[min_m2] = sorted(round(float(t["xy"][0]), 1) for t in targets)
     assert len(goals[0.0]) == 2 and min(goals[0.0]) < 0 < max(goals[0.0])  # the pocket and the open end
     assert len(goals[1.0]) == 1 and goals[1.0][0] > 1.0  # only the open end
+
+
+def test_a_horizon_is_given_up_after_failures_to_give_up_failed_legs_toward_it():
+    for give_up in (1, 3):
+        robot, exp = StubRobot(), RecordingExperience()
+        cfg = ExplorerConfig(failures_to_give_up=give_up, failed_horizon_retries=0)
+        ex = _Explorer(robot, exp, lambda img: np.ones(img.shape[:2], bool), cfg, None)
+        ex._localizer = NoFloorLocalizer()
+        far = {"xy": np.array([12.0, 0.0]), "cells": 50, "goal": (0, 0), "path_m": 12.0, "gain_m2": 1.0}
+        tries = []
+
+        def targets(costs, start):  # one far horizon, unless given up
+            return ([] if any(np.linalg.norm(far["xy"] - g) < 0.1 for g in ex.failed_goals) else [far]), None
+
+        def drive(wps):  # every leg toward it is stopped by an obstacle on the way, 0.5 m on
+            tries.append(robot.t)
+            robot.pose[0] += 0.5
+            return "obstacle"
+
+        ex._targets, ex._waypoints, ex._drive_path = targets, lambda mcp, goal: None, drive
+        ex.look_around = lambda store: None
+        res = ex.run()
+        assert res.reason.startswith("no ") and len(tries) == give_up == res.failed_legs  # no horizons left
+        assert res.blacklisted == 1

@@ -141,6 +141,10 @@ class ExplorerConfig:
     #: the map is built again when a correction moves a stored view's base by more than this (m; a heading change
     #: counts as the shift it gives 1 m away)
     rebuild_shift_m: float = 0.05
+    #: a horizon is given up (until the retries of ``failed_horizon_retries``) after this many failed legs toward
+    #: it: a leg stopped by an obstacle metres before its goal says little about the goal, and on a floor of many
+    #: rooms the way to the far horizons is long (the map has the obstacle, the next plan goes round it)
+    failures_to_give_up: int = 1
     #: horizons from whose goal a turn all the way round could see less than this much unknown floor
     #: (``ExplorationMap.visible_unknown_m2``; m2) are left out: slivers behind furniture and in corners that
     #: would keep the robot going back and forth across a room it has seen (0: every horizon counts)
@@ -163,6 +167,8 @@ class ExplorerConfig:
             raise InvalidInputError(f"cruise speed must be in (0, 0.3] m/s, got {self.follow.cruise_speed_m_s}")
         if self.waystation_spacing_m < 0 or self.waystation_min_gap_m < 0:
             raise InvalidInputError("waystation spacing and gap must be >= 0 m")
+        if self.failures_to_give_up < 1:
+            raise InvalidInputError(f"failures_to_give_up must be >= 1, got {self.failures_to_give_up}")
         if self.transit_unknown_m2 < 0 or self.map_grow_m < 0 or self.min_visible_unknown_m2 < 0:
             raise InvalidInputError(f"transit_unknown_m2, min_visible_unknown_m2 and map_grow_m must be >= 0, got "
                                     f"{self.transit_unknown_m2}, {self.min_visible_unknown_m2}, {self.map_grow_m}")
@@ -222,6 +228,7 @@ class _Explorer:
         self.K = robot.intrinsics.K
         self.blacklist: list[np.ndarray] = []  # horizons reached that stayed horizons
         self.failed_goals: list[np.ndarray] = []  # horizons given up after a failed leg (retried, see config)
+        self._goal_failures: list[list] = []  # [goal xy (frame F), failed legs toward it]
         self.res = ExplorationResult(reason="running")
         self.place = 0
         self.prev_views: dict[float, int] = {}
@@ -503,6 +510,16 @@ class _Explorer:
             targets.append({"goal": g, "xy": gxy, "path_m": path_m, "gain_m2": gain, "cells": len(cells)})
         return targets, mcp
 
+    def _count_failure(self, goal_xy) -> int:
+        """One more failed leg toward the horizon goal at ``goal_xy`` (those
+        within ``blacklist_radius_m`` count as one); returns its count."""
+        for entry in self._goal_failures:
+            if np.linalg.norm(entry[0] - goal_xy) < self.cfg.blacklist_radius_m:
+                entry[1] += 1
+                return entry[1]
+        self._goal_failures.append([np.asarray(goal_xy, float), 1])
+        return 1
+
     def _choose(self, targets):
         if self.cfg.strategy == "nearest":
             return min(targets, key=lambda t: t["path_m"])
@@ -755,8 +772,9 @@ class _Explorer:
                 continue
             self.res.failed_legs += 1
             failures += 1
-            self.failed_goals.append(t["xy"])
-            self.res.blacklisted += 1
+            if self._count_failure(t["xy"]) >= cfg.failures_to_give_up:
+                self.failed_goals.append(t["xy"])
+                self.res.blacklisted += 1
             if outcome == "obstacle":
                 self.look_around(store=moved > 0.3)
             if failures >= cfg.max_failures_in_row:
