@@ -383,7 +383,9 @@ def render_results(results: list[tuple[Path, dict]], root: Path) -> str:
         lines += [f"| {q} | {v} | {t} |" for q, v, t in rows]
         vers = env.get("versions") or {}
         lib = ", ".join(f"{k} {vers[k]}" for k in ("visnav", "mujoco", "cv2", "numpy") if k in vers)
-        commit = (env.get("git_commit") or "no git checkout")[:12]
+        raw = env.get("git_commit") or "no git checkout"
+        # the short hash, and whether the tree had changes not yet committed when it ran
+        commit = raw.split("+")[0][:12] + (" with changes not yet committed" if raw.endswith("+changes") else "")
         lines += ["", f"Measured with {lib}; commit {commit}; {env.get('wall_time_s', 0) / 60:.1f} min of wall time.",
                   ""]
     return "\n".join(lines).rstrip() + "\n"
