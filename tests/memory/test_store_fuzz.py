@@ -105,23 +105,27 @@ def test_a_wrong_column_is_named_with_its_view_or_edge(good_store, tmp_path, tab
         VisualExperience.open(path, read_only=True)
 
 
-def test_a_view_lacking_one_of_its_arrays_is_refused_on_opening_and_a_bad_one_when_first_used(good_store, tmp_path):
-    lacking, bad = tmp_path / "lacking.sqlite", tmp_path / "bad.sqlite"
-    for p in (lacking, bad):
-        shutil.copy(good_store, p)
-    con = sqlite3.connect(lacking)
-    con.execute("DELETE FROM view_arrays WHERE view_id=2 AND name='kp_desc'")
+def _copy_changed(store, path, *statements):
+    """A copy of ``store`` at ``path`` with the SQL ``statements`` run on it."""
+    shutil.copy(store, path)
+    con = sqlite3.connect(path)
+    for sql in statements:
+        con.execute(sql)
     con.commit()
     con.close()
+    return path
+
+
+def test_a_view_lacking_one_of_its_arrays_is_refused_on_opening_and_a_bad_one_when_first_used(good_store, tmp_path):
+    lacking = _copy_changed(good_store, tmp_path / "lacking.sqlite",
+                            "DELETE FROM view_arrays WHERE view_id=2 AND name='kp_desc'")
     before = _sha(lacking)
     with pytest.raises(StoreError, match="view 2 lacks its derived arrays kp_desc"):
         VisualExperience.open(lacking, read_only=True)
     assert _sha(lacking) == before
-    con = sqlite3.connect(bad)  # landmark positions of another length than the landmarks
-    con.execute("UPDATE view_arrays SET data=(SELECT data FROM view_arrays WHERE view_id=1 AND name='kp_xy') "
-                "WHERE view_id=3 AND name='landmark_xy'")
-    con.commit()
-    con.close()
+    bad = _copy_changed(good_store, tmp_path / "bad.sqlite",  # landmark positions of another length than the landmarks
+                        "UPDATE view_arrays SET data=(SELECT data FROM view_arrays WHERE view_id=1 AND name='kp_xy') "
+                        "WHERE view_id=3 AND name='landmark_xy'")
     before = _sha(bad)
     with VisualExperience.open(bad, read_only=True) as exp:
         assert len(exp.features(1)) > 0
@@ -132,12 +136,7 @@ def test_a_view_lacking_one_of_its_arrays_is_refused_on_opening_and_a_bad_one_wh
 
 def test_a_store_without_the_views_index_is_read_as_it_is_and_gains_the_index_when_opened_for_writing(good_store,
                                                                                                     tmp_path):
-    path = tmp_path / "old.sqlite"
-    shutil.copy(good_store, path)
-    con = sqlite3.connect(path)
-    con.execute("DROP INDEX views_rows")
-    con.commit()
-    con.close()
+    path = _copy_changed(good_store, tmp_path / "old.sqlite", "DROP INDEX views_rows")
     before = _sha(path)
     with VisualExperience.open(path, read_only=True) as exp:
         poses = {v: exp.info(v)["odom_pose"].tolist() for v in exp.view_ids}
