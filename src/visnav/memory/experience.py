@@ -337,25 +337,24 @@ class VisualExperience:
         incomplete = self.db.views_lacking_arrays(_ARRAYS)
         self._odometry = stored["odometry_pose"]
         self._poses_source = self.db.poses_source
-        missing, loaded = [], []
-        for v in self.db.views_at_open():  # images are decoded only where arrays must be derived
-            if v.id not in stored["global"]:
+        # what _remember does for each view, in bulk (the graphs' nodes in the same order); images are decoded
+        # only where arrays must be derived
+        missing, nodes, descriptors = [], [], stored["global"]
+        for v in self.db.views_at_open():
+            g = descriptors.get(v.id)
+            if g is None:
                 missing.append(self.db.view(v.id))
                 continue
             if v.id in incomplete:
                 lacking = sorted(set(_ARRAYS) - set(self.db.view_arrays(v.id)))
                 raise StoreError(f"{self.db.path}: view {v.id} lacks its derived arrays {', '.join(lacking)}")
-            self._check_global(v.id, stored["global"][v.id])
-            loaded.append(v)
-        # what _remember does for each, in bulk (the graphs' nodes in the same order)
-        nodes = []
-        for v in loaded:
+            self._check_global(v.id, g)
             self._ids.append(v.id)
             self._views[v.id], node = self._record(v)
-            self._descriptors[v.id] = stored["global"][v.id]
+            self._descriptors[v.id] = g
             nodes.append((v.id, node))
         self.graph.add_nodes_from(nodes)
-        self._routing.add_nodes_from(v.id for v in loaded)
+        self._routing.add_nodes_from(vid for vid, _ in nodes)
         derived = {v.id: self._derive(v.image) for v in missing}
         if derived and not self.read_only:
             with self.db.transaction():
@@ -372,8 +371,12 @@ class VisualExperience:
         pairs: dict[tuple[int, int], list[float]] = {}
         for e in edges:
             key = (e.a, e.b) if (e.b, e.a) not in pairs else (e.b, e.a)
-            best = pairs.setdefault(key, [math.inf, math.inf])
-            best[0], best[1] = min(best[0], float(e.length_m)), min(best[1], float(e.time_s))
+            lm, ts = float(e.length_m), float(e.time_s)
+            best = pairs.get(key)
+            if best is None:
+                pairs[key] = [lm, ts]
+            else:
+                best[0], best[1] = (lm if lm < best[0] else best[0]), (ts if ts < best[1] else best[1])
         self._routing.add_edges_from((a, b, {"length_m": lm, "time_s": ts}) for (a, b), (lm, ts) in pairs.items())
         try:
             for name in ("kpca", "ikpca", "pca"):

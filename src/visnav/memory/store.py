@@ -462,6 +462,9 @@ class ImageDatabase:
         edges = []
         for i, a, b, dx, dy, dt, length, t, kind, info in self._conn.execute(
                 "SELECT id, a, b, dx, dy, dtheta, length_m, time_s, kind, info FROM edges ORDER BY id"):
+            if info == "{}":  # most edges carry no info: no parser call for those
+                edges.append(StoredEdge(int(i), int(a), int(b), np.array([dx, dy, dt]), length, t, kind, {}))
+                continue
             try:
                 parsed = json.loads(info)
                 if not isinstance(parsed, dict):
