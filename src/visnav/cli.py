@@ -336,6 +336,16 @@ def _add_benches(sub) -> None:
     _cfg(blrn, "--components", "n_components", type=int, help="components kept (default 10)")
     _common(blrn, out=None, json=True)
     blrn.set_defaults(stage="bench learning")
+    bswp = bsub.add_parser("sweep", help="a sweep (default: a short eval navigation on four lab worlds) one task "
+                                         "at a time and on several workers: wall times, their ratio, same results")
+    _cfg(bswp, "--stage", "stage", help="the stage to sweep (default 'eval navigation')")
+    _cfg(bswp, "--layouts", "layouts", nargs="+", help="world layouts (default lab-open lab-cluttered)")
+    _cfg(bswp, "--seeds", "seeds", nargs="+", type=int, help="world seeds (default 12 13)")
+    _cfg(bswp, "--task-set", "overrides", nargs="+", metavar="KEY=VALUE",
+         help="config settings of every task (default: destinations=2 starts_per_destination=2 missions=0)")
+    _cfg(bswp, "--workers", "workers", type=int, help="workers of the parallel run (default 2)")
+    _common(bswp, out=None, json=True)
+    bswp.set_defaults(stage="bench sweep")
 
 
 def _add_reproduce(sub) -> None:

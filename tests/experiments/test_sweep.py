@@ -47,3 +47,26 @@ def test_a_sweep_refuses_what_it_cannot_run():
         SweepConfig(stage="world show", layouts=("moon",), seeds=(1,)).validate()
     with pytest.raises(InvalidInputError, match="--layouts and --seeds"):
         SweepConfig(stage="world show").validate()
+
+
+def test_the_sweep_benchmark_runs_every_task_twice_and_compares_the_tables(gl_backend, tmp_path, monkeypatch):
+    import visnav.experiments.sweep as sw
+    from visnav.experiments.sweep import BenchSweepConfig, bench_sweep
+
+    # the same code as a finished run before: the benchmark must still run every task (nothing kept)
+    monkeypatch.setattr(sw, "code_version", lambda: "commit-under-test")
+    cfg = BenchSweepConfig(stage="world show", layouts=("lab-open",), seeds=(1, 2),
+                           overrides=("robot.camera.width=160", "robot.camera.height=120"))
+    bench_sweep(cfg, tmp_path, progress=False)
+    r = bench_sweep(cfg, tmp_path, progress=False)
+    assert r["tasks"] == ["lab-open-1", "lab-open-2"] and r["workers"] == 2
+    assert r["tables_identical"] and not r["failed_tasks"] and not r["tasks_that_differ"]
+    for label in ("one-at-a-time", "parallel"):
+        done = json.loads((tmp_path / label / "sweep.json").read_text())["tasks"]
+        assert {t["status"] for t in done.values()} == {"done"}  # run again, not "reused"
+    assert r["one_at_a_time_s"] > 0 and r["parallel_s"] > 0
+    assert r["ratio"] == pytest.approx(r["parallel_s"] / r["one_at_a_time_s"])
+    with pytest.raises(InvalidInputError, match="at least 2 workers"):
+        BenchSweepConfig(workers=1).validate()
+    with pytest.raises(InvalidInputError, match="unknown stage"):
+        BenchSweepConfig(stage="fly").validate()

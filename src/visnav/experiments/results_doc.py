@@ -308,6 +308,13 @@ def _bench_learning(m: dict) -> list[Row]:
     return rows
 
 
+def _bench_sweep(m: dict) -> list[Row]:
+    return [(f"{len(m['tasks'])} tasks of {m['stage']}: one at a time, on {m['workers']} workers",
+             f"{m['one_at_a_time_s'] / 60:.1f} min, {m['parallel_s'] / 60:.1f} min", "-"),
+            ("ratio (target <= 0.6); tables the same", f"{m['ratio']:.2f}; {'yes' if m['tables_identical'] else 'NO'}",
+             "-")]
+
+
 def _generic(m: dict) -> list[Row]:
     return [(k, _f(v) if isinstance(v, float) else str(v), "-") for k, v in m.items()
             if isinstance(v, (int, float, str)) and not isinstance(v, bool) and k != "wall_time_s"][:12]
@@ -317,6 +324,7 @@ FORMATS: dict[str, Callable[[dict], list[Row]]] = {
     "demo": _demo, "explore": _explore, "eval navigation": _navigation, "eval localization": _localization,
     "eval vpr": _vpr, "bench geometry": _geometry, "eval servo-sim": _servo_sim, "eval homography": _homography,
     "bench memory": _bench_memory, "eval planning": _planning, "eval routes": _routes, "eval faults": _faults, "bench learning": _bench_learning,
+    "bench sweep": _bench_sweep,
     "eval learning": _learning, "eval servo-nonrigid": _servo_nonrigid,
     "eval servo-essential": _servo_essential, "eval servo-visibility": _servo_visibility,
 }

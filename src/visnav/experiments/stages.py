@@ -25,7 +25,7 @@ from visnav.experiments.explore import ExploreConfig
 from visnav.experiments.servo_nonrigid import RenderedServoConfig
 from visnav.experiments.servo_visibility import VisibilityServoConfig
 from visnav.experiments.stage import STAGES, Stage, register
-from visnav.experiments.sweep import SweepConfig
+from visnav.experiments.sweep import BenchSweepConfig, SweepConfig
 from visnav.experiments.teach import TeachConfig
 from visnav.exploration.explorer import ExplorerConfig
 from visnav.memory.posegraph import PoseGraphConfig
@@ -715,6 +715,18 @@ def _sweep_line(r: dict) -> str:
             + f" in {r['wall_time_s'] / 60:.1f} min")
 
 
+def _bench_sweep(cfg: BenchSweepConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.sweep import bench_sweep  # noqa: PLC0415
+
+    return bench_sweep(cfg, out, progress)
+
+
+def _bench_sweep_line(r: dict) -> str:
+    same = "the same tables" if r["tables_identical"] else f"tables that differ ({', '.join(r['tasks_that_differ'])})"
+    return (f"bench sweep: {len(r['tasks'])} tasks of {r['stage']}, one at a time {r['one_at_a_time_s'] / 60:.1f} min, "
+            f"on {r['workers']} workers {r['parallel_s'] / 60:.1f} min (ratio {r['ratio']:.2f}), {same}")
+
+
 def _check_teach(cfg: TeachConfig) -> None:
     check_world(cfg.layout, cfg.seed, cfg.options, cfg.robot)
 
@@ -766,5 +778,7 @@ for _stage in (
     Stage("bench memory", BenchMemoryConfig, _bench_memory, _bench_memory_line, "retrieval latency and size"),
     Stage("reproduce", ReproduceConfig, _reproduce, _reproduce_line, "every stage that stands for a thesis result"),
     Stage("sweep", SweepConfig, _sweep, _sweep_line, "one stage over many worlds"),
+    Stage("bench sweep", BenchSweepConfig, _bench_sweep, _bench_sweep_line,
+          "one sweep one task at a time and on several workers: time and agreement"),
 ):
     register(_stage)

@@ -9,6 +9,10 @@ summary line and wall time, and one table of the tasks' headline metrics
 finished before by the same code with the same config is kept (resume after
 an interruption: only what is missing runs); a failed task is recorded with
 its error while the others go on, and is tried again next time.
+
+:func:`bench_sweep` (``visnav bench sweep``) times one sweep run one task
+at a time and the same sweep on several workers, on the same machine in
+the same run, and checks that both give the same table.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, write_json
 from visnav.experiments.tasks import BACKENDS, code_version, done_before, executor, run_task
 
-__all__ = ["SweepConfig", "sweep", "SWEEP_FILE"]
+__all__ = ["SweepConfig", "BenchSweepConfig", "sweep", "bench_sweep", "SWEEP_FILE"]
 
 SWEEP_FILE = "sweep.json"
 
@@ -82,9 +86,10 @@ def _headline(metrics: dict) -> dict:
     return {k: v for k, v in metrics.items() if isinstance(v, (int, float, bool)) and not k.endswith("wall_time_s")}
 
 
-def sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True) -> dict:
+def sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, reuse: bool = True) -> dict:
     """Run the sweep into ``out_dir`` (see the module docs); returns and
-    writes ``out_dir/sweep.json``."""
+    writes ``out_dir/sweep.json``. ``reuse=False`` runs every task again
+    (a benchmark's timing must not count tasks kept from before)."""
     from visnav.experiments.configs import config_dict  # noqa: PLC0415
 
     cfg.validate()
@@ -102,7 +107,7 @@ def sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True) -> dict:
         rec = {"stage": cfg.stage, "config_type": f"{type(config).__module__}:{type(config).__qualname__}",
                "config": tree, "status": "to run"}
         old = before.get(name) or {}
-        if old.get("status") in ("done", "reused") and done_before(root / name, cfg.stage, tree, code, old.get("code")):
+        if reuse and old.get("status") in ("done", "reused") and done_before(root / name, cfg.stage, tree, code, old.get("code")):
             rec.update(status="reused", code=code, summary=old.get("summary"), wall_time_s=old.get("wall_time_s"))
         tasks[name] = rec
 
@@ -151,3 +156,60 @@ def _table(root: Path, tasks: dict) -> list[dict]:
         rows.append({"task": name, "layout": t["config"]["layout"], "seed": t["config"]["seed"],
                      **_headline(env.get("metrics") or {})})
     return rows
+
+
+@dataclass(frozen=True)
+class BenchSweepConfig:
+    """The sweep that :func:`bench_sweep` times: ``stage`` over ``layouts`` x
+    ``seeds`` with ``overrides`` for every task (by default a short Table 4.1
+    protocol on four lab worlds, each explored first), run with 1 worker and
+    with ``workers``."""
+
+    stage: str = "eval navigation"
+    layouts: tuple[str, ...] = ("lab-open", "lab-cluttered")
+    seeds: tuple[int, ...] = (12, 13)
+    overrides: tuple[str, ...] = ("destinations=2", "starts_per_destination=2", "missions=0")
+    workers: int = 2
+    backend: str = "local"
+    address: str = ""
+
+    def sweep(self, workers: int) -> SweepConfig:
+        return SweepConfig(stage=self.stage, layouts=self.layouts, seeds=self.seeds, overrides=self.overrides,
+                           workers=workers, backend=self.backend, address=self.address)
+
+    def validate(self) -> None:
+        if self.workers < 2:
+            raise InvalidInputError(f"the parallel sweep needs at least 2 workers, got {self.workers}")
+        self.sweep(self.workers).validate()
+
+
+def bench_sweep(cfg: BenchSweepConfig, out_dir: str | Path, progress: bool = True) -> dict:
+    """Run ``cfg``'s sweep one task at a time into ``out_dir/one-at-a-time``,
+    then on ``cfg.workers`` workers into ``out_dir/parallel`` (every task run
+    again in both), and report both wall times (s), their ratio (parallel /
+    one at a time; 1 / workers would be a perfect split) and whether the two
+    tables agree task by task. Only run on an otherwise idle machine: the
+    load average at the start is recorded beside the times."""
+    cfg.validate()
+    root = Path(out_dir)
+    say = Progress("bench sweep", enabled=progress)
+    load_before = os.getloadavg()
+    runs = {}
+    for label, workers in (("one-at-a-time", 1), ("parallel", cfg.workers)):
+        say(f"{label}: {len(cfg.seeds) * len(cfg.layouts)} tasks of {cfg.stage} on {workers} worker(s)")
+        t0 = time.perf_counter()
+        runs[label] = sweep(cfg.sweep(workers), root / label, progress, reuse=False)
+        runs[label]["measured_s"] = time.perf_counter() - t0
+    serial, parallel = runs["one-at-a-time"], runs["parallel"]
+    failed = sorted(f"{label}/{n}" for label, r in runs.items() for n, t in r["tasks"].items() if t["status"] != "done")
+    rows = {label: {row["task"]: row for row in r["table"]} for label, r in runs.items()}
+    differ = sorted(n for n in rows["one-at-a-time"] if rows["one-at-a-time"][n] != rows["parallel"].get(n))
+    return {
+        "stage": cfg.stage, "tasks": sorted(serial["tasks"]), "workers": cfg.workers, "backend": cfg.backend,
+        "cpu_count": os.cpu_count(), "load_average_at_start": list(load_before),
+        "one_at_a_time_s": serial["measured_s"], "parallel_s": parallel["measured_s"],
+        "ratio": parallel["measured_s"] / serial["measured_s"],
+        "task_wall_time_s": {label: {n: t.get("wall_time_s") for n, t in r["tasks"].items()} for label, r in runs.items()},
+        "failed_tasks": failed, "tables_identical": not differ and not failed, "tasks_that_differ": differ,
+        "table": serial["table"],
+    }
