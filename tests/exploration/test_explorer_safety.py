@@ -180,9 +180,16 @@ def test_the_loop_stops_when_only_slivers_were_given_up_on():
     robot, exp = StubRobot(), RecordingExperience()
     ex = _Explorer(robot, exp, lambda img: np.ones(img.shape[:2], bool), ExplorerConfig(), None)
     ex.failed_goals = [np.array([0.0, 2.0])]
-    ex._targets = lambda costs, start: ([], None)
+    left = [{"xy": [0.0, 2.0], "cells": 9, "reason": "given up"}]
+
+    def targets(costs, start):
+        ex._left_out = list(left)
+        return [], None
+
+    ex._targets = targets
     res = ex.run()
     assert res.horizon_retries == 0 and res.reason.startswith("no ")
+    assert res.horizons_left == left  # what was still there when the run stopped, and why
 
 
 def test_a_robot_near_the_edge_of_a_map_that_may_not_grow_ends_the_run_and_floor_past_the_edge_is_left_out():
@@ -345,13 +352,17 @@ def test_horizons_that_show_next_to_nothing_are_left_out():
         m.occ_ev[r0 + 10:r0 + 21, c0 - 19] = 0.0  # the pocket opens to the free floor on one side
         return ex, (r0, c0)
 
-    goals = {}
+    goals, left = {}, {}
     for min_m2 in (0.0, 1.0):
         ex, start = explorer(min_m2)
         targets, _ = ex._targets(ex._costs(), start)
         goals[min_m2] = sorted(round(float(t["xy"][0]), 1) for t in targets)
+        left[min_m2] = ex._left_out
     assert len(goals[0.0]) == 2 and min(goals[0.0]) < 0 < max(goals[0.0])  # the pocket and the open end
     assert len(goals[1.0]) == 1 and goals[1.0][0] > 1.0  # only the open end
+    # the pocket is recorded as left out, with the reason (what legs.json reports when the run stops)
+    assert left[0.0] == [] and len(left[1.0]) == 1 and left[1.0][0]["xy"][0] < 0
+    assert left[1.0][0]["reason"].endswith("m2 of unknown floor in view")
 
 
 def test_a_horizon_is_given_up_after_failures_to_give_up_failed_legs_toward_it():

@@ -209,6 +209,9 @@ class ExplorationResult:
     look_around_s: float = 0.0
     looks_skipped: int = 0  # look-arounds left out on the way through mapped floor (transit_unknown_m2)
     waystation_s: float = 0.0
+    #: when no horizon was left to go to: the horizons there still were (centre or goal, x, y in frame F; cells)
+    #: and why each was left out
+    horizons_left: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k not in ("odometry_track",)}
@@ -227,6 +230,7 @@ class _Explorer:
         self.body_radius_m = robot.spec.body_radius_m
         self.K = robot.intrinsics.K
         self.blacklist: list[np.ndarray] = []  # horizons reached that stayed horizons
+        self._left_out: list[dict] = []  # the horizons the last choice of targets left out, and why
         self.failed_goals: list[np.ndarray] = []  # horizons given up after a failed leg (retried, see config)
         self._goal_failures: list[list] = []  # [goal xy (frame F), failed legs toward it]
         self.res = ExplorationResult(reason="running")
@@ -488,24 +492,35 @@ class _Explorer:
 
             gain_map = fftconvolve(unknown.astype(float), disc, mode="same")
         excluded = self.blacklist + self.failed_goals
-        targets = []
+        targets, self._left_out = [], []
+
+        def leave_out(cells, reason, xy=None):  # a horizon that is not a target, and why (legs.json)
+            at = self.map.center([int(cells[:, 0].mean())], [int(cells[:, 1].mean())])[0] if xy is None else xy
+            self._left_out.append({"xy": [float(v) for v in at], "cells": len(cells), "reason": reason})
+
         for cells in clusters:
             # goal: the traversable cell nearest to the cluster, preferring cluster cells near its centroid
             cen = cells.mean(axis=0)
             score = dist_to_trav[cells[:, 0], cells[:, 1]] + 0.25 * np.linalg.norm(cells - cen, axis=1)
             anchor = cells[np.argmin(score)]
             if dist_to_trav[anchor[0], anchor[1]] * res > 0.6:
+                leave_out(cells, f"{dist_to_trav[anchor[0], anchor[1]] * res:.2f} m from floor the robot fits on")
                 continue
             g = (int(ri[anchor[0], anchor[1]]), int(ci[anchor[0], anchor[1]]))
-            if not np.isfinite(cum[g]) or cum[g] > 1e8:
-                continue
             gxy = self.map.center([g[0]], [g[1]])[0]
+            if not np.isfinite(cum[g]) or cum[g] > 1e8:
+                leave_out(cells, "no path to it", gxy)
+                continue
             if any(np.linalg.norm(gxy - b) < self.cfg.blacklist_radius_m for b in excluded):
+                leave_out(cells, "given up", gxy)
                 continue
             path_m = float(cum[g]) * res
-            if self.cfg.min_visible_unknown_m2 > 0 and self.map.visible_unknown_m2(
-                    gxy, self.map.config.max_range_m) < self.cfg.min_visible_unknown_m2:
-                continue  # a sliver of unknown (behind furniture, in a corner): going there would show next to nothing
+            if self.cfg.min_visible_unknown_m2 > 0:
+                seen = self.map.visible_unknown_m2(gxy, self.map.config.max_range_m)
+                if seen < self.cfg.min_visible_unknown_m2:
+                    # a sliver of unknown (behind furniture, in a corner): going there would show next to nothing
+                    leave_out(cells, f"{seen:.2f} m2 of unknown floor in view", gxy)
+                    continue
             gain = float(gain_map[g]) * res * res if gain_map is not None else float(len(cells)) * res * res
             targets.append({"goal": g, "xy": gxy, "path_m": path_m, "gain_m2": gain, "cells": len(cells)})
         return targets, mcp
@@ -731,6 +746,7 @@ class _Explorer:
                     failures = 0
                     continue
             if not targets:
+                self.res.horizons_left = list(self._left_out)
                 # say why when the camera never recognised enough floor to go anywhere
                 seen = self.map.free_area_m2()
                 self.res.reason = ("no horizons left" if seen >= self.cfg.min_floor_m2 else
