@@ -778,3 +778,30 @@ def test_a_pass_of_foreign_frames_changes_no_view_and_no_answer(line_world, tmp_
     assert [Localizer(mem).localize(f.image).view_id for f in own] == before_answers
     mem.close()
     assert hashlib.sha256((tmp_path / "memory.sqlite").read_bytes()).hexdigest() == before
+
+
+def test_the_time_limit_grows_with_the_length_of_the_plan(line_world):
+    """A mission's limit is max_time_s, or time_per_m_s for every metre of
+    its plan where that is more: with 1 s alone it stops on the limit, with
+    1 s plus 100 s/m it has the time to reach the goal."""
+    from dataclasses import replace
+
+    from visnav.navigation import NavigationConfig
+    from visnav.sim.robot import SimRobot
+
+    world, exp, truth, fronts = line_world
+    results = {}
+    for per_m in (0.0, 100.0):
+        world.reset(START)
+        nav = Navigator(SimRobot(world, 3), exp, replace(NavigationConfig(), max_time_s=1.0, time_per_m_s=per_m))
+        results[per_m] = nav.navigate(fronts[-1])
+    length = nav.plan_length_m(results[100.0].plan)
+    assert length == pytest.approx(sum(min(d["length_m"] for d in exp.graph.get_edge_data(u, v).values())
+                                       for u, v in zip(results[100.0].plan, results[100.0].plan[1:])))
+    assert length > 0.5
+    # (the limit is checked between steps: the first localization, a look around, comes before the first check)
+    assert results[0.0].reason == "time limit" and results[0.0].time_s < results[100.0].time_s / 3
+    assert results[100.0].reached, results[100.0].reason
+    assert 1.0 < results[100.0].time_s < 100.0 * length
+    with pytest.raises(InvalidInputError, match="time_per_m_s"):
+        replace(NavigationConfig(), time_per_m_s=-1.0).validate()

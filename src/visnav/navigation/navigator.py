@@ -155,7 +155,11 @@ class NavigationConfig:
     max_avoidances: int = 10
     #: headings (deg, base frame) a detour may take; the front sonars see them
     detour_headings_deg: tuple[float, ...] = tuple(range(-75, 76, 15))
+    #: a mission's time limit (s of robot time): ``max_time_s``, or ``time_per_m_s`` for every metre of the
+    #: longest plan of the mission (graph edges' length_m) where that is more (a 30 m mission across a floor needs
+    #: longer than a mission across a room; 0 = max_time_s alone)
     max_time_s: float = 300.0
+    time_per_m_s: float = 15.0
     birdseye: BirdsEyeConfig = field(default_factory=BirdsEyeConfig)
     #: how the robot retrieves its place and servos onto the goal: "visnav" (the memory's retrieval method and
     #: floor registration on the goal view), "thesis" (the thesis's pipeline: ``thesis_retrieval``, then the
@@ -181,6 +185,8 @@ class NavigationConfig:
             raise InvalidInputError(f"weight must be 'length_m' or 'time_s', got {self.weight!r}")
         if not (self.period_s > 0 and self.max_time_s > 0 and self.pass_radius_m > 0 and self.approach_m > 0):
             raise InvalidInputError("periods, times and radii must be positive")
+        if not self.time_per_m_s >= 0:
+            raise InvalidInputError(f"time_per_m_s must be >= 0, got {self.time_per_m_s}")
 
 
 @dataclass(frozen=True)
@@ -444,6 +450,11 @@ class Navigator:
         views = view_path(self.exp.graph, start_view, goal_view, self.cfg.weight, self._blocked)
         return views, plan_checkpoints(self.exp.graph, views)
 
+    def plan_length_m(self, views: list[int]) -> float:
+        """Length (m) of a plan of views: the least ``length_m`` of the graph's edges between each pair."""
+        return float(sum(min(d["length_m"] for d in self.exp.graph.get_edge_data(u, v).values())
+                         for u, v in zip(views[:-1], views[1:])))
+
     def waypoints(self, views: list[int], checkpoints: list[int]) -> list[tuple[np.ndarray, int | None]]:
         """The positions (frame ``M``) to drive through: each checkpoint's
         base position, preceded by the route the memory recorded on the edge
@@ -649,7 +660,8 @@ class Navigator:
             raise InvalidInputError(f"goal view {goal_view} was taken at another tilt; it cannot be servoed to")
         res = NavigationResult(goal_view=goal_view)
         t_wall = time.perf_counter()
-        t_end = self.robot.time() + cfg.max_time_s
+        t_start = self.robot.time()
+        t_end = t_start + cfg.max_time_s
         self._last_odom = self._counted_odom = self.robot.odometry()
         self._blocked = set()  # edges found blocked in this mission
         self._plan_avoidances = 0
@@ -667,6 +679,7 @@ class Navigator:
                     res.reason = f"{UNREACHABLE}: every way found is blocked ({exc})"
                     break
                 res.plan, res.checkpoints = views, checkpoints
+                t_end = max(t_end, t_start + cfg.time_per_m_s * self.plan_length_m(views))
                 if self.on_plan is not None:
                     self.on_plan(views, checkpoints)
                 outcome = self._run_plan(checkpoints, res, t_end)
@@ -696,7 +709,7 @@ class Navigator:
             raise
         finally:
             res.stale_frames = self.stale_frames
-            res.time_s = self.robot.time() - (t_end - cfg.max_time_s)
+            res.time_s = self.robot.time() - t_start
             res.wall_time_s = time.perf_counter() - t_wall
             self.robot.drive(0.0, 0.0, cfg.period_s)
         res.reached = res.reason == "reached"
