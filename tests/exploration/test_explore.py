@@ -44,6 +44,9 @@ def test_explores_a_lab_without_collisions(tmp_path, gl_backend):
     assert tb["look_around"] > 0 and tb["legs"] > 0 and sum(tb.values()) == pytest.approx(s["sim_time_s"])
     for name in ("map.png", "horizons.png", "frontier_map.png", "truth.json"):
         assert (tmp_path / name).stat().st_size > 500
+    with np.load(tmp_path / "explorer_map.npz") as saved:  # plain arrays (np.load refuses pickles by default)
+        assert saved["free_ev"].shape == saved["occ_ev"].shape and saved["free_ev"].max() > 0
+        assert saved["origin_xy"].shape == (2,) and saved["world_from_F"].shape == (3,)
     with VisualExperience.open(tmp_path / "memory.sqlite") as exp:
         assert len(exp) == s["views"] and exp.stats()["components"] == 1 and exp.poses_loop_closed
         first, last = exp.view_ids[0], exp.view_ids[-1]

@@ -306,6 +306,9 @@ def _figures(world, oracle, exp, emap, res, robot, truth_views, seen, world_from
     plt.close(fig)
 
     _plot_explorer_map(oracle, emap, world_from_F, out / "frontier_map.png")
+    # the explorer's evidence as it ended (frame F, 5 cm cells; ExplorationMap's arrays), for looking into a run
+    np.savez_compressed(out / "explorer_map.npz", free_ev=emap.free_ev, occ_ev=emap.occ_ev, origin_xy=emap.origin_xy,
+                        resolution_m=emap.config.resolution_m, world_from_F=np.asarray(world_from_F, float))
 
 
 def _plot_horizons(world, exp, view: dict, gc, template, path: Path) -> None:
