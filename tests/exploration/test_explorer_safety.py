@@ -387,3 +387,38 @@ def test_a_horizon_is_given_up_after_failures_to_give_up_failed_legs_toward_it()
         res = ex.run()
         assert res.reason.startswith("no ") and len(tries) == give_up == res.failed_legs  # no horizons left
         assert res.blacklisted == 1
+
+
+def test_a_horizon_whose_nearest_floor_is_cut_off_gets_a_goal_on_floor_the_robot_reaches():
+    """A room walled on its east side but for a 0.5 m doorway; through it the
+    camera saw a thin ray of floor and, at its end, a patch 1.5 m across,
+    cut off from the room by unknown cells. The horizon (doorway, ray and
+    patch in one cluster) has its nearest traversable cell in the patch: left
+    out as unreachable before, and with reachable_goals its goal is on the
+    room's side of the doorway."""
+    from visnav.exploration.grid import MapConfig
+
+    def explorer(reachable):
+        cfg = ExplorerConfig(map=MapConfig(size_m=12.0), reachable_goals=reachable)
+        ex = _Explorer(StubRobot(), RecordingExperience(), lambda img: np.ones(img.shape[:2], bool), cfg, None)
+        m = ex.map
+        r0, c0 = (int(v[0]) for v in m.cell([[0.0, 0.0]]))
+        m.free_ev[r0 - 40:r0 + 40, c0 - 40:c0 + 40] = 1.0  # the room, 4 m x 4 m around the start
+        m.occ_ev[r0 - 41, c0 - 41:c0 + 41] = m.occ_ev[r0 + 40, c0 - 41:c0 + 41] = 5.0
+        m.occ_ev[r0 - 41:r0 + 41, c0 - 41] = 5.0
+        m.occ_ev[r0 - 41:r0 + 41, c0 + 40] = 5.0  # the east wall ...
+        m.occ_ev[r0 - 5:r0 + 5, c0 + 40] = 0.0  # ... with its doorway at y = 0
+        m.free_ev[r0 - 5:r0 + 5, c0 + 40] = 1.0
+        m.free_ev[r0 - 1:r0 + 1, c0 + 41:c0 + 70] = 1.0  # a ray of floor seen through it, 0.1 m wide
+        m.free_ev[r0 - 15:r0 + 15, c0 + 70:c0 + 100] = 1.0  # and the patch at its end
+        return ex, (r0, c0)
+
+    found = {}
+    for reachable in (False, True):
+        ex, start = explorer(reachable)
+        targets, _ = ex._targets(ex._costs(), start)
+        found[reachable] = (targets, ex._left_out)
+    assert not found[False][0] and any(h["reason"] == "no path to it" for h in found[False][1])
+    (goal,) = found[True][0]
+    assert 1.0 < goal["xy"][0] < 2.0 and abs(goal["xy"][1]) < 0.5  # in the room, before the doorway
+    assert np.isfinite(goal["path_m"]) and goal["path_m"] < 3.0

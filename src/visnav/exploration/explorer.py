@@ -145,6 +145,10 @@ class ExplorerConfig:
     #: it: a leg stopped by an obstacle metres before its goal says little about the goal, and on a floor of many
     #: rooms the way to the far horizons is long (the map has the obstacle, the next plan goes round it)
     failures_to_give_up: int = 1
+    #: a horizon's goal is the traversable cell nearest to it; when that cell lies in a patch of floor the robot
+    #: cannot reach (floor seen through a doorway, cut off by unknown cells), take the nearest cell the robot can
+    #: reach instead (within the same 0.6 m) rather than leave the horizon out (off: left out, as before)
+    reachable_goals: bool = False
     #: horizons from whose goal a turn all the way round could see less than this much unknown floor
     #: (``ExplorationMap.visible_unknown_m2``; m2) are left out: slivers behind furniture and in corners that
     #: would keep the robot going back and forth across a room it has seen (0: every horizon counts)
@@ -493,6 +497,7 @@ class _Explorer:
             gain_map = fftconvolve(unknown.astype(float), disc, mode="same")
         excluded = self.blacklist + self.failed_goals
         targets, self._left_out = [], []
+        reach = None  # the cells the robot can reach, when a horizon's nearest floor is cut off (reachable_goals)
 
         def leave_out(cells, reason, xy=None):  # a horizon that is not a target, and why (legs.json)
             at = self.map.center([int(cells[:, 0].mean())], [int(cells[:, 1].mean())])[0] if xy is None else xy
@@ -507,10 +512,21 @@ class _Explorer:
                 leave_out(cells, f"{dist_to_trav[anchor[0], anchor[1]] * res:.2f} m from floor the robot fits on")
                 continue
             g = (int(ri[anchor[0], anchor[1]]), int(ci[anchor[0], anchor[1]]))
-            gxy = self.map.center([g[0]], [g[1]])[0]
             if not np.isfinite(cum[g]) or cum[g] > 1e8:
-                leave_out(cells, "no path to it", gxy)
-                continue
+                g = None
+                if self.cfg.reachable_goals:  # the horizon's cell nearest to floor the robot can reach
+                    if reach is None:
+                        reach = np.isfinite(cum) & (cum <= 1e8)
+                        dist_to_reach, (rri, rci) = ndimage.distance_transform_edt(~reach, return_indices=True)
+                        dist_to_reach *= res
+                    k = int(np.argmin(dist_to_reach[cells[:, 0], cells[:, 1]] + 0.25 * res *
+                                      np.linalg.norm(cells - cen, axis=1)))
+                    if dist_to_reach[cells[k, 0], cells[k, 1]] <= 0.6:
+                        g = (int(rri[cells[k, 0], cells[k, 1]]), int(rci[cells[k, 0], cells[k, 1]]))
+                if g is None:
+                    leave_out(cells, "no path to it")
+                    continue
+            gxy = self.map.center([g[0]], [g[1]])[0]
             if any(np.linalg.norm(gxy - b) < self.cfg.blacklist_radius_m for b in excluded):
                 leave_out(cells, "given up", gxy)
                 continue
