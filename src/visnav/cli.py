@@ -307,6 +307,16 @@ def _add_evals(sub) -> None:
     enr.set_defaults(stage="eval servo-nonrigid")
 
 
+def _sweep_args(p: argparse.ArgumentParser, *, stage: str, worlds: tuple[str, str], task_set: str,
+                workers: str) -> None:
+    """The flags of a sweep's stage, worlds, task settings and workers (``visnav sweep``, ``bench sweep``)."""
+    _cfg(p, "--stage", "stage", help=f"the stage to sweep{stage}")
+    _cfg(p, "--layouts", "layouts", nargs="+", help=f"world layouts{worlds[0]}")
+    _cfg(p, "--seeds", "seeds", nargs="+", type=int, help=f"world seeds{worlds[1]}")
+    _cfg(p, "--task-set", "overrides", nargs="+", metavar="KEY=VALUE", help=f"config settings of every task ({task_set})")
+    _cfg(p, "--workers", "workers", type=int, help=workers)
+
+
 def _add_benches(sub) -> None:
     bench = sub.add_parser("bench", help="benchmarks (result.json in the output folder)")
     bsub = bench.add_subparsers(dest="bench_command", required=True, parser_class=_Parser)
@@ -338,12 +348,10 @@ def _add_benches(sub) -> None:
     blrn.set_defaults(stage="bench learning")
     bswp = bsub.add_parser("sweep", help="a sweep (default: a short eval navigation on four lab worlds) one task "
                                          "at a time and on several workers: wall times, their ratio, same results")
-    _cfg(bswp, "--stage", "stage", help="the stage to sweep (default 'eval navigation')")
-    _cfg(bswp, "--layouts", "layouts", nargs="+", help="world layouts (default lab-open lab-cluttered)")
-    _cfg(bswp, "--seeds", "seeds", nargs="+", type=int, help="world seeds (default 12 13)")
-    _cfg(bswp, "--task-set", "overrides", nargs="+", metavar="KEY=VALUE",
-         help="config settings of every task (default: destinations=2 starts_per_destination=2 missions=0)")
-    _cfg(bswp, "--workers", "workers", type=int, help="workers of the parallel run (default 2)")
+    _sweep_args(bswp, stage=" (default 'eval navigation')", worlds=(" (default lab-open lab-cluttered)",
+                                                                     " (default 12 13)"),
+                task_set="default: destinations=2 starts_per_destination=2 missions=0",
+                workers="workers of the parallel run (default 2)")
     _common(bswp, out=None, json=True)
     bswp.set_defaults(stage="bench sweep")
 
@@ -365,12 +373,8 @@ def _add_reproduce(sub) -> None:
     rp.set_defaults(stage="reproduce")
     sw = sub.add_parser("sweep", help="one stage over many worlds, one task per (layout, seed), on this machine's "
                                       "cores or a Dask cluster (resumable)")
-    _cfg(sw, "--stage", "stage", help="the stage to run, e.g. 'eval navigation' (its config needs layout and seed)")
-    _cfg(sw, "--layouts", "layouts", nargs="+", help="world layouts")
-    _cfg(sw, "--seeds", "seeds", nargs="+", type=int, help="world seeds")
-    _cfg(sw, "--task-set", "overrides", nargs="+", metavar="KEY=VALUE",
-         help="config settings of every task, e.g. navigation.servo=thesis")
-    _cfg(sw, "--workers", "workers", type=int, help="tasks at once (default: one per core)")
+    _sweep_args(sw, stage=", e.g. 'eval navigation' (its config needs layout and seed)", worlds=("", ""),
+                task_set="e.g. navigation.servo=thesis", workers="tasks at once (default: one per core)")
     _cfg(sw, "--backend", "backend", choices=("local", "dask"),
          help="worker processes here (default) or a Dask cluster (pip install 'visnav[dask]')")
     _cfg(sw, "--address", "address", help="the Dask scheduler's address (default: a local cluster started here)")
