@@ -197,9 +197,7 @@ def bench_sweep(cfg: BenchSweepConfig, out_dir: str | Path, progress: bool = Tru
     runs = {}
     for label, workers in (("one-at-a-time", 1), ("parallel", cfg.workers)):
         say(f"{label}: {len(cfg.seeds) * len(cfg.layouts)} tasks of {cfg.stage} on {workers} worker(s)")
-        t0 = time.perf_counter()
         runs[label] = sweep(cfg.sweep(workers), root / label, progress, reuse=False)
-        runs[label]["measured_s"] = time.perf_counter() - t0
     serial, parallel = runs["one-at-a-time"], runs["parallel"]
     failed = sorted(f"{label}/{n}" for label, r in runs.items() for n, t in r["tasks"].items() if t["status"] != "done")
     rows = {label: {row["task"]: row for row in r["table"]} for label, r in runs.items()}
@@ -207,8 +205,8 @@ def bench_sweep(cfg: BenchSweepConfig, out_dir: str | Path, progress: bool = Tru
     return {
         "stage": cfg.stage, "tasks": sorted(serial["tasks"]), "workers": cfg.workers, "backend": cfg.backend,
         "cpu_count": os.cpu_count(), "load_average_at_start": list(load_before),
-        "one_at_a_time_s": serial["measured_s"], "parallel_s": parallel["measured_s"],
-        "ratio": parallel["measured_s"] / serial["measured_s"],
+        "one_at_a_time_s": serial["wall_time_s"], "parallel_s": parallel["wall_time_s"],
+        "ratio": parallel["wall_time_s"] / serial["wall_time_s"],
         "task_wall_time_s": {label: {n: t.get("wall_time_s") for n, t in r["tasks"].items()} for label, r in runs.items()},
         "failed_tasks": failed, "tables_identical": not differ and not failed, "tasks_that_differ": differ,
         "table": serial["table"],

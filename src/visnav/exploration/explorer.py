@@ -147,7 +147,7 @@ class ExplorerConfig:
     failures_to_give_up: int = 1
     #: a horizon's goal is the traversable cell nearest to it; when that cell lies in a patch of floor the robot
     #: cannot reach (floor seen through a doorway, cut off by unknown cells), take the nearest cell the robot can
-    #: reach instead (within the same 0.6 m) rather than leave the horizon out (off: left out, as before)
+    #: reach instead (within the same 0.6 m of the horizon) rather than leave it out (off: left out, as before)
     reachable_goals: bool = False
     #: horizons from whose goal a turn all the way round could see less than this much unknown floor
     #: (``ExplorationMap.visible_unknown_m2``; m2) are left out: slivers behind furniture and in corners that
@@ -498,6 +498,7 @@ class _Explorer:
         excluded = self.blacklist + self.failed_goals
         targets, self._left_out = [], []
         reach = None  # the cells the robot can reach, when a horizon's nearest floor is cut off (reachable_goals)
+        near_m = 0.6  # a horizon farther than this from floor for its goal is left out
 
         def leave_out(cells, reason, xy=None):  # a horizon that is not a target, and why (legs.json)
             at = self.map.center([int(cells[:, 0].mean())], [int(cells[:, 1].mean())])[0] if xy is None else xy
@@ -508,7 +509,7 @@ class _Explorer:
             cen = cells.mean(axis=0)
             score = dist_to_trav[cells[:, 0], cells[:, 1]] + 0.25 * np.linalg.norm(cells - cen, axis=1)
             anchor = cells[np.argmin(score)]
-            if dist_to_trav[anchor[0], anchor[1]] * res > 0.6:
+            if dist_to_trav[anchor[0], anchor[1]] * res > near_m:
                 leave_out(cells, f"{dist_to_trav[anchor[0], anchor[1]] * res:.2f} m from floor the robot fits on")
                 continue
             g = (int(ri[anchor[0], anchor[1]]), int(ci[anchor[0], anchor[1]]))
@@ -521,7 +522,7 @@ class _Explorer:
                         dist_to_reach *= res
                     k = int(np.argmin(dist_to_reach[cells[:, 0], cells[:, 1]] + 0.25 * res *
                                       np.linalg.norm(cells - cen, axis=1)))
-                    if dist_to_reach[cells[k, 0], cells[k, 1]] <= 0.6:
+                    if dist_to_reach[cells[k, 0], cells[k, 1]] <= near_m:
                         g = (int(rri[cells[k, 0], cells[k, 1]]), int(rci[cells[k, 0], cells[k, 1]]))
                 if g is None:
                     leave_out(cells, "no path to it")
