@@ -66,7 +66,38 @@ def test_the_sweep_benchmark_runs_every_task_twice_and_compares_the_tables(gl_ba
         assert {t["status"] for t in done.values()} == {"done"}  # run again, not "reused"
     assert r["one_at_a_time_s"] > 0 and r["parallel_s"] > 0
     assert r["ratio"] == pytest.approx(r["parallel_s"] / r["one_at_a_time_s"])
+    serial = r["task_wall_time_s"]["one-at-a-time"]
+    assert r["parallel_start_order"] == sorted(serial, key=lambda n: -serial[n])  # longest first
     with pytest.raises(InvalidInputError, match="at least 2 workers"):
         BenchSweepConfig(workers=1).validate()
     with pytest.raises(InvalidInputError, match="unknown stage"):
         BenchSweepConfig(stage="fly").validate()
+
+
+def test_tasks_start_longest_first_by_the_wall_times_recorded_before(tmp_path, monkeypatch):
+    import concurrent.futures as cf
+    import contextlib
+
+    import visnav.experiments.sweep as sw
+    from visnav.experiments.sweep import start_order
+
+    assert start_order(["a", "b", "c", "d"], {"a": 3.0, "b": None, "c": 9.0, "d": float("nan")}) == ["b", "d", "c", "a"]
+    assert start_order(["a", "b"], {"a": 1.0, "b": 1.0}) == ["a", "b"]  # ties keep the sweep's order
+    started = []
+
+    class Recorder:  # runs each task at once, in the order it is submitted
+        def submit(self, fn, stage, config_type, tree, out):
+            started.append(out.rsplit("/", 1)[-1])
+            fut = cf.Future()
+            fut.set_result({"status": "done", "summary": "ok", "wall_time_s": 1.0})
+            return fut
+
+    monkeypatch.setattr(sw, "executor", lambda *a, **k: contextlib.nullcontext(Recorder()))
+    (tmp_path / "sweep.json").write_text(json.dumps({"tasks": {
+        "lab-open-1": {"status": "done", "wall_time_s": 5.0}, "lab-open-2": {"status": "failed", "wall_time_s": 50.0}}}))
+    cfg = SweepConfig(stage="world show", layouts=("lab-open",), seeds=(1, 2, 3), workers=2)
+    sweep(cfg, tmp_path, progress=False, reuse=False)
+    assert started == ["lab-open-3", "lab-open-2", "lab-open-1"]  # never run first, then the longest
+    started.clear()
+    sweep(cfg, tmp_path / "given", progress=False, durations_s={"lab-open-1": 7.0, "lab-open-3": 2.0})
+    assert started == ["lab-open-2", "lab-open-1", "lab-open-3"]

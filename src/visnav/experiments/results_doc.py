@@ -312,7 +312,8 @@ def _bench_sweep(m: dict) -> list[Row]:
     return [(f"{len(m['tasks'])} tasks of {m['stage']}: one at a time, on {m['workers']} workers",
              f"{m['one_at_a_time_s'] / 60:.1f} min, {m['parallel_s'] / 60:.1f} min", "-"),
             ("ratio (target <= 0.6); tables the same", f"{m['ratio']:.2f}; {'yes' if m['tables_identical'] else 'NO'}",
-             "-")]
+             "-")] + ([("parallel run started (longest first by the one-at-a-time times)",
+                        ", ".join(m["parallel_start_order"]), "-")] if m.get("parallel_start_order") else [])
 
 
 def _generic(m: dict) -> list[Row]:

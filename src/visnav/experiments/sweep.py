@@ -10,6 +10,13 @@ finished before by the same code with the same config is kept (resume after
 an interruption: only what is missing runs); a failed task is recorded with
 its error while the others go on, and is tried again next time.
 
+Tasks start longest first by the wall time each took when it last ran
+(``sweep.json`` keeps it, whatever code ran it; tasks never run before go
+first, in the order of the layouts and seeds), so that the longest task is
+not left to run alone at the end while the other workers idle: the rule
+CTest follows with its recorded test costs (longest processing time first,
+Graham 1969, whose makespan is within 4/3 of the best).
+
 :func:`bench_sweep` (``visnav bench sweep``) times one sweep run one task
 at a time and the same sweep on several workers, on the same machine in
 the same run, and checks that both give the same table.
@@ -29,7 +36,7 @@ from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, write_json
 from visnav.experiments.tasks import BACKENDS, code_version, done_before, executor, run_task
 
-__all__ = ["SweepConfig", "BenchSweepConfig", "sweep", "bench_sweep", "SWEEP_FILE"]
+__all__ = ["SweepConfig", "BenchSweepConfig", "sweep", "bench_sweep", "start_order", "SWEEP_FILE"]
 
 SWEEP_FILE = "sweep.json"
 
@@ -86,10 +93,13 @@ def _headline(metrics: dict) -> dict:
     return {k: v for k, v in metrics.items() if isinstance(v, (int, float, bool)) and not k.endswith("wall_time_s")}
 
 
-def sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, reuse: bool = True) -> dict:
+def sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, reuse: bool = True,
+          durations_s: dict[str, float] | None = None) -> dict:
     """Run the sweep into ``out_dir`` (see the module docs); returns and
     writes ``out_dir/sweep.json``. ``reuse=False`` runs every task again
-    (a benchmark's timing must not count tasks kept from before)."""
+    (a benchmark's timing must not count tasks kept from before);
+    ``durations_s`` (task name -> s) gives the tasks' earlier wall times
+    for the order they start in, in place of those ``sweep.json`` records."""
     from visnav.experiments.configs import config_dict  # noqa: PLC0415
 
     cfg.validate()
@@ -116,7 +126,9 @@ def sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, reuse
                                        "tasks": {n: {k: v for k, v in t.items() if k != "config"} for n, t in tasks.items()},
                                        "table": _table(root, tasks), "wall_time_s": time.perf_counter() - t0})
 
-    todo = [n for n, t in tasks.items() if t["status"] == "to run"]
+    todo = start_order([n for n, t in tasks.items() if t["status"] == "to run"],
+                       durations_s if durations_s is not None else
+                       {n: t.get("wall_time_s") for n, t in before.items() if isinstance(t, dict)})
     say(f"{len(tasks)} tasks of {cfg.stage}: {len(tasks) - len(todo)} kept from before, {len(todo)} to run "
         f"on {cfg.backend}")
     workers = cfg.workers or os.cpu_count() or 1
@@ -141,6 +153,19 @@ def sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, reuse
                     record()
     record()
     return json.loads((root / SWEEP_FILE).read_text())
+
+
+def start_order(names: list[str], durations_s: dict) -> list[str]:
+    """``names`` in the order to start them: those with no earlier wall
+    time (``durations_s``, s; missing or not a number) first as given, then
+    the others longest first (ties as given)."""
+    def known(n):
+        d = durations_s.get(n)
+        return isinstance(d, (int, float)) and not isinstance(d, bool) and d == d
+
+    new = [n for n in names if not known(n)]
+    timed = sorted((n for n in names if known(n)), key=lambda n: -float(durations_s[n]))
+    return new + timed
 
 
 def _table(root: Path, tasks: dict) -> list[dict]:
@@ -186,9 +211,11 @@ class BenchSweepConfig:
 def bench_sweep(cfg: BenchSweepConfig, out_dir: str | Path, progress: bool = True) -> dict:
     """Run ``cfg``'s sweep one task at a time into ``out_dir/one-at-a-time``,
     then on ``cfg.workers`` workers into ``out_dir/parallel`` (every task run
-    again in both), and report both wall times (s), their ratio (parallel /
-    one at a time; 1 / workers would be a perfect split) and whether the two
-    tables agree task by task. Only run on an otherwise idle machine: the
+    again in both, started longest first by the wall times of the first
+    run, as a sweep run again does by its own record), and report both wall
+    times (s), their ratio (parallel / one at a time; 1 / workers would be a
+    perfect split), the order the parallel run started its tasks in, and
+    whether the two tables agree task by task. Only run on an otherwise idle machine: the
     load average at the start is recorded beside the times."""
     cfg.validate()
     root = Path(out_dir)
@@ -197,8 +224,11 @@ def bench_sweep(cfg: BenchSweepConfig, out_dir: str | Path, progress: bool = Tru
     runs = {}
     for label, workers in (("one-at-a-time", 1), ("parallel", cfg.workers)):
         say(f"{label}: {len(cfg.seeds) * len(cfg.layouts)} tasks of {cfg.stage} on {workers} worker(s)")
-        runs[label] = sweep(cfg.sweep(workers), root / label, progress, reuse=False)
+        earlier = {n: t.get("wall_time_s") for n, t in runs["one-at-a-time"]["tasks"].items()} if runs else {}
+        runs[label] = sweep(cfg.sweep(workers), root / label, progress, reuse=False, durations_s=earlier)
     serial, parallel = runs["one-at-a-time"], runs["parallel"]
+    order = start_order(list(cfg.sweep(1).task_configs()),
+                        {n: t.get("wall_time_s") for n, t in serial["tasks"].items()})
     failed = sorted(f"{label}/{n}" for label, r in runs.items() for n, t in r["tasks"].items() if t["status"] != "done")
     rows = {label: {row["task"]: row for row in r["table"]} for label, r in runs.items()}
     differ = sorted(n for n in rows["one-at-a-time"] if rows["one-at-a-time"][n] != rows["parallel"].get(n))
@@ -207,6 +237,7 @@ def bench_sweep(cfg: BenchSweepConfig, out_dir: str | Path, progress: bool = Tru
         "cpu_count": os.cpu_count(), "load_average_at_start": list(load_before),
         "one_at_a_time_s": serial["wall_time_s"], "parallel_s": parallel["wall_time_s"],
         "ratio": parallel["wall_time_s"] / serial["wall_time_s"],
+        "parallel_start_order": order,
         "task_wall_time_s": {label: {n: t.get("wall_time_s") for n, t in r["tasks"].items()} for label, r in runs.items()},
         "failed_tasks": failed, "tables_identical": not differ and not failed, "tasks_that_differ": differ,
         "table": serial["table"],
