@@ -6,6 +6,7 @@ views along a leg."""
 import math
 
 import numpy as np
+import pytest
 
 from visnav.exploration.explorer import ExplorerConfig, _Explorer
 from visnav.exploration.grid import OBSTACLE
@@ -422,3 +423,53 @@ def test_a_horizon_whose_nearest_floor_is_cut_off_gets_a_goal_on_floor_the_robot
     (goal,) = found[True][0]
     assert 1.0 < goal["xy"][0] < 2.0 and abs(goal["xy"][1]) < 0.5  # in the room, before the doorway
     assert np.isfinite(goal["path_m"]) and goal["path_m"] < 3.0
+
+
+def test_a_robot_backed_into_a_tight_spot_leaves_it_through_its_own_margin():
+    """The robot stands at the closed end of a slot 0.44 m wide and 1 m long
+    (its walls 0.22 m from the middle: room for the 0.17 m chassis and its
+    3 cm margin, not for the 0.28 m planning clearance); past the slot lies
+    a room whose far side is unknown. No horizon has a path through the
+    planning clearance; with escape_radius_m the plan runs out through the
+    slot, and the leg is checked against the chassis's margin, not the
+    planning clearance."""
+    from visnav.exploration.grid import MapConfig
+
+    def explorer(escape_m):
+        cfg = ExplorerConfig(map=MapConfig(size_m=12.0), escape_radius_m=escape_m)
+        ex = _Explorer(StubRobot(), RecordingExperience(), lambda img: np.ones(img.shape[:2], bool), cfg, None)
+        m = ex.map
+        r0, c0 = (int(v[0]) for v in m.cell([[0.0, 0.0]]))
+        m.free_ev[r0 - 4:r0 + 5, c0 - 10:c0 + 21] = 1.0  # the slot, x from -0.5 to 1.0 m
+        m.occ_ev[r0 - 5, c0 - 11:c0 + 21] = m.occ_ev[r0 + 5, c0 - 11:c0 + 21] = 5.0  # its walls, 0.22 m off
+        m.occ_ev[r0 - 5:r0 + 6, c0 - 11] = 5.0  # its closed end behind the robot
+        m.free_ev[r0 - 40:r0 + 40, c0 + 21:c0 + 60] = 1.0  # the room past it; beyond x = 3 m unknown
+        m.occ_ev[r0 - 41, c0 + 21:c0 + 60] = m.occ_ev[r0 + 40, c0 + 21:c0 + 60] = 5.0
+        m.occ_ev[r0 - 41:r0 - 5, c0 + 20] = m.occ_ev[r0 + 5:r0 + 41, c0 + 20] = 5.0
+        return ex, (r0, c0)
+
+    ex, start = explorer(0.0)
+    assert not np.isfinite(ex._costs()[start])  # off the floor it fits on
+    targets, _ = ex._targets(ex._costs(), start)
+    assert not targets and any(h["reason"] == "no path to it" for h in ex._left_out)
+    (goal,) = ex._targets(ex._costs(), start, escape_m=1.5)[0]
+    assert 2.5 < goal["xy"][0] < 3.1 and np.isfinite(goal["path_m"])  # at the room's far side
+
+    needs = {}
+    for escape_m in (0.0, 1.5):
+        ex, start = explorer(escape_m)
+        legs = []
+
+        def drive(wps, ex=ex, legs=legs):  # the leg arrives; the room's far side is seen as wall
+            legs.append(ex._path_need)
+            ex.robot.pose[:2] = wps[-1]
+            r, c = start
+            ex.map.occ_ev[r - 41:r + 41, c + 60:c + 62] = 5.0
+            return "reached"
+
+        ex._drive_path, ex.look_around = drive, (lambda store: None)
+        res = ex.run()
+        assert res.reason == "no horizons left"
+        needs[escape_m] = (legs, res.escapes)
+    assert needs[0.0] == ([], 0)  # stranded: the run ends where it stands
+    assert needs[1.5][1] == 1 and needs[1.5][0] == [pytest.approx(0.17 + 0.03)]

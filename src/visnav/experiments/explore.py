@@ -211,6 +211,7 @@ def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: 
         "path_blocked_stops": res.path_blocked,
         "blacklisted_horizons": res.blacklisted,
         "failed_horizon_retries": res.horizon_retries,
+        "escapes": res.escapes,
         "coverage_per_m": cov / max(res.path_length_m, 1e-9),
         "floor_iou": {"geometric-context": float(np.mean(iou_gc)), "template": float(np.mean(iou_tp))},
         "segment_ms": res.segment_ms,

@@ -149,6 +149,12 @@ class ExplorerConfig:
     #: cannot reach (floor seen through a doorway, cut off by unknown cells), take the nearest cell the robot can
     #: reach instead (within the same 0.6 m of the horizon) rather than leave it out (off: left out, as before)
     reachable_goals: bool = False
+    #: when no horizon has a path from where the robot stands and it stands off the floor it fits on (a tight spot
+    #: between furniture that a sonar stop backed it into), it may leave through free cells within this distance
+    #: that are at least ``body_radius_m + corridor_margin_m`` from obstacles (the chassis's own margin, as the
+    #: map check while driving has it), not only through the 0.35 m around it; 0: only those 0.35 m, and the run
+    #: ends there
+    escape_radius_m: float = 1.5
     #: horizons from whose goal a turn all the way round could see less than this much unknown floor
     #: (``ExplorationMap.visible_unknown_m2``; m2) are left out: slivers behind furniture and in corners that
     #: would keep the robot going back and forth across a room it has seen (0: every horizon counts)
@@ -173,6 +179,8 @@ class ExplorerConfig:
             raise InvalidInputError("waystation spacing and gap must be >= 0 m")
         if self.failures_to_give_up < 1:
             raise InvalidInputError(f"failures_to_give_up must be >= 1, got {self.failures_to_give_up}")
+        if self.escape_radius_m < 0:
+            raise InvalidInputError(f"escape_radius_m must be >= 0, got {self.escape_radius_m}")
         if self.transit_unknown_m2 < 0 or self.map_grow_m < 0 or self.min_visible_unknown_m2 < 0:
             raise InvalidInputError(f"transit_unknown_m2, min_visible_unknown_m2 and map_grow_m must be >= 0, got "
                                     f"{self.transit_unknown_m2}, {self.min_visible_unknown_m2}, {self.map_grow_m}")
@@ -193,6 +201,7 @@ class ExplorationResult:
     waystations: int = 0
     blacklisted: int = 0
     horizon_retries: int = 0  # horizons tried again after being given up (see failed_horizon_retries)
+    escapes: int = 0  # plans out of a tight spot through the chassis's own margin (see escape_radius_m)
     legs: int = 0
     failed_legs: int = 0
     sim_time_s: float = 0.0
@@ -246,6 +255,7 @@ class _Explorer:
         self.t_start = robot.time()
         self.guard = self._guard_region()
         self._clear_cache = None  # the map's obstacle clearance, recomputed when the map changes
+        self._path_need = cfg.clearance_m - 0.05  # least map clearance along the leg being driven (_path_clear)
         self._since_view_m = 0.0  # driven since views were last stored
         self._localizer: Localizer | None = None  # measures an edge by the floor its two views share
         # online correction (module docs): the loop closer, the correction C of frame F into the map's frame M
@@ -465,7 +475,10 @@ class _Explorer:
         costs = np.where(trav, 1.0 + 2.0 * np.exp(-(clear - self.cfg.clearance_m) / 0.15), np.inf)
         return costs
 
-    def _targets(self, costs: np.ndarray, start_rc):
+    def _targets(self, costs: np.ndarray, start_rc, escape_m: float = 0.0):
+        """The horizons to go to and the cost field that reaches them from
+        ``start_rc``; ``escape_m`` > 0 lets a robot off the floor it fits on
+        leave through cells with its own margin that far (``escape_radius_m``)."""
         from skimage.graph import MCP_Geometric  # noqa: PLC0415
 
         clusters = self.map.frontier_clusters(self.cfg.min_frontier_cells)
@@ -475,11 +488,18 @@ class _Explorer:
         if not trav[start_rc]:
             # the robot stands in a tight spot: let it leave through its own free neighbourhood
             r0, c0 = start_rc
-            k = int(round(0.35 / self.map.config.resolution_m))
+            res = self.map.config.resolution_m
+            k = int(round(max(0.35, escape_m) / res))
             costs = costs.copy()
             patch = (slice(max(r0 - k, 0), r0 + k + 1), slice(max(c0 - k, 0), c0 + k + 1))
             st = self.map.state()[patch]
-            costs[patch] = np.where(np.isfinite(costs[patch]), costs[patch], np.where(st == FREE, 20.0, np.inf))
+            rr, cc = np.mgrid[patch]
+            near = np.hypot(rr - r0, cc - c0) * res
+            way_out = (st == FREE) & (near <= 0.35)
+            if escape_m > 0:
+                clear = self._map_clearance()[patch]
+                way_out |= (st == FREE) & (near <= escape_m) & (clear >= self.body_radius_m + self.cfg.corridor_margin_m)
+            costs[patch] = np.where(np.isfinite(costs[patch]), costs[patch], np.where(way_out, 20.0, np.inf))
             costs[start_rc] = 20.0
             trav = np.isfinite(costs)
         mcp = MCP_Geometric(costs, fully_connected=True)
@@ -684,7 +704,9 @@ class _Explorer:
         return bool(((x >= a) & (x <= b) & (np.abs(y) <= self.cfg.guard_half_width_m)).any())
 
     def _path_clear(self, wps: np.ndarray) -> bool:
-        """No cell of the remaining path lies too close to an obstacle (half the clearance)."""
+        """No cell of the remaining path lies closer to an obstacle than the
+        leg allows (5 cm less than the planning clearance, or the chassis's
+        own margin on a way out of a tight spot)."""
         if len(wps) == 0:
             return True
         pts = [wps[0]]
@@ -692,7 +714,7 @@ class _Explorer:
             n = max(int(np.linalg.norm(b - a) / 0.05), 1)
             pts += [a + (b - a) * s for s in np.linspace(0, 1, n + 1)[1:]]
         r, c = self.map.cell(np.array(pts))
-        return bool((self._map_clearance()[r, c] >= self.cfg.clearance_m - 0.05).all())
+        return bool((self._map_clearance()[r, c] >= self._path_need).all())
 
     def _map_clearance(self) -> np.ndarray:
         """:meth:`ExplorationMap.clearance`, computed once per change of the map."""
@@ -750,6 +772,14 @@ class _Explorer:
             costs = self._costs()
             start = tuple(int(v[0]) for v in self.map.cell(pose[:2]))
             targets, mcp = self._targets(costs, start)
+            self._path_need = cfg.clearance_m - 0.05
+            if (not targets and cfg.escape_radius_m > 0 and not np.isfinite(costs[start])
+                    and any(h["reason"] == "no path to it" for h in self._left_out)):
+                # stranded in a tight spot with horizons beyond it: leave through the chassis's own margin
+                targets, mcp = self._targets(costs, start, escape_m=cfg.escape_radius_m)
+                if targets:
+                    self.res.escapes += 1
+                    self._path_need = self.body_radius_m + cfg.corridor_margin_m
             self.res.horizons_at_places.append(len(targets))
             if not targets and self.failed_goals and retries > 0:
                 # the wide horizons given up on may be reachable now: the map has grown, the robot stands elsewhere
