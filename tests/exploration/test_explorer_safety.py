@@ -425,14 +425,17 @@ def test_a_horizon_whose_nearest_floor_is_cut_off_gets_a_goal_on_floor_the_robot
     assert np.isfinite(goal["path_m"]) and goal["path_m"] < 3.0
 
 
-def test_a_robot_backed_into_a_tight_spot_leaves_it_through_its_own_margin():
+@pytest.mark.parametrize("pocket", [False, True])
+def test_a_robot_backed_into_a_tight_spot_leaves_it_through_its_own_margin(pocket):
     """The robot stands at the closed end of a slot 0.44 m wide and 1 m long
     (its walls 0.22 m from the middle: room for the 0.17 m chassis and its
     3 cm margin, not for the 0.28 m planning clearance); past the slot lies
     a room whose far side is unknown. No horizon has a path through the
     planning clearance; with escape_radius_m the plan runs out through the
     slot, and the leg is checked against the chassis's margin, not the
-    planning clearance."""
+    planning clearance. ``pocket``: the slot's end widens into a nook 0.9 m
+    across, so that the robot stands on floor it fits on, but a pocket of it
+    with no way out at the planning clearance."""
     from visnav.exploration.grid import MapConfig
 
     def explorer(escape_m):
@@ -443,13 +446,21 @@ def test_a_robot_backed_into_a_tight_spot_leaves_it_through_its_own_margin():
         m.free_ev[r0 - 4:r0 + 5, c0 - 10:c0 + 21] = 1.0  # the slot, x from -0.5 to 1.0 m
         m.occ_ev[r0 - 5, c0 - 11:c0 + 21] = m.occ_ev[r0 + 5, c0 - 11:c0 + 21] = 5.0  # its walls, 0.22 m off
         m.occ_ev[r0 - 5:r0 + 6, c0 - 11] = 5.0  # its closed end behind the robot
+        if pocket:  # the nook: 0.45 m from the robot to its walls
+            m.free_ev[r0 - 8:r0 + 9, c0 - 10:c0 + 6] = 1.0
+            m.occ_ev[r0 - 5:r0 + 6, c0 - 11:c0 + 6] = 0.0
+            m.occ_ev[r0 - 9, c0 - 11:c0 + 7] = m.occ_ev[r0 + 9, c0 - 11:c0 + 7] = 5.0
+            m.occ_ev[r0 - 9:r0 + 10, c0 - 11] = 5.0
+            m.occ_ev[r0 - 9:r0 - 4, c0 + 6] = m.occ_ev[r0 + 5:r0 + 10, c0 + 6] = 5.0
         m.free_ev[r0 - 40:r0 + 40, c0 + 21:c0 + 60] = 1.0  # the room past it; beyond x = 3 m unknown
         m.occ_ev[r0 - 41, c0 + 21:c0 + 60] = m.occ_ev[r0 + 40, c0 + 21:c0 + 60] = 5.0
         m.occ_ev[r0 - 41:r0 - 5, c0 + 20] = m.occ_ev[r0 + 5:r0 + 41, c0 + 20] = 5.0
         return ex, (r0, c0)
 
     ex, start = explorer(0.0)
-    assert not np.isfinite(ex._costs()[start])  # off the floor it fits on
+    assert np.isfinite(ex._costs()[start]) == pocket  # off the floor it fits on, or on a pocket of it
+    wide, _ = explorer(1.5)
+    assert wide._stranded(wide._costs(), start)
     targets, _ = ex._targets(ex._costs(), start)
     assert not targets and any(h["reason"] == "no path to it" for h in ex._left_out)
     (goal,) = ex._targets(ex._costs(), start, escape_m=1.5)[0]
@@ -471,5 +482,7 @@ def test_a_robot_backed_into_a_tight_spot_leaves_it_through_its_own_margin():
         res = ex.run()
         assert res.reason == "no horizons left"
         needs[escape_m] = (legs, res.escapes)
+        if escape_m == 0.0:  # where it stood when the run ended, and that it was stuck there
+            assert res.end["pose"][:2] == pytest.approx([0.0, 0.0]) and res.end["stranded"] == (not pocket)
     assert needs[0.0] == ([], 0)  # stranded: the run ends where it stands
     assert needs[1.5][1] == 1 and needs[1.5][0] == [pytest.approx(0.17 + 0.03)]

@@ -235,7 +235,8 @@ def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: 
         "versions": versions(),
     }
     write_json(out / "exploration.json", summary)
-    write_json(out / "legs.json", {"frame": "F", "legs": res.legs_log, "horizons_left": res.horizons_left})
+    write_json(out / "legs.json", {"frame": "F", "legs": res.legs_log, "horizons_left": res.horizons_left,
+                                     "end": res.end})
     write_json(out / "truth.json", {"frame": "world", "world_from_F": world_from_F.tolist(),
                                     "view_camera_pose": [tv["camera"] for tv in truth_views],
                                     "view_base_pose": [tv["base"] for tv in truth_views],

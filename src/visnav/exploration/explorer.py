@@ -149,11 +149,11 @@ class ExplorerConfig:
     #: cannot reach (floor seen through a doorway, cut off by unknown cells), take the nearest cell the robot can
     #: reach instead (within the same 0.6 m of the horizon) rather than leave it out (off: left out, as before)
     reachable_goals: bool = False
-    #: when no horizon has a path from where the robot stands and it stands off the floor it fits on (a tight spot
-    #: between furniture that a sonar stop backed it into), it may leave through free cells within this distance
-    #: that are at least ``body_radius_m + corridor_margin_m`` from obstacles (the chassis's own margin, as the
-    #: map check while driving has it), not only through the 0.35 m around it; 0: only those 0.35 m, and the run
-    #: ends there
+    #: when no horizon has a path from where the robot stands and it stands off the floor it fits on, or on a
+    #: pocket of it smaller than a disc of this radius (a tight spot between furniture that a sonar stop backed
+    #: it into), it may leave through free cells within this distance that are at least ``body_radius_m +
+    #: corridor_margin_m`` from obstacles (the chassis's own margin, as the map check while driving has it), not
+    #: only through the 0.35 m around it; 0: only those 0.35 m, and the run ends there
     escape_radius_m: float = 1.5
     #: horizons from whose goal a turn all the way round could see less than this much unknown floor
     #: (``ExplorationMap.visible_unknown_m2``; m2) are left out: slivers behind furniture and in corners that
@@ -225,6 +225,8 @@ class ExplorationResult:
     #: when no horizon was left to go to: the horizons there still were (centre or goal, x, y in frame F; cells)
     #: and why each was left out
     horizons_left: list = field(default_factory=list)
+    #: where the robot stood when no horizon was left (frame F, corrected) and whether it was stranded there
+    end: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k not in ("odometry_track",)}
@@ -485,7 +487,7 @@ class _Explorer:
         if not clusters:
             return [], None
         trav = np.isfinite(costs)
-        if not trav[start_rc]:
+        if not trav[start_rc] or escape_m > 0:
             # the robot stands in a tight spot: let it leave through its own free neighbourhood
             r0, c0 = start_rc
             res = self.map.config.resolution_m
@@ -561,6 +563,18 @@ class _Explorer:
             gain = float(gain_map[g]) * res * res if gain_map is not None else float(len(cells)) * res * res
             targets.append({"goal": g, "xy": gxy, "path_m": path_m, "gain_m2": gain, "cells": len(cells)})
         return targets, mcp
+
+    def _stranded(self, costs: np.ndarray, start_rc) -> bool:
+        """Whether the robot stands off the floor it fits on, or on a pocket
+        of it smaller than a disc of ``escape_radius_m`` (cut off by the
+        obstacles a sonar stop put in the map, or by the scatter of furniture
+        legs around it)."""
+        trav = np.isfinite(costs)
+        if not trav[start_rc]:
+            return True
+        lab, _ = ndimage.label(trav, structure=np.ones((3, 3)))
+        area = float((lab == lab[start_rc]).sum()) * self.map.config.resolution_m ** 2
+        return area < math.pi * self.cfg.escape_radius_m ** 2
 
     def _count_failure(self, goal_xy) -> int:
         """One more failed leg toward the horizon goal at ``goal_xy`` (those
@@ -773,7 +787,7 @@ class _Explorer:
             start = tuple(int(v[0]) for v in self.map.cell(pose[:2]))
             targets, mcp = self._targets(costs, start)
             self._path_need = cfg.clearance_m - 0.05
-            if (not targets and cfg.escape_radius_m > 0 and not np.isfinite(costs[start])
+            if (not targets and cfg.escape_radius_m > 0 and self._stranded(costs, start)
                     and any(h["reason"] == "no path to it" for h in self._left_out)):
                 # stranded in a tight spot with horizons beyond it: leave through the chassis's own margin
                 targets, mcp = self._targets(costs, start, escape_m=cfg.escape_radius_m)
@@ -794,6 +808,7 @@ class _Explorer:
                     continue
             if not targets:
                 self.res.horizons_left = list(self._left_out)
+                self.res.end = {"pose": [float(v) for v in pose], "stranded": self._stranded(costs, start)}
                 # say why when the camera never recognised enough floor to go anywhere
                 seen = self.map.free_area_m2()
                 self.res.reason = ("no horizons left" if seen >= self.cfg.min_floor_m2 else
