@@ -486,3 +486,41 @@ def test_a_robot_backed_into_a_tight_spot_leaves_it_through_its_own_margin(pocke
             assert res.end["pose"][:2] == pytest.approx([0.0, 0.0]) and res.end["stranded"] == (not pocket)
     assert needs[0.0] == ([], 0)  # stranded: the run ends where it stands
     assert needs[1.5][1] == 1 and needs[1.5][0] == [pytest.approx(0.17 + 0.03)]
+
+
+@pytest.mark.parametrize("tight", [False, True])
+def test_a_doorway_the_map_narrowed_is_planned_through_with_the_chassis_margin(tight):
+    """A room walled on its east side but for a doorway whose free cells in
+    the map are 0.5 m across (stray obstacle cells where the camera saw the
+    posts: 0.25 m from its middle to them, less than the 0.28 m planning
+    clearance, more than the chassis's 0.2 m); past it a room whose far side
+    is unknown. With tight_passages the plan goes through, and the leg is
+    checked against the chassis's margin."""
+    from visnav.exploration.grid import MapConfig
+
+    cfg = ExplorerConfig(map=MapConfig(size_m=12.0), tight_passages=tight)
+    ex = _Explorer(StubRobot(), RecordingExperience(), lambda img: np.ones(img.shape[:2], bool), cfg, None)
+    m = ex.map
+    r0, c0 = (int(v[0]) for v in m.cell([[0.0, 0.0]]))
+    m.free_ev[r0 - 40:r0 + 40, c0 - 40:c0 + 80] = 1.0  # the room, and the one past the doorway (x 2-4 m)
+    m.occ_ev[r0 - 41, c0 - 41:c0 + 81] = m.occ_ev[r0 + 40, c0 - 41:c0 + 81] = 5.0
+    m.occ_ev[r0 - 41:r0 + 41, c0 - 41] = 5.0
+    m.occ_ev[r0 - 41:r0 - 5, c0 + 40] = m.occ_ev[r0 + 5:r0 + 41, c0 + 40] = 5.0  # the wall, the doorway at y = 0
+    legs = []
+
+    def drive(wps):  # the leg arrives; the far side is seen as wall
+        legs.append((ex._path_need, float(wps[-1][0])))
+        ex.robot.pose[:2] = wps[-1]
+        ex.map.occ_ev[r0 - 41:r0 + 41, c0 + 80:c0 + 82] = 5.0
+        return "reached"
+
+    ex._drive_path, ex.look_around = drive, (lambda store: None)
+    res = ex.run()
+    assert res.reason == "no horizons left" and res.escapes == 0
+    if not tight:
+        assert legs == [] and res.tight_passages == 0
+        assert any(h["reason"] == "no path to it" for h in res.horizons_left)
+    else:
+        assert res.tight_passages == 1 and len(legs) == 1
+        need, goal_x = legs[0]
+        assert need == pytest.approx(0.17 + 0.03) and 3.5 < goal_x < 4.1  # through the doorway to the far side

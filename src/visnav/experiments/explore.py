@@ -212,6 +212,7 @@ def run_explore(cfg: ExploreConfig, out_dir, *, progress: bool = True, figures: 
         "blacklisted_horizons": res.blacklisted,
         "failed_horizon_retries": res.horizon_retries,
         "escapes": res.escapes,
+        "tight_passage_plans": res.tight_passages,
         "coverage_per_m": cov / max(res.path_length_m, 1e-9),
         "floor_iou": {"geometric-context": float(np.mean(iou_gc)), "template": float(np.mean(iou_tp))},
         "segment_ms": res.segment_ms,

@@ -155,6 +155,12 @@ class ExplorerConfig:
     #: corridor_margin_m`` from obstacles (the chassis's own margin, as the map check while driving has it), not
     #: only through the 0.35 m around it; 0: only those 0.35 m, and the run ends there
     escape_radius_m: float = 1.5
+    #: when no horizon has a path at ``clearance_m`` (and none through the escape above), plan once more with the
+    #: chassis's own margin (``body_radius_m + corridor_margin_m``) as the least clearance, everywhere: a doorway
+    #: that stray obstacle cells narrowed in the map (where the camera saw the door's posts against the floor
+    #: beyond) opens again; the leg is then checked against that margin. Off by default: in a furnished room it
+    #: would also take the robot between chairs, under seats the floor boundary does not show
+    tight_passages: bool = False
     #: horizons from whose goal a turn all the way round could see less than this much unknown floor
     #: (``ExplorationMap.visible_unknown_m2``; m2) are left out: slivers behind furniture and in corners that
     #: would keep the robot going back and forth across a room it has seen (0: every horizon counts)
@@ -202,6 +208,7 @@ class ExplorationResult:
     blacklisted: int = 0
     horizon_retries: int = 0  # horizons tried again after being given up (see failed_horizon_retries)
     escapes: int = 0  # plans out of a tight spot through the chassis's own margin (see escape_radius_m)
+    tight_passages: int = 0  # plans with the chassis's own margin as the least clearance (see tight_passages)
     legs: int = 0
     failed_legs: int = 0
     sim_time_s: float = 0.0
@@ -469,8 +476,11 @@ class _Explorer:
         return via[:-1] if via else via, driven
 
     # ------------------------------------------------------------ planning
-    def _costs(self) -> np.ndarray:
-        trav = self.map.traversable(self.cfg.clearance_m)
+    def _costs(self, least_clearance_m: float | None = None) -> np.ndarray:
+        """Cost of driving over each cell (inf where the chassis does not fit:
+        closer than ``least_clearance_m``, by default ``clearance_m``, to an
+        obstacle, or 0.1 m to unknown floor)."""
+        trav = self.map.traversable(self.cfg.clearance_m if least_clearance_m is None else least_clearance_m)
         # cells near obstacles cost more: paths keep to the middle of free space, away from overhangs
         # that the floor boundary cannot show (chair seats)
         clear = self.map.clearance()
@@ -794,6 +804,13 @@ class _Explorer:
                 if targets:
                     self.res.escapes += 1
                     self._path_need = self.body_radius_m + cfg.corridor_margin_m
+            if not targets and cfg.tight_passages and any(h["reason"] == "no path to it" for h in self._left_out):
+                # horizons beyond a passage the map narrowed: plan with the chassis's own margin
+                need = self.body_radius_m + cfg.corridor_margin_m
+                targets, mcp = self._targets(self._costs(need), start)
+                if targets:
+                    self.res.tight_passages += 1
+                    self._path_need = need
             self.res.horizons_at_places.append(len(targets))
             if not targets and self.failed_goals and retries > 0:
                 # the wide horizons given up on may be reachable now: the map has grown, the robot stands elsewhere
