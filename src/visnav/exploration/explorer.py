@@ -15,6 +15,11 @@ The loop (Sect. 3.3) as :func:`explore` runs it on any :class:`~visnav.robot.Rob
    ``clearance_m``; the next goal is the nearest by path length
    (``nearest``, the thesis) or the one with the most unseen floor around it
    per metre of path (``information-gain``, its Sect. 3.5 future work).
+   When no horizon has such a path, two fallbacks keep the run going: a
+   robot stranded in a tight spot leaves it through cells with its own
+   margin (``escape_radius_m``), and with ``tight_passages`` the whole plan
+   is made again with that margin (a doorway that stray obstacle cells
+   narrowed in the map).
 4. Drive there along the planned path (minimum-cost path on the map,
    ``skimage.graph.MCP_Geometric``), watching the sonar and the bumper: an
    echo closer than ``sonar_stop_m`` or a bump ends the leg, the robot backs
