@@ -27,6 +27,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import json
+import math
 import os
 import time
 from dataclasses import dataclass
@@ -157,11 +158,11 @@ def sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, reuse
 
 def start_order(names: list[str], durations_s: dict) -> list[str]:
     """``names`` in the order to start them: those with no earlier wall
-    time (``durations_s``, s; missing or not a number) first as given, then
+    time (``durations_s``, s; missing or not a finite number) first as given, then
     the others longest first (ties as given)."""
     def known(n):
         d = durations_s.get(n)
-        return isinstance(d, (int, float)) and not isinstance(d, bool) and d == d
+        return isinstance(d, (int, float)) and not isinstance(d, bool) and math.isfinite(d)
 
     new = [n for n in names if not known(n)]
     timed = sorted((n for n in names if known(n)), key=lambda n: -float(durations_s[n]))
