@@ -11,8 +11,9 @@ an interruption: only what is missing runs); a failed task is recorded with
 its error while the others go on, and is tried again next time.
 
 Tasks start longest first by the wall time each took when it last ran
-(``sweep.json`` keeps it, whatever code ran it; tasks never run before go
-first, in the order of the layouts and seeds), so that the longest task is
+(``sweep.json`` keeps it, whatever code ran it, and the order of the last
+start as ``started_in``; tasks never run before go first, in the order of
+the layouts and seeds), so that the longest task is
 not left to run alone at the end while the other workers idle: the rule
 CTest follows with its recorded test costs (longest processing time first,
 Graham 1969, whose makespan is within 4/3 of the best).
@@ -123,7 +124,7 @@ def sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, reuse
         tasks[name] = rec
 
     def record():
-        write_json(root / SWEEP_FILE, {"stage": cfg.stage, "backend": cfg.backend, "code": code,
+        write_json(root / SWEEP_FILE, {"stage": cfg.stage, "backend": cfg.backend, "code": code, "started_in": todo,
                                        "tasks": {n: {k: v for k, v in t.items() if k != "config"} for n, t in tasks.items()},
                                        "table": _table(root, tasks), "wall_time_s": time.perf_counter() - t0})
 
@@ -222,14 +223,13 @@ def bench_sweep(cfg: BenchSweepConfig, out_dir: str | Path, progress: bool = Tru
     root = Path(out_dir)
     say = Progress("bench sweep", enabled=progress)
     load_before = os.getloadavg()
-    runs = {}
-    for label, workers in (("one-at-a-time", 1), ("parallel", cfg.workers)):
-        say(f"{label}: {len(cfg.seeds) * len(cfg.layouts)} tasks of {cfg.stage} on {workers} worker(s)")
-        earlier = {n: t.get("wall_time_s") for n, t in runs["one-at-a-time"]["tasks"].items()} if runs else {}
-        runs[label] = sweep(cfg.sweep(workers), root / label, progress, reuse=False, durations_s=earlier)
-    serial, parallel = runs["one-at-a-time"], runs["parallel"]
-    order = start_order(list(cfg.sweep(1).task_configs()),
-                        {n: t.get("wall_time_s") for n, t in serial["tasks"].items()})
+    n_tasks = len(cfg.seeds) * len(cfg.layouts)
+    say(f"one-at-a-time: {n_tasks} tasks of {cfg.stage} on 1 worker(s)")
+    serial = sweep(cfg.sweep(1), root / "one-at-a-time", progress, reuse=False, durations_s={})
+    say(f"parallel: {n_tasks} tasks of {cfg.stage} on {cfg.workers} worker(s)")
+    parallel = sweep(cfg.sweep(cfg.workers), root / "parallel", progress, reuse=False,
+                     durations_s={n: t.get("wall_time_s") for n, t in serial["tasks"].items()})
+    runs = {"one-at-a-time": serial, "parallel": parallel}
     failed = sorted(f"{label}/{n}" for label, r in runs.items() for n, t in r["tasks"].items() if t["status"] != "done")
     rows = {label: {row["task"]: row for row in r["table"]} for label, r in runs.items()}
     differ = sorted(n for n in rows["one-at-a-time"] if rows["one-at-a-time"][n] != rows["parallel"].get(n))
@@ -238,7 +238,7 @@ def bench_sweep(cfg: BenchSweepConfig, out_dir: str | Path, progress: bool = Tru
         "cpu_count": os.cpu_count(), "load_average_at_start": list(load_before),
         "one_at_a_time_s": serial["wall_time_s"], "parallel_s": parallel["wall_time_s"],
         "ratio": parallel["wall_time_s"] / serial["wall_time_s"],
-        "parallel_start_order": order,
+        "parallel_start_order": parallel["started_in"],
         "task_wall_time_s": {label: {n: t.get("wall_time_s") for n, t in r["tasks"].items()} for label, r in runs.items()},
         "failed_tasks": failed, "tables_identical": not differ and not failed, "tasks_that_differ": differ,
         "table": serial["table"],
