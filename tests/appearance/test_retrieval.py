@@ -103,8 +103,8 @@ def test_unreadable_tiny_and_truncated_images_are_refused(tmp_path):
 @pytest.mark.data
 @pytest.mark.skipif(not CORRIDOR.is_dir(), reason=f"corridor_vpr not found at {CORRIDOR} (see shared/data/corridor_vpr/SOURCE.md)")
 def test_corridor_vpr_report(tmp_path):
-    # ``orb`` alone (48 s here) is left to the command; hybrid contains it
-    methods = ("kpca", "pca", "correlation", "global", "hybrid")
+    # ``orb`` alone (48 s here) is left to the command; ``hybrid`` is scored by the two-set test below
+    methods = ("kpca", "pca", "correlation", "global")
     res = eval_vpr(CORRIDOR / "ref", CORRIDOR / "query", CORRIDOR / "ground_truth.csv", tmp_path / "v.json",
                    methods=methods, progress=False)
     m = res["methods"]
@@ -114,7 +114,6 @@ def test_corridor_vpr_report(tmp_path):
         assert r["recall@1"] > 5 / 111 * 3, name  # well above chance (5 matches among 111)
         assert r["recall@5"] >= r["recall@1"]
     assert m["global"]["recall@1"] > m["correlation"]["recall@1"]
-    assert m["hybrid"]["recall@1"] >= 0.70  # the target on real images (measured: 0.802)
 
 
 NORDLAND = CORRIDOR.parent / "nordland_dev"
@@ -123,42 +122,100 @@ NORDLAND = CORRIDOR.parent / "nordland_dev"
 @pytest.mark.data
 @pytest.mark.skipif(not (CORRIDOR.is_dir() and NORDLAND.is_dir()),
                     reason=f"corridor_vpr and nordland_dev not both found in {CORRIDOR.parent} (see their SOURCE.md)")
-def test_the_sequence_matcher_beats_single_frames_and_the_plain_seqslam_baseline_on_both_sets(tmp_path):
+def test_the_default_holds_its_first_stage_and_the_sequence_matcher_beats_single_frames_on_both_sets(tmp_path):
     """Two real sets in one call: on the indoor corridor and on summer
-    against winter railway frames (64 x 32 px), SeqSLAM over the global
-    descriptor beats its single frames and the first published SeqSLAM
-    (patch-normalised thumbnails) computed on the same stream; one table, the
-    precision-recall figure and the examples are written."""
+    against winter railway frames (64 x 32 px). The default (``hybrid``) is
+    not below its first stage, the global descriptor, on either: where local
+    matches carry no evidence (the railway frames) it keeps the descriptor's
+    order, where they do (the corridor) it re-ranks and gains. SeqSLAM over
+    the global descriptor beats its single frames and the first published
+    SeqSLAM (patch-normalised thumbnails) computed on the same stream; one
+    table, the precision-recall figure and the examples are written."""
     from visnav.experiments.eval_vpr import eval_vpr_sets
 
     res = eval_vpr_sets([CORRIDOR, NORDLAND], tmp_path / "v.json", tmp_path,
-                        methods=("global", "sequence", "sequence-baseline"), progress=False)
+                        methods=("global", "hybrid", "sequence", "sequence-baseline"), progress=False)
     assert set(res["sets"]) == {"corridor_vpr", "nordland_dev"}
     for name in res["sets"]:
         t = {m: res["table"][m][name]["recall@1"] for m in res["table"]}
+        assert t["hybrid"] >= t["global"], (name, t)  # measured: 0.802 >= 0.658, 0.234 >= 0.234
         assert t["sequence"] > t["global"] + 0.2 and t["sequence"] > t["sequence-baseline"], (name, t)
+    assert res["table"]["hybrid"]["corridor_vpr"]["recall@1"] >= 0.75  # measured: 0.802
     assert res["table"]["sequence"]["corridor_vpr"]["recall@1"] >= 0.9  # measured: 0.937
     assert res["table"]["sequence"]["nordland_dev"]["recall@1"] >= 0.75  # measured: 0.814
     assert (tmp_path / "pr_curves.png").is_file() and (tmp_path / "examples_nordland_dev.png").is_file()
 
 
-def test_the_gated_hybrid_keeps_the_descriptors_order_unless_a_view_verifies():
-    """With rerank_min_inliers, match counts re-rank only when some shortlisted
-    view has that many homography inliers with the query; otherwise the
-    ranking is the global descriptor's own."""
+def _textures(seed: int, n: int) -> list[np.ndarray]:
     import cv2
 
+    rng = np.random.default_rng(seed)
+    return [cv2.resize(rng.integers(0, 255, (30, 40), dtype=np.uint8), (320, 240), interpolation=cv2.INTER_CUBIC)
+            for _ in range(n)]
+
+
+def _noisy(image: np.ndarray, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.clip(image.astype(int) + rng.integers(-6, 7, image.shape), 0, 255).astype(np.uint8)
+
+
+def _global_order(refs, query, k):
     from visnav.appearance.global_descriptor import global_descriptors
+
+    return list(np.argsort(-(global_descriptors(refs) @ global_descriptors([query])[0]), kind="stable")[:k])
+
+
+def test_the_gated_hybrid_keeps_the_descriptors_order_unless_a_view_verifies():
+    """On each query's own evidence (no stream): match counts re-rank only
+    when one of the best-matched shortlisted views has rerank_min_inliers
+    homography inliers with the query; otherwise the ranking is the global
+    descriptor's own."""
     from visnav.appearance.retrieval import HybridConfig, HybridRetrieval
 
-    rng = np.random.default_rng(5)
-    refs = [cv2.resize(rng.integers(0, 255, (30, 40), dtype=np.uint8), (320, 240), interpolation=cv2.INTER_CUBIC)
-            for _ in range(8)]
-    query = np.clip(refs[3].astype(int) + rng.integers(-6, 7, refs[3].shape), 0, 255).astype(np.uint8)
-    confident = HybridRetrieval(HybridConfig(shortlist=5, rerank_min_inliers=20, bag_of_words=False)).fit(refs)
+    refs = _textures(5, 8)
+    query = _noisy(refs[3], 5)
+    confident = HybridRetrieval(HybridConfig(shortlist=5, rerank_min_inliers=20, evidence_window=0,
+                                             bag_of_words=False)).fit(refs)
     rk = confident.rank(query)
     assert rk.views[0] == 3 and rk.matches.max() > 20  # verified: re-ranked by the matches
-    never = HybridRetrieval(HybridConfig(shortlist=5, rerank_min_inliers=10**6, bag_of_words=False)).fit(refs)
+    never = HybridRetrieval(HybridConfig(shortlist=5, rerank_min_inliers=10**6, evidence_window=0,
+                                         bag_of_words=False)).fit(refs)
     rk = never.rank(query)
-    order = np.argsort(-(global_descriptors(refs) @ global_descriptors([query])[0]), kind="stable")[:5]
-    assert list(rk.views) == list(order) and not rk.matches.any()
+    assert list(rk.views) == _global_order(refs, query, 5) and not rk.matches.any()
+
+
+def test_a_stream_whose_local_evidence_is_strong_re_ranks_its_weak_queries_and_one_whose_is_not_does_not():
+    """The stream's evidence: after queries that verify (noisy copies of
+    stored views), a query with no match among the views (an unrelated
+    texture) is still re-ranked by its matches; after a run of such queries
+    it gets the descriptor's order, until verifying queries fill the window
+    again. ``reset_evidence`` forgets the stream."""
+    from visnav.appearance.retrieval import HybridConfig, HybridRetrieval
+
+    refs, strangers = _textures(5, 8), _textures(6, 12)
+    h = HybridRetrieval(HybridConfig(shortlist=5, evidence_window=4, evidence_min_share=0.5,
+                                     bag_of_words=False)).fit(refs)
+    assert h.evidence_share is None
+    assert h.rank(strangers[0]).matches.any()  # the first query of a stream: nothing against re-ranking it
+    h.reset_evidence()
+    for k in range(4):
+        rk = h.rank(_noisy(refs[k], k))
+        assert rk.views[0] == k and rk.matches.max() >= 25
+    assert h.evidence_share == 1.0
+    assert h.rank(strangers[0]).matches.any()  # weak itself, but the stream's evidence is strong
+    for s in strangers[1:4]:
+        h.rank(s)
+    assert h.evidence_share == 0.0  # 4 weak queries fill the window
+    rk = h.rank(strangers[4])
+    assert list(rk.views) == _global_order(refs, strangers[4], 5) and not rk.matches.any()
+    for k in range(2):  # half the window verifies again: re-ranking is back
+        h.rank(_noisy(refs[k], 10 + k))
+    assert h.evidence_share == 0.5 and h.rank(strangers[5]).matches.any()
+
+
+def test_an_ungated_hybrid_re_ranks_every_query():
+    from visnav.appearance.retrieval import HybridConfig, HybridRetrieval
+
+    refs, strangers = _textures(5, 8), _textures(6, 6)
+    h = HybridRetrieval(HybridConfig(shortlist=5, rerank_min_inliers=0, bag_of_words=False)).fit(refs)
+    assert all(h.rank(s).matches.any() for s in strangers) and h.evidence_share is None

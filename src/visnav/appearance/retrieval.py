@@ -30,6 +30,7 @@ query landmark found an identical stored one in that view).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import cv2
@@ -241,15 +242,29 @@ class HybridConfig:
     verify: bool = False
     bag_of_words: bool = True
     vocabulary: VocabularyConfig = VocabularyConfig()
-    #: re-rank only when the local evidence is strong: some shortlisted view has at least this many homography
-    #: inliers with the query; otherwise the whole-image descriptor's own order stands (0: always re-rank). On
-    #: images with little local structure (64 x 32 px railway frames, about 90 features) re-ranking by match
-    #: counts that carry no evidence lost most of what the descriptor had right
-    rerank_min_inliers: int = 0
+    #: re-rank only on local evidence (0: re-rank every query). A query's own evidence is strong when one of
+    #: the ``verify_top`` shortlisted views with most matches has at least this many homography inliers with
+    #: it; a stream's, when at least ``evidence_min_share`` of its last ``evidence_window`` queries had strong
+    #: evidence of their own. With neither, the whole-image descriptor's order stands. On images whose local
+    #: features carry no information about the place (64 x 32 px railway frames, summer against winter:
+    #: matches, inliers and visual words all at chance) re-ranking threw away most of what the descriptor had
+    #: right; there, wrong places reached at most 19 inliers, and indoors more than half the queries passed 25
+    rerank_min_inliers: int = 25
+    #: how many of the shortlisted views (those with most matches) are verified by a homography for the gate
+    verify_top: int = 5
+    #: queries over which the share with strong local evidence is kept (0: each query on its own evidence)
+    evidence_window: int = 20
+    #: the share of the window with strong evidence above which every query of the stream is re-ranked
+    evidence_min_share: float = 0.25
 
     def validate(self) -> None:
         if self.rerank_min_inliers < 0:
             raise InvalidInputError(f"rerank_min_inliers must be >= 0, got {self.rerank_min_inliers}")
+        if self.verify_top < 1 or self.evidence_window < 0:
+            raise InvalidInputError(f"verify_top must be >= 1 and evidence_window >= 0, got {self.verify_top} "
+                                    f"and {self.evidence_window}")
+        if not 0.0 <= self.evidence_min_share <= 1.0:
+            raise InvalidInputError(f"evidence_min_share must be in [0, 1], got {self.evidence_min_share}")
         if self.shortlist < 1:
             raise InvalidInputError(f"shortlist must be >= 1, got {self.shortlist}")
         if not 0.0 <= self.local_weight <= 1.0:
@@ -275,6 +290,43 @@ class HybridRetrieval:
     def __init__(self, config: HybridConfig | None = None):
         self.config = config or HybridConfig()
         self.config.validate()
+        self.reset_evidence()
+
+    def reset_evidence(self) -> None:
+        """Forget the stream's local evidence (a new stream, e.g. after a change
+        of camera or of conditions the caller knows of); the next query starts
+        with none, which does not count against re-ranking it."""
+        self._strong: deque[bool] = deque(maxlen=max(self.config.evidence_window, 1))
+
+    @property
+    def evidence_share(self) -> float | None:
+        """Share of the last ``evidence_window`` queries whose own local evidence
+        was strong (None before the first query, or with a window of 0)."""
+        if not self.config.evidence_window or not self._strong:
+            return None
+        return float(np.mean(self._strong))
+
+    def _evidence(self, fq: Features, idx, counts, inliers, pairs_of) -> bool:
+        """Whether to re-rank this query by its local matches (the gate of
+        ``HybridConfig.rerank_min_inliers``): its own evidence is strong, or
+        the stream's has been (a share of at least ``evidence_min_share`` of the
+        window; a stream with no queries yet counts as strong). Records this
+        query's own evidence in the window."""
+        cfg = self.config
+        need = cfg.rerank_min_inliers
+        strong = False
+        for n in np.argsort(-counts, kind="stable")[: cfg.verify_top]:
+            if counts[n] < need:  # inliers are a subset of the matches
+                break
+            if not inliers[n]:
+                inliers[n] = verified_inliers(fq, self.features_[idx[n]], pairs_of[n])
+            if inliers[n] >= need:
+                strong = True
+                break
+        share = self.evidence_share
+        if cfg.evidence_window:
+            self._strong.append(strong)
+        return strong or (cfg.evidence_window > 0 and (share is None or share >= cfg.evidence_min_share))
 
     def fit(self, images) -> "HybridRetrieval":
         _check_images(images)
@@ -346,13 +398,15 @@ class HybridRetrieval:
             idx, sims, coarse = idx[top], sims[top], coarse[top]
         counts = np.zeros(len(idx))
         inliers = np.zeros(len(idx))
+        pairs_of = []
         for n, j in enumerate(idx):
             pairs = match(fq, self.features_[j], cfg.features)
-            if cfg.verify or cfg.rerank_min_inliers:
+            pairs_of.append(pairs)
+            if cfg.verify:
                 inliers[n] = verified_inliers(fq, self.features_[j], pairs)
             counts[n] = inliers[n] if cfg.verify else len(pairs)
-        if cfg.rerank_min_inliers and (not len(inliers) or inliers.max() < cfg.rerank_min_inliers):
-            # no view verifies: the descriptor's own order, its similarity as the score
+        if cfg.rerank_min_inliers and not self._evidence(fq, idx, counts, inliers, pairs_of):
+            # no local evidence, here or lately: the descriptor's own order, its similarity as the score
             views, gs = grid_order
             return Ranking(views, gs, np.zeros(len(views)), gs)
         score = (1 - cfg.local_weight) * _standardise(coarse) + cfg.local_weight * _standardise(counts)

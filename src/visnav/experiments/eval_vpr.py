@@ -12,10 +12,15 @@ of the thesis's 15x15 landmark patches, 10 components), ``orb`` (1000 ORB
 features at >= 640 px, ratio-test match counts against every reference),
 ``correlation`` (normalised cross-correlation of 32x24 thumbnails),
 ``global`` (the dense-SIFT whole-image descriptor alone), ``hybrid``
-(global shortlist of 50, re-ranked by ORB matches: visnav's default),
-``hybrid-verified`` (re-ranked by homography inliers), ``hybrid-gated``
-(re-ranked only when some shortlisted view has 20 or more homography
-inliers, else the global descriptor's order), and
+(visnav's default: a shortlist of 50 by the global descriptor and visual
+words, re-ranked by ORB matches where the local evidence is strong: the
+query's own, 25 or more homography inliers with one of its five best-matched
+views, or the stream's (the queries in the CSV's order), a quarter of the
+last 20 queries with their own; else the global descriptor's order;
+:class:`~visnav.appearance.retrieval.HybridConfig`),
+``hybrid-always`` (re-ranked on every query), ``hybrid-per-query`` (the
+gate on each query's own evidence only), ``hybrid-verified`` (re-ranked by
+homography inliers), and
 ``hybrid-sequence`` (hybrid plus the sequence filter), ``sift`` (the
 thesis's SIFT matcher, Sect. 5.5: ratio-test SIFT match counts against every
 reference), and the sequence matchers (SeqSLAM,
@@ -66,8 +71,8 @@ from visnav.vision.features import MIN_IMAGE_SIDE, FeatureConfig
 
 __all__ = ["load_vpr_set", "read_grey", "eval_vpr", "eval_vpr_sets", "dataset_parts", "METHODS", "DEFAULT_METHOD"]
 
-METHODS = ("kpca", "pca", "orb", "sift", "correlation", "global", "hybrid", "hybrid-verified", "hybrid-gated",
-           "hybrid-sequence",
+METHODS = ("kpca", "pca", "orb", "sift", "correlation", "global", "hybrid", "hybrid-always", "hybrid-per-query",
+           "hybrid-verified", "hybrid-sequence",
            "sequence", "sequence-constant", "sequence-baseline")
 DEFAULT_METHOD = "hybrid"
 
@@ -261,8 +266,10 @@ def eval_vpr(ref_dir, query_dir, ground_truth_csv, json_path, *, methods=METHODS
             scores = _scores_ranking(HybridRetrieval(), refs, queries)
         elif m == "hybrid-verified":
             scores = _scores_ranking(HybridRetrieval(HybridConfig(verify=True)), refs, queries)
-        elif m == "hybrid-gated":
-            scores = _scores_ranking(HybridRetrieval(HybridConfig(rerank_min_inliers=20)), refs, queries)
+        elif m == "hybrid-always":
+            scores = _scores_ranking(HybridRetrieval(HybridConfig(rerank_min_inliers=0)), refs, queries)
+        elif m == "hybrid-per-query":
+            scores = _scores_ranking(HybridRetrieval(HybridConfig(evidence_window=0)), refs, queries)
         elif m == "hybrid-sequence":
             scores = _scores_ranking(HybridRetrieval(), refs, queries, sequence=True)
         elif m == "correlation":
