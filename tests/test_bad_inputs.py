@@ -128,6 +128,7 @@ def _cases():
     vpr = ["eval", "vpr", "--ref", "{d}/ref", "--query", "{d}/query", "--out", "{o}"]
     hom = ["eval", "homography", "--out", "{o}"]
     lrn = ["learn", "--layout", "lab-open", "--seed", "0", "--out", "{o}"]
+    evr = ["eval", "rooms", "--out", "{o}"]
     rts = ["eval", "routes", "--layout", "lab-open", "--seed", "0", "--out", "{o}"]
     out = []
     stores = [("mem-no-intrinsics", "intrinsics"), ("mem-meta-not-json", "metadata"), ("mem-text-pose", "x"),
@@ -147,6 +148,13 @@ def _cases():
         ("eval-routes-zero-rounds", [*rts, "--memory", "{d}/mem", "--rounds", "0"], "rounds"),
         ("eval-routes-radius-zero", [*rts, "--memory", "{d}/mem", "--set", "routes.radius_m=0"], "radius_m"),
         ("eval-localization-other-world", [*evl, "--memory", "{d}/mem-corridor"], "corridor"),
+        ("eval-rooms-no-twin-rooms", [*evr, "--layout", "lab-open", "--seed", "0", "--memory", "{d}/mem"],
+         "no rooms furnished alike"),
+        ("eval-rooms-other-world", [*evr, "--layout", "office", "--seed", "0", "--memory", "{d}/mem"],
+         "lab-open seed 0"),
+        ("eval-rooms-no-memory", [*evr, "--layout", "office", "--seed", "0"], "--memory"),
+        ("eval-rooms-no-truth", [*evr, "--layout", "office", "--seed", "0", "--memory", "{d}/empty"],
+         "truth.json"),
         ("eval-navigation-truth-not-json", [*evn, "--memory", "{d}/mem-bad-truth"], "truth.json"),
         ("eval-faults-truth-too-short", [*evf, "--memory", "{d}/mem-short-truth"], "truth.json"),
         ("navigate-goal-99", [*nav[:-4], "--goal", "99", "--out", "{o}", "--memory", "{d}/mem"], "no view 99"),

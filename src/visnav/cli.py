@@ -27,6 +27,7 @@ SUPPRESS = argparse.SUPPRESS
 REQUIRED = {
     "teach": ("layout",), "explore": ("layout",), "navigate": ("layout", "memory", "goal"),
     "world show": ("layout",), "eval navigation": ("layout",), "eval faults": ("layout",), "eval routes": ("layout",), "eval learning": ("layout",), "learn": ("layout", "memory"), "eval localization": ("layout", "seed"),
+    "eval rooms": ("layout", "seed", "memory"),
     "eval homography": ("dataset",), "sweep": ("stage", "layouts", "seeds"),
     "memory close-loops": ("memory",), "memory build-index": ("memory",), "memory check": ("memory",),
 }
@@ -199,6 +200,16 @@ def _add_evals(sub) -> None:
               "or uniformly over its reachable floor (both: to score two memories of one world on the same queries)")
     _common(el, out="folder for result.json, the teach memory and figures", json=True)
     el.set_defaults(stage="eval localization")
+
+    er = esub.add_parser("rooms", help="localization in the rooms furnished alike (office): is the robot put in "
+                                       "the wrong twin, from one frame and from a stream on the way in?")
+    _cfg(er, "--layout", "layout", help="world layout (one with twin rooms: office)")
+    _cfg(er, "--seed", "seed", type=int, help="world seed")
+    _cfg(er, "--memory", "memory", help="memory folder (memory.sqlite + truth.json), e.g. an exploration's")
+    _cfg(er, "--queries", "queries_per_room", type=int, help="single-frame queries per twin room (default 40)")
+    _cfg(er, "--walks", "walks_per_room", type=int, help="walks from the corridor into each twin room (default 3)")
+    _common(er, out="folder for result.json and rooms.png", json=True)
+    er.set_defaults(stage="eval rooms")
 
     en = esub.add_parser("navigation", help="the Table 4.1 protocol (destinations x starts 80-100 cm away) and "
                                             "long missions")

@@ -135,3 +135,6 @@ def test_an_office_has_no_wall_image_twice_a_floor_that_repeats_after_20_m_twin_
 
     furnished = [layout_of(r) for r in rooms]
     assert any(f and f == g for i, f in enumerate(furnished) for g in furnished[i + 1:])
+    (i, j), = w.alike_rooms  # and the spec names them, for scoring
+    assert layout_of(w.rooms[i]) and layout_of(w.rooms[i]) == layout_of(w.rooms[j])
+    assert make_world("lab-open", 0).alike_rooms == () == make_world("corridor", 0).alike_rooms

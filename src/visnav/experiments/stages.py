@@ -20,6 +20,7 @@ from visnav.experiments.eval_learning import LearnConfig, LearningEvalConfig
 from visnav.experiments.eval_localization import LocalizationEvalConfig
 from visnav.experiments.eval_navigation import NavigationEvalConfig
 from visnav.experiments.eval_planning import PlanningEvalConfig
+from visnav.experiments.eval_rooms import RoomsEvalConfig
 from visnav.experiments.eval_routes import RouteEvalConfig
 from visnav.experiments.explore import ExploreConfig
 from visnav.experiments.servo_nonrigid import RenderedServoConfig
@@ -469,6 +470,23 @@ def _localization_line(r: dict) -> str:
     return "\n".join(lines)
 
 
+def _rooms(cfg: RoomsEvalConfig, out: Path, progress: bool) -> dict:
+    from visnav.experiments.eval_rooms import eval_rooms  # noqa: PLC0415
+
+    return eval_rooms(cfg, None, out, progress=progress)
+
+
+def _rooms_line(r: dict) -> str:
+    s, st = r["single"], r["stream"]
+    line = (f"eval rooms: single frames in the twin rooms: own room {s['own_room']:.3f}, twin {s['twin_room']:.3f}, "
+            f"other {s['other_room']:.3f} ({s['queries']} queries)")
+    if st.get("frames_in_room"):
+        line += (f"\n  walks in, {st['frames_in_room']} frames in the room: one frame own {st['single']['own_room']:.3f} "
+                 f"/ twin {st['single']['twin_room']:.3f}; sequence filter own {st['sequence']['own_room']:.3f} / "
+                 f"twin {st['sequence']['twin_room']:.3f}")
+    return line
+
+
 def _navigation(cfg: NavigationEvalConfig, out: Path, progress: bool) -> dict:
     from visnav.experiments.eval_navigation import eval_navigation  # noqa: PLC0415
 
@@ -754,6 +772,8 @@ for _stage in (
     Stage("eval homography", HomographyEvalConfig, _homography, _homography_line, "homography corner error"),
     Stage("eval vpr", VprEvalConfig, _vpr, _vpr_line, "place recognition on a real image set"),
     Stage("eval localization", LocalizationEvalConfig, _localization, _localization_line, "localization in a world"),
+    Stage("eval rooms", RoomsEvalConfig, _rooms, _rooms_line,
+          "localization in the rooms furnished alike: one frame, and a stream on the way in"),
     Stage("eval navigation", NavigationEvalConfig, _navigation, _navigation_line, "Table 4.1 and long missions"),
     Stage("eval faults", FaultEvalConfig, _faults, _faults_line, "navigation with sensors failing on the way"),
     Stage("eval routes", RouteEvalConfig, _routes, _routes_line,

@@ -55,6 +55,7 @@ __all__ = [
     "doors_between",
     "rasterize_boxes",
     "room_cells",
+    "room_at",
     "relight",
 ]
 
@@ -133,6 +134,10 @@ class WorldSpec:
         The robot's start in the world frame.
     person_path : ((x0, y0), (x1, y1)) or None
         End points of the moving person's back-and-forth walk.
+    alike_rooms : tuple of (i, j)
+        Pairs of :attr:`rooms` indices furnished alike (the ``office``'s twin
+        rooms: the same size, door and furniture, their own posters and
+        floor); ground truth for scoring, empty for the other layouts.
     """
 
     layout: str
@@ -148,6 +153,7 @@ class WorldSpec:
     person_path: tuple[tuple[float, float], tuple[float, float]] | None
     wall_height: float = WALL_HEIGHT
     ambient: float = 0.3
+    alike_rooms: tuple[tuple[int, int], ...] = ()
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -272,19 +278,25 @@ def door_graph(spec: WorldSpec) -> nx.Graph:
     return G
 
 
+def room_at(spec: WorldSpec, xy) -> int:
+    """Index of the :attr:`WorldSpec.rooms` rectangle a floor point (x, y)
+    (m, world frame) lies in; a point in a doorway or a wall counts as in the
+    room of the nearest room cell. Ground truth, for scoring only."""
+    lab = room_cells(spec)
+    x, y = float(xy[0]), float(xy[1])
+    r, c = spec.world_to_cell(x, y)
+    if lab[r, c] < 0:
+        X, Y = spec.cell_centers()
+        d = np.where(lab >= 0, (X - x) ** 2 + (Y - y) ** 2, np.inf)
+        r, c = np.unravel_index(int(np.argmin(d)), d.shape)
+    return int(lab[r, c])
+
+
 def doors_between(spec: WorldSpec, a_xy, b_xy) -> int | None:
     """Doorways on the route between two floor points that crosses the
     fewest (:func:`door_graph`); None when their rooms are not joined. A
     point in a doorway counts as in the nearest room."""
-    lab = room_cells(spec)
-    X, Y = spec.cell_centers()
-    rooms = []
-    for x, y in (a_xy, b_xy):
-        r, c = spec.world_to_cell(x, y)
-        if lab[r, c] < 0:
-            d = np.where(lab >= 0, (X - x) ** 2 + (Y - y) ** 2, np.inf)
-            r, c = np.unravel_index(int(np.argmin(d)), d.shape)
-        rooms.append(int(lab[r, c]))
+    rooms = [room_at(spec, a_xy), room_at(spec, b_xy)]
     try:
         return int(nx.shortest_path_length(door_graph(spec), rooms[0], rooms[1], weight="doors"))
     except nx.NetworkXNoPath:
@@ -566,7 +578,7 @@ class _Builder:
         self.items.extend(new_items)
         return True
 
-    def finish(self, floor_material: str, start_pose, person_path, wall_height=WALL_HEIGHT) -> WorldSpec:
+    def finish(self, floor_material: str, start_pose, person_path, wall_height=WALL_HEIGHT, alike_rooms=()) -> WorldSpec:
         return WorldSpec(
             layout=self.layout,
             seed=self.seed,
@@ -580,6 +592,7 @@ class _Builder:
             start_pose=tuple(float(v) for v in start_pose),
             person_path=person_path,
             wall_height=wall_height,
+            alike_rooms=tuple(alike_rooms),
         )
 
 
@@ -1049,7 +1062,8 @@ def _office(b: _Builder, rng) -> tuple[str, tuple]:
                                            boxes=tuple(replace(bx, name=bx.name.replace(it.name, f"item/{len(b.items)}-{it.kind}"))
                                                        for bx in twin.boxes)))
     _office_lamps(b)
-    return "floor_office", ()
+    alike = () if pair is None else ((b.rooms.index(north[pair]), b.rooms.index(north[pair + 1])),)
+    return "floor_office", alike
 
 
 def _bench_maker():
@@ -1259,10 +1273,10 @@ def make_world(layout: str, seed: int = 0, options: WorldOptions | None = None) 
     for _attempt in range(20):
         rooms = _rooms_for(layout, rng)
         b = _Builder(layout, int(seed), options, rooms, rng)
-        floor_material, _ = _LAYOUT_FN[layout](b, rng)
+        floor_material, alike = _LAYOUT_FN[layout](b, rng)
         if options.floor_like_walls:
             floor_material = "floor_plaster"
-        spec = b.finish(floor_material, (0.0, 0.0, 0.0), None)
+        spec = b.finish(floor_material, (0.0, 0.0, 0.0), None, alike_rooms=alike)
         ok, reachable = _connected(spec)
         if ok or options.door_width_m is not None:  # a forced narrow door may cut the rooms off
             break
