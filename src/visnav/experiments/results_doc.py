@@ -316,6 +316,20 @@ def _bench_sweep(m: dict) -> list[Row]:
                         ", ".join(m["parallel_start_order"]), "-")] if m.get("parallel_start_order") else [])
 
 
+def _rooms(m: dict) -> list[Row]:
+    s, st = m["single"], m["stream"]
+    views = ", ".join(f"room {k}: {v}" for k, v in m["views_in_room"].items())
+    rows = [(f"twin rooms {m['twin_rooms']}, views stored ({views})", str(sum(m["views_in_room"].values())), "-"),
+            (f"single frames in the twin rooms ({s['queries']}): answer in the own room / the twin / another room",
+             f"{_f(s['own_room'])} / {_f(s['twin_room'])} / {_f(s['other_room'])}", "-"),
+            ("single frames: the view nearest the query retrieved", _f(s["correct"]), "-")]
+    if st.get("frames_in_room"):
+        rows += [(f"walks in from the corridor, {st['frames_in_room']} frames in the room, {k}: own room / twin",
+                  f"{_f(st[k]['own_room'])} / {_f(st[k]['twin_room'])}", "-")
+                 for k in ("single", "ranking", "sequence")]
+    return rows
+
+
 def _generic(m: dict) -> list[Row]:
     return [(k, _f(v) if isinstance(v, float) else str(v), "-") for k, v in m.items()
             if isinstance(v, (int, float, str)) and not isinstance(v, bool) and k != "wall_time_s"][:12]
@@ -325,7 +339,7 @@ FORMATS: dict[str, Callable[[dict], list[Row]]] = {
     "demo": _demo, "explore": _explore, "eval navigation": _navigation, "eval localization": _localization,
     "eval vpr": _vpr, "bench geometry": _geometry, "eval servo-sim": _servo_sim, "eval homography": _homography,
     "bench memory": _bench_memory, "eval planning": _planning, "eval routes": _routes, "eval faults": _faults, "bench learning": _bench_learning,
-    "bench sweep": _bench_sweep,
+    "bench sweep": _bench_sweep, "eval rooms": _rooms,
     "eval learning": _learning, "eval servo-nonrigid": _servo_nonrigid,
     "eval servo-essential": _servo_essential, "eval servo-visibility": _servo_visibility,
 }
