@@ -4,6 +4,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -115,6 +116,20 @@ def test_config_files_flags_and_set_for_explore_navigate_and_the_evals(tmp_path)
         _config(["explore", "--out", "x"])
     with pytest.raises(InvalidInputError, match="seeds.1.: expected an integer"):
         _config(["eval", "exploration", "--set", 'seeds=[1, "two"]'])
+
+
+def test_the_shipped_office_config_is_the_office_command_of_the_readme():
+    """examples/office-explore.toml holds the explorer settings of a floor of
+    rooms; the README runs it, and its settings are those of the ``--set`` form."""
+    root = Path(__file__).resolve().parents[2]
+    cfg = _config(["explore", "--config", str(root / "examples" / "office-explore.toml"), "--seed", "7"])
+    sets = ["online_correction=true", "continuous_drive=true", "min_visible_unknown_m2=1.0",
+            "transit_unknown_m2=1.0", "failures_to_give_up=3", "max_sim_time_s=3600", "tight_passages=true",
+            "reachable_goals=true"]
+    long = _config(["explore", "--layout", "office", "--seed", "7", *[a for s in sets for a in ("--set", f"explorer.{s}")]])
+    assert cfg == long and cfg.layout == "office" and cfg.explorer != type(cfg.explorer)()
+    cfg.explorer.validate()
+    assert "examples/office-explore.toml" in (root / "README.md").read_text()
 
 
 def test_the_results_page_is_generated_from_result_files(tmp_path, pair_dataset):
