@@ -338,3 +338,15 @@ def test_a_reopened_memory_has_the_graphs_it_was_built_with_edge_for_edge_and_in
         # the routing edge: the least length of the two parallel edges, and the least time
         assert again.graph.graph["routing"][ids[2]][ids[3]] == pytest.approx({"length_m": 0.2, "time_s": 1.5})
         assert all(np.array_equal(again.features(v).descriptors, feats[v]) for v in ids)
+
+
+def test_a_store_from_before_the_evidence_gate_re_ranks_every_query_as_it_did():
+    """The retrieval settings are the store's: one written before re-ranking
+    was gated (its settings lack the gate) keeps re-ranking every query; a new
+    one gets the gate, and both read back as written."""
+    new = ExperienceConfig()
+    assert new.retrieval.rerank_min_inliers > 0
+    before = new.to_dict()
+    del before["retrieval"]["rerank_min_inliers"]
+    assert ExperienceConfig.from_dict(before).retrieval.rerank_min_inliers == 0
+    assert ExperienceConfig.from_dict(new.to_dict()) == new

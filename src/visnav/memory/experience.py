@@ -178,6 +178,8 @@ class ExperienceConfig:
             # stores written before the descriptor's smoothing was a setting were built with SIFT's 1.6
             r["descriptor"] = GlobalDescriptorConfig(**{"sigma": 1.6, **r["descriptor"],
                                                         "size": tuple(r["descriptor"]["size"])})
+            # stores written before re-ranking was gated on evidence re-ranked every query, and still do
+            r.setdefault("rerank_min_inliers", 0)
             if "vocabulary" in r:  # stores written before the visual words lack it: the defaults apply
                 from visnav.appearance.vocabulary import VocabularyConfig  # noqa: PLC0415
 
