@@ -46,7 +46,7 @@ from visnav.geometry.estimation import estimate_homography
 from visnav.vision.features import FeatureConfig, Features, detect, match, to_grey
 
 __all__ = ["Ranking", "LandmarkVoting", "FeatureMatchRetrieval", "HybridConfig", "HybridRetrieval",
-           "SequenceFilter", "local_features", "verified_inliers"]
+           "SequenceFilter", "OdometryPlaceFilter", "local_features", "verified_inliers"]
 
 
 @dataclass(frozen=True)
@@ -462,5 +462,95 @@ class SequenceFilter:
         lik = np.exp((full - full.max()) / self.temperature)
         prior = (1 - self.jump) * (self.belief @ self.T) + self.jump / n
         post = prior * lik
+        self.belief = post / post.sum()
+        return self.belief
+
+
+class OdometryPlaceFilter:
+    """A robot's stream of queries with its odometry: a discrete Bayes filter
+    (hidden Markov model, the forward algorithm) over the stored views whose
+    motion model is the odometry.
+
+    The state is the stored view nearest the robot's camera, by the distance
+    ``d = ||p - q|| + heading_weight * |wrap(psi_p - psi_q)|`` between planar
+    camera poses (m; the rule by which localization is scored). Between two
+    queries the camera moved by ``motion`` (x, y, psi) in its own ground frame
+    at the first query (odometry composed with the head's pan). From view
+    ``i`` at pose ``p_i`` the camera is predicted at ``q_i = p_i (+) motion``
+    and the belief flows to view ``j`` with weight
+    ``exp(-d(p_j, q_i)^2 / (2 s^2))``, ``s = sigma_m + sigma_per_m * |motion|``
+    (the views' own spacing and pose error, and odometry's drift), over the
+    views within ``3 s`` of ``q_i`` (a k-d tree, so a step costs about the
+    number of views times their neighbours); with probability ``jump`` (and
+    wherever no view lies within reach) it goes anywhere. The likelihood of a
+    view is ``exp(z / temperature)``, ``z`` its standardised retrieval score,
+    as in :class:`SequenceFilter` (Thrun, Burgard and Fox, *Probabilistic
+    Robotics*, 2005, Sect. 4.1: the discrete Bayes filter).
+
+    Parameters
+    ----------
+    view_poses : (N, 3) array
+        The stored views' planar camera poses in the memory frame (m, rad).
+    """
+
+    def __init__(self, view_poses: np.ndarray, *, sigma_m: float = 0.5, sigma_per_m: float = 0.1,
+                 heading_weight_m_per_rad: float = 0.5, jump: float = 0.05, temperature: float = 1.0):
+        from scipy.spatial import cKDTree  # noqa: PLC0415
+
+        P = np.asarray(view_poses, float)
+        if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0 or not np.isfinite(P).all():
+            raise InvalidInputError(f"view_poses must be a finite (N, 3) array of planar poses, got {P.shape}")
+        if not sigma_m > 0 or sigma_per_m < 0 or heading_weight_m_per_rad < 0:
+            raise InvalidInputError("sigma_m must be > 0, sigma_per_m and heading_weight_m_per_rad >= 0")
+        if not 0.0 < jump <= 1.0:
+            raise InvalidInputError(f"jump must be in (0, 1], got {jump}")
+        self.P = P
+        self.tree = cKDTree(P[:, :2])
+        self.sigma_m, self.sigma_per_m = float(sigma_m), float(sigma_per_m)
+        self.w = float(heading_weight_m_per_rad)
+        self.jump, self.temperature = float(jump), float(temperature)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the past (after a kidnap, or for a new stream)."""
+        n = len(self.P)
+        self.belief = np.full(n, 1.0 / n)
+
+    def predict(self, motion) -> np.ndarray:
+        """The belief (N,) moved by the camera's ``motion`` (x, y, psi) in its
+        ground frame at the previous query (m, rad)."""
+        n = len(self.P)
+        u = np.asarray(motion, float)
+        if u.shape != (3,) or not np.isfinite(u).all():
+            raise InvalidInputError(f"motion must be a finite planar pose (x, y, psi), got {u}")
+        P = self.P
+        c, s = np.cos(P[:, 2]), np.sin(P[:, 2])
+        Q = np.column_stack([P[:, 0] + c * u[0] - s * u[1], P[:, 1] + s * u[0] + c * u[1], P[:, 2] + u[2]])
+        sig = self.sigma_m + self.sigma_per_m * math.hypot(u[0], u[1])
+        near = self.tree.query_ball_point(Q[:, :2], 3.0 * sig)
+        i = np.repeat(np.arange(n), [len(x) for x in near])
+        j = np.fromiter((k for x in near for k in x), dtype=np.int64, count=len(i))
+        dpsi = np.abs((P[j, 2] - Q[i, 2] + math.pi) % (2 * math.pi) - math.pi)
+        d = np.hypot(P[j, 0] - Q[i, 0], P[j, 1] - Q[i, 1]) + self.w * dpsi
+        wt = np.exp(-0.5 * (d / sig) ** 2)
+        total = np.bincount(i, weights=wt, minlength=n)
+        ok = total[i] > 0
+        moved = np.bincount(j[ok], weights=self.belief[i[ok]] * wt[ok] / total[i[ok]], minlength=n)
+        lost = float(self.belief[total == 0].sum())  # no view within reach: anywhere
+        return (1 - self.jump) * moved + (self.jump * (1 - lost) + lost) / n
+
+    def update(self, ranking: Ranking, motion=None, score: np.ndarray | None = None) -> np.ndarray:
+        """Fold one query in: move the belief by ``motion`` (None: the first
+        query, or no odometry: the belief stays), weigh it by the ranking's
+        likelihood; returns the posterior over views (N,). ``score`` as in
+        :meth:`SequenceFilter.update`."""
+        n = len(self.P)
+        prior = self.belief if motion is None else self.predict(motion)
+        s = np.asarray(score if score is not None else
+                       (ranking.score if ranking.score is not None else ranking.similarity), float)
+        z = _standardise(s)
+        full = np.full(n, z.min() if len(z) else 0.0)
+        full[ranking.views] = z
+        post = prior * np.exp((full - full.max()) / self.temperature)
         self.belief = post / post.sum()
         return self.belief
