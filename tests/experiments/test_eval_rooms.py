@@ -88,7 +88,7 @@ def test_eval_rooms_scores_single_frames_and_walks_against_a_small_memory(tmp_pa
     s = r["single"]
     assert abs(s["own_room"] + s["twin_room"] + s["other_room"] - 1.0) < 1e-9
     st = r["stream"]
-    assert st["frames_in_room"] >= 4 and {"single", "ranking", "sequence"} <= set(st)
+    assert st["frames_in_room"] >= 4 and {"single", "ranking", "sequence", "odometry", "odometry_correct"} <= set(st)
     assert all(len(w["frames"]) >= 4 for w in r["walks"]) and len(r["walks"]) == 2
     assert (tmp_path / "out" / "rooms.png").stat().st_size > 10_000
     assert (mem / "memory.sqlite").read_bytes() == before

@@ -25,11 +25,16 @@ Protocol
    minimum-cost path), a frame every ``walk_step_m`` with the camera along the
    path. Every frame is answered three ways: the default localization of that
    frame alone; the appearance ranking of that frame alone
-   (:meth:`Localizer.rank`, before the floor check); and the graph's sequence
+   (:meth:`Localizer.rank`, before the floor check); the graph's sequence
    filter (:class:`~visnav.appearance.retrieval.SequenceFilter`, a hidden
    Markov model over the stored views moving along the memory's edges) fed
-   with those rankings in order. Scored as above, on the frames taken inside
-   the twin room.
+   with those rankings in order; and the odometry's place filter
+   (:class:`~visnav.appearance.retrieval.OdometryPlaceFilter`, the belief
+   moved by the camera's motion between frames over the views' stored camera
+   poses), with the true motion spoilt as a robot's odometry is (a seeded
+   ``odometry_noise`` share of each step's length, and as many radians per
+   metre, both as a standard deviation). Scored as above, on the frames taken
+   inside the twin room.
 
 The JSON gives the shares per twin room and together, and the figure
 ``rooms.png`` shows the two rooms with every query and walk frame coloured
@@ -46,10 +51,11 @@ from pathlib import Path
 
 import numpy as np
 
-from visnav.appearance.retrieval import SequenceFilter
+from visnav.appearance.retrieval import OdometryPlaceFilter, SequenceFilter
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
 from visnav.experiments.eval_localization import correct_views
+from visnav.geometry.pose import relative
 from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
 from visnav.sim.layouts import GRID_RESOLUTION, LAYOUTS, door_graph, make_world, room_at, room_cells
@@ -76,6 +82,9 @@ class RoomsEvalConfig:
     walk_step_m: float = 0.3
     #: least distance (m) of a query's or a walk's base from obstacles
     floor_clearance_m: float = 0.3
+    #: the walks' odometry error: standard deviation of a step's length and heading, as a share of its length
+    #: (m/m) and in rad per m
+    odometry_noise: float = 0.05
 
     def validate(self) -> None:
         if self.layout not in LAYOUTS:
@@ -86,8 +95,8 @@ class RoomsEvalConfig:
             raise InvalidInputError("eval rooms needs --memory (a folder with memory.sqlite and truth.json)")
         if self.queries_per_room < 1 or self.walks_per_room < 0:
             raise InvalidInputError("queries per room must be >= 1 and walks per room >= 0")
-        if not self.walk_step_m > 0 or not self.floor_clearance_m >= 0:
-            raise InvalidInputError("walk_step_m must be > 0 and floor_clearance_m >= 0")
+        if not self.walk_step_m > 0 or not self.floor_clearance_m >= 0 or not self.odometry_noise >= 0:
+            raise InvalidInputError("walk_step_m must be > 0, floor_clearance_m and odometry_noise >= 0")
 
 
 def room_queries(spec, accessible: np.ndarray, room: int, n: int, rng) -> np.ndarray:
@@ -159,6 +168,15 @@ def room_shares(query_rooms, answer_rooms, twin_of: dict[int, int]) -> dict[str,
             "other_room": float((~own & ~other_twin).mean())}
 
 
+def _noisy_motion(u: np.ndarray, noise: float, rng) -> np.ndarray:
+    """A planar motion (x, y, psi) as odometry reports it: its length scaled
+    by ``1 + noise * N(0, 1)`` and its heading change off by
+    ``noise * length * N(0, 1)`` rad."""
+    length = math.hypot(u[0], u[1])
+    scale = 1.0 + noise * float(rng.standard_normal())
+    return np.array([u[0] * scale, u[1] * scale, u[2] + noise * length * float(rng.standard_normal())])
+
+
 def _render(world: SimWorld, oracle: Oracle, poses: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
     images, cams = [], []
     for p in poses:
@@ -215,9 +233,11 @@ def _run(cfg: RoomsEvalConfig, world, spec, exp, view_cams, view_base, say) -> d
     A = np.zeros((len(exp), len(exp)))
     for a, b in exp.graph.edges():
         A[ids_index[a], ids_index[b]] = A[ids_index[b], ids_index[a]] = 1.0
+    view_poses_M = np.array([exp.camera_ground_pose(v) for v in exp.view_ids])  # what the robot knows
     oracle = Oracle(world)
     accessible = oracle.accessible_grid(cfg.floor_clearance_m)
     rng = np.random.default_rng([cfg.seed, 78])
+    odo_rng = np.random.default_rng([cfg.seed, 79])
     say(f"memory: {len(exp)} views; twin rooms {sorted(twin_of)}, with "
         + ", ".join(f"{int((view_room == r).sum())}" for r in sorted(twin_of)) + " views")
 
@@ -238,17 +258,21 @@ def _run(cfg: RoomsEvalConfig, world, spec, exp, view_cams, view_base, say) -> d
             poses = walk_into_room(spec, accessible, r, rng, cfg.walk_step_m)
             images, cams = _render(world, oracle, poses)
             filt = SequenceFilter(A)
+            odo = OdometryPlaceFilter(view_poses_M)
             frames = []
-            for im, c, p in zip(images, cams, poses):
+            for k, (im, c, p) in enumerate(zip(images, cams, poses)):
                 loc = localizer.localize(im)
                 rk = localizer.rank(im)
                 seq = int(np.argmax(filt.update(rk)))
+                motion = None if k == 0 else _noisy_motion(relative(cams[k - 1], c), cfg.odometry_noise, odo_rng)
+                by_odo = int(np.argmax(odo.update(rk, motion)))
                 frames.append({"room": room_at(spec, p[:2]), "camera": c.tolist(),
                                "single_room": int(view_room[ids_index[loc.view_id]]),
                                "ranking_room": int(view_room[int(rk.views[0])]),
-                               "sequence_room": int(view_room[seq]),
+                               "sequence_room": int(view_room[seq]), "odometry_room": int(view_room[by_odo]),
                                "single_correct": bool(ids_index[loc.view_id] in correct_views(c, view_cams)),
-                               "sequence_correct": bool(seq in correct_views(c, view_cams))})
+                               "sequence_correct": bool(seq in correct_views(c, view_cams)),
+                               "odometry_correct": bool(by_odo in correct_views(c, view_cams))})
             walks.append({"room": r, "frames": frames})
             bar.step()
     bar.close()
@@ -266,9 +290,9 @@ def _run(cfg: RoomsEvalConfig, world, spec, exp, view_cams, view_base, say) -> d
     stream = {"frames_in_room": len(inside)}
     if inside:
         stream |= {"single": shares(inside, "single_room"), "ranking": shares(inside, "ranking_room"),
-                   "sequence": shares(inside, "sequence_room"),
-                   "single_correct": float(np.mean([x["single_correct"] for x in inside])),
-                   "sequence_correct": float(np.mean([x["sequence_correct"] for x in inside]))}
+                   "sequence": shares(inside, "sequence_room"), "odometry": shares(inside, "odometry_room")}
+        stream |= {f"{k}_correct": float(np.mean([x[f"{k}_correct"] for x in inside]))
+                   for k in ("single", "sequence", "odometry")}
     out = {"twin_rooms": [list(p) for p in spec.alike_rooms],
            "rooms": {str(r): [float(v) for v in spec.rooms[r]] for r in rooms},
            "views_in_room": {str(r): int((view_room == r).sum()) for r in rooms},
@@ -282,7 +306,7 @@ def _run(cfg: RoomsEvalConfig, world, spec, exp, view_cams, view_base, say) -> d
     if inside:
         say("walk frames in the room: " + ", ".join(
             f"{k} own {stream[k]['own_room']:.3f} / twin {stream[k]['twin_room']:.3f}"
-            for k in ("single", "ranking", "sequence")))
+            for k in ("single", "ranking", "sequence", "odometry")))
     return out
 
 

@@ -326,7 +326,9 @@ def _rooms(m: dict) -> list[Row]:
     if st.get("frames_in_room"):
         rows += [(f"walks in from the corridor, {st['frames_in_room']} frames in the room, {k}: own room / twin",
                   f"{_f(st[k]['own_room'])} / {_f(st[k]['twin_room'])}", "-")
-                 for k in ("single", "ranking", "sequence")]
+                 for k in ("single", "ranking", "sequence", "odometry") if k in st]
+        rows.append(("walk frames: the view nearest the frame retrieved, one frame / sequence filter / with odometry",
+                     " / ".join(_f(st.get(f"{k}_correct")) for k in ("single", "sequence", "odometry")), "-"))
     return rows
 
 

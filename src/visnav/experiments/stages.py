@@ -483,7 +483,9 @@ def _rooms_line(r: dict) -> str:
     if st.get("frames_in_room"):
         line += (f"\n  walks in, {st['frames_in_room']} frames in the room: one frame own {st['single']['own_room']:.3f} "
                  f"/ twin {st['single']['twin_room']:.3f}; sequence filter own {st['sequence']['own_room']:.3f} / "
-                 f"twin {st['sequence']['twin_room']:.3f}")
+                 f"twin {st['sequence']['twin_room']:.3f}"
+                 + (f"; with odometry own {st['odometry']['own_room']:.3f} / twin {st['odometry']['twin_room']:.3f}"
+                    if "odometry" in st else ""))
     return line
 
 
