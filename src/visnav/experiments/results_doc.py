@@ -324,9 +324,11 @@ def _rooms(m: dict) -> list[Row]:
              f"{_f(s['own_room'])} / {_f(s['twin_room'])} / {_f(s['other_room'])}", "-"),
             ("single frames: the view nearest the query retrieved", _f(s["correct"]), "-")]
     if st.get("frames_in_room"):
-        rows += [(f"walks in from the corridor, {st['frames_in_room']} frames in the room, {k}: own room / twin",
+        names = {"single": "one frame (retrieval and floor check)", "ranking": "retrieval alone",
+                 "sequence": "the graph's sequence filter", "odometry": "the odometry's place filter"}
+        rows += [(f"walks in from the corridor, {st['frames_in_room']} frames in the room, {name}: own room / twin",
                   f"{_f(st[k]['own_room'])} / {_f(st[k]['twin_room'])}", "-")
-                 for k in ("single", "ranking", "sequence", "odometry") if k in st]
+                 for k, name in names.items() if k in st]
         rows.append(("walk frames: the view nearest the frame retrieved, one frame / sequence filter / with odometry",
                      " / ".join(_f(st.get(f"{k}_correct")) for k in ("single", "sequence", "odometry")), "-"))
     return rows
