@@ -108,7 +108,7 @@ def test_corridor_vpr_report(tmp_path):
     res = eval_vpr(CORRIDOR / "ref", CORRIDOR / "query", CORRIDOR / "ground_truth.csv", tmp_path / "v.json",
                    methods=methods, progress=False)
     m = res["methods"]
-    assert set(m) == set(methods) and res["default"] == "hybrid"
+    assert set(m) == set(methods)
     for name, r in m.items():
         assert {"recall@1", "recall@5", "pr_auc", "ms_per_query", "per_query"} <= set(r)
         assert r["recall@1"] > 5 / 111 * 3, name  # well above chance (5 matches among 111)
@@ -135,8 +135,9 @@ def test_the_default_holds_its_first_stage_and_the_sequence_matcher_beats_single
 
     res = eval_vpr_sets([CORRIDOR, NORDLAND], tmp_path / "v.json", tmp_path,
                         methods=("global", "hybrid", "sequence", "sequence-baseline"), progress=False)
-    assert set(res["sets"]) == {"corridor_vpr", "nordland_dev"}
+    assert set(res["sets"]) == {"corridor_vpr", "nordland_dev"} and res["default"] == "hybrid"
     for name in res["sets"]:
+        assert res["sets"][name]["default"] == "hybrid"
         t = {m: res["table"][m][name]["recall@1"] for m in res["table"]}
         assert t["hybrid"] >= t["global"], (name, t)  # measured: 0.802 >= 0.658, 0.234 >= 0.234
         assert t["sequence"] > t["global"] + 0.2 and t["sequence"] > t["sequence-baseline"], (name, t)
