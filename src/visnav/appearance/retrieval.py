@@ -248,7 +248,8 @@ class HybridConfig:
     #: evidence of their own. With neither, the whole-image descriptor's order stands. On images whose local
     #: features carry no information about the place (64 x 32 px railway frames, summer against winter:
     #: matches, inliers and visual words all at chance) re-ranking threw away most of what the descriptor had
-    #: right; there, wrong places reached at most 19 inliers, and indoors more than half the queries passed 25
+    #: right; there, wrong places reached at most 19 inliers, while 46 % of the corridor set's queries passed
+    #: 25 (so a quarter of a window tells the two apart with room to spare; 0.1-0.4 gave the same on both)
     rerank_min_inliers: int = 25
     #: how many of the shortlisted views (those with most matches) are verified by a homography for the gate
     verify_top: int = 5
