@@ -261,8 +261,8 @@ def _run(cfg: RoomsEvalConfig, world, spec, exp, view_cams, view_base, say) -> d
             odo = OdometryPlaceFilter(view_poses_M)
             frames = []
             for k, (im, c, p) in enumerate(zip(images, cams, poses)):
-                loc = localizer.localize(im)
                 rk = localizer.rank(im)
+                loc = localizer.localize(im, ranking=rk)
                 seq = int(np.argmax(filt.update(rk)))
                 motion = None if k == 0 else _noisy_motion(relative(cams[k - 1], c), cfg.odometry_noise, odo_rng)
                 by_odo = int(np.argmax(odo.update(rk, motion)))

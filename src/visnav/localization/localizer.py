@@ -215,15 +215,17 @@ class Localizer:
         img = self.memory.check_image(image)
         return self._retriever(method).rank(img)
 
-    def localize(self, image: np.ndarray, method: str | None = None) -> Localization:
+    def localize(self, image: np.ndarray, method: str | None = None, *, ranking: Ranking | None = None) -> Localization:
         """Retrieve the stored view most like ``image`` (Sect. 4.2).
 
-        ``image``: uint8 ``(H, W, 3)`` of the memory's camera size. Raises
-        LocalizationError for an empty memory, InvalidInputError for an image
-        of the wrong size or dtype or an unknown method.
+        ``image``: uint8 ``(H, W, 3)`` of the memory's camera size;
+        ``ranking``: this image's :meth:`rank` with ``method`` when the caller
+        has it already (it is not retrieved again). Raises LocalizationError
+        for an empty memory, InvalidInputError for an image of the wrong size
+        or dtype or an unknown method.
         """
         method = method or self.config.method
-        rk = self.rank(image, method)
+        rk = ranking if ranking is not None else self.rank(image, method)
         ids = np.array(self.memory.view_ids, dtype=np.int64)[rk.views]
         loc = Localization(int(ids[0]), float(rk.similarity[0]), ids, rk.similarity, rk.matches, method)
         if method == "hybrid" and self.config.floor_rerank and self.memory.camera_height_m is not None:
