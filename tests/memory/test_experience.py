@@ -49,6 +49,8 @@ def test_localize_persist_and_reload(tmp_path):
             assert loc.view_id in ids[2 * i: 2 * i + 2], (method, name)
             assert 0.0 <= loc.similarity <= 1.0 or method == "orb"
     before = [loc8r.localize(_scene(n, -20, 5)).view_id for n in SOURCES]
+    img = _scene(SOURCES[0], -20, 5)  # a ranking the caller has is not retrieved again, and answers the same
+    assert loc8r.localize(img, ranking=loc8r.rank(img)).view_id == before[0]
     kp_before = loc8r.model("kpca").transform(np.eye(225)[:3])
     exp.close()
     with VisualExperience.open(tmp_path / "m.sqlite", read_only=True) as again:
