@@ -91,7 +91,7 @@ from visnav.sim.oracle import Oracle
 from visnav.sim.world import SimWorld
 
 __all__ = ["LocalizationEvalConfig", "eval_localization", "correct_views", "view_distances", "join_route_graph",
-           "rate_by_nearest_view", "format_by_nearest_view", "floor_query_poses"]
+           "rate_by_nearest_view", "format_by_nearest_view", "floor_query_poses", "poses_on_cells"]
 
 TIE_M = 0.05
 METHODS = ("hybrid", "kpca", "pca", "orb")
@@ -176,11 +176,19 @@ def floor_query_poses(oracle: Oracle, n: int, clearance_m: float, rng) -> np.nda
     uniformly over the floor the robot reaches from its start with
     ``clearance_m`` from every obstacle (:meth:`Oracle.accessible_grid`),
     each uniformly within its 5 cm cell, headings uniform in [-pi, pi)."""
-    cells = np.flatnonzero(oracle.accessible_grid(clearance_m))
-    if len(cells) == 0:
+    mask = oracle.accessible_grid(clearance_m)
+    if not mask.any():
         raise InvalidInputError(f"no floor reachable with {clearance_m} m clearance to place queries on")
+    return poses_on_cells(oracle.spec, mask, n, rng)
+
+
+def poses_on_cells(spec, mask: np.ndarray, n: int, rng) -> np.ndarray:
+    """``n`` base poses (x, y, theta) (n, 3), world frame (m, rad), on the
+    cells of ``mask`` (bool (rows, cols) of ``spec``'s grid, not empty),
+    each uniformly within its 5 cm cell, headings uniform in [-pi, pi)."""
+    cells = np.flatnonzero(mask)
     k = rng.choice(cells, size=n, replace=len(cells) < n)
-    X, Y = oracle.spec.cell_centers()
+    X, Y = spec.cell_centers()
     x = X.flat[k] + rng.uniform(-0.5, 0.5, n) * GRID_RESOLUTION
     y = Y.flat[k] + rng.uniform(-0.5, 0.5, n) * GRID_RESOLUTION
     return np.column_stack([x, y, rng.uniform(-math.pi, math.pi, n)])

@@ -54,11 +54,11 @@ import numpy as np
 from visnav.appearance.retrieval import OdometryPlaceFilter, SequenceFilter
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, prepare_out_dir, versions, write_json
-from visnav.experiments.eval_localization import correct_views
+from visnav.experiments.eval_localization import correct_views, poses_on_cells
 from visnav.geometry.pose import relative
 from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
-from visnav.sim.layouts import GRID_RESOLUTION, LAYOUTS, door_graph, make_world, room_at, room_cells
+from visnav.sim.layouts import LAYOUTS, door_graph, make_world, room_at, room_cells
 from visnav.sim.oracle import Oracle
 from visnav.sim.world import SimWorld
 
@@ -103,14 +103,10 @@ def room_queries(spec, accessible: np.ndarray, room: int, n: int, rng) -> np.nda
     """``n`` base poses (x, y, theta) (n, 3), world frame (m, rad), uniformly
     on the cells of room ``room`` (an index of ``spec.rooms``) that are
     ``accessible`` (bool (rows, cols), the reachable floor), headings uniform."""
-    cells = np.flatnonzero(accessible & (room_cells(spec) == room))
-    if len(cells) == 0:
+    mask = accessible & (room_cells(spec) == room)
+    if not mask.any():
         raise InvalidInputError(f"room {room} has no reachable floor to place queries on")
-    k = rng.choice(cells, size=n, replace=len(cells) < n)
-    X, Y = spec.cell_centers()
-    x = X.flat[k] + rng.uniform(-0.5, 0.5, n) * GRID_RESOLUTION
-    y = Y.flat[k] + rng.uniform(-0.5, 0.5, n) * GRID_RESOLUTION
-    return np.column_stack([x, y, rng.uniform(-math.pi, math.pi, n)])
+    return poses_on_cells(spec, mask, n, rng)
 
 
 def walk_into_room(spec, accessible: np.ndarray, room: int, rng, step_m: float) -> np.ndarray:
