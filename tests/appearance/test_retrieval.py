@@ -129,8 +129,10 @@ def test_the_default_holds_its_first_stage_and_the_sequence_matcher_beats_single
     matches carry no evidence (the railway frames) it keeps the descriptor's
     order, where they do (the corridor) it re-ranks and gains. SeqSLAM over
     the global descriptor beats its single frames and the first published
-    SeqSLAM (patch-normalised thumbnails) computed on the same stream; one
-    table, the precision-recall figure and the examples are written."""
+    SeqSLAM (patch-normalised thumbnails) computed on the same stream, and
+    on the queries resampled to other paces it follows where one speed is
+    lost; one table, the precision-recall figure and the examples are
+    written."""
     from visnav.experiments.eval_vpr import eval_vpr_sets
 
     res = eval_vpr_sets([CORRIDOR, NORDLAND], tmp_path / "v.json", tmp_path,
@@ -139,11 +141,14 @@ def test_the_default_holds_its_first_stage_and_the_sequence_matcher_beats_single
     for name in res["sets"]:
         assert res["sets"][name]["default"] == "hybrid"
         t = {m: res["table"][m][name]["recall@1"] for m in res["table"]}
-        assert t["hybrid"] >= t["global"], (name, t)  # measured: 0.802 >= 0.658, 0.234 >= 0.234
+        assert t["hybrid"] >= t["global"], (name, t)  # measured: 0.811 >= 0.658, 0.234 >= 0.234
         assert t["sequence"] > t["global"] + 0.2 and t["sequence"] > t["sequence-baseline"], (name, t)
-    assert res["table"]["hybrid"]["corridor_vpr"]["recall@1"] >= 0.75  # measured: 0.802
+        paced = res["sets"][name]["streams"]
+        for pace in ("half", "one and a half"):  # measured: 0.62 / 0.68 against 0.09 / 0.23; 0.47 / 0.59 against 0.03 / 0.00
+            assert paced[pace]["sequence"] > paced[pace]["sequence-constant"] + 0.3, (name, pace, paced[pace])
+    assert res["table"]["hybrid"]["corridor_vpr"]["recall@1"] >= 0.75  # measured: 0.811
     assert res["table"]["sequence"]["corridor_vpr"]["recall@1"] >= 0.9  # measured: 0.937
-    assert res["table"]["sequence"]["nordland_dev"]["recall@1"] >= 0.75  # measured: 0.814
+    assert res["table"]["sequence"]["nordland_dev"]["recall@1"] >= 0.75  # measured: 0.840
     assert (tmp_path / "pr_curves.png").is_file() and (tmp_path / "examples_nordland_dev.png").is_file()
 
 

@@ -17,6 +17,17 @@ winter nights", ICRA 2012), causal, one frame at a time:
    frames back;
 3. the view where the best line ends wins; its cost is the score.
 
+Without odometry the speed is searched, and a search over speeds buys
+robustness to a stream driven faster or slower than the stored route at the
+price of the line's end being less well placed (a slower line ending a few
+views short costs nearly as little as the true one). A prior on the speed
+settles this: a line at speed ``v`` pays ``speed_prior * (frames - 1) *
+|ln v|`` on top of its summed differences, the negative log of a Laplace
+prior on ``ln v`` centred on one stored view per frame (the MAP speed, not
+the least-cost one). With the prior the search spans 0.5-2 views per frame
+and still places the end as well as one speed when the stream keeps pace
+with the route.
+
 The stored views must be in travel order (a route, an image folder in the
 order it was taken): a line is a stretch of route driven at one speed.
 Without odometry the speed is searched over ``speeds`` (SeqSLAM's
@@ -44,11 +55,16 @@ class SequenceMatcherConfig:
 
     ``length``: frames in a sequence (SeqSLAM's ``d_s``; 20); ``speeds``:
     the views-per-frame speeds searched without odometry (SeqSLAM's
-    ``v_min = 0.8 .. v_max = 1.25``); ``contrast_window``: views either
+    ``v_min .. v_max``, here 0.5 .. 2); ``speed_prior``: the weight of the
+    prior on the speed, in normalised difference per frame and unit of
+    ``|ln v|`` (0: SeqSLAM's least-cost speed; 0.5 had the best mean
+    recall@1 over corridor_vpr and nordland_dev in their own order and
+    resampled to other paces, see ``visnav eval vpr``'s streams); ``contrast_window``: views either
     side in the local contrast normalisation (10)."""
 
     length: int = 20
-    speeds: tuple[float, ...] = (0.8, 0.9, 1.0, 1.1, 1.25)
+    speeds: tuple[float, ...] = (0.5, 0.67, 0.8, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0)
+    speed_prior: float = 0.5
     contrast_window: int = 10
 
     def validate(self) -> None:
@@ -56,6 +72,10 @@ class SequenceMatcherConfig:
             raise InvalidInputError(f"length and contrast_window must be >= 1, got {self.length}, {self.contrast_window}")
         if not self.speeds or any(not (v >= 0 and np.isfinite(v)) for v in self.speeds):
             raise InvalidInputError(f"speeds must be finite and >= 0, got {self.speeds}")
+        if not (self.speed_prior >= 0 and np.isfinite(self.speed_prior)):
+            raise InvalidInputError(f"speed_prior must be finite and >= 0, got {self.speed_prior}")
+        if self.speed_prior > 0 and len(self.speeds) > 1 and min(self.speeds) <= 0:
+            raise InvalidInputError(f"a prior on the speed needs speeds > 0, got {self.speeds}")
 
 
 @dataclass(frozen=True)
@@ -64,7 +84,8 @@ class SequenceMatch:
     best sequence ends, ``cost`` its summed normalised difference (lower is
     better), ``speed`` its views per frame (None when odometry gave the
     steps), ``scores`` (N,) the best line's negated cost ending at every
-    view (a ranking of all views), ``frames`` how many frames it spans."""
+    view (a ranking of all views), ``frames`` how many frames it spans.
+    With a prior on the speed, costs and scores include its penalty."""
 
     view: int
     cost: float
@@ -127,10 +148,13 @@ class SequenceMatcher:
             lines = [(None, back)]
         else:
             lines = [(v, v * np.arange(L)) for v in self.cfg.speeds]
+        prior = self.cfg.speed_prior * (L - 1) if len(lines) > 1 else 0.0
         best_scores, best_speed = None, None
         for v, back in lines:
             idx = np.clip(np.rint(ends[None, :] - back[:, None]).astype(int), 0, self.n - 1)
             cost = D[rows, idx].sum(axis=0)
+            if prior:
+                cost = cost + prior * abs(np.log(v))
             if best_scores is None:
                 best_scores, best_speed = cost, np.full(self.n, np.nan if v is None else v)
             else:

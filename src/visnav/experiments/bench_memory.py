@@ -13,7 +13,7 @@ memory size (default 100, 1 000 and 10 000 views) it measures, per query:
 * ``hybrid_ms``: the full default localization (shortlist of 50 by the
   HNSW index and the visual words, plus ORB re-ranking);
 * ``sequence_ms``: one frame of the sequence matcher
-  (:class:`~visnav.appearance.sequence.SequenceMatcher`, 20 frames, 5
+  (:class:`~visnav.appearance.sequence.SequenceMatcher`, 20 frames, 9
   speeds) over the whole-image similarities to every view (the exact
   search's dot products included);
 * bytes per view: the PNG and each derived array as stored, and the HNSW

@@ -25,13 +25,20 @@ homography inliers), and
 thesis's SIFT matcher, Sect. 5.5: ratio-test SIFT match counts against every
 reference), and the sequence matchers (SeqSLAM,
 :class:`~visnav.appearance.sequence.SequenceMatcher`, over 20 frames):
-``sequence`` (the global descriptor's similarities, speeds 0.8-1.25
-references per frame searched), ``sequence-constant`` (the same at one
-reference per frame) and ``sequence-baseline`` (SeqSLAM as first published:
-patch-normalised 64 x 32 thumbnails, 10 frames, one speed). The sequence
-methods assume that the CSV lists queries in the order they were taken and
-that the references, sorted by name, are in travel order, so they are
-reported but never the single-frame default.
+``sequence`` (the global descriptor's similarities, speeds 0.5-2
+references per frame searched under a prior centred on one), ``sequence-
+constant`` (the same at one reference per frame) and ``sequence-baseline``
+(SeqSLAM as first published: patch-normalised 64 x 32 thumbnails, 10
+frames, one speed). The sequence methods assume that the CSV lists queries
+in the order they were taken and that the references, sorted by name, are
+in travel order, so they are reported but never the single-frame default.
+
+A set's queries keep the references' pace (one reference per query); a
+robot does not. ``streams`` scores the sequence matchers on the same
+queries resampled at other paces (:data:`PACES`: half and one and a half
+references per query, stops, a pace drawn at random, a slow stretch then a
+fast one): a query repeated is a robot passing a place in two frames, a
+query skipped one driven past between frames.
 
 Several sets (``datasets``: folders with ``ref/``, ``query/`` and
 ``ground_truth.csv``, the layout of shared/data) give one table of methods
@@ -75,6 +82,15 @@ METHODS = ("kpca", "pca", "orb", "sift", "correlation", "global", "hybrid", "hyb
            "hybrid-verified", "hybrid-sequence",
            "sequence", "sequence-constant", "sequence-baseline")
 DEFAULT_METHOD = "hybrid"
+
+#: query streams resampled to other paces (references advanced before each query, in order), for ``streams``
+PACES = {
+    "half": (0.5,) * 1000,
+    "one and a half": (1.5,) * 1000,
+    "stops": (1.0,) * 20 + (0.0,) * 5 + (1.0,) * 30 + (0.0,) * 5 + (1.2,) * 1000,
+    "random 0.75-1.25": tuple(np.random.default_rng(0).uniform(0.75, 1.25, 1000).round(4)),
+    "slow then fast": (0.7,) * 40 + (1.3,) * 1000,
+}
 
 
 #: image files an image folder holds
@@ -216,6 +232,27 @@ def _scores_sequence(similarities: list[np.ndarray], config: SequenceMatcherConf
     return [matcher.update(s).scores for s in similarities]
 
 
+def paced_stream(n_queries: int, steps) -> np.ndarray:
+    """Query indices of a stream that advances ``steps[k]`` queries before
+    its frame ``k + 1`` (its first frame is query 0), while it lasts."""
+    pos = np.r_[0.0, np.cumsum(steps)]
+    return np.rint(pos[pos <= n_queries - 1]).astype(int)
+
+
+def _streams(similarities: list[np.ndarray], truth: list[set[int]]) -> dict:
+    """recall@1 of ``sequence`` and ``sequence-constant`` on the queries
+    resampled at each of :data:`PACES`."""
+    G = np.asarray(similarities)
+    out = {}
+    for name, steps in PACES.items():
+        qi = paced_stream(len(G), steps)
+        out[name] = {"frames": int(len(qi))}
+        for m, cfg in (("sequence", SequenceMatcherConfig()), ("sequence-constant", SequenceMatcherConfig(speeds=(1.0,)))):
+            top = [int(np.argmax(s)) for s in _scores_sequence(list(G[qi]), cfg)]
+            out[name][m] = float(np.mean([t in truth[q] for t, q in zip(top, qi)]))
+    return out
+
+
 def _scores_sad(refs, queries):
     """Negated mean absolute difference of patch-normalised thumbnails (SeqSLAM's image difference)."""
     R = np.array([_patch_normalised(im) for im in refs])
@@ -302,6 +339,8 @@ def eval_vpr(ref_dir, query_dir, ground_truth_csv, json_path, *, methods=METHODS
                "query_files": [_relative(p, Path(ground_truth_csv)) for p in query_paths],
                "reference_files": [_relative(p, Path(ground_truth_csv)) for p in ref_paths],
                "truth": [sorted(t) for t in truth]}
+    if {"sequence", "sequence-constant"} & set(methods):
+        payload["streams"] = _streams(_scores_global(refs, queries), truth)
     if json_path is not None:
         write_json(json_path, payload)
     return payload

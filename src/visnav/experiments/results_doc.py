@@ -102,6 +102,9 @@ def _vpr(m: dict) -> list[Row]:
                   f"{_f(r.get('recall@1'))} / {_f(r.get('recall@5'))}, {r.get('ms_per_query', float('nan')):.0f} ms",
                   "SIFT matching more accurate than KPCA (Sect. 5.5)" if name in ("sift", "kpca") else "-")
                  for name, r in res["methods"].items()]
+        rows += [(f"{set_name + ': ' if set_name else ''}queries resampled: {pace}, sequence / sequence-constant",
+                  f"{_f(r.get('sequence'))} / {_f(r.get('sequence-constant'))}", "-")
+                 for pace, r in (res.get("streams") or {}).items()]
     return rows
 
 
