@@ -125,7 +125,8 @@ NORDLAND = CORRIDOR.parent / "nordland_dev"
 def test_the_default_holds_its_first_stage_and_the_sequence_matcher_beats_single_frames_on_both_sets(tmp_path):
     """Two real sets in one call: on the indoor corridor and on summer
     against winter railway frames (64 x 32 px). The default (``hybrid``) is
-    not below its first stage, the global descriptor, on either: where local
+    not below its first stage (the global descriptor moved onto the
+    references' mean, itself above the raw descriptor) on either: where local
     matches carry no evidence (the railway frames) it keeps the descriptor's
     order, where they do (the corridor) it re-ranks and gains. SeqSLAM over
     the global descriptor beats its single frames and the first published
@@ -136,17 +137,19 @@ def test_the_default_holds_its_first_stage_and_the_sequence_matcher_beats_single
     from visnav.experiments.eval_vpr import eval_vpr_sets
 
     res = eval_vpr_sets([CORRIDOR, NORDLAND], tmp_path / "v.json", tmp_path,
-                        methods=("global", "hybrid", "sequence", "sequence-baseline"), progress=False)
+                        methods=("global", "global-adapted", "hybrid", "sequence", "sequence-baseline"), progress=False)
     assert set(res["sets"]) == {"corridor_vpr", "nordland_dev"} and res["default"] == "hybrid"
     for name in res["sets"]:
         assert res["sets"][name]["default"] == "hybrid"
         t = {m: res["table"][m][name]["recall@1"] for m in res["table"]}
-        assert t["hybrid"] >= t["global"], (name, t)  # measured: 0.811 >= 0.658, 0.234 >= 0.234
+        # measured: 0.820 >= 0.739 >= 0.658, 0.312 >= 0.312 >= 0.234
+        assert t["hybrid"] >= t["global-adapted"] >= t["global"], (name, t)
         assert t["sequence"] > t["global"] + 0.2 and t["sequence"] > t["sequence-baseline"], (name, t)
         paced = res["sets"][name]["streams"]
         for pace in ("half", "one and a half"):  # measured: 0.62 / 0.68 against 0.09 / 0.23; 0.47 / 0.59 against 0.03 / 0.00
             assert paced[pace]["sequence"] > paced[pace]["sequence-constant"] + 0.3, (name, pace, paced[pace])
-    assert res["table"]["hybrid"]["corridor_vpr"]["recall@1"] >= 0.75  # measured: 0.811
+    assert res["table"]["hybrid"]["corridor_vpr"]["recall@1"] >= 0.78  # measured: 0.820
+    assert res["table"]["hybrid"]["nordland_dev"]["recall@1"] >= 0.28  # measured: 0.312
     assert res["table"]["sequence"]["corridor_vpr"]["recall@1"] >= 0.9  # measured: 0.937
     assert res["table"]["sequence"]["nordland_dev"]["recall@1"] >= 0.75  # measured: 0.840
     assert (tmp_path / "pr_curves.png").is_file() and (tmp_path / "examples_nordland_dev.png").is_file()
@@ -185,7 +188,7 @@ def test_the_gated_hybrid_keeps_the_descriptors_order_unless_a_view_verifies():
     rk = confident.rank(query)
     assert rk.views[0] == 3 and rk.matches.max() > 20  # verified: re-ranked by the matches
     never = HybridRetrieval(HybridConfig(shortlist=5, rerank_min_inliers=10**6, evidence_window=0,
-                                         bag_of_words=False)).fit(refs)
+                                         bag_of_words=False, domain_prior_frames=0)).fit(refs)
     rk = never.rank(query)
     assert list(rk.views) == _global_order(refs, query, 5) and not rk.matches.any()
 
@@ -200,7 +203,7 @@ def test_a_stream_whose_local_evidence_is_strong_re_ranks_its_weak_queries_and_o
 
     refs, strangers = _textures(5, 8), _textures(6, 12)
     h = HybridRetrieval(HybridConfig(shortlist=5, evidence_window=4, evidence_min_share=0.5,
-                                     bag_of_words=False)).fit(refs)
+                                     bag_of_words=False, domain_prior_frames=0)).fit(refs)  # the raw order
     assert h.evidence_share is None
     assert h.rank(strangers[0]).matches.any()  # the first query of a stream: nothing against re-ranking it
     h.reset_evidence()
@@ -217,6 +220,40 @@ def test_a_stream_whose_local_evidence_is_strong_re_ranks_its_weak_queries_and_o
     for k in range(2):  # half the window verifies again: re-ranking is back
         h.rank(_noisy(refs[k], 10 + k))
     assert h.evidence_share == 0.5 and h.rank(strangers[5]).matches.any()
+
+
+def test_the_mean_shift_moves_a_streams_common_change_out_of_its_descriptors():
+    """DescriptorMeanShift against its formula, and on a stream whose every
+    descriptor moved the same way (a change of conditions): the shift finds
+    the places the raw dot product loses; the memory's mean follows added
+    views; reset forgets the stream."""
+    from visnav.appearance.retrieval import DescriptorMeanShift
+
+    rng = np.random.default_rng(7)
+    # places alike in the large (a common part b, as whole-image descriptors are) and apart in a small one
+    b, P = np.abs(rng.normal(size=64)), np.abs(rng.normal(size=(40, 64)))
+    R = b + 0.3 * P
+    R /= np.linalg.norm(R, axis=1, keepdims=True)
+    change = np.abs(rng.normal(size=64)) * np.linspace(0, 2, 64)  # the same for every query
+    order = rng.permutation(40)
+    Q = b + 0.3 * P[order] + change + 0.02 * rng.normal(size=(40, 64))
+    Q /= np.linalg.norm(Q, axis=1, keepdims=True)
+    shift = DescriptorMeanShift.of(R, prior_frames=0)
+    got = [shift(q) for q in Q]
+    for k in (0, 5, 39):  # the formula, the running mean including this query
+        v = Q[k] - Q[: k + 1].mean(axis=0) + R.mean(axis=0)
+        assert np.allclose(got[k], v / np.linalg.norm(v), atol=1e-6)
+    raw = np.mean([int(np.argmax(R @ q)) == t for q, t in zip(Q, order)])
+    late = np.mean([int(np.argmax(R @ g)) == t for g, t in zip(got[10:], order[10:])])
+    assert late > 0.9 and late > raw + 0.5, (raw, late)  # measured: 1.0 against 0.1
+    prior = DescriptorMeanShift.of(R, prior_frames=20)
+    first = prior(Q[0])
+    v = Q[0] - (Q[0] + 20 * R.mean(axis=0)) / 21 + R.mean(axis=0)
+    assert np.allclose(first, v / np.linalg.norm(v), atol=1e-6)  # the first query nearly as it is
+    prior.reset()
+    assert np.allclose(prior(Q[0]), first, atol=1e-7)
+    prior.add_views(R[:10])
+    assert np.allclose(prior.mean_M, np.r_[R, R[:10]].mean(axis=0))
 
 
 def test_an_ungated_hybrid_re_ranks_every_query():

@@ -46,7 +46,7 @@ from visnav.geometry.estimation import estimate_homography
 from visnav.vision.features import FeatureConfig, Features, detect, match, to_grey
 
 __all__ = ["Ranking", "LandmarkVoting", "FeatureMatchRetrieval", "HybridConfig", "HybridRetrieval",
-           "SequenceFilter", "OdometryPlaceFilter", "local_features", "verified_inliers"]
+           "DescriptorMeanShift", "SequenceFilter", "OdometryPlaceFilter", "local_features", "verified_inliers"]
 
 
 @dataclass(frozen=True)
@@ -257,6 +257,10 @@ class HybridConfig:
     evidence_window: int = 20
     #: the share of the window with strong evidence above which every query of the stream is re-ranked
     evidence_min_share: float = 0.25
+    #: the stream's mean descriptor is moved onto the memory's (:class:`DescriptorMeanShift`); the stream's
+    #: mean starts as this many frames at the memory's mean (0: no shift). Measured: the descriptor alone on
+    #: corridor_vpr 0.658 -> 0.739 and on nordland_dev 0.234 -> 0.312 with 20 (10-50 within 0.01 / 0.02)
+    domain_prior_frames: int = 20
 
     def validate(self) -> None:
         if self.rerank_min_inliers < 0:
@@ -264,6 +268,8 @@ class HybridConfig:
         if self.verify_top < 1 or self.evidence_window < 0:
             raise InvalidInputError(f"verify_top must be >= 1 and evidence_window >= 0, got {self.verify_top} "
                                     f"and {self.evidence_window}")
+        if self.domain_prior_frames < 0:
+            raise InvalidInputError(f"domain_prior_frames must be >= 0, got {self.domain_prior_frames}")
         if not 0.0 <= self.evidence_min_share <= 1.0:
             raise InvalidInputError(f"evidence_min_share must be in [0, 1], got {self.evidence_min_share}")
         if self.shortlist < 1:
@@ -271,6 +277,65 @@ class HybridConfig:
         if not 0.0 <= self.local_weight <= 1.0:
             raise InvalidInputError(f"local_weight must be in [0, 1], got {self.local_weight}")
         self.vocabulary.validate()
+
+
+class DescriptorMeanShift:
+    """First-moment domain adaptation of whole-image descriptors for a stream
+    of queries: each query descriptor ``g`` (D,) becomes
+    ``unit(g - mean_q + mean_M)``, where ``mean_M`` is the mean descriptor of
+    the memory's views and ``mean_q`` the running mean of the stream's
+    descriptors so far (this one included), started as ``prior_frames``
+    frames at ``mean_M`` so that the first queries are left nearly as they
+    are.
+
+    Under a change of season or lighting every descriptor of the stream
+    moves the same way (snow brightens every ground, a dim room flattens
+    every gradient); that common move is what the dot product with the
+    memory's views then mistakes for a change of place. Subtracting each
+    domain's own mean is the per-domain feature standardisation of
+    Schubert, Neubert and Protzel ("Unsupervised learning methods for visual
+    place recognition in discretely and continuously changing
+    environments", ICRA 2020), here online (causal) and on the query side
+    only, so that the memory's vectors and their index stay as stored.
+    The running mean assumes the stream's frames are spread over the
+    memory's places; a stream that dwells at one place pulls it there.
+    """
+
+    def __init__(self, memory_mean: np.ndarray, prior_frames: int):
+        self.mean_M = np.asarray(memory_mean, np.float64).copy()
+        self.prior = int(prior_frames)
+        self._n_views = 0
+        self.reset()
+
+    @classmethod
+    def of(cls, descriptors: np.ndarray, prior_frames: int) -> "DescriptorMeanShift":
+        """From the memory's descriptors (N, D)."""
+        D = np.asarray(descriptors, np.float64)
+        shift = cls(D.mean(axis=0) if len(D) else np.zeros(D.shape[1]), prior_frames)
+        shift._n_views = len(D)
+        return shift
+
+    def reset(self) -> None:
+        """Forget the stream (new conditions, a new camera)."""
+        self._sum = self.prior * self.mean_M
+        self._n = self.prior
+
+    def add_views(self, descriptors: np.ndarray) -> None:
+        """The memory gained views (M, D): its mean follows."""
+        D = np.asarray(descriptors, np.float64)
+        total = self.mean_M * self._n_views + D.sum(axis=0)
+        self._n_views += len(D)
+        self.mean_M = total / max(self._n_views, 1)
+
+    def __call__(self, g: np.ndarray) -> np.ndarray:
+        """Fold the query descriptor ``g`` (D,) into the stream's mean and
+        return it shifted (D,), float32, unit L2 norm."""
+        g = np.asarray(g, np.float64)
+        self._sum = self._sum + g
+        self._n += 1
+        v = g - self._sum / self._n + self.mean_M
+        n = float(np.linalg.norm(v))
+        return (v / n if n > 0 else v).astype(np.float32)
 
 
 def _standardise(x: np.ndarray) -> np.ndarray:
@@ -281,8 +346,9 @@ def _standardise(x: np.ndarray) -> np.ndarray:
 class HybridRetrieval:
     """Coarse-to-fine retrieval: whole-image cues, then local re-ranking.
 
-    ``similarity`` in the ranking is the grid descriptor similarity
-    (in [0, 1]); ``matches`` the match counts (or inliers) of the shortlist.
+    ``similarity`` in the ranking is the grid descriptor similarity (in
+    [0, 1]; with ``domain_prior_frames``, of the query's descriptor moved
+    onto the memory's mean, :class:`DescriptorMeanShift`); ``matches`` the match counts (or inliers) of the shortlist.
     The order is by the mixed score, so the similarity need not decrease.
     The vocabulary of the visual words (``vocabulary_``) is learned from the
     views' own features when none is given.
@@ -294,10 +360,13 @@ class HybridRetrieval:
         self.reset_evidence()
 
     def reset_evidence(self) -> None:
-        """Forget the stream's local evidence (a new stream, e.g. after a change
-        of camera or of conditions the caller knows of); the next query starts
-        with none, which does not count against re-ranking it."""
+        """Forget the stream (a new stream, e.g. after a change of camera or
+        of conditions the caller knows of): its local evidence (the next
+        query starts with none, which does not count against re-ranking it)
+        and its mean descriptor."""
         self._strong: deque[bool] = deque(maxlen=max(self.config.evidence_window, 1))
+        if getattr(self, "shift_", None) is not None:
+            self.shift_.reset()
 
     @property
     def evidence_share(self) -> float | None:
@@ -342,6 +411,7 @@ class HybridRetrieval:
             index = make_index(cfg.index, descriptors.shape[1], len(descriptors))
             index.add(descriptors)
         self.index_ = index
+        self.shift_ = DescriptorMeanShift.of(descriptors, cfg.domain_prior_frames) if cfg.domain_prior_frames else None
         self.features_: list[Features] = list(features)
         self.words_ = None
         if cfg.bag_of_words and (vocabulary is not None or sum(len(f) for f in self.features_) >= 2):
@@ -360,6 +430,8 @@ class HybridRetrieval:
         D = descriptors if descriptors is not None else global_descriptors(images, cfg.descriptor)
         new = features if features is not None else [local_features(im, cfg.features, cfg.min_width) for im in images]
         self.index_.add(D)
+        if self.shift_ is not None:
+            self.shift_.add_views(D)
         self.features_.extend(new)
         if self.words_ is not None:
             self.words_.add([f.descriptors for f in new])
@@ -379,6 +451,8 @@ class HybridRetrieval:
             raise InvalidInputError("the retrieval index is not built; call fit first")
         cfg = self.config
         g = global_descriptor(image, cfg.descriptor)
+        if self.shift_ is not None:
+            g = self.shift_(g)
         sims, idx = self.index_.search(g, cfg.shortlist)
         sims, idx = sims[0], idx[0]
         keep = idx >= 0

@@ -11,7 +11,10 @@ Methods: ``kpca`` and ``pca`` (landmark voting over a kernel / linear PCA
 of the thesis's 15x15 landmark patches, 10 components), ``orb`` (1000 ORB
 features at >= 640 px, ratio-test match counts against every reference),
 ``correlation`` (normalised cross-correlation of 32x24 thumbnails),
-``global`` (the dense-SIFT whole-image descriptor alone), ``hybrid``
+``global`` (the dense-SIFT whole-image descriptor alone), ``global-adapted``
+(the same with the query stream's mean descriptor moved onto the
+references', :class:`~visnav.appearance.retrieval.DescriptorMeanShift`: the
+default's first stage), ``hybrid``
 (visnav's default: a shortlist of 50 by the global descriptor and visual
 words, re-ranked by ORB matches where the local evidence is strong: the
 query's own, 25 or more homography inliers with one of its five best-matched
@@ -65,6 +68,7 @@ from visnav.appearance.condition import ConditionCheck
 from visnav.appearance.global_descriptor import global_descriptors
 from visnav.appearance.kpca import KernelPCA
 from visnav.appearance.retrieval import (
+    DescriptorMeanShift,
     FeatureMatchRetrieval,
     HybridConfig,
     HybridRetrieval,
@@ -78,7 +82,7 @@ from visnav.vision.features import MIN_IMAGE_SIDE, FeatureConfig
 
 __all__ = ["load_vpr_set", "read_grey", "eval_vpr", "eval_vpr_sets", "dataset_parts", "METHODS", "DEFAULT_METHOD"]
 
-METHODS = ("kpca", "pca", "orb", "sift", "correlation", "global", "hybrid", "hybrid-always", "hybrid-per-query",
+METHODS = ("kpca", "pca", "orb", "sift", "correlation", "global", "global-adapted", "hybrid", "hybrid-always", "hybrid-per-query",
            "hybrid-verified", "hybrid-sequence",
            "sequence", "sequence-constant", "sequence-baseline")
 DEFAULT_METHOD = "hybrid"
@@ -205,6 +209,12 @@ def _scores_global(refs, queries):
     return list(global_descriptors(queries) @ R.T)
 
 
+def _scores_global_adapted(refs, queries):
+    R = global_descriptors(refs)
+    shift = DescriptorMeanShift.of(R, HybridConfig().domain_prior_frames)
+    return [R @ shift(g) for g in global_descriptors(queries)]
+
+
 def _scores_corr(refs, queries):
     def thumb(im):
         t = cv2.resize(im, (32, 24), interpolation=cv2.INTER_AREA).astype(np.float64).ravel()
@@ -299,6 +309,8 @@ def eval_vpr(ref_dir, query_dir, ground_truth_csv, json_path, *, methods=METHODS
             scores = _scores_sequence(_scores_sad(refs, queries), SequenceMatcherConfig(length=10, speeds=(1.0,)))
         elif m == "global":
             scores = _scores_global(refs, queries)
+        elif m == "global-adapted":
+            scores = _scores_global_adapted(refs, queries)
         elif m == "hybrid":
             scores = _scores_ranking(HybridRetrieval(), refs, queries)
         elif m == "hybrid-verified":
