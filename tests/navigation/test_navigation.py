@@ -9,7 +9,7 @@ from visnav.errors import InvalidInputError, NoPathError
 from visnav.geometry.pose import compose, inverse, relative
 from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
-from visnav.navigation import Navigator
+from visnav.navigation import NavigationConfig, Navigator
 
 #: places of the line memory: along +x from START, this far apart (m)
 START = (1.1, 0.7, 0.0)  # a free straight line of lab-open seed 0 (0.45 m clearance)
@@ -139,6 +139,7 @@ def test_feed_forward_chains_through_places_to_the_goal(line_world):
                     on_frame=lambda frame, pose: frames.append((frame.timestamp_s, np.array(pose))))
     res = nav.navigate(fronts[-1])
     assert res.reached, res.reason
+    assert res.relocalizations == 0 and res.belief_registrations == 0  # woken up: retrieval alone
     assert res.checkpoints == [fronts[1], fronts[2]]
     assert len(fixes) == res.corrections and np.all(np.diff([t for t, _ in fixes]) >= 0)
     assert len(frames) >= 2 and np.all(np.diff([t for t, _ in frames]) >= nav.cfg.correct_every_s - 1e-6)
@@ -196,10 +197,16 @@ def test_relocalizes_after_a_kidnap(line_world):
     world.reset(START)
     robot = _Kidnapper(SimRobot(world, 5), world, after=25, offset=(-0.2, 0.4, 0.3))
     oracle = Oracle(world)
-    res = Navigator(robot, exp).navigate(fronts[-1])
+    # two retrieved candidates per head angle (of six views), so that the place belief adds its own
+    nav = Navigator(robot, exp, NavigationConfig(candidates=2))
+    res = nav.navigate(fronts[-1])
     assert robot.done
     assert res.relocalizations >= 1
     assert res.reached, res.reason
+    # relocalizing, it also registered the views its place belief held (from its fixes and odometry), and the
+    # fixes on the way kept the belief: at the end it is on a view of the goal's place
+    assert res.belief_registrations > 0
+    assert exp.info(nav.belief.candidates(1)[0])["place"] == exp.info(fronts[-1])["place"]
     t, r = _score(oracle, truth, fronts[-1])
     assert t < 0.05 and r < 1.0, (t, r)
 

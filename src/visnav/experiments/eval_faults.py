@@ -164,7 +164,9 @@ def _run(kind: str, start: tuple, goal: int, run_seed: int, world: SimWorld, ora
            "false_arrival": bool(res.reached and not within),
            "schedule": None if fault is None else {"start_s": fault.start_s, "duration_s": fault.duration_s,
                                                   "sonar": fault.sonar},
-           "injected": robot.log, "relocalizations": res.relocalizations, "blocked_edges": res.blocked_edges,
+           "injected": robot.log, "relocalizations": res.relocalizations,
+           "belief_registrations": res.belief_registrations, "belief_fixes": res.belief_fixes,
+           "blocked_edges": res.blocked_edges,
            "avoidances": res.avoidances, "stale_frames": res.stale_frames, "sim_time_s": res.time_s,
            "wall_time_s": res.wall_time_s}
     # what counts as getting it right: the goal where a way is left; a safe stop saying so where none is

@@ -309,7 +309,9 @@ def _run_mission(world: SimWorld, oracle: Oracle, localizer: Localizer, cfg: Nav
     ok = sc["translational_error_mm"] <= SUCCESS_MM and sc["rotational_error_deg"] <= SUCCESS_DEG and bumps == 0
     rec = {"label": label, "goal_view": goal_vid, "start_pose": list(start), **sc, "success": bool(ok),
            "collisions": bumps, "reason": res.reason, "believed_reached": res.reached, **reach,
-           "relocalizations": res.relocalizations, "blocked_edges": res.blocked_edges, "corrections": res.corrections,
+           "relocalizations": res.relocalizations,
+           "belief_registrations": res.belief_registrations, "belief_fixes": res.belief_fixes,
+           "blocked_edges": res.blocked_edges, "corrections": res.corrections,
            "rejected_corrections": res.rejected_corrections, "avoidances": res.avoidances,
            "feedback_iterations": res.feedback_iterations, "goal_measurements": res.goal_measurements,
            "plan": res.plan, "checkpoints": res.checkpoints,

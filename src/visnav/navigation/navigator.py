@@ -8,7 +8,11 @@ there with its camera, its encoders and its sonar only:
    registered metrically on the floor (:mod:`visnav.vision.birdseye`), and
    the best registration places the robot in the memory's frame ``M`` (the
    odometry frame the memory's poses were stored in). If nothing registers,
-   the head looks around and tries again.
+   the head looks around and tries again. While it drives the robot keeps a
+   belief over the views (:class:`~visnav.localization.PlaceBelief`: every
+   accepted fix centres it, odometry carries it, each frame it localizes
+   weighs it); a robot that lost its track registers the views it believes
+   most besides the retrieved ones.
 2. **Plan** (Sect. 4.3). Dijkstra over the view graph from the localized
    view to the goal view (:func:`visnav.planning.view_path`, edge cost
    ``length_m`` or ``time_s``); the places along the path become
@@ -60,6 +64,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from visnav.appearance.retrieval import Ranking
 from visnav.control.avoid import Echoes, EchoMemory, EchoMemoryConfig, drive_checked, free_heading
 from visnav.control.follow import FollowerGains, follow_command
 from visnav.control.unicycle import UnicycleGains, UnicycleServo
@@ -67,6 +72,7 @@ from visnav.errors import InvalidInputError, LocalizationError, NoPathError
 from visnav.geometry.epipolar import epipolar_support
 from visnav.geometry.pose import compose, inverse, relative, wrap_angle
 from visnav.localization import Localizer
+from visnav.localization.belief import PlaceBelief, PlaceBeliefConfig
 from visnav.memory.experience import METHODS, VisualExperience
 from visnav.navigation.view_servo import EssentialGoal, HomographyGoal, ViewServoConfig
 from visnav.planning import checkpoints as plan_checkpoints
@@ -161,6 +167,9 @@ class NavigationConfig:
     max_time_s: float = 300.0
     time_per_m_s: float = 15.0
     birdseye: BirdsEyeConfig = field(default_factory=BirdsEyeConfig)
+    #: the belief over places kept from the stream of frames and odometry while the robot drives; global
+    #: localization registers its ``candidates`` most believed views besides the retrieved ones (0: none)
+    belief: PlaceBeliefConfig = field(default_factory=PlaceBeliefConfig)
     #: how the robot retrieves its place and servos onto the goal: "visnav" (the memory's retrieval method and
     #: floor registration on the goal view), "thesis" (the thesis's pipeline: ``thesis_retrieval``, then the
     #: image homography to the goal view, its decomposition and the unicycle law, ``thesis_servo``) or
@@ -174,6 +183,7 @@ class NavigationConfig:
 
     def validate(self) -> None:
         self.echo_memory.validate()
+        self.belief.validate()
         if self.servo not in SERVOS:
             raise InvalidInputError(f"servo must be one of {', '.join(SERVOS)}, got {self.servo!r}")
         if self.thesis_retrieval not in METHODS:
@@ -224,6 +234,10 @@ class NavigationResult:
     rejected_corrections: int = 0
     #: frames that repeated an earlier image although the robot moved (a frozen camera), not registered
     stale_frames: int = 0
+    #: global localization: registrations of views the place belief added to the retrieved candidates, and
+    #: the fixes they gave
+    belief_registrations: int = 0
+    belief_fixes: int = 0
     avoidances: int = 0
     bumps: int = 0
     feedback_iterations: int = 0
@@ -303,6 +317,9 @@ class Navigator:
         self._judged: tuple = (None, False)
         #: frames found stale (a frozen camera) and not registered
         self.stale_frames = 0
+        #: where the robot may be among the views, from its frames and odometry (None: not kept)
+        self.belief: PlaceBelief | None = None
+        self.belief_registrations = self.belief_fixes = 0
 
     # ------------------------------------------------------------ estimates
     def pose_M(self, odom=None) -> np.ndarray:
@@ -355,8 +372,40 @@ class Navigator:
         pose_M = compose(self._view_pose(vid), inverse(view_in_base))
         return PoseFix(pose_M, vid, reg, np.asarray(frame.odom_pose, float))
 
-    def _anchor(self, fix: PoseFix) -> None:
+    def _anchor(self, fix: PoseFix, pan_rad: float | None = None) -> None:
+        """Re-anchor the odometry frame on ``fix``; with ``pan_rad`` (the
+        head's pan at its frame) the place belief is reset around it."""
         self.T_M_F = compose(fix.pose_M, inverse(fix.odom))
+        if pan_rad is not None and self._place_belief() is not None:
+            head = _ground_in_base(self.mount.forward_m, pan_rad)
+            self.belief.fix(compose(fix.pose_M, head), compose(fix.odom, head))
+
+    def _place_belief(self) -> PlaceBelief | None:
+        """The belief over the memory's views as they are now (rebuilt, and
+        so uniform, when views were added or removed); None when not kept."""
+        if not self.cfg.belief.candidates:
+            return None
+        if self.belief is None or self.belief.view_ids != self.exp.view_ids:
+            self.belief = PlaceBelief.of_memory(self.exp, self.cfg.belief)
+        return self.belief
+
+    def _believed_candidates(self, frame: Frame, loc) -> list[int]:
+        """The frame's retrieved candidates, then (folding the frame into the
+        place belief) the views the belief holds most that retrieval did not
+        list, registrable ones only; those only once a fix has informed the
+        belief (a robot that lost its track, not one that just woke up)."""
+        cands = [int(v) for v in loc.candidates[: self.cfg.candidates]]
+        belief = self._place_belief()
+        if belief is None:
+            return cands
+        head = _ground_in_base(self.mount.forward_m, frame.pan_rad)
+        belief.observe(Ranking(np.asarray(loc.candidates), np.asarray(loc.similarities, float)),
+                       compose(np.asarray(frame.odom_pose, float), head))
+        if not belief.informed:
+            return cands
+        extra = [v for v in belief.candidates(self.cfg.belief.candidates + len(cands), exclude=cands)
+                 if self.registrable(v)][: self.cfg.belief.candidates]
+        return cands + extra
 
     def _agrees(self, fix: PoseFix) -> bool:
         """The fix is within the gate of the odometry prediction."""
@@ -399,9 +448,14 @@ class Navigator:
             frame = self.robot.capture()
             loc = self.localizer.localize(frame.image, method=cfg.thesis_retrieval if cfg.servo != "visnav" else None)
             qf = None
-            for vid in loc.candidates[: cfg.candidates]:
+            cands = self._believed_candidates(frame, loc)
+            retrieved = set(int(v) for v in loc.candidates[: cfg.candidates])
+            for vid in cands:
+                believed = vid not in retrieved
+                self.belief_registrations += believed
                 fix = self.register(int(vid), frame)
                 if fix is not None:
+                    self.belief_fixes += believed
                     qf = qf if qf is not None else self.localizer.query_features(frame.image)
                     fixes.append((pan_deg, fix, self.epipolar_support(fix, frame.image, qf)))
             best, sure = self._best_fix(fixes)
@@ -416,7 +470,7 @@ class Navigator:
         if best is None:
             raise LocalizationError(f"no place in the memory is confirmed by the floor and the whole image "
                                     f"({len(fixes)} unconfirmed floor registrations)")
-        self._anchor(best)
+        self._anchor(best, math.radians(next(p for p, f, _ in fixes if f is best)))
         self._mark_fix()
         return best
 
@@ -640,7 +694,7 @@ class Navigator:
         if fix is None:
             return None
         if self._agrees(fix):
-            self._anchor(fix)
+            self._anchor(fix, frame.pan_rad)
             self._mark_fix()
             res.corrections += 1
             if self.on_fix is not None:
@@ -709,6 +763,7 @@ class Navigator:
             raise
         finally:
             res.stale_frames = self.stale_frames
+            res.belief_registrations, res.belief_fixes = self.belief_registrations, self.belief_fixes
             res.time_s = self.robot.time() - t_start
             res.wall_time_s = time.perf_counter() - t_wall
             self.robot.drive(0.0, 0.0, cfg.period_s)
