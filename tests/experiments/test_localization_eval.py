@@ -61,6 +61,7 @@ def test_localization_report(tmp_path, gl_backend):
     res = eval_localization(cfg, tmp_path / "loc.json", tmp_path / "out", progress=False)
     assert set(res["query_sets"]) >= {"route", "offset", "lighting"}
     assert res["default"] == "hybrid"
+    assert set(res["query_sets"]["route"]) >= {"hybrid", "kpca", "pca", "orb", "sift"}  # the thesis's comparison
     for name, rates in res["query_sets"].items():
         assert all(0.0 <= r <= 1.0 for r in rates.values()), name
     assert res["query_sets"]["route"]["hybrid"] >= 0.6  # far above chance (1 of ~40 views)

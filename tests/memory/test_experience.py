@@ -43,11 +43,11 @@ def test_localize_persist_and_reload(tmp_path):
     exp, ids = _build(tmp_path / "m.sqlite")
     exp.build_index()
     loc8r = Localizer(exp)
-    for method in ("hybrid", "kpca", "pca", "orb"):
+    for method in ("hybrid", "kpca", "pca", "orb", "sift"):
         for i, name in enumerate(SOURCES):
             loc = loc8r.localize(_scene(name, 20, 8), method)
             assert loc.view_id in ids[2 * i: 2 * i + 2], (method, name)
-            assert 0.0 <= loc.similarity <= 1.0 or method == "orb"
+            assert 0.0 <= loc.similarity <= 1.0 or method in ("orb", "sift")
     before = [loc8r.localize(_scene(n, -20, 5)).view_id for n in SOURCES]
     img = _scene(SOURCES[0], -20, 5)  # a ranking the caller has is not retrieved again, and answers the same
     assert loc8r.localize(img, ranking=loc8r.rank(img)).view_id == before[0]
@@ -210,7 +210,7 @@ def test_localizing_leaves_the_store_byte_identical(tmp_path, read_only):
     before = _sha(path)
     with VisualExperience.open(path, read_only=read_only) as again:
         loc8r = Localizer(again)
-        for method in ("hybrid", "kpca", "pca", "orb"):
+        for method in ("hybrid", "kpca", "pca", "orb", "sift"):
             assert loc8r.localize(_scene("chelsea", 10, 5), method).view_id == again.view_ids[2], method
         rel = loc8r.relative_pose(again.view_ids[1], _scene("coffee", 8, 4))
         assert rel.fit.inliers.sum() >= 8

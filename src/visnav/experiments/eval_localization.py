@@ -41,8 +41,9 @@ reports the share of queries whose retrieved view lies within 0.5 and
 counts against a memory that stored no view near the query.
 
 Methods: ``hybrid`` (visnav's default), ``kpca`` and ``pca`` (landmark
-voting, Sect. 4.2), ``orb`` (match counting against every view, the
-thesis's SIFT comparison), ``hybrid-sequence`` (the sequence filter over
+voting, Sect. 4.2), ``orb`` (match counting against every view),
+``sift`` (the thesis's SIFT matcher, Sect. 5.5: SIFT match counts against
+every view), ``hybrid-sequence`` (the sequence filter over
 the graph, fed with hybrid's appearance ranking before its floor check, on
 the ordered route set only; the route queries are drawn at random places
 along the route, so consecutive queries are often more than one graph edge
@@ -94,7 +95,7 @@ __all__ = ["LocalizationEvalConfig", "eval_localization", "correct_views", "view
            "rate_by_nearest_view", "format_by_nearest_view", "floor_query_poses", "poses_on_cells"]
 
 TIE_M = 0.05
-METHODS = ("hybrid", "kpca", "pca", "orb")
+METHODS = ("hybrid", "kpca", "pca", "orb", "sift")
 #: bin edges (m, the rule's distance) of the rate against the query's distance to its nearest view
 NEAREST_VIEW_BINS_M = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.5)
 #: where query poses can come from (LocalizationEvalConfig.queries_on)

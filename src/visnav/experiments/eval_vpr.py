@@ -78,7 +78,8 @@ from visnav.appearance.retrieval import (
 from visnav.appearance.sequence import SequenceMatcher, SequenceMatcherConfig
 from visnav.errors import InvalidInputError
 from visnav.experiments.common import Progress, versions, write_json
-from visnav.vision.features import MIN_IMAGE_SIDE, FeatureConfig
+from visnav.localization.localizer import SIFT_MATCHING
+from visnav.vision.features import MIN_IMAGE_SIDE
 
 __all__ = ["load_vpr_set", "read_grey", "eval_vpr", "eval_vpr_sets", "dataset_parts", "METHODS", "DEFAULT_METHOD"]
 
@@ -299,8 +300,7 @@ def eval_vpr(ref_dir, query_dir, ground_truth_csv, json_path, *, methods=METHODS
         elif m == "orb":
             scores = _scores_ranking(FeatureMatchRetrieval(), refs, queries)
         elif m == "sift":
-            scores = _scores_ranking(FeatureMatchRetrieval(FeatureConfig(detector="sift", max_features=1000)), refs,
-                                     queries)
+            scores = _scores_ranking(FeatureMatchRetrieval(SIFT_MATCHING), refs, queries)
         elif m == "sequence":
             scores = _scores_sequence(_scores_global(refs, queries), SequenceMatcherConfig())
         elif m == "sequence-constant":

@@ -4,8 +4,10 @@ one visual memory, which it never writes to.
 Localization (Sect. 4.2) retrieves the most similar stored view with one of
 :data:`METHODS`: ``hybrid`` (default), ``kpca``, ``ikpca`` or ``pca`` (the
 thesis's landmark voting over that appearance model; ``ikpca`` the
-incremental KPCA that learning updates, Sect. 5.4.1), or ``orb`` (match
-counting).
+incremental KPCA that learning updates, Sect. 5.4.1), ``orb`` (match
+counting over the stored ORB features) or ``sift`` (the thesis's SIFT
+matcher, Sect. 5.5: SIFT match counts, its features computed here from the
+views' images when first used).
 
 When the camera's height and tilt are known (they are for the thesis's
 robot), ``hybrid`` adds a metric check (``floor_rerank``): the query's floor
@@ -44,7 +46,10 @@ from visnav.geometry.estimation import HomographyFit, estimate_homography, seed_
 from visnav.geometry.homography import HomographySolution, decompose
 from visnav.geometry.pose import compose, inverse, wrap_angle
 from visnav.memory.experience import METHODS, ExperienceConfig, VisualExperience, fit_appearance_models
-from visnav.vision.features import Features, match
+from visnav.vision.features import FeatureConfig, Features, match
+
+#: the thesis's SIFT matcher (Sect. 5.5), method ``"sift"``: ratio-test SIFT match counts against every view
+SIFT_MATCHING = FeatureConfig(detector="sift", max_features=1000)
 
 __all__ = ["METHODS", "Localization", "Localizer", "RelativeView", "consistent_registrations"]
 
@@ -132,6 +137,7 @@ class Localizer:
         self._vocabulary = memory.stored_vocabulary()
         self._models: dict[str, object] = {}
         self._voting: dict[str, LandmarkVoting] = {}
+        self._sift: FeatureMatchRetrieval | None = None  # method "sift": SIFT features of every view, made here
         self._floor_matchers: dict = {}  # BirdsEyeConfig -> FloorMatcher
         self._seen = len(memory.change_log)
 
@@ -142,8 +148,9 @@ class Localizer:
         for kind, key in log[self._seen:]:
             if kind == "add":
                 self._voting.clear()
+                self._sift = None
             elif kind in ("replace", "remove"):
-                self._hybrid, self._voting = None, {}
+                self._hybrid, self._voting, self._sift = None, {}, None
                 for matcher in self._floor_matchers.values():
                     matcher.forget(key)
             elif kind == "model":
@@ -201,6 +208,11 @@ class Localizer:
             rc = self.config.retrieval
             return FeatureMatchRetrieval.from_features([self.memory.features(i) for i in ids], rc.features,
                                                        rc.min_width)
+        if method == "sift":  # the memory stores ORB features: SIFT ones are computed from its views once
+            if self._sift is None:
+                self._sift = FeatureMatchRetrieval(SIFT_MATCHING, self.config.retrieval.min_width).fit(
+                    [self.memory.view(i).image for i in ids])
+            return self._sift
         if method in ("kpca", "ikpca", "pca"):
             if method not in self._voting:
                 v = LandmarkVoting(self.model(method), k=self.config.voting_k, landmarks=self.config.landmarks)

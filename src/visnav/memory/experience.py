@@ -94,7 +94,7 @@ class FloorMap:
         r[off], c[off] = -1, -1
         return r, c
 
-METHODS = ("hybrid", "kpca", "ikpca", "pca", "orb")
+METHODS = ("hybrid", "kpca", "ikpca", "pca", "orb", "sift")
 #: how much a turn of the camera counts against a displacement when telling which view is nearest a
 #: camera (m per rad): ``|dp| + 0.5 m/rad |dpsi|``, the rule that localization is scored by too
 HEADING_WEIGHT_M_PER_RAD = 0.5
