@@ -408,7 +408,15 @@ def plot_pr_curves(sets: dict, path: Path) -> Path:
     import matplotlib.pyplot as plt  # noqa: PLC0415
     from sklearn.metrics import precision_recall_curve  # noqa: PLC0415
 
-    fig, axes = plt.subplots(1, len(sets), figsize=(5.2 * len(sets), 4.4), squeeze=False)
+    fig, axes = plt.subplots(1, len(sets), figsize=(5.2 * len(sets) + 2.2, 4.6), squeeze=False)
+    names = list(dict.fromkeys(m for res in sets.values() for m in res["methods"]))
+    colours = plt.get_cmap("tab20")(np.linspace(0, 1, 20))
+    # one colour per method in every panel; a stream's methods (sequence matchers and filters) dashed;
+    # the default thick and black
+    style = {m: {"color": "black" if m == DEFAULT_METHOD else colours[(2 * i) % 20 + (2 * i) // 20],
+                 "ls": "--" if "sequence" in m else "-", "lw": 2.4 if m == DEFAULT_METHOD else 1.1,
+                 "zorder": 3 if m == DEFAULT_METHOD else 2}
+             for i, m in enumerate(names)}
     for ax, (name, res) in zip(axes[0], sets.items()):
         for m, r in res["methods"].items():
             pq = r["per_query"]
@@ -416,15 +424,21 @@ def plot_pr_curves(sets: dict, path: Path) -> Path:
             if correct.any():
                 prec, rec, _ = precision_recall_curve(correct, conf)
                 # recall of the whole set: the share of queries answered right above each threshold
-                ax.plot(rec * correct.mean(), prec, lw=2.2 if m == res["default"] else 1.1,
-                        label=f"{m} ({r['recall@1']:.2f})")
+                ax.plot(rec * correct.mean(), prec, **style[m])
         ax.set_xlabel("recall (queries answered right)")
         ax.set_ylabel("precision")
         ax.set_xlim(0, 1)
         ax.set_ylim(0, 1.02)
         ax.set_title(f"{name}: {res['queries']} queries, {res['references']} references, "
                      f"{res['image_size'][0]}x{res['image_size'][1]} px", fontsize=9)
-        ax.legend(fontsize=6.5, loc="lower left")
+    from matplotlib.lines import Line2D  # noqa: PLC0415
+
+    def r1(m):
+        return " / ".join(f"{res['methods'][m]['recall@1']:.2f}" if m in res["methods"] else "-" for res in sets.values())
+
+    axes[0][-1].legend([Line2D([], [], **style[m]) for m in names], [f"{m} ({r1(m)})" for m in names], fontsize=6.5,
+                       loc="upper left", bbox_to_anchor=(1.02, 1.0), title="recall@1: " + " / ".join(sets),
+                       title_fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
