@@ -86,6 +86,11 @@ def _localization(m: dict) -> list[Row]:
     d = m["default"]
     rows = [(f"{name} ({d})", _f(rates[d]), "81 / 83 % in its two labs (KPCA)" if name == "route" else "-")
             for name, rates in m["query_sets"].items()]
+    others = [k for k in ("kpca", "pca", "orb", "sift") if all(k in r for r in m["query_sets"].values())]
+    if others:  # the thesis's comparison (Sect. 5.5) on the same queries
+        rows.append((f"{' / '.join(others)} on " + ", ".join(m["query_sets"]),
+                     "; ".join(" / ".join(_f(r[k]) for k in others) for r in m["query_sets"].values()),
+                     "SIFT matching more accurate than KPCA (Sect. 5.5)" if "sift" in others else "-"))
     for kind in ("kpca", "pca"):
         sweep = (m.get("eigen_sweep") or {}).get(kind)
         if sweep:
