@@ -699,7 +699,7 @@ def test_the_navigators_servo_mode_is_checked():
     with pytest.raises(InvalidInputError, match="servo must be"):
         NavigationConfig(servo="wall").validate()
     with pytest.raises(InvalidInputError, match="thesis_retrieval"):
-        NavigationConfig(servo="thesis", thesis_retrieval="sift").validate()
+        NavigationConfig(servo="thesis", thesis_retrieval="surf").validate()
 
 
 def test_gric_judges_a_goal_views_scene_from_the_stored_views_around_it(line_world):
