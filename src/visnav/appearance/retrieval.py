@@ -346,9 +346,10 @@ def _standardise(x: np.ndarray) -> np.ndarray:
 class HybridRetrieval:
     """Coarse-to-fine retrieval: whole-image cues, then local re-ranking.
 
-    ``similarity`` in the ranking is the grid descriptor similarity (in
-    [0, 1]; with ``domain_prior_frames``, of the query's descriptor moved
-    onto the memory's mean, :class:`DescriptorMeanShift`); ``matches`` the match counts (or inliers) of the shortlist.
+    ``similarity`` in the ranking is the grid descriptor similarity (the
+    cosine, about [0, 1]; with ``domain_prior_frames``, of the query's
+    descriptor moved onto the memory's mean, :class:`DescriptorMeanShift`);
+    ``matches`` the match counts (or inliers) of the shortlist.
     The order is by the mixed score, so the similarity need not decrease.
     The vocabulary of the visual words (``vocabulary_``) is learned from the
     views' own features when none is given.
