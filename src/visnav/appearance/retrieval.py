@@ -310,8 +310,8 @@ class DescriptorMeanShift:
     @classmethod
     def of(cls, descriptors: np.ndarray, prior_frames: int) -> "DescriptorMeanShift":
         """From the memory's descriptors (N, D)."""
-        D = np.asarray(descriptors, np.float64)
-        shift = cls(D.mean(axis=0) if len(D) else np.zeros(D.shape[1]), prior_frames)
+        D = np.asarray(descriptors)  # summed in float64 without a float64 copy (20 000 views: 1.4 GB)
+        shift = cls(D.mean(axis=0, dtype=np.float64) if len(D) else np.zeros(D.shape[1]), prior_frames)
         shift._n_views = len(D)
         return shift
 
@@ -322,8 +322,8 @@ class DescriptorMeanShift:
 
     def add_views(self, descriptors: np.ndarray) -> None:
         """The memory gained views (M, D): its mean follows."""
-        D = np.asarray(descriptors, np.float64)
-        total = self.mean_M * self._n_views + D.sum(axis=0)
+        D = np.asarray(descriptors)
+        total = self.mean_M * self._n_views + D.sum(axis=0, dtype=np.float64)
         self._n_views += len(D)
         self.mean_M = total / max(self._n_views, 1)
 

@@ -291,6 +291,7 @@ def eval_vpr(ref_dir, query_dir, ground_truth_csv, json_path, *, methods=METHODS
     conditions = [check.check(q) for q in queries]
     flagged = np.array([bool(c.flags) for c in conditions])
     results = {}
+    global_sims = None  # the global descriptor's similarities, when a method computed them (for ``streams``)
     for m in methods:
         t0 = time.perf_counter()
         if m == "kpca":
@@ -302,13 +303,15 @@ def eval_vpr(ref_dir, query_dir, ground_truth_csv, json_path, *, methods=METHODS
         elif m == "sift":
             scores = _scores_ranking(FeatureMatchRetrieval(SIFT_MATCHING), refs, queries)
         elif m == "sequence":
-            scores = _scores_sequence(_scores_global(refs, queries), SequenceMatcherConfig())
+            global_sims = _scores_global(refs, queries)
+            scores = _scores_sequence(global_sims, SequenceMatcherConfig())
         elif m == "sequence-constant":
-            scores = _scores_sequence(_scores_global(refs, queries), SequenceMatcherConfig(speeds=(1.0,)))
+            global_sims = _scores_global(refs, queries)
+            scores = _scores_sequence(global_sims, SequenceMatcherConfig(speeds=(1.0,)))
         elif m == "sequence-baseline":
             scores = _scores_sequence(_scores_sad(refs, queries), SequenceMatcherConfig(length=10, speeds=(1.0,)))
         elif m == "global":
-            scores = _scores_global(refs, queries)
+            scores = global_sims = _scores_global(refs, queries)
         elif m == "global-adapted":
             scores = _scores_global_adapted(refs, queries)
         elif m == "hybrid":
@@ -352,7 +355,7 @@ def eval_vpr(ref_dir, query_dir, ground_truth_csv, json_path, *, methods=METHODS
                "reference_files": [_relative(p, Path(ground_truth_csv)) for p in ref_paths],
                "truth": [sorted(t) for t in truth]}
     if {"sequence", "sequence-constant"} & set(methods):
-        payload["streams"] = _streams(_scores_global(refs, queries), truth)
+        payload["streams"] = _streams(global_sims if global_sims is not None else _scores_global(refs, queries), truth)
     if json_path is not None:
         write_json(json_path, payload)
     return payload
