@@ -592,6 +592,14 @@ class OdometryPlaceFilter:
         n = len(self.P)
         self.belief = np.full(n, 1.0 / n)
 
+    def distances(self, camera_pose) -> np.ndarray:
+        """(N,) distance ``d`` (m, the class docs' rule) of every stored view's
+        camera to ``camera_pose`` (x, y, psi) in the memory frame."""
+        q = np.asarray(camera_pose, float).reshape(3)
+        P = self.P
+        dpsi = np.abs((P[:, 2] - q[2] + math.pi) % (2 * math.pi) - math.pi)
+        return np.hypot(P[:, 0] - q[0], P[:, 1] - q[1]) + self.w * dpsi
+
     def predict(self, motion) -> np.ndarray:
         """The belief (N,) moved by the camera's ``motion`` (x, y, psi) in its
         ground frame at the previous query (m, rad)."""

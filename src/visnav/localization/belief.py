@@ -21,7 +21,6 @@ pose is the planar pose (x, y, psi) of its ground frame (m, rad), as
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,10 +119,7 @@ class PlaceBelief:
         ``camera_F`` (in ``F``) at that moment. The belief becomes
         ``exp(-d^2 / (2 fix_sigma^2))`` over the views' distance ``d`` to it,
         with the jump probability spread over all. Returns the belief (N,)."""
-        q = np.asarray(camera_M, float).reshape(3)
-        P = self.filter.P
-        dpsi = np.abs((P[:, 2] - q[2] + math.pi) % (2 * math.pi) - math.pi)
-        d = np.hypot(P[:, 0] - q[0], P[:, 1] - q[1]) + self.filter.w * dpsi
+        d = self.filter.distances(camera_M)
         b = np.exp(-0.5 * (d / self.cfg.fix_sigma_m) ** 2)
         n = len(b)
         b = (1 - self.cfg.jump) * b / b.sum() + self.cfg.jump / n if b.sum() > 0 else np.full(n, 1.0 / n)

@@ -390,10 +390,11 @@ class Navigator:
         return self.belief
 
     def _believed_candidates(self, frame: Frame, loc) -> list[int]:
-        """The frame's retrieved candidates, then (folding the frame into the
-        place belief) the views the belief holds most that retrieval did not
-        list, registrable ones only; those only once a fix has informed the
-        belief (a robot that lost its track, not one that just woke up)."""
+        """The frame's retrieved candidates (the first ``candidates``), then
+        (folding the frame into the place belief) the views the belief holds
+        most that retrieval did not list, registrable ones only; those only
+        once a fix has informed the belief (a robot that lost its track, not
+        one that just woke up)."""
         cands = [int(v) for v in loc.candidates[: self.cfg.candidates]]
         belief = self._place_belief()
         if belief is None:
@@ -448,10 +449,9 @@ class Navigator:
             frame = self.robot.capture()
             loc = self.localizer.localize(frame.image, method=cfg.thesis_retrieval if cfg.servo != "visnav" else None)
             qf = None
-            cands = self._believed_candidates(frame, loc)
-            retrieved = set(int(v) for v in loc.candidates[: cfg.candidates])
-            for vid in cands:
-                believed = vid not in retrieved
+            n_retrieved = min(cfg.candidates, len(loc.candidates))
+            for k, vid in enumerate(self._believed_candidates(frame, loc)):
+                believed = k >= n_retrieved
                 self.belief_registrations += believed
                 fix = self.register(int(vid), frame)
                 if fix is not None:
