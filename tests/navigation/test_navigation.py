@@ -616,6 +616,9 @@ def test_eval_learning_runs_its_passes_on_a_copy_and_leaves_the_memory_as_it_was
     (p,) = r["passes"]
     assert p["condition"] == "dim" and p["navigation_success"] == 1.0
     assert p["views_on"] >= p["views_off"] == len(exp) and 0 <= p["localization_on"]["hybrid"] <= 1
+    # the size-independent rule: never above the coverage; the memory with learning off keeps its coverage
+    assert 0 <= p["localization_within_on"]["hybrid"] <= p["covered_on"] <= 1
+    assert p["covered_off"] == r["day0"]["covered_off"]
     assert hashlib.sha256(exp.db.path.read_bytes()).hexdigest() == before
     with VisualExperience.open(tmp_path / "memory-learning" / "memory.sqlite", read_only=True) as copy:
         assert len(copy) == p["views_on"]

@@ -22,11 +22,21 @@ Protocol (Sect. 5.5, and the week of a robot that works in one place)
    memory as it is then; a learnt view's true camera is the one of the frame
    it was learnt from), for each of ``methods``, with learning on and off;
    and the size of each memory.
+5. The nearest-view rule gets stricter as a memory grows: a view added near
+   a query becomes the one it must retrieve, so a memory that learns views
+   where it had none can score lower although it localizes closer. So each
+   measurement also gives a rule that does not depend on the memory's size:
+   the fraction of queries whose retrieved view's true camera lies within
+   the learner's own tolerance of the query's (``place_tolerance_m`` and
+   ``heading_tolerance_deg``, the rule by which the learner calls a frame
+   known), and the fraction of queries with any view that close (the most a
+   method can reach on that memory: the coverage).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import time
 from dataclasses import dataclass, field, replace
@@ -45,6 +55,7 @@ from visnav.experiments.eval_navigation import (
     pick_destinations,
     score_run,
 )
+from visnav.geometry.pose import wrap_angle
 from visnav.learning import LearningConfig, SelectiveLearner
 from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
@@ -236,21 +247,40 @@ def _pass_options(schedule, k: int) -> WorldOptions:
     return opts
 
 
-def _localization(localizer: Localizer, images, cams, view_cams: dict, methods) -> dict:
-    """Each method's rate of queries whose retrieved view is the one nearest the query's true camera."""
+def _localization(localizer: Localizer, images, cams, view_cams: dict, methods,
+                  within: tuple[float, float]) -> tuple[dict, dict, float]:
+    """``(nearest, close, covered)`` for queries ``images`` with true
+    cameras ``cams`` (n, 3) (world frame): each method's rate of queries
+    whose retrieved view is the one nearest the query's true camera
+    (``eval localization``'s rule), its rate of queries whose retrieved
+    view's true camera is within ``within`` = (metres, degrees) of the
+    query's (module docs, item 4), and the fraction of queries with any
+    view that close (the most any method can reach on this memory)."""
     ids = localizer.memory.view_ids
     V = np.array([view_cams[v] for v in ids])
-    out = {}
+    near_ok = _close(V, cams, *within)  # (queries, views)
+    out, close = {}, {}
     for m in methods:
-        ok = 0
-        for img, cam in zip(images, cams):
+        ok = hit = 0
+        for q, (img, cam) in enumerate(zip(images, cams)):
             try:
                 vid = localizer.localize(img, m).view_id
             except LocalizationError:
                 continue
             ok += ids.index(vid) in set(correct_views(cam, V).tolist())
+            hit += bool(near_ok[q, ids.index(vid)])
         out[m] = ok / len(images)
-    return out
+        close[m] = hit / len(images)
+    return out, close, float(near_ok.any(axis=1).mean())
+
+
+def _close(view_cams: np.ndarray, query_cams: np.ndarray, metres: float, degrees: float) -> np.ndarray:
+    """(queries, views) bool: the view's camera within ``metres`` and
+    ``degrees`` of the query's (planar camera poses (x, y, psi), world frame)."""
+    Q, V = np.asarray(query_cams, float), np.asarray(view_cams, float)
+    d = np.linalg.norm(Q[:, None, :2] - V[None, :, :2], axis=2)
+    dpsi = np.abs(wrap_angle(V[None, :, 2] - Q[:, None, 2]))
+    return (d <= metres) & (dpsi <= math.radians(degrees))
 
 
 def _render(layout, seed, options, robot_cfg, poses) -> tuple[list, np.ndarray]:
@@ -333,8 +363,16 @@ def eval_learning(cfg: LearningEvalConfig, out_dir, *, memory_dir=None, progress
     passes = []
     bar = say.bar(len(cfg.schedule), "passes")
     images, cams = _render(cfg.layout, cfg.seed, _pass_options(cfg.schedule, 0), cfg.robot, poses)
-    day0 = {"on": _localization(loc_on, images, cams, cams_on, cfg.methods),
-            "off": _localization(loc_off, images, cams, cams_off, cfg.methods)}
+    within = (cfg.learning.place_tolerance_m, cfg.learning.heading_tolerance_deg)
+
+    def score(loc, view_cams, tag: str, images, cams) -> dict:
+        near, close, covered = _localization(loc, images, cams, view_cams, cfg.methods, within)
+        return {f"localization_{tag}": near, f"localization_within_{tag}": close, f"covered_{tag}": covered}
+
+    d_on, d_off = score(loc_on, cams_on, "on", images, cams), score(loc_off, cams_off, "off", images, cams)
+    day0 = {"on": d_on["localization_on"], "off": d_off["localization_off"],
+            "within_on": d_on["localization_within_on"], "within_off": d_off["localization_within_off"],
+            "covered_on": d_on["covered_on"], "covered_off": d_off["covered_off"]}
     say(f"day 0 under {cfg.schedule[0]}: " + ", ".join(f"{m} {r:.2f}" for m, r in day0["off"].items()))
     for k, condition in enumerate(cfg.schedule):
         runs = _missions(cfg, k, on, loc_on, base_on, dests, learner, cams_on, rng, say)
@@ -342,16 +380,18 @@ def eval_learning(cfg: LearningEvalConfig, out_dir, *, memory_dir=None, progress
         images, cams = _render(cfg.layout, cfg.seed, _pass_options(cfg.schedule, nxt), cfg.robot, poses)
         rec = {"pass": k + 1, "condition": condition, "measured_under": cfg.schedule[nxt],
                "navigation_success": float(np.mean([r["success"] for r in runs])), "missions": runs,
-               "localization_on": _localization(loc_on, images, cams, cams_on, cfg.methods),
-               "localization_off": _localization(loc_off, images, cams, cams_off, cfg.methods),
+               **score(loc_on, cams_on, "on", images, cams), **score(loc_off, cams_off, "off", images, cams),
                "views_on": len(on), "views_off": len(off), "learner": dict(learner.counts),
                "evicted_on": len(learner.evicted)}
         passes.append(rec)
         bar.step(f"pass {k + 1} ({condition}): navigation {rec['navigation_success']:.2f}; " + ", ".join(
             f"{m} {rec['localization_on'][m]:.2f} on / {rec['localization_off'][m]:.2f} off" for m in cfg.methods)
-            + f"; {len(on)} views")
+            + f"; within {within[0]} m / {within[1]:.0f} deg: " + ", ".join(
+            f"{m} {rec['localization_within_on'][m]:.2f} on / {rec['localization_within_off'][m]:.2f} off"
+            for m in cfg.methods) + f"; {len(on)} views")
     bar.close()
     result = {"day0": day0, "passes": passes, "budget_views": learner.max_views,
+              "within": {"metres": within[0], "degrees": within[1]},
               "memory": str(memory_dir), "learning_memory": str(learn_dir / "memory.sqlite"),
               "world": {"layout": cfg.layout, "seed": cfg.seed}, "schedule": list(cfg.schedule),
               "thesis": {"kpca_to_ikpca_percent": [[81, 85], [83, 88]]},
@@ -364,28 +404,45 @@ def eval_learning(cfg: LearningEvalConfig, out_dir, *, memory_dir=None, progress
 
 
 def _plot(result: dict, methods, path: Path) -> None:
+    """Rates against pass by both rules (module docs, items 4-5), with
+    learning on and off, and the memory's size; a result without the
+    within-tolerance rule (written before it was measured) gets two panels."""
     from visnav.experiments.figures import plt  # noqa: PLC0415
 
     passes = result["passes"]
     x = [0] + [p["pass"] for p in passes]
-    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.2), layout="constrained")
-    for m, colour in zip(methods, ("#1f77b4", "#d62728", "#2ca02c", "#9467bd")):
-        a.plot(x, [result["day0"]["on"][m]] + [p["localization_on"][m] for p in passes], "o-", color=colour,
-               label=f"{m}, learning on")
-        a.plot(x, [result["day0"]["off"][m]] + [p["localization_off"][m] for p in passes], "s--", color=colour,
-               alpha=0.6, label=f"{m}, learning off")
+    within = "within" in result
+    fig, axes = plt.subplots(1, 3 if within else 2, figsize=(17 if within else 12, 4.2), layout="constrained")
+    a, b = axes[0], axes[-1]
+    colours = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd")
+    panels = [(a, "", "on", "off")] + ([(axes[1], "within_", "within_on", "within_off")] if within else [])
+    for ax, key, d_on, d_off in panels:
+        for m, colour in zip(methods, colours):
+            ax.plot(x, [result["day0"][d_on][m]] + [p[f"localization_{key}on"][m] for p in passes], "o-",
+                    color=colour, label=f"{m}, learning on")
+            ax.plot(x, [result["day0"][d_off][m]] + [p[f"localization_{key}off"][m] for p in passes], "s--",
+                    color=colour, alpha=0.6, label=f"{m}, learning off")
+        ax.set_xticks(x)
+        ax.set_xlabel("pass (0: day 0)")
+        ax.set_ylim(0, 1.02)
+    a.set_ylabel("queries localized at the nearest view")
+    a.set_title("localization under the next pass's condition: the nearest view", fontsize=9)
     for j, (lo, hi) in enumerate(result["thesis"]["kpca_to_ikpca_percent"]):
         xpos = len(passes) + 0.15 + 0.2 * j
         a.annotate("", (xpos, hi / 100), (xpos, lo / 100), arrowprops={"arrowstyle": "->", "color": "#777777"})
     a.text(len(passes) + 0.5, 0.78, "the thesis:\nKPCA -> IKPCA\n81 -> 85 %,\n83 -> 88 %", fontsize=7,
            color="#555555", va="top")
-    a.set_xticks(x)
     a.set_xlim(-0.2, len(passes) + 1.2)
-    a.set_xlabel("pass (0: day 0)")
-    a.set_ylabel("queries localized at the nearest view")
-    a.set_ylim(0, 1.02)
-    a.set_title("localization under the next pass's condition", fontsize=9)
     a.legend(fontsize=7)
+    if within:
+        c, w = axes[1], result["within"]
+        c.plot(x, [result["day0"]["covered_on"]] + [p["covered_on"] for p in passes], ":", color="#444444",
+               label="queries with a view that close, learning on")
+        c.plot(x, [result["day0"]["covered_off"]] + [p["covered_off"] for p in passes], ":", color="#aaaaaa",
+               label="the same, learning off")
+        c.set_ylabel(f"retrieved view within {w['metres']:g} m and {w['degrees']:g} deg")
+        c.set_title("the same queries: a rule that does not tighten as the memory grows", fontsize=9)
+        c.legend(fontsize=7)
     b.plot(x, [result["passes"][0]["views_off"]] + [p["views_on"] for p in passes], "o-", label="learning on")
     b.axhline(result["budget_views"], color="#777777", ls=":", label="view budget")
     b.plot(x, [p["views_off"] for p in passes[:1]] * len(x), "s--", label="learning off")
@@ -393,7 +450,7 @@ def _plot(result: dict, methods, path: Path) -> None:
     b.set_xlabel("pass")
     b.set_ylabel("views in the memory")
     b.legend(fontsize=7)
-    w = result["world"]
-    fig.suptitle(f"learning over {len(passes)} passes: {w['layout']} seed {w['seed']}", fontsize=10)
+    wd = result["world"]
+    fig.suptitle(f"learning over {len(passes)} passes: {wd['layout']} seed {wd['seed']}", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)

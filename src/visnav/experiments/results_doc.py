@@ -300,6 +300,14 @@ def _learning(m: dict) -> list[Row]:
              f"{_f(last['localization_off'][meth], 2)}",
              "81 -> 85 %, 83 -> 88 % (KPCA -> IKPCA)" if meth in ("kpca", "ikpca") else "-")
             for meth in last["localization_on"]]
+    if "within" in m:
+        w = m["within"]
+        rows += [(f"{meth} within {w['metres']:g} m and {w['degrees']:g} deg: day 0, last pass on / off",
+                  f"{_f(m['day0']['within_off'][meth], 2)}, {_f(last['localization_within_on'][meth], 2)} / "
+                  f"{_f(last['localization_within_off'][meth], 2)}", "-") for meth in last["localization_within_on"]]
+        rows.append(("queries with a view that close: day 0, last pass on / off",
+                     f"{_f(m['day0']['covered_off'], 2)}, {_f(last['covered_on'], 2)} / {_f(last['covered_off'], 2)}",
+                     "-"))
     rows.append(("navigation success, lowest pass (learning on)", _f(min(p["navigation_success"] for p in m["passes"]), 2),
                  "-"))
     rows.append(("views: day 0, last pass (budget)", f"{m['passes'][0]['views_off']}, {last['views_on']} "
