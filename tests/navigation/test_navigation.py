@@ -815,3 +815,79 @@ def test_the_time_limit_grows_with_the_length_of_the_plan(line_world):
     assert 1.0 < results[100.0].time_s < 100.0 * length
     with pytest.raises(InvalidInputError, match="time_per_m_s"):
         replace(NavigationConfig(), time_per_m_s=-1.0).validate()
+
+
+def _floor_map_of(world, world_from_M, half_m=(4.5, 3.0), res=0.05):
+    """The world's free floor as a :class:`FloorMap` in the memory frame M (what an explorer would have
+    stored), over x in [-1, 2 half_m[0] - 1] and y in [-half_m[1], half_m[1]] of M."""
+    from visnav.memory.experience import FLOOR_FREE, FLOOR_OBSTACLE, FloorMap
+
+    free = world.spec.free_mask()
+    rows, cols = int(2 * half_m[1] / res), int(2 * half_m[0] / res)
+    origin = (-1.0, -half_m[1])
+    ys, xs = np.mgrid[0:rows, 0:cols]
+    pts = np.column_stack([origin[0] + (xs.ravel() + 0.5) * res, origin[1] + (ys.ravel() + 0.5) * res])
+    c, s = math.cos(world_from_M[2]), math.sin(world_from_M[2])
+    wx = world_from_M[0] + c * pts[:, 0] - s * pts[:, 1]
+    wy = world_from_M[1] + s * pts[:, 0] + c * pts[:, 1]
+    r, k = world.spec.world_to_cell(wx, wy)
+    inside = (r >= 0) & (k >= 0) & (r < free.shape[0]) & (k < free.shape[1])
+    ok = np.zeros(len(pts), bool)
+    ok[inside] = free[r[inside], k[inside]]
+    state = np.where(ok, FLOOR_FREE, FLOOR_OBSTACLE).astype(np.uint8).reshape(rows, cols)
+    return FloorMap(state, origin, res)
+
+
+@pytest.mark.slow
+def test_the_wander_learns_views_where_the_memory_had_none_each_measured_on_the_floor(line_world, tmp_path):
+    """After a fix at the middle place of the line memory (front and rear
+    views only), the wander drives to camera poses no view covers and the
+    learner adds the frames it re-fixes there: no collision, every learnt
+    view's stored pose within 8 cm and 3 degrees of the true one (it was
+    measured by floor registration), and taken where no earlier view's true
+    camera lay within the coverage tolerance (less a margin for the
+    estimate's error)."""
+    from visnav.experiments.common import TruthRecorder
+    from visnav.learning import LearningConfig, SelectiveLearner
+    from visnav.navigation import WanderConfig, Wanderer
+    from visnav.sim.oracle import Oracle
+    from visnav.sim.robot import SimRobot
+
+    world, exp, truth, fronts = line_world
+    with VisualExperience.open(exp.db.path, read_only=True) as ro:
+        ro.db.copy_to(tmp_path / "memory.sqlite")
+    world_from_M = compose(truth[fronts[0]], inverse(np.asarray(exp.info(fronts[0])["odom_pose"], float)))
+    mem = VisualExperience.open(tmp_path / "memory.sqlite")
+    mem.put_floor_map(_floor_map_of(world, world_from_M))
+    fwd = mem.camera_forward_m
+    cams = {v: compose(truth[v], [fwd, 0.0, mem.info(v)["pan_rad"]]) for v in mem.view_ids}
+    world.reset(tuple(truth[fronts[1]]))
+    oracle = Oracle(world)
+    robot = TruthRecorder(SimRobot(world, 11), oracle)
+    loc = Localizer(mem)
+    nav = Navigator(robot, mem, localizer=loc)
+    nav.localize()
+    learner = SelectiveLearner(mem, loc, LearningConfig(min_interval_s=0.0), forward_m=fwd)
+    learnt = []
+
+    def on_frame(frame, fix):
+        d = learner.observe(frame, fix.pose_M, fix.view_id)
+        if d.learnt and d.action == "learnt-added":
+            rec = robot.captures[(round(frame.timestamp_s, 6), round(frame.pan_rad, 3))]
+            learnt.append((d.view_id, np.asarray(rec["base"], float), np.asarray(rec["camera"], float)))
+        return d.learnt
+
+    n0 = len(mem)
+    res = Wanderer(nav, WanderConfig(targets=6), on_frame=on_frame).wander()
+    assert res.visited >= 1 and not robot.bumps
+    assert len(learnt) >= 1 and len(mem) == n0 + len(learnt)
+    for vid, base, cam in learnt:
+        stored = compose(world_from_M, np.asarray(mem.info(vid)["odom_pose"], float))
+        err = relative(base, stored)
+        assert math.hypot(err[0], err[1]) < 0.08 and abs(math.degrees(err[2])) < 3.0, (vid, err)
+        V = np.array(list(cams.values()))
+        d = np.linalg.norm(V[:, :2] - cam[:2], axis=1)
+        dpsi = np.degrees(np.abs((V[:, 2] - cam[2] + np.pi) % (2 * np.pi) - np.pi))
+        assert not ((d < 0.4) & (dpsi < 24.0)).any(), (vid, d.min(), dpsi.min())
+        cams[vid] = cam
+    mem.close()

@@ -13,7 +13,10 @@ Protocol (Sect. 5.5, and the week of a robot that works in one place)
    pass's world; with learning on, every frame the navigator believes
    (``Navigator(on_fix=...)``) goes to the
    :class:`~visnav.learning.SelectiveLearner`. Navigation success (oracle,
-   100 mm and 10 degrees, no collision) is recorded.
+   100 mm and 10 degrees, no collision) is recorded. Then, with learning on,
+   the robot wanders from the goal to camera poses its memory does not cover
+   (:class:`~visnav.navigation.wander.Wanderer`, ``wander``) and offers the
+   frame it re-fixes at each to the learner.
 4. After each pass (and before the first), localization is measured on one
    fixed set of ``queries`` poses drawn over the reachable floor (as
    ``eval localization --queries-on floor``), rendered under the *next*
@@ -59,7 +62,7 @@ from visnav.geometry.pose import wrap_angle
 from visnav.learning import LearningConfig, SelectiveLearner
 from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
-from visnav.navigation import NavigationConfig, Navigator
+from visnav.navigation import NavigationConfig, Navigator, WanderConfig, Wanderer
 from visnav.sim.config import LIGHTING_PRESETS, RobotConfig, WorldOptions
 from visnav.sim.oracle import Oracle
 from visnav.sim.robot import SimRobot
@@ -99,6 +102,8 @@ class LearningEvalConfig:
     methods: tuple[str, ...] = ("hybrid", "ikpca")
     floor_clearance_m: float = 0.3
     learning: LearningConfig = field(default_factory=LearningConfig)
+    #: after each mission with learning on, the robot wanders to poses its memory does not cover (targets 0: never)
+    wander: WanderConfig = field(default_factory=WanderConfig)
     robot: RobotConfig = field(default_factory=RobotConfig)
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
     #: a memory folder (memory.sqlite + truth.json); None: the world is explored first
@@ -119,6 +124,7 @@ class LearningEvalConfig:
             raise InvalidInputError(f"unknown localization method {', '.join(bad) or '(none)'}; choose among "
                                     f"{', '.join(METHODS)}")
         self.learning.validate()
+        self.wander.validate()
         self.navigation.validate()
 
 
@@ -161,6 +167,8 @@ class LearnConfig:
     schedule_file: str | None = None
     missions: int = 4
     learning: LearningConfig = field(default_factory=LearningConfig)
+    #: after each mission, the robot wanders to poses its memory does not cover (targets 0: never)
+    wander: WanderConfig = field(default_factory=WanderConfig)
     robot: RobotConfig = field(default_factory=RobotConfig)
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
 
@@ -180,6 +188,7 @@ class LearnConfig:
         for c in self.conditions():
             condition_options(c)
         self.learning.validate()
+        self.wander.validate()
         self.navigation.validate()
 
 
@@ -314,24 +323,32 @@ def _missions(cfg, k: int, exp: VisualExperience, localizer: Localizer, base_tru
         world.reset(tuple(start))
         truth = TruthRecorder(SimRobot(world, int(rng.integers(1 << 30))), oracle)
 
-        def on_fix(frame, pose_M, truth=truth):
-            d = learner.observe(frame, pose_M)
+        def on_fix(frame, pose_M, registered_on=None, truth=truth) -> bool:
+            d = learner.observe(frame, pose_M, registered_on)
             if d.learnt:  # the learnt view's true poses, for scoring
                 rec = truth.captures[(round(frame.timestamp_s, 6), round(frame.pan_rad, 3))]
                 view_cams[d.view_id] = np.asarray(rec["camera"], float)
                 base_truth[d.view_id] = np.asarray(rec["base"], float)
+            return d.learnt
 
         nav = Navigator(truth, exp, cfg.navigation, localizer=localizer, on_fix=on_fix if learner else None)
         res = nav.navigate(goal)
-        if learner is not None:
-            learner.settle()  # between missions: evictions to the budget
         sc = score_run(base_truth[goal], oracle.robot_pose())
         ok = sc["translational_error_mm"] <= SUCCESS_MM and sc["rotational_error_deg"] <= SUCCESS_DEG and \
             not truth.bumps
-        runs.append({"goal_view": goal, **sc, "success": bool(ok), "collisions": len(truth.bumps),
-                     "reason": res.reason})
+        bumps = len(truth.bumps)
+        wandered = None
+        if learner is not None and cfg.wander.targets and nav.T_M_F is not None and exp.floor_map() is not None:
+            wandered = Wanderer(nav, cfg.wander, on_frame=lambda f, fix: on_fix(f, fix.pose_M, fix.view_id)).wander()
+            wandered = wandered.to_dict()
+            wandered["collisions"] = len(truth.bumps) - bumps
+        if learner is not None:
+            learner.settle()  # between missions: evictions to the budget
+        runs.append({"goal_view": goal, **sc, "success": bool(ok), "collisions": bumps, "reason": res.reason,
+                     **({"wander": wandered} if wandered is not None else {})})
         say(f"pass {k + 1} mission {m + 1}: {'ok' if ok else 'MISS'} {sc['translational_error_mm']:.0f} mm "
-            f"({res.reason}); memory {len(exp)} views")
+            f"({res.reason}); " + (f"wandered to {wandered['visited']} poses, learnt {wandered['learnt']}; "
+                                   if wandered else "") + f"memory {len(exp)} views")
     world.close()
     return runs
 

@@ -67,11 +67,10 @@ from dataclasses import dataclass, field
 
 import networkx as nx
 import numpy as np
-from scipy import ndimage
 
 from visnav.errors import InvalidInputError, StoreError
 from visnav.geometry.pose import relative
-from visnav.memory.experience import FLOOR_FREE, FloorMap, VisualExperience
+from visnav.memory.experience import FloorMap, VisualExperience
 
 __all__ = ["RouteLearningConfig", "RouteLearner", "RouteUpdate", "SHORTCUT"]
 
@@ -154,7 +153,7 @@ class RouteLearner:
         self.exp = experience
         self.map: FloorMap = fmap
         # metres from each cell to the nearest cell not seen free (unknown or obstacle)
-        self._free_m = ndimage.distance_transform_edt(fmap.state == FLOOR_FREE) * fmap.resolution_m
+        self._free_m = fmap.free_distance_m()
         # route-view candidates of the mission being driven: {(edge id, slot): (error m, frame, pose, tag)}
         self._candidates: dict[tuple[int, int], tuple] = {}
         st = experience.db.model(REFUSED)
@@ -167,13 +166,7 @@ class RouteLearner:
     def segment_clear(self, a_xy, b_xy) -> bool:
         """Whether the straight segment between two points (frame F, m) runs
         on free floor with ``clearance_m`` on either side."""
-        a, b = np.asarray(a_xy, float), np.asarray(b_xy, float)
-        n = max(2, int(math.ceil(np.linalg.norm(b - a) / (self.map.resolution_m / 2))) + 1)
-        pts = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
-        r, c = self.map.cells(pts)
-        if (r < 0).any():
-            return False
-        return bool(self._free_m[r, c].min() >= self.cfg.clearance_m)
+        return self.map.segment_clear(a_xy, b_xy, self.cfg.clearance_m, self._free_m)
 
     # ------------------------------------------------------------ the graph
     def _place_views(self) -> dict[int, int]:

@@ -9,7 +9,8 @@ robot knows:
    similarity of at least ``min_similarity``. Nothing is learnt: the memory
    already answers right here (the thesis's "otherwise, it is rejected").
 2. Otherwise the frame is a candidate. It is learnt only when it registers
-   on the floor of the stored view nearest its pose with at least
+   on the floor of the stored view nearest its pose (or first of the view
+   the robot's own fix registered it on, where the caller gives it) with at least
    ``min_floor_inliers`` (:meth:`~visnav.localization.Localizer.floor_pose`):
    that measures its pose in the memory frame and proves it shows this
    place. A frame that does not register (a covered camera, a blurred or
@@ -89,7 +90,7 @@ class LearningConfig:
     overflow: float = 0.1
     #: views within this distance (m) of a view are its neighbours in its uniqueness (module docs)
     neighbourhood_m: float = 1.0
-    #: least robot time (s) between two learnt frames
+    #: least robot time (s) between two learnt frames whose cameras lie within the place and heading tolerance
     min_interval_s: float = 2.0
     #: incremental appearance models updated with each learnt frame
     models: tuple[str, ...] = ("ikpca",)
@@ -112,7 +113,7 @@ class Decision:
     ``action``: ``"known"``, ``"learnt-added"``, ``"learnt-replaced"``,
     ``"unverified"`` (not registered on the floor), ``"budget"`` (a new view
     was due but the memory is full and ``evict`` is off), ``"wait"`` (too
-    soon after the last); ``retrieved`` / ``expected`` the view retrieved and
+    soon after the last learnt frame, and near it); ``retrieved`` / ``expected`` the view retrieved and
     the view nearest the known pose; ``view_id`` the view added or replaced.
     """
 
@@ -151,6 +152,7 @@ class SelectiveLearner:
         self.forward_m = memory.camera_forward_m if forward_m is None else float(forward_m)
         self.max_views = int(math.floor(self.cfg.budget * memory.explored_views()))
         self._last_learnt_s = -math.inf
+        self._last_learnt_cam: np.ndarray | None = None  # the camera ground pose (M) of the last frame learnt
         self.counts: dict[str, int] = {}
         #: view statistics counted since the last write to the store ({view id: {counter: increment}})
         self._pending: dict[int, dict] = {}
@@ -161,17 +163,22 @@ class SelectiveLearner:
     def _camera(self, pose_M: np.ndarray, pan_rad: float) -> np.ndarray:
         return compose(np.asarray(pose_M, float), np.array([self.forward_m, 0.0, float(pan_rad)]))
 
-    def observe(self, frame: Frame, pose_M: np.ndarray) -> Decision:
+    def observe(self, frame: Frame, pose_M: np.ndarray, registered_on: int | None = None) -> Decision:
         """Check one frame whose base pose in ``M`` the robot knows
         (``pose_M`` (3,), from its last fix and odometry) and learn it when
-        the memory gets it wrong (module docs)."""
+        the memory gets it wrong (module docs). ``registered_on``: a view the
+        robot has just registered this frame on (its fix); its floor is
+        tried first, then that of the view nearest the pose."""
         pose_M = np.asarray(pose_M, float).reshape(3)
         if not np.isfinite(pose_M).all():
             raise InvalidInputError(f"the frame's pose must be finite, got {pose_M}")
-        d = self._decide(frame, pose_M)
+        if registered_on is not None and registered_on not in self.memory:
+            raise InvalidInputError(f"no view {registered_on} in this memory")
+        d = self._decide(frame, pose_M, registered_on)
         self.counts[d.action] = self.counts.get(d.action, 0) + 1
         if d.learnt:
             self._last_learnt_s = frame.timestamp_s
+            self._last_learnt_cam = self._camera(pose_M, frame.pan_rad)
         return d
 
     def _count(self, vid: int | None, right: bool, t: float) -> None:
@@ -237,11 +244,12 @@ class SelectiveLearner:
         self._added_since_settle = set()
         return gone
 
-    def _decide(self, frame: Frame, pose_M: np.ndarray) -> Decision:
+    def _decide(self, frame: Frame, pose_M: np.ndarray, registered_on: int | None = None) -> Decision:
         cfg = self.cfg
-        if frame.timestamp_s - self._last_learnt_s < cfg.min_interval_s:
-            return Decision("wait")
         cam = self._camera(pose_M, frame.pan_rad)
+        if frame.timestamp_s - self._last_learnt_s < cfg.min_interval_s and self._last_learnt_cam is not None and \
+                self._within(self._last_learnt_cam, cam):
+            return Decision("wait")
         expected = self.localizer.nearest_view(cam, tilt_rad=frame.tilt_rad, forward_m=self.forward_m)
         if expected is None:
             return Decision("unverified")
@@ -255,7 +263,12 @@ class SelectiveLearner:
         if retrieved is not None and sim >= cfg.min_similarity and self._near(retrieved, cam):
             self._count(retrieved, True, t)
             return Decision("known", retrieved, expected, sim)
-        rel, inliers = self.localizer.floor_pose(expected, frame.image)
+        rel, inliers = None, 0
+        for vid in dict.fromkeys([v for v in (registered_on, expected) if v is not None]):
+            rel, inliers = self.localizer.floor_pose(vid, frame.image)
+            if rel is not None and inliers >= cfg.min_floor_inliers:
+                expected = vid
+                break
         if rel is None or inliers < cfg.min_floor_inliers:
             return Decision("unverified", retrieved, expected, sim, inliers)
         # verified: the robot is at the expected view, so the retrieval was wrong (or right but unsure)
@@ -272,7 +285,11 @@ class SelectiveLearner:
         return self._learn(frame, expected, base_M, retrieved, sim, inliers)
 
     def _near(self, vid: int, cam: np.ndarray) -> bool:
-        d = relative(self.memory.camera_ground_pose(vid), cam)
+        return self._within(self.memory.camera_ground_pose(vid), cam)
+
+    def _within(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """Two camera ground poses (3,) within the place and heading tolerance."""
+        d = relative(a, b)
         return math.hypot(d[0], d[1]) <= self.cfg.place_tolerance_m and \
             abs(math.degrees(d[2])) <= self.cfg.heading_tolerance_deg
 

@@ -38,6 +38,7 @@ from dataclasses import asdict, dataclass, field
 
 import networkx as nx
 import numpy as np
+from scipy import ndimage
 
 from visnav.appearance.global_descriptor import global_descriptor
 from visnav.appearance.landmarks import LandmarkConfig, extract_landmarks
@@ -93,6 +94,25 @@ class FloorMap:
         off = (r < 0) | (c < 0) | (r >= self.state.shape[0]) | (c >= self.state.shape[1])
         r[off], c[off] = -1, -1
         return r, c
+
+    def free_distance_m(self) -> np.ndarray:
+        """(rows, cols) float: metres from each cell to the nearest cell not
+        seen free (unknown or obstacle); 0 on those (Euclidean distance
+        transform, ``scipy.ndimage.distance_transform_edt``)."""
+        return ndimage.distance_transform_edt(self.state == FLOOR_FREE) * self.resolution_m
+
+    def segment_clear(self, a_xy, b_xy, clearance_m: float, free_m: np.ndarray | None = None) -> bool:
+        """Whether the straight segment between two points (2,) (frame F, m)
+        runs on floor seen free with ``clearance_m`` on either side, sampled
+        every half cell; ``free_m``: :meth:`free_distance_m`, when the caller
+        keeps it (it is computed otherwise)."""
+        a, b = np.asarray(a_xy, float), np.asarray(b_xy, float)
+        n = max(2, int(math.ceil(np.linalg.norm(b - a) / (self.resolution_m / 2))) + 1)
+        r, c = self.cells(a + np.linspace(0.0, 1.0, n)[:, None] * (b - a))
+        if (r < 0).any():
+            return False
+        free = self.free_distance_m() if free_m is None else free_m
+        return bool(free[r, c].min() >= clearance_m)
 
 METHODS = ("hybrid", "kpca", "ikpca", "pca", "orb", "sift")
 #: how much a turn of the camera counts against a displacement when telling which view is nearest a

@@ -785,14 +785,42 @@ class Navigator:
                 or since > self.cfg.lost_blind_m
                 or self.robot.time() - self._fix_time > self.cfg.lost_after_s)
 
-    def nearest_view(self, pose_M: np.ndarray, pan_rad: float = 0.0, exclude: int | None = None) -> int:
+    def nearest_view(self, pose_M: np.ndarray, pan_rad: float = 0.0, exclude=None) -> int:
         """The stored view whose camera is nearest the camera of a base pose
         in ``M`` with the head at ``pan_rad`` (distance plus 0.5 m per radian
         of camera heading): where a plan starts, and the view most likely
-        to register."""
+        to register. ``exclude``: a view id, or several, to leave out."""
         cam = compose(pose_M, _ground_in_base(self.mount.forward_m, pan_rad))
-        return self.localizer.nearest_view(cam, tilt_rad=self.mount.tilt_rad, exclude=() if exclude is None else (exclude,),
+        skip = () if exclude is None else tuple(np.atleast_1d(exclude).tolist())
+        return self.localizer.nearest_view(cam, tilt_rad=self.mount.tilt_rad, exclude=skip,
                                            forward_m=self.mount.forward_m)
+
+    def refix(self, frame: Frame, candidates: int = 3) -> PoseFix | None:
+        """Re-fix the pose estimate on ``frame`` away from any plan: register
+        it on the ``candidates`` stored views nearest its estimated camera,
+        nearest first, and anchor on the first fix within the gate of the
+        odometry prediction (``gate_m``, ``gate_deg``); None when none agrees
+        (the estimate stays). ``on_fix`` is not called: the caller decides
+        what the frame is for. LocalizationError without an estimate."""
+        pose = self.pose_M(np.asarray(frame.odom_pose, float))
+        tried: list[int] = []
+        for _ in range(candidates):
+            v = self.nearest_view(pose, frame.pan_rad, exclude=tried)
+            if v is None:
+                break
+            tried.append(v)
+            fix = self.register(v, frame)
+            if fix is not None and self._agrees(fix):
+                self._anchor(fix, frame.pan_rad)
+                self._mark_fix()
+                return fix
+        return None
+
+    def drive_straight(self, distance_m: float, speed_m_s: float) -> float:
+        """Drive straight ``distance_m`` at ``speed_m_s`` (negative: backwards)
+        with the sonar checks of :meth:`_drive_checked`, outside a mission;
+        returns the distance driven (m)."""
+        return self._drive_checked(speed_m_s, distance_m, NavigationResult(goal_view=-1))
 
     def _say(self, msg: str) -> None:
         if self.say is not None:
