@@ -57,7 +57,8 @@ def test_the_sweep_benchmark_runs_every_task_twice_and_compares_the_tables(gl_ba
     monkeypatch.setattr(sw, "code_version", lambda: "commit-under-test")
     cfg = BenchSweepConfig(stage="world show", layouts=("lab-open",), seeds=(1, 2),
                            overrides=("robot.camera.width=160", "robot.camera.height=120"))
-    bench_sweep(cfg, tmp_path, progress=False)
+    # a finished run of the same code where the benchmark's one-at-a-time run writes
+    sweep(cfg.sweep(1), tmp_path / "one-at-a-time", progress=False)
     r = bench_sweep(cfg, tmp_path, progress=False)
     assert r["tasks"] == ["lab-open-1", "lab-open-2"] and r["workers"] == 2
     assert r["tables_identical"] and not r["failed_tasks"] and not r["tasks_that_differ"]

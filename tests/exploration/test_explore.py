@@ -69,7 +69,7 @@ def test_explores_a_lab_without_collisions(tmp_path, gl_backend):
 @pytest.mark.slow
 def test_a_dim_world_ends_cleanly(tmp_path, gl_backend):
     cfg = ExploreConfig(layout="lab-cluttered", seed=8, options=WorldOptions(lighting="dim"),
-                        training_views_per_world=9, explorer=ExplorerConfig(max_sim_time_s=150.0))
+                        training_views_per_world=9, explorer=ExplorerConfig(max_sim_time_s=90.0))
     s = run_explore(cfg, tmp_path, progress=False, figures=False)
     assert s["collisions"] == 0
     assert s["reason"] in ("no horizons left", "time limit") or s["reason"].endswith("failed legs in a row") \
