@@ -13,10 +13,11 @@ Protocol (Sect. 5.5, and the week of a robot that works in one place)
    pass's world; with learning on, every frame the navigator believes
    (``Navigator(on_fix=...)``) goes to the
    :class:`~visnav.learning.SelectiveLearner`. Navigation success (oracle,
-   100 mm and 10 degrees, no collision) is recorded. Then, with learning on,
-   the robot wanders from the goal to camera poses its memory does not cover
-   (:class:`~visnav.navigation.wander.Wanderer`, ``wander``) and offers the
-   frame it re-fixes at each to the learner.
+   100 mm and 10 degrees, no collision) is recorded. Then, with learning on
+   and ``wander.targets`` above 0 (off by default), the robot wanders from
+   the goal to camera poses its memory does not cover
+   (:class:`~visnav.navigation.wander.Wanderer`) and offers the frame it
+   re-fixes at each to the learner.
 4. After each pass (and before the first), localization is measured on one
    fixed set of ``queries`` poses drawn over the reachable floor (as
    ``eval localization --queries-on floor``), rendered under the *next*
@@ -102,8 +103,10 @@ class LearningEvalConfig:
     methods: tuple[str, ...] = ("hybrid", "ikpca")
     floor_clearance_m: float = 0.3
     learning: LearningConfig = field(default_factory=LearningConfig)
-    #: after each mission with learning on, the robot wanders to poses its memory does not cover (targets 0: never)
-    wander: WanderConfig = field(default_factory=WanderConfig)
+    #: after each mission with learning on, the robot wanders to poses its memory does not cover; off by default
+    #: (targets 0): on lab-open seed 24 the wander's views raised localization but navigation through the learnt
+    #: memory then failed most missions (``--set wander.targets=8`` turns it on)
+    wander: WanderConfig = field(default_factory=lambda: WanderConfig(targets=0))
     robot: RobotConfig = field(default_factory=RobotConfig)
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
     #: a memory folder (memory.sqlite + truth.json); None: the world is explored first
@@ -167,8 +170,9 @@ class LearnConfig:
     schedule_file: str | None = None
     missions: int = 4
     learning: LearningConfig = field(default_factory=LearningConfig)
-    #: after each mission, the robot wanders to poses its memory does not cover (targets 0: never)
-    wander: WanderConfig = field(default_factory=WanderConfig)
+    #: after each mission, the robot wanders to poses its memory does not cover; off by default, as in
+    #: :class:`LearningEvalConfig`
+    wander: WanderConfig = field(default_factory=lambda: WanderConfig(targets=0))
     robot: RobotConfig = field(default_factory=RobotConfig)
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
 

@@ -552,6 +552,11 @@ def _learning_line(r: dict) -> str:
     last = r["passes"][-1]
     rates = ", ".join(f"{m} {r['day0']['off'][m]:.2f} -> {last['localization_on'][m]:.2f} on / "
                       f"{last['localization_off'][m]:.2f} off" for m in last["localization_on"])
+    if "within" in r:
+        w = r["within"]
+        rates += f"; within {w['metres']:g} m / {w['degrees']:g} deg: " + ", ".join(
+            f"{m} {r['day0']['within_off'][m]:.2f} -> {last['localization_within_on'][m]:.2f} on / "
+            f"{last['localization_within_off'][m]:.2f} off" for m in last["localization_within_on"])
     nav = min(p["navigation_success"] for p in r["passes"])
     return (f"eval learning: {len(r['passes'])} passes, localization {rates}; navigation success >= {nav:.2f}; "
             f"{last['views_on']} views (budget {r['budget_views']})")
