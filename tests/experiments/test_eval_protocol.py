@@ -95,17 +95,17 @@ def test_destinations_per_room_puts_one_in_every_room_that_has_a_candidate(monke
 
 
 def test_the_learning_rule_within_tolerance_compares_distance_and_wrapped_heading():
-    """``eval learning``'s size-independent rule: a view counts for a query
+    """``eval learning``'s size-independent rule (``poses_within``): a view counts for a query
     when its camera is within the distance and the heading (wrapped, so
     179 and -179 degrees are 2 apart) of the query's; a view added far away
     changes nothing, unlike the nearest-view rule."""
-    from visnav.experiments.eval_learning import _close
+    from visnav.geometry.pose import poses_within
 
     q = np.array([[0.0, 0.0, np.radians(179.0)], [2.0, 0.0, 0.0]])
     v = np.array([[0.3, 0.3, np.radians(-179.0)],  # 0.42 m, 2 deg from the first query
                   [0.0, 0.0, np.radians(140.0)],  # same place, 39 deg off
                   [2.0, 0.6, 0.0]])  # 0.6 m from the second
-    assert _close(v, q, 0.5, 30.0).tolist() == [[True, False, False], [False, False, False]]
-    assert _close(v, q, 0.65, 40.0).tolist() == [[True, True, False], [False, False, True]]
+    assert poses_within(q, v, 0.5, 30.0).tolist() == [[True, False, False], [False, False, False]]
+    assert poses_within(q, v, 0.65, 40.0).tolist() == [[True, True, False], [False, False, True]]
     more = np.vstack([v, [[5.0, 5.0, 0.0]]])
-    assert (_close(more, q, 0.5, 30.0)[:, :3] == _close(v, q, 0.5, 30.0)).all()
+    assert (poses_within(q, more, 0.5, 30.0)[:, :3] == poses_within(q, v, 0.5, 30.0)).all()

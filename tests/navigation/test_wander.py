@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from visnav.errors import InvalidInputError
+from visnav.geometry.pose import poses_within
 from visnav.memory.experience import FLOOR_FREE, FLOOR_OBSTACLE, FloorMap
-from visnav.navigation.wander import WanderConfig, Wanderer, _close
+from visnav.navigation.wander import WanderConfig, Wanderer
 
 
 class _Mount:
@@ -70,7 +71,7 @@ def test_the_target_is_uncovered_reachable_and_covers_most():
 def test_the_heading_wraps_and_bad_settings_are_refused():
     a = np.array([[0.0, 0.0, math.radians(179.0)]])
     b = np.array([[0.0, 0.0, math.radians(-179.0)]])
-    assert _close(a, b, 0.1, 5.0)[0, 0] and not _close(a, b, 0.1, 1.0)[0, 0]
+    assert poses_within(a, b, 0.1, 5.0)[0, 0] and not poses_within(a, b, 0.1, 1.0)[0, 0]
     with pytest.raises(InvalidInputError, match="reach"):
         WanderConfig(reach_m=0.3, covered_m=0.5).validate()
     with pytest.raises(InvalidInputError, match="floor map"):

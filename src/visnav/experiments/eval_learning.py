@@ -40,7 +40,6 @@ Protocol (Sect. 5.5, and the week of a robot that works in one place)
 from __future__ import annotations
 
 import json
-import math
 import shutil
 import time
 from dataclasses import dataclass, field, replace
@@ -59,7 +58,7 @@ from visnav.experiments.eval_navigation import (
     pick_destinations,
     score_run,
 )
-from visnav.geometry.pose import wrap_angle
+from visnav.geometry.pose import poses_within
 from visnav.learning import LearningConfig, SelectiveLearner
 from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
@@ -271,7 +270,7 @@ def _localization(localizer: Localizer, images, cams, view_cams: dict, methods,
     view that close (the most any method can reach on this memory)."""
     ids = localizer.memory.view_ids
     V = np.array([view_cams[v] for v in ids])
-    near_ok = _close(V, cams, *within)  # (queries, views)
+    near_ok = poses_within(cams, V, *within)  # (queries, views)
     out, close = {}, {}
     for m in methods:
         ok = hit = 0
@@ -285,15 +284,6 @@ def _localization(localizer: Localizer, images, cams, view_cams: dict, methods,
         out[m] = ok / len(images)
         close[m] = hit / len(images)
     return out, close, float(near_ok.any(axis=1).mean())
-
-
-def _close(view_cams: np.ndarray, query_cams: np.ndarray, metres: float, degrees: float) -> np.ndarray:
-    """(queries, views) bool: the view's camera within ``metres`` and
-    ``degrees`` of the query's (planar camera poses (x, y, psi), world frame)."""
-    Q, V = np.asarray(query_cams, float), np.asarray(view_cams, float)
-    d = np.linalg.norm(Q[:, None, :2] - V[None, :, :2], axis=2)
-    dpsi = np.abs(wrap_angle(V[None, :, 2] - Q[:, None, 2]))
-    return (d <= metres) & (dpsi <= math.radians(degrees))
 
 
 def _render(layout, seed, options, robot_cfg, poses) -> tuple[list, np.ndarray]:

@@ -13,12 +13,21 @@ import numpy as np
 
 from visnav.errors import InvalidInputError
 
-__all__ = ["wrap_angle", "compose", "inverse", "relative", "se2_matrix", "apply"]
+__all__ = ["wrap_angle", "compose", "inverse", "relative", "se2_matrix", "apply", "poses_within"]
 
 
 def wrap_angle(angle):
     """Wrap an angle (or array of angles) to ``[-pi, pi)``, radians."""
     return (np.asarray(angle) + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def poses_within(A, B, metres: float, degrees: float) -> np.ndarray:
+    """(len(A), len(B)) bool: which planar poses of ``A`` (n, 3) lie within
+    ``metres`` (position) and ``degrees`` (heading, wrapped) of which of
+    ``B`` (m, 3); (x, y, theta) in one frame, m and rad."""
+    A, B = np.asarray(A, float).reshape(-1, 3), np.asarray(B, float).reshape(-1, 3)
+    d = np.linalg.norm(A[:, None, :2] - B[None, :, :2], axis=2)
+    return (d <= metres) & (np.abs(wrap_angle(A[:, None, 2] - B[None, :, 2])) <= math.radians(degrees))
 
 
 def _pose(p) -> np.ndarray:

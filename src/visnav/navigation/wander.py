@@ -45,7 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from visnav.errors import InvalidInputError, LocalizationError
-from visnav.geometry.pose import compose, inverse, relative, wrap_angle
+from visnav.geometry.pose import compose, inverse, poses_within, relative, wrap_angle
 from visnav.navigation.navigator import Navigator
 
 __all__ = ["WanderConfig", "WanderResult", "Wanderer"]
@@ -108,12 +108,6 @@ class WanderResult:
         return dict(self.__dict__)
 
 
-def _close(A: np.ndarray, B: np.ndarray, metres: float, degrees: float) -> np.ndarray:
-    """(len(A), len(B)) bool: camera poses (x, y, psi) within ``metres`` and ``degrees``."""
-    d = np.linalg.norm(A[:, None, :2] - B[None, :, :2], axis=2)
-    return (d <= metres) & (np.abs(wrap_angle(A[:, None, 2] - B[None, :, 2])) <= math.radians(degrees))
-
-
 class Wanderer:
     """Wanders a :class:`Navigator`'s robot to uncovered camera poses (module
     docs). ``on_frame(frame, fix)`` gets every frame re-fixed at a target
@@ -168,14 +162,14 @@ class Wanderer:
         cfg = self.cfg
         if not len(C):
             return None
-        covered = _close(C, V, cfg.covered_m, cfg.covered_deg).any(axis=1) if len(V) else np.zeros(len(C), bool)
-        reach = _close(C, V, cfg.reach_m, cfg.reach_deg).any(axis=1) if len(V) else np.zeros(len(C), bool)
+        covered = poses_within(C, V, cfg.covered_m, cfg.covered_deg).any(axis=1) if len(V) else np.zeros(len(C), bool)
+        reach = poses_within(C, V, cfg.reach_m, cfg.reach_deg).any(axis=1) if len(V) else np.zeros(len(C), bool)
         ok = reach & ~covered
         if self._tried:
-            ok &= ~_close(C, np.array(self._tried), 0.1, 1.0).any(axis=1)
+            ok &= ~poses_within(C, np.array(self._tried), 0.1, 1.0).any(axis=1)
         if not ok.any():
             return None
-        gain = _close(C, C[~covered], cfg.covered_m, cfg.covered_deg).sum(axis=1)
+        gain = poses_within(C, C[~covered], cfg.covered_m, cfg.covered_deg).sum(axis=1)
         far = np.linalg.norm(C[:, :2] - pose_M[:2], axis=1)
         order = np.lexsort((far, -gain))
         return int(next(i for i in order if ok[i]))
