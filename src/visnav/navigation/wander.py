@@ -40,7 +40,7 @@ estimate may have drifted from the map).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -105,7 +105,7 @@ class WanderResult:
     reason: str = "done"
 
     def to_dict(self) -> dict:
-        return dict(self.__dict__)
+        return asdict(self)
 
 
 class Wanderer:
@@ -131,8 +131,8 @@ class Wanderer:
     def view_cameras(self) -> np.ndarray:
         """(N, 3) camera ground poses (x, y, psi) in M of the stored views taken at the robot's tilt."""
         fwd = self.nav.mount.forward_m
-        out = [compose(np.asarray(self.exp.info(v)["odom_pose"], float), np.array([fwd, 0.0, self.exp.info(v)["pan_rad"]]))
-               for v in self.exp.view_ids if self.nav.registrable(v)]
+        infos = [self.exp.info(v) for v in self.exp.view_ids if self.nav.registrable(v)]
+        out = [compose(np.asarray(i["odom_pose"], float), np.array([fwd, 0.0, i["pan_rad"]])) for i in infos]
         return np.array(out).reshape(-1, 3)
 
     def candidates(self, pose_M: np.ndarray) -> np.ndarray:
@@ -154,7 +154,9 @@ class Wanderer:
         xy = [p for p in xy[ok] if fmap.segment_clear(pose_M[:2], p, way, self._free_m)]
         psi = -math.pi + 2 * math.pi * np.arange(cfg.headings) / cfg.headings
         bases = np.array([(x, y, h) for x, y in xy for h in psi]).reshape(-1, 3)
-        return np.array([compose(b, np.array([fwd, 0.0, 0.0])) for b in bases]).reshape(-1, 3)
+        # the centred head's camera: fwd ahead of the base, facing as it faces
+        bases[:, :2] += fwd * np.column_stack([np.cos(bases[:, 2]), np.sin(bases[:, 2])])
+        return bases
 
     def pick(self, C: np.ndarray, V: np.ndarray, pose_M: np.ndarray) -> int | None:
         """Index into candidates ``C`` (n, 3) of the next target given the
