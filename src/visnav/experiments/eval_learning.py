@@ -10,11 +10,14 @@ Protocol (Sect. 5.5, and the week of a robot that works in one place)
    set of: ``normal``, ``dim``, ``warm``, ``one-light-off`` (lighting),
    ``moved`` (the furniture moved), ``person`` (a person walking)).
 3. Each pass: ``missions`` navigation missions between stored places in the
-   pass's world; with learning on, every frame the navigator believes
+   pass's world, to a goal and from a start that the world leaves room for
+   (oracle: moved furniture may stand on a stored place; a mission there
+   cannot be done by any memory, and each mission records how many goals
+   were left out); with learning on, every frame the navigator believes
    (``Navigator(on_fix=...)``) goes to the
    :class:`~visnav.learning.SelectiveLearner`. Navigation success (oracle,
    100 mm and 10 degrees, no collision) is recorded. Then, with learning on
-   and ``wander.targets`` above 0 (off by default), the robot wanders from
+   and ``wander.targets`` above 0, the robot wanders from
    the goal to camera poses its memory does not cover
    (:class:`~visnav.navigation.wander.Wanderer`) and offers the frame it
    re-fixes at each to the learner.
@@ -54,6 +57,7 @@ from visnav.experiments.eval_navigation import (
     SUCCESS_DEG,
     SUCCESS_MM,
     first_view_per_place,
+    goal_reachability,
     open_eval_memory,
     pick_destinations,
     score_run,
@@ -102,10 +106,9 @@ class LearningEvalConfig:
     methods: tuple[str, ...] = ("hybrid", "ikpca")
     floor_clearance_m: float = 0.3
     learning: LearningConfig = field(default_factory=LearningConfig)
-    #: after each mission with learning on, the robot wanders to poses its memory does not cover; off by default
-    #: (targets 0): on lab-open seed 24 the wander's views raised localization but navigation through the learnt
-    #: memory then failed most missions (``--set wander.targets=8`` turns it on)
-    wander: WanderConfig = field(default_factory=lambda: WanderConfig(targets=0))
+    #: after each mission with learning on, the robot wanders to poses its memory does not cover
+    #: (``--set wander.targets=0`` turns it off)
+    wander: WanderConfig = field(default_factory=WanderConfig)
     robot: RobotConfig = field(default_factory=RobotConfig)
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
     #: a memory folder (memory.sqlite + truth.json); None: the world is explored first
@@ -169,9 +172,8 @@ class LearnConfig:
     schedule_file: str | None = None
     missions: int = 4
     learning: LearningConfig = field(default_factory=LearningConfig)
-    #: after each mission, the robot wanders to poses its memory does not cover; off by default, as in
-    #: :class:`LearningEvalConfig`
-    wander: WanderConfig = field(default_factory=lambda: WanderConfig(targets=0))
+    #: after each mission, the robot wanders to poses its memory does not cover (targets 0: it does not)
+    wander: WanderConfig = field(default_factory=WanderConfig)
     robot: RobotConfig = field(default_factory=RobotConfig)
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
 
@@ -307,12 +309,17 @@ def _missions(cfg, k: int, exp: VisualExperience, localizer: Localizer, base_tru
     memory's truth.json holds them)."""
     world = SimWorld(cfg.layout, cfg.seed, _pass_options(cfg.schedule, k), robot_config=cfg.robot)
     oracle = Oracle(world)
+    body = cfg.robot.base_radius_m + cfg.navigation.corridor_margin_m
     runs = []
     for m in range(cfg.missions):
         places = first_view_per_place(exp, [v for v in exp.view_ids if v in base_truth])
-        dest = list(dests)[int(rng.integers(len(dests)))]
-        goal = dest if dest in exp else places[dests[dest]]
-        far = [v for v in places.values() if np.hypot(*(base_truth[v][:2] - base_truth[goal][:2])) > 1.5]
+        goals = {d: d if d in exp else places[dests[d]] for d in dests}
+        # a mission the pass's world allows: moved furniture may stand on a stored place (oracle)
+        open_goals = [d for d, g in goals.items() if goal_reachability(oracle, base_truth[g], body)["goal_reachable"]]
+        dest = (open_goals or list(dests))[int(rng.integers(len(open_goals or dests)))]
+        goal = goals[dest]
+        far = [v for v in places.values() if np.hypot(*(base_truth[v][:2] - base_truth[goal][:2])) > 1.5
+               and oracle.clearance_at(*base_truth[v][:2]) >= body]
         start = base_truth[int(rng.choice(far))] if far else base_truth[places[min(places)]]
         world.reset(tuple(start))
         truth = TruthRecorder(SimRobot(world, int(rng.integers(1 << 30))), oracle)
@@ -339,6 +346,7 @@ def _missions(cfg, k: int, exp: VisualExperience, localizer: Localizer, base_tru
         if learner is not None:
             learner.settle()  # between missions: evictions to the budget
         runs.append({"goal_view": goal, **sc, "success": bool(ok), "collisions": bumps, "reason": res.reason,
+                     "goals_left_out": len(dests) - len(open_goals),
                      **({"wander": wandered} if wandered is not None else {})})
         say(f"pass {k + 1} mission {m + 1}: {'ok' if ok else 'MISS'} {sc['translational_error_mm']:.0f} mm "
             f"({res.reason}); " + (f"wandered to {wandered['visited']} poses, learnt {wandered['learnt']}; "

@@ -46,9 +46,13 @@ there with its camera, its encoders and its sonar only:
    lost, or was carried away) it stops, localizes again from scratch and
    replans. When the way stays blocked on a leg (the detours gave up), the
    edge it was on is left out for the rest of the mission and the robot
-   plans around it (``max_replans``); with no way left, or with something
-   standing at the goal's place that does not move, it stops and says the
-   goal cannot be reached now (:data:`UNREACHABLE`).
+   plans around it (``max_replans``). When the edges found blocked cut the
+   goal off in the graph, the plan may take straight detours over floor the
+   explorer saw free (the memory's floor map, :meth:`Navigator.floor_detours`)
+   between the places it can still reach and those that lead to the goal.
+   With no way left, or with something standing at the goal's place that
+   does not move, it stops and says the goal cannot be reached now
+   (:data:`UNREACHABLE`).
 
 Frames: ``M`` the memory's odometry frame, ``F`` the robot's odometry frame
 now (:meth:`Robot.reset_odometry`), base x forward, y left. A camera's
@@ -62,6 +66,7 @@ import math
 import time
 from dataclasses import dataclass, field
 
+import networkx as nx
 import numpy as np
 
 from visnav.appearance.retrieval import Ranking
@@ -119,6 +124,14 @@ class NavigationConfig:
     #: when the way along an edge stays blocked (the detours gave up), that edge is left out of the plan for
     #: the rest of the mission and the robot plans again, at most this many times
     max_replans: int = 3
+    #: with every way through the graph blocked, the robot plans over straight detours on the explorer's floor
+    #: map (the memory's FloorMap; see Navigator.floor_detours): at most ``detour_edges`` of them (0: none), each
+    #: at most ``detour_radius_m`` long with ``detour_clearance_m`` of floor seen free on either side, none
+    #: passing within ``detour_avoid_m`` of an obstacle that blocked a way (m)
+    detour_edges: int = 4
+    detour_radius_m: float = 3.0
+    detour_clearance_m: float = 0.3
+    detour_avoid_m: float = 0.5
     candidates: int = 6
     #: a global fix needs this epipolar support (Sampson distance under epipolar_px), or agreement
     #: with another head angle's fix within confirm_m and confirm_deg (see Navigator.localize)
@@ -163,7 +176,8 @@ class NavigationConfig:
     detour_headings_deg: tuple[float, ...] = tuple(range(-75, 76, 15))
     #: a mission's time limit (s of robot time): ``max_time_s``, or ``time_per_m_s`` for every metre of the
     #: longest plan of the mission (graph edges' length_m) where that is more (a 30 m mission across a floor needs
-    #: longer than a mission across a room; 0 = max_time_s alone)
+    #: longer than a mission across a room; 0 = max_time_s alone); a plan made after a way was found blocked has
+    #: that time from when it was made
     max_time_s: float = 300.0
     time_per_m_s: float = 15.0
     birdseye: BirdsEyeConfig = field(default_factory=BirdsEyeConfig)
@@ -197,6 +211,10 @@ class NavigationConfig:
             raise InvalidInputError("periods, times and radii must be positive")
         if not self.time_per_m_s >= 0:
             raise InvalidInputError(f"time_per_m_s must be >= 0, got {self.time_per_m_s}")
+        if not (self.detour_edges >= 0 and self.detour_radius_m > 0 and self.detour_clearance_m >= 0
+                and self.detour_avoid_m >= 0):
+            raise InvalidInputError("detour_edges, detour_clearance_m and detour_avoid_m must be >= 0 and "
+                                    "detour_radius_m > 0")
 
 
 @dataclass(frozen=True)
@@ -230,6 +248,8 @@ class NavigationResult:
     relocalizations: int = 0
     #: view pairs whose edge was found blocked on the way and left out of the plan, in order
     blocked_edges: list = field(default_factory=list)
+    #: view pairs joined by a detour over the floor map when the graph had no way left (Navigator.floor_detours)
+    detours: list = field(default_factory=list)
     corrections: int = 0
     rejected_corrections: int = 0
     #: frames that repeated an earlier image although the robot moved (a frozen camera), not registered
@@ -262,6 +282,13 @@ def _within(a: np.ndarray, b: np.ndarray, metres: float, degrees: float) -> bool
     """Planar poses ``a`` and ``b`` (3,) differ by at most ``metres`` and ``degrees``."""
     d = relative(a, b)
     return math.hypot(d[0], d[1]) <= metres and abs(math.degrees(d[2])) <= degrees
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """Distance from point ``p`` to the segment from ``a`` to ``b`` (all (2,), one frame)."""
+    ab = b - a
+    s = float(np.clip(np.dot(p - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
+    return float(np.linalg.norm(p - (a + s * ab)))
 
 
 def _ground_in_base(forward_m: float, pan_rad: float) -> np.ndarray:
@@ -313,6 +340,9 @@ class Navigator:
         self._plan_avoidances = 0  # detours on the current plan (max_avoidances)
         self._echoes = EchoMemory(cfg.echo_memory)
         self._blocked: set[frozenset] = set()  # view pairs whose edge plan() leaves out (blocked on the way)
+        self._blocked_at: list[np.ndarray] = []  # where the obstacles that blocked them stood (xy, M)
+        self._detours: list[dict] = []  # this mission's detour edges over the floor map (floor_detours)
+        self._floor = None  # the memory's floor map and its free distances, read at the first detour
         self._good_frame: Frame | None = None  # the last frame that was not stale, and the last judged
         self._judged: tuple = (None, False)
         #: frames found stale (a frozen camera) and not registered
@@ -500,13 +530,127 @@ class Navigator:
     # ------------------------------------------------------------ planning
     def plan(self, start_view: int, goal_view: int) -> tuple[list[int], list[int]]:
         """Dijkstra path of views and its checkpoints (one view per place,
-        the goal view last). Raises NoPathError when the graph does not join them."""
-        views = view_path(self.exp.graph, start_view, goal_view, self.cfg.weight, self._blocked)
-        return views, plan_checkpoints(self.exp.graph, views)
+        the goal view last), never along an edge found blocked in this
+        mission. When those edges cut the goal off, the graph gains this
+        mission's detours over the floor map (:meth:`floor_detours`).
+        Raises NoPathError when even then nothing joins them."""
+        try:
+            views = view_path(self.graph, start_view, goal_view, self.cfg.weight, self._cut(goal_view))
+        except NoPathError:
+            if not self._blocked or not self.floor_detours(start_view, goal_view):
+                raise
+            views = view_path(self.graph, start_view, goal_view, self.cfg.weight, self._cut(goal_view))
+        return views, plan_checkpoints(self.graph, views)
+
+    def _cut(self, goal_view: int) -> set[frozenset]:
+        """The view pairs a plan leaves out: the edges found blocked, and
+        every other edge between places whose segment (stored positions, M)
+        passes within ``detour_avoid_m`` of an obstacle that blocked one (the
+        same furniture would block it too), but for those at the goal's place
+        (an obstacle there is the end game's to judge)."""
+        cut = set(self._blocked)
+        if not self._blocked_at:
+            return cut
+        goal_place = self.exp.info(goal_view)["place"]
+        for u, v in self.graph.edges():
+            pu, pv = self.exp.info(u)["place"], self.exp.info(v)["place"]
+            if pu != pv and goal_place not in (pu, pv) and self._passes_obstacle(u, v):
+                cut.add(frozenset((u, v)))
+        return cut
+
+    @property
+    def graph(self):
+        """The graph plans run on: the memory's, with this mission's detours
+        (edges of kind ``"detour"``, no recorded route) where there are any;
+        the memory itself never gains them."""
+        if not self._detours:
+            return self.exp.graph
+        g = self.exp.graph.copy()
+        g.graph.pop("routing", None)  # the memory's routing graph does not hold the detours
+        for e in self._detours:
+            if e["a"] in g and e["b"] in g and not self._passes_obstacle(e["a"], e["b"]):
+                g.add_edge(e["a"], e["b"], **e)
+        return g
+
+    def _passes_obstacle(self, a: int, b: int) -> bool:
+        """Whether the segment between views ``a`` and ``b`` (stored poses,
+        M) passes within ``detour_avoid_m`` of an obstacle that blocked a way
+        in this mission (a detour proposed before it was found is dropped)."""
+        pa, pb = self._view_pose(a)[:2], self._view_pose(b)[:2]
+        return any(_segment_distance(o, pa, pb) < self.cfg.detour_avoid_m for o in self._blocked_at)
+
+    def floor_detours(self, start_view: int, goal_view: int) -> list[dict]:
+        """Straight detours that join the part of the graph the robot can
+        still reach (from ``start_view``, without the edges found blocked) to
+        the part that leads to ``goal_view``, over floor the explorer saw
+        free (the memory's :class:`~visnav.memory.experience.FloorMap`,
+        checked between the views' odometry poses in its frame F): place
+        pairs at most ``detour_radius_m`` apart whose segment keeps
+        ``detour_clearance_m`` of free floor on either side and passes no
+        nearer than ``detour_avoid_m`` to an obstacle that blocked a way
+        (where the sonars stopped the robot, frame M), cheapest way first
+        (the graph's length to the one end, the segment, the graph's length
+        from the other to the goal), at most ``detour_edges``, one per pair of
+        places. They are added to this mission's plans (:attr:`graph`) and
+        returned; none without a floor map. The floor map is of the world
+        as explored: a detour over floor that furniture took since is found
+        blocked like any way, and left out."""
+        cfg = self.cfg
+        if cfg.detour_edges == 0:
+            return []
+        if self._floor is None:
+            fmap = self.exp.floor_map()
+            self._floor = (fmap, fmap.free_distance_m() if fmap is not None else None)
+        fmap, free_m = self._floor
+        if fmap is None:
+            return []
+        cut = self._cut(goal_view)
+        G = nx.subgraph_view(self.graph, filter_edge=lambda u, v, *k: frozenset((u, v)) not in cut)
+        to_start = nx.single_source_dijkstra_path_length(G, start_view, weight="length_m")
+        to_goal = nx.single_source_dijkstra_path_length(G, goal_view, weight="length_m")
+        if start_view in to_goal:
+            return []
+
+        def places(dist: dict) -> list[int]:  # the view of each place nearest along the graph
+            best: dict[int, int] = {}
+            for v in dist:
+                p = self.exp.info(v)["place"]
+                if p not in best or dist[v] < dist[best[p]]:
+                    best[p] = v
+            return list(best.values())
+
+        A, B = places(to_start), places(to_goal)
+        PA = np.array([self._view_pose(v)[:2] for v in A])
+        PB = np.array([self._view_pose(v)[:2] for v in B])
+        D = np.linalg.norm(PA[:, None, :] - PB[None, :, :], axis=2)
+        cost = np.array([to_start[v] for v in A])[:, None] + D + np.array([to_goal[v] for v in B])[None, :]
+        cost[D > cfg.detour_radius_m] = np.inf
+        added: list[dict] = []
+        seen: set[frozenset] = set()
+        for i, j in zip(*np.unravel_index(np.argsort(cost, axis=None), cost.shape)):
+            if not np.isfinite(cost[i, j]) or len(added) >= cfg.detour_edges:
+                break
+            a, b = A[i], B[j]
+            pair = frozenset((self.exp.info(a)["place"], self.exp.info(b)["place"]))
+            if pair in seen or frozenset((a, b)) in self._blocked:
+                continue
+            if self._passes_obstacle(a, b):
+                continue
+            if not fmap.segment_clear(self.exp.odometry_pose(a)[:2], self.exp.odometry_pose(b)[:2],
+                                      cfg.detour_clearance_m, free_m):
+                continue
+            seen.add(pair)
+            length = float(D[i, j])
+            added.append({"a": a, "b": b, "rel_pose": relative(self._view_pose(a), self._view_pose(b)),
+                          "length_m": length, "time_s": length / self.robot.max_speed[0],
+                          "kind": "detour", "info": {}})
+        self._detours += added
+        return added
 
     def plan_length_m(self, views: list[int]) -> float:
         """Length (m) of a plan of views: the least ``length_m`` of the graph's edges between each pair."""
-        return float(sum(min(d["length_m"] for d in self.exp.graph.get_edge_data(u, v).values())
+        g = self.graph
+        return float(sum(min(d["length_m"] for d in g.get_edge_data(u, v).values())
                          for u, v in zip(views[:-1], views[1:])))
 
     def waypoints(self, views: list[int], checkpoints: list[int]) -> list[tuple[np.ndarray, int | None]]:
@@ -517,9 +661,10 @@ class Navigator:
         Each item is ``(xy (2,), view id or None)``; the goal view is last."""
         out: list[tuple[np.ndarray, int | None]] = []
         cps = set(checkpoints)
+        g = self.graph
         for u, v in zip(views[:-1], views[1:]):
             if self.exp.info(u)["place"] != self.exp.info(v)["place"]:
-                data = self.exp.graph.get_edge_data(u, v)
+                data = g.get_edge_data(u, v)
                 e = min(data.values(), key=lambda d: d[self.cfg.weight])
                 via = self._via_in_M(e)
                 out += [(p, None) for p in (via if e["a"] == u else via[::-1])]
@@ -716,8 +861,10 @@ class Navigator:
         t_wall = time.perf_counter()
         t_start = self.robot.time()
         t_end = t_start + cfg.max_time_s
+        t_plan = t_start  # when the plan being driven was made
         self._last_odom = self._counted_odom = self.robot.odometry()
         self._blocked = set()  # edges found blocked in this mission
+        self._blocked_at, self._detours = [], []
         self._plan_avoidances = 0
         self._echoes.reset()
         try:
@@ -726,14 +873,19 @@ class Navigator:
                 res.start_view = res.start_view if res.start_view >= 0 else fix.view_id
                 self._say(f"localized at view {fix.view_id} ({fix.registration.inliers} floor inliers)")
                 try:
+                    detours = len(self._detours)
                     views, checkpoints = self.plan(self.nearest_view(fix.pose_M), goal_view)
+                    for e in self._detours[detours:]:
+                        res.detours.append([e["a"], e["b"]])
+                        self._say(f"every way through the graph is blocked: a detour over the floor map "
+                                  f"from view {e['a']} to view {e['b']} ({e['length_m']:.1f} m)")
                 except NoPathError as exc:
                     if not self._blocked:
                         raise
                     res.reason = f"{UNREACHABLE}: every way found is blocked ({exc})"
                     break
                 res.plan, res.checkpoints = views, checkpoints
-                t_end = max(t_end, t_start + cfg.time_per_m_s * self.plan_length_m(views))
+                t_end = max(t_end, t_plan + cfg.time_per_m_s * self.plan_length_m(views))
                 if self.on_plan is not None:
                     self.on_plan(views, checkpoints)
                 outcome = self._run_plan(checkpoints, res, t_end)
@@ -741,6 +893,10 @@ class Navigator:
                     edge = self._edge_at_robot(views)
                     res.blocked_edges.append(list(edge))
                     self._blocked.add(frozenset(edge))
+                    here = self.pose_M()  # the obstacle stands ahead, a stopping distance and the body away
+                    ahead = cfg.sonar_stop_m + self.body_radius_m
+                    self._blocked_at.append(here[:2] + ahead * np.array([math.cos(here[2]), math.sin(here[2])]))
+                    t_plan = self.robot.time()  # another way: the time it needs from here (the detours took theirs)
                     self._plan_avoidances = 0  # another way: as many detours again
                     self._say(f"the way from view {edge[0]} to view {edge[1]} is blocked: planning around it")
                     continue
