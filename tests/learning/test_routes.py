@@ -307,3 +307,26 @@ def test_route_views_keep_to_the_budget_and_reuse_stored_views(tmp_path):
         else:
             assert up.chains == [[ids[0], along, ids[6]]]
         exp.close()
+
+
+def test_a_detour_the_mission_drove_to_its_goal_is_kept_as_a_shortcut(tmp_path):
+    """The navigator found the way 2 -> 3 blocked and detoured 2 -> 4 over
+    the floor map: the memory keeps the detour (a shortcut of source
+    "detour") once the mission arrives along it, and the next plan takes it
+    at once; a detour off the final plan, or of a mission that did not
+    arrive, is not kept."""
+    exp, ids = _memory(tmp_path / "m.sqlite", wall=True)
+    learner = RouteLearner(exp, RouteLearningConfig(radius_m=0.5))  # proposes nothing of its own here
+    plan = [ids[1], ids[2], ids[4], ids[5]]
+    up = learner.learn({"plan": plan, "blocked_edges": [[ids[2], ids[3]]], "reached": False,
+                        "detours": [[ids[2], ids[4]]]})
+    assert not up.adopted and not learner.shortcuts()
+    up = learner.learn({"plan": plan, "blocked_edges": [[ids[2], ids[3]]], "reached": True,
+                        "detours": [[ids[2], ids[4]], [ids[0], ids[6]]]})
+    ((eid, a, b, info),) = learner.shortcuts()
+    assert up.adopted == [eid] and {a, b} == {ids[2], ids[4]} and info["source"] == "detour"
+    assert exp.graph.edges[a, b, eid]["length_m"] == pytest.approx(np.hypot(1.0, 1.0))
+    assert view_path(exp.graph, ids[1], ids[5]) == plan
+    again = learner.learn({"plan": plan, "blocked_edges": [], "reached": True, "detours": [[ids[4], ids[2]]]})
+    assert not again.adopted and len(learner.shortcuts()) == 1  # one edge a pair of places
+    exp.close()

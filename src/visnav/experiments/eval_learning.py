@@ -16,8 +16,12 @@ Protocol (Sect. 5.5, and the week of a robot that works in one place)
    were left out); with learning on, every frame the navigator believes
    (``Navigator(on_fix=...)``) goes to the
    :class:`~visnav.learning.SelectiveLearner`. Navigation success (oracle,
-   100 mm and 10 degrees, no collision) is recorded. Then, with learning on
-   and ``wander.targets`` above 0, the robot wanders from
+   100 mm and 10 degrees, no collision) is recorded. With learning on and
+   ``learn_routes``, the memory also learns its ways from each mission
+   (:class:`~visnav.learning.routes.RouteLearner`, without route views: the
+   ways found blocked cost more, the navigator's detours round them that
+   reached the goal are kept, shortcuts over the floor map are proposed).
+   Then, with learning on and ``wander.targets`` above 0, the robot wanders from
    the goal to camera poses its memory does not cover
    (:class:`~visnav.navigation.wander.Wanderer`) and offers the frame it
    re-fixes at each to the learner.
@@ -64,6 +68,7 @@ from visnav.experiments.eval_navigation import (
 )
 from visnav.geometry.pose import poses_within
 from visnav.learning import LearningConfig, SelectiveLearner
+from visnav.learning.routes import RouteLearner, RouteLearningConfig
 from visnav.localization import Localizer
 from visnav.memory.experience import VisualExperience
 from visnav.navigation import NavigationConfig, Navigator, WanderConfig, Wanderer
@@ -109,6 +114,9 @@ class LearningEvalConfig:
     #: after each mission with learning on, the robot wanders to poses its memory does not cover
     #: (``--set wander.targets=0`` turns it off)
     wander: WanderConfig = field(default_factory=WanderConfig)
+    #: with learning on, the memory learns its ways too (module docs; ``--set learn_routes=false``: views only)
+    learn_routes: bool = True
+    routes: RouteLearningConfig = field(default_factory=lambda: RouteLearningConfig(view_spacing_m=0.0))
     robot: RobotConfig = field(default_factory=RobotConfig)
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
     #: a memory folder (memory.sqlite + truth.json); None: the world is explored first
@@ -130,6 +138,7 @@ class LearningEvalConfig:
                                     f"{', '.join(METHODS)}")
         self.learning.validate()
         self.wander.validate()
+        self.routes.validate()
         self.navigation.validate()
 
 
@@ -174,6 +183,9 @@ class LearnConfig:
     learning: LearningConfig = field(default_factory=LearningConfig)
     #: after each mission, the robot wanders to poses its memory does not cover (targets 0: it does not)
     wander: WanderConfig = field(default_factory=WanderConfig)
+    #: the memory learns its ways too, as in :class:`LearningEvalConfig`
+    learn_routes: bool = True
+    routes: RouteLearningConfig = field(default_factory=lambda: RouteLearningConfig(view_spacing_m=0.0))
     robot: RobotConfig = field(default_factory=RobotConfig)
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
 
@@ -194,6 +206,7 @@ class LearnConfig:
             condition_options(c)
         self.learning.validate()
         self.wander.validate()
+        self.routes.validate()
         self.navigation.validate()
 
 
@@ -223,6 +236,7 @@ def learn(cfg: LearnConfig, out_dir, *, progress: bool = True) -> dict:
     try:
         loc = Localizer(mem)
         learner = SelectiveLearner(mem, loc, cfg.learning, forward_m=cfg.robot.camera.forward_m)
+        ways = RouteLearner(mem, cfg.routes) if cfg.learn_routes and mem.floor_map() is not None else None
         conditions = cfg.conditions()
         run_cfg = replace(cfg, schedule=conditions)
         rng = np.random.default_rng([cfg.seed, 53])
@@ -230,7 +244,7 @@ def learn(cfg: LearnConfig, out_dir, *, progress: bool = True) -> dict:
         passes = []
         for k, condition in enumerate(conditions):
             before, gone = dict(learner.counts), len(learner.evicted)
-            runs = _missions(run_cfg, k, mem, loc, base_truth, dests, learner, cam_truth, rng, say)
+            runs = _missions(run_cfg, k, mem, loc, base_truth, dests, learner, cam_truth, rng, say, ways)
             did = {a: n - before.get(a, 0) for a, n in learner.counts.items() if n - before.get(a, 0)}
             passes.append({"pass": k + 1, "condition": condition, "views": len(mem), "learner": did,
                            "evicted": learner.evicted[gone:],
@@ -300,9 +314,9 @@ def _render(layout, seed, options, robot_cfg, poses) -> tuple[list, np.ndarray]:
 
 
 def _missions(cfg, k: int, exp: VisualExperience, localizer: Localizer, base_truth: dict, dests: dict, learner,
-              view_cams: dict, rng, say) -> list[dict]:
+              view_cams: dict, rng, say, ways: RouteLearner | None = None) -> list[dict]:
     """Pass ``k``'s missions in its world; frames go to ``learner`` when
-    given. ``dests``: ``{destination view: its place}``; a destination that
+    given, and each mission's result to ``ways`` (the route learner). ``dests``: ``{destination view: its place}``; a destination that
     learning evicted is stood in for by its place's first view (every place
     keeps one). ``base_truth`` and ``view_cams`` gain the true base
     and camera pose of every view learnt (they score it, and a learnt
@@ -334,6 +348,7 @@ def _missions(cfg, k: int, exp: VisualExperience, localizer: Localizer, base_tru
 
         nav = Navigator(truth, exp, cfg.navigation, localizer=localizer, on_fix=on_fix if learner else None)
         res = nav.navigate(goal)
+        learnt_ways = ways.learn(res).to_dict() if ways is not None else None
         sc = score_run(base_truth[goal], oracle.robot_pose())
         ok = sc["translational_error_mm"] <= SUCCESS_MM and sc["rotational_error_deg"] <= SUCCESS_DEG and \
             not truth.bumps
@@ -346,7 +361,8 @@ def _missions(cfg, k: int, exp: VisualExperience, localizer: Localizer, base_tru
         if learner is not None:
             learner.settle()  # between missions: evictions to the budget
         runs.append({"goal_view": goal, **sc, "success": bool(ok), "collisions": bumps, "reason": res.reason,
-                     "goals_left_out": len(dests) - len(open_goals),
+                     "goals_left_out": len(dests) - len(open_goals), "blocked_edges": res.blocked_edges,
+                     "detours": res.detours, **({"ways": learnt_ways} if learnt_ways is not None else {}),
                      **({"wander": wandered} if wandered is not None else {})})
         say(f"pass {k + 1} mission {m + 1}: {'ok' if ok else 'MISS'} {sc['translational_error_mm']:.0f} mm "
             f"({res.reason}); " + (f"wandered to {wandered['visited']} poses, learnt {wandered['learnt']}; "
@@ -370,6 +386,7 @@ def eval_learning(cfg: LearningEvalConfig, out_dir, *, memory_dir=None, progress
     on = VisualExperience.open(learn_dir / "memory.sqlite")
     loc_on, loc_off = Localizer(on), Localizer(off)
     learner = SelectiveLearner(on, loc_on, cfg.learning, forward_m=cfg.robot.camera.forward_m)
+    ways = RouteLearner(on, cfg.routes) if cfg.learn_routes and on.floor_map() is not None else None
     cams_on, cams_off = dict(cam_truth), dict(cam_truth)
     base_on = dict(base_truth)  # gains the learnt views
     rng = np.random.default_rng([cfg.seed, 51])
@@ -394,7 +411,7 @@ def eval_learning(cfg: LearningEvalConfig, out_dir, *, memory_dir=None, progress
             "covered_on": d_on["covered_on"], "covered_off": d_off["covered_off"]}
     say(f"day 0 under {cfg.schedule[0]}: " + ", ".join(f"{m} {r:.2f}" for m, r in day0["off"].items()))
     for k, condition in enumerate(cfg.schedule):
-        runs = _missions(cfg, k, on, loc_on, base_on, dests, learner, cams_on, rng, say)
+        runs = _missions(cfg, k, on, loc_on, base_on, dests, learner, cams_on, rng, say, ways)
         nxt = min(k + 1, len(cfg.schedule) - 1)
         images, cams = _render(cfg.layout, cfg.seed, _pass_options(cfg.schedule, nxt), cfg.robot, poses)
         rec = {"pass": k + 1, "condition": condition, "measured_under": cfg.schedule[nxt],

@@ -38,6 +38,12 @@ checks. What the next missions do with it decides whether it stays:
   lengths. So a mission that a learnt way made longer goes back to the old
   way the next time.
 
+* a detour over the floor map that the navigator planned when the edges
+  found blocked cut its goal off (``NavigationResult.detours``) and that
+  the mission drove to its goal becomes a shortcut (``info["source"]``
+  ``"detour"``), so the next missions take the way round the obstacle from
+  the start, not after finding it again.
+
 So the planner finds shorter routes as the robot works, and shortcuts that
 do not hold are forgotten. At most ``max_per_place`` shortcuts touch one
 place, which bounds the edges the memory gains.
@@ -129,10 +135,13 @@ class RouteUpdate:
     chains: list = field(default_factory=list)
     #: shortcuts charged a share of the mission's extra distance (module docs)
     charged: list = field(default_factory=list)
+    #: the navigator's detours that the mission drove to its goal, kept as shortcuts (module docs)
+    adopted: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return {"added": list(self.added), "removed": list(self.removed), "used": list(self.used),
                 "measured": list(self.measured), "penalized": list(self.penalized), "charged": list(self.charged),
+                "adopted": list(self.adopted),
                 "route_views": [v for v, _ in self.route_views], "chains": [list(c) for c in self.chains]}
 
 
@@ -239,6 +248,24 @@ class RouteLearner:
                 count[pa] = count.get(pa, 0) + 1
                 count[pb] = count.get(pb, 0) + 1
         return added
+
+    def _adopt(self, detours, on_plan: set, up: RouteUpdate) -> None:
+        """Keep as shortcuts the ``detours`` (view pairs) on the plan of a
+        mission that arrived (module docs), where no edge joins their places
+        yet and they were not refused."""
+        place = {v: int(self.exp.info(v)["place"]) for v in self.exp.view_ids}
+        joined = {frozenset((place[a], place[b])) for a, b in self.exp.graph.edges()}
+        for a, b in ((int(a), int(b)) for a, b in detours):
+            if frozenset((a, b)) not in on_plan or a not in place or b not in place:
+                continue
+            pair = frozenset((place[a], place[b]))
+            if pair in joined or pair in self._refused:
+                continue
+            pa, pb = (np.asarray(self.exp.info(v)["odom_pose"], float) for v in (a, b))
+            eid = self.exp.add_edge(a, b, relative(pa, pb), length_m=float(np.linalg.norm(pb[:2] - pa[:2])),
+                                    kind=SHORTCUT, info={"source": "detour", "uses": 0})
+            joined.add(pair)
+            up.adopted.append(eid)
 
     def _driven_between(self, trace: np.ndarray, a: int, b: int) -> float | None:
         """The length driven (m) along ``trace`` (k, 2; frame M) from where
@@ -368,8 +395,9 @@ class RouteLearner:
     def learn(self, result) -> RouteUpdate:
         """Update the memory from one mission (a ``NavigationResult`` or its
         ``to_dict()``; ``plan``, ``blocked_edges``, ``reached``, ``trace``,
-        ``path_length_m`` and ``relocalizations`` are read): remove the shortcuts found blocked
-        and make the explored edges found blocked cost more, count the uses
+        ``path_length_m``, ``relocalizations`` and ``detours`` are read): remove the shortcuts found blocked
+        and make the explored edges found blocked cost more, keep the detours
+        the mission drove to its goal as shortcuts, count the uses
         of the shortcuts on the plan of a mission that arrived (weigh them at
         the length driven and charge them the mission's extra distance,
         module docs; and, where :meth:`observe` saw the whole of one, turn it
@@ -402,6 +430,7 @@ class RouteLearner:
                 up.penalized.append(eid)
         if get("reached"):
             on_plan = {frozenset(p) for p in zip(plan[:-1], plan[1:])}
+            self._adopt(get("detours") or [], on_plan, up)
             trace = np.asarray([row[1:3] for row in (get("trace") or [])], float).reshape(-1, 2)
             for eid, a, b, info in self.shortcuts():
                 if frozenset((a, b)) not in on_plan:

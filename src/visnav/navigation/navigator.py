@@ -535,26 +535,28 @@ class Navigator:
         mission's detours over the floor map (:meth:`floor_detours`).
         Raises NoPathError when even then nothing joins them."""
         try:
-            views = view_path(self.graph, start_view, goal_view, self.cfg.weight, self._cut(goal_view))
+            views = view_path(self.graph, start_view, goal_view, self.cfg.weight, self._cut(start_view, goal_view))
         except NoPathError:
             if not self._blocked or not self.floor_detours(start_view, goal_view):
                 raise
-            views = view_path(self.graph, start_view, goal_view, self.cfg.weight, self._cut(goal_view))
+            views = view_path(self.graph, start_view, goal_view, self.cfg.weight, self._cut(start_view, goal_view))
         return views, plan_checkpoints(self.graph, views)
 
-    def _cut(self, goal_view: int) -> set[frozenset]:
+    def _cut(self, start_view: int, goal_view: int) -> set[frozenset]:
         """The view pairs a plan leaves out: the edges found blocked, and
         every other edge between places whose segment (stored positions, M)
         passes within ``detour_avoid_m`` of an obstacle that blocked one (the
-        same furniture would block it too), but for those at the goal's place
-        (an obstacle there is the end game's to judge)."""
+        same furniture would block it too), but for those at the start's
+        place (the robot stands by the obstacle, and the way it found blocked
+        is left out already) and at the goal's (an obstacle there is the end
+        game's to judge)."""
         cut = set(self._blocked)
         if not self._blocked_at:
             return cut
-        goal_place = self.exp.info(goal_view)["place"]
+        ends = {self.exp.info(start_view)["place"], self.exp.info(goal_view)["place"]}
         for u, v in self.graph.edges():
             pu, pv = self.exp.info(u)["place"], self.exp.info(v)["place"]
-            if pu != pv and goal_place not in (pu, pv) and self._passes_obstacle(u, v):
+            if pu != pv and not ends & {pu, pv} and self._passes_obstacle(u, v):
                 cut.add(frozenset((u, v)))
         return cut
 
@@ -604,7 +606,7 @@ class Navigator:
         fmap, free_m = self._floor
         if fmap is None:
             return []
-        cut = self._cut(goal_view)
+        cut = self._cut(start_view, goal_view)
         G = nx.subgraph_view(self.graph, filter_edge=lambda u, v, *k: frozenset((u, v)) not in cut)
         to_start = nx.single_source_dijkstra_path_length(G, start_view, weight="length_m")
         to_goal = nx.single_source_dijkstra_path_length(G, goal_view, weight="length_m")
