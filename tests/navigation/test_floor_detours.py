@@ -74,7 +74,9 @@ def test_with_the_bridge_blocked_the_plan_takes_the_cheapest_clear_detour_away_f
     assert len(nav._detours) <= nav.cfg.detour_edges
     assert not any(d.get("kind") == "detour" for _, _, d in nav.exp.graph.edges(data=True))  # memory unchanged
     assert nav.plan_length_m(views) == pytest.approx(1.0 + 1.5 + 1.0)
-    assert [p.tolist() for p, _ in nav.waypoints(views, checkpoints)] == [[1.0, 0.0], [1.0, 1.5], [0.0, 1.5]]
+    # the 1.5 m detour (longer than approach_m, no recorded route) gets points at most 0.6 m apart
+    assert [p.tolist() for p, _ in nav.waypoints(views, checkpoints)] == [[1.0, 0.0], [1.0, 0.5], [1.0, 1.0],
+                                                                            [1.0, 1.5], [0.0, 1.5]]
 
 
 def test_no_detour_without_free_floor_a_floor_map_or_with_detours_off():

@@ -891,3 +891,52 @@ def test_the_wander_learns_views_where_the_memory_had_none_each_measured_on_the_
         assert not ((d < 0.4) & (dpsi < 24.0)).any(), (vid, d.min(), dpsi.min())
         cams[vid] = cam
     mem.close()
+
+
+@pytest.mark.slow
+def test_with_furniture_across_the_only_way_the_robot_detours_over_the_floor_map(line_world, tmp_path):
+    """A memory of three places in a V (P0 -> P1 -> P2, no edge P0 - P2;
+    four views a place, the head turned a quarter each time) with the
+    explorer's floor map, and a row of boxes between P0 and P1 (across both
+    edges): the robot finds the way blocked, plans a straight detour over
+    the map from P0 to P2 (on P0's side of the boxes) and arrives at P2's
+    view without a collision. (One sonar detour a way, not ten: the robot
+    is still by P0 when it finds the way blocked and plans again.)"""
+    from visnav.experiments.common import TruthRecorder
+    from visnav.sim.config import WorldOptions
+    from visnav.sim.oracle import Oracle
+    from visnav.sim.robot import SimRobot
+    from visnav.sim.world import SimWorld
+
+    world = line_world[0]
+    places = [(1.1, 0.8, 0.0), (2.6, 0.8, 0.0), (1.1, 2.6, math.pi / 2)]  # base poses (world = memory frame)
+    m = SimRobot(world, 0).camera_mount
+    mem = VisualExperience.create(tmp_path / "memory.sqlite", SimRobot(world, 0).intrinsics, camera_height_m=m.height_m,
+                                  camera_tilt_rad=m.tilt_rad, camera_forward_m=m.forward_m)
+    fronts = []
+    for k, pose in enumerate(places):
+        ids = []
+        for facing, pan in (("front", 0.0), ("side", math.pi / 2), ("rear", math.pi), ("side", -math.pi / 2)):
+            world.place_robot(pose, pan, m.tilt_rad)
+            ids.append(mem.add_view(world.render("head"), list(pose), pan_rad=pan, tilt_rad=m.tilt_rad, place=k,
+                                    facing=facing))
+        for a, b in zip(ids, ids[1:]):
+            mem.add_edge(a, b, [0.0, 0.0, 0.0], length_m=0.0, kind="turn")
+        if fronts:
+            mem.add_edge(fronts[-1], ids[0])
+        fronts.append(ids[0])
+    mem.put_floor_map(_floor_map_of(world, np.zeros(3)))
+    # 0.55 m boxes from the wall at y = 0 to y = 2.78: the sonar detours cannot get round them to P1
+    boxes = tuple((1.85, y) for y in (0.3, 0.85, 1.4, 1.95, 2.5))
+    with SimWorld("lab-open", 0, WorldOptions(blockers=boxes)) as blocked:
+        blocked.reset(places[0])
+        oracle = Oracle(blocked)
+        robot = TruthRecorder(SimRobot(blocked, 5), oracle)
+        res = Navigator(robot, mem, NavigationConfig(max_avoidances=1)).navigate(fronts[2])
+        err = relative(np.array(places[2]), oracle.robot_pose())
+    assert res.reached, res.reason
+    assert res.blocked_edges and {0, 2} in [{mem.info(v)["place"] for v in d} for d in res.detours], res.detours
+    assert math.hypot(err[0], err[1]) < 0.1 and abs(math.degrees(err[2])) < 10.0
+    assert not robot.bumps
+    assert not any(d.get("kind") == "detour" for _, _, d in mem.graph.edges(data=True))  # the memory is as it was
+    mem.close()

@@ -659,7 +659,11 @@ class Navigator:
         """The positions (frame ``M``) to drive through: each checkpoint's
         base position, preceded by the route the memory recorded on the edge
         that leads there (``info["via"]``, the path actually driven while
-        exploring, so the robot goes around what it went around then).
+        exploring, so the robot goes around what it went around then). An
+        edge with no recorded route (a shortcut, a detour) longer than
+        ``approach_m`` gets points along its straight line, at most half of
+        ``approach_m`` apart, so that the feed-forward drives it to within
+        reach of its end (the feedback takes over only there).
         Each item is ``(xy (2,), view id or None)``; the goal view is last."""
         out: list[tuple[np.ndarray, int | None]] = []
         cps = set(checkpoints)
@@ -669,7 +673,13 @@ class Navigator:
                 data = g.get_edge_data(u, v)
                 e = min(data.values(), key=lambda d: d[self.cfg.weight])
                 via = self._via_in_M(e)
-                out += [(p, None) for p in (via if e["a"] == u else via[::-1])]
+                if via:
+                    out += [(p, None) for p in (via if e["a"] == u else via[::-1])]
+                else:
+                    a, b = self._view_pose(u)[:2], self._view_pose(v)[:2]
+                    n = int(math.ceil(float(np.linalg.norm(b - a)) / (0.5 * self.cfg.approach_m)))
+                    if np.linalg.norm(b - a) > self.cfg.approach_m:
+                        out += [(a + (b - a) * k / n, None) for k in range(1, n)]
             if v in cps:
                 out.append((self._view_pose(v)[:2], v))
         if not out or out[-1][1] != views[-1]:
@@ -997,10 +1007,7 @@ class Navigator:
         for u, v in zip(views[:-1], views[1:]):
             if self.exp.info(u)["place"] == self.exp.info(v)["place"]:
                 continue
-            a, b = self._view_pose(u)[:2], self._view_pose(v)[:2]
-            ab = b - a
-            s = float(np.clip(np.dot(here - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
-            d = float(np.linalg.norm(here - (a + s * ab)))
+            d = _segment_distance(here, self._view_pose(u)[:2], self._view_pose(v)[:2])
             if d < best_d:
                 best, best_d = (u, v), d
         return best
