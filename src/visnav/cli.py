@@ -450,11 +450,12 @@ def stage_config(args):
     st = STAGES[args.stage]
     tree = load_config_file(args.config, args.stage) if args.config else {}
     tree = merge(merge(tree, _flag_overrides(args)), parse_assignments(args.set))
+    cfg = apply_overrides(st.config_type(), tree)  # an unknown or ill-typed key first: it is what the user mistyped
     missing = [k for k in REQUIRED.get(args.stage, ()) if not _has(tree, k)]
     if missing:
         flags = ", ".join(f"--{k.replace('_', '-')}" for k in missing)
         raise InvalidInputError(f"{args.stage} needs {flags} (or the same in --config / --set)")
-    return apply_overrides(st.config_type(), tree)
+    return cfg
 
 
 def _out_dir(args, cfg) -> Path:

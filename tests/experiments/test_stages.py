@@ -114,6 +114,8 @@ def test_config_files_flags_and_set_for_explore_navigate_and_the_evals(tmp_path)
 
     with pytest.raises(InvalidInputError, match="needs --layout"):
         _config(["explore", "--out", "x"])
+    with pytest.raises(InvalidInputError, match="unknown config key 'wander.targetz'"):  # the typo, not what is missing
+        _config(["learn", "--set", "wander.targetz=8"])
     with pytest.raises(InvalidInputError, match="seeds.1.: expected an integer"):
         _config(["eval", "exploration", "--set", 'seeds=[1, "two"]'])
 
