@@ -112,7 +112,7 @@ def test_other_edges_past_the_obstacle_are_left_out_but_at_the_goal():
     g.add_edge(0, 5, a=0, b=5, length_m=1.5, time_s=5.0, rel_pose=np.zeros(3), kind="explored")  # 2 m from it
     nav._blocked.add(frozenset((2, 3)))
     nav._blocked_at.append(np.array([2.0, 0.75]))
-    assert nav._cut(0, 5) == {frozenset((2, 3)), frozenset((2, 4))}
-    assert nav._cut(0, 4) == {frozenset((2, 3))}  # an obstacle by the goal's place is the end game's to judge
-    assert nav._cut(2, 5) == {frozenset((2, 3))}  # nor are the other ways from where the robot stands
+    assert nav._cut(0, 5, g) == {frozenset((2, 3)), frozenset((2, 4))}
+    assert nav._cut(0, 4, g) == {frozenset((2, 3))}  # an obstacle by the goal's place is the end game's to judge
+    assert nav._cut(2, 5, g) == {frozenset((2, 3))}  # nor are the other ways from where the robot stands
     assert nav.plan(1, 4)[0] == [1, 2, 4] and nav.plan(1, 5)[0] == [1, 0, 5]

@@ -534,16 +534,19 @@ class Navigator:
         mission. When those edges cut the goal off, the graph gains this
         mission's detours over the floor map (:meth:`floor_detours`).
         Raises NoPathError when even then nothing joins them."""
+        g = self.graph
         try:
-            views = view_path(self.graph, start_view, goal_view, self.cfg.weight, self._cut(start_view, goal_view))
+            views = view_path(g, start_view, goal_view, self.cfg.weight, self._cut(start_view, goal_view, g))
         except NoPathError:
             if not self._blocked or not self.floor_detours(start_view, goal_view):
                 raise
-            views = view_path(self.graph, start_view, goal_view, self.cfg.weight, self._cut(start_view, goal_view))
-        return views, plan_checkpoints(self.graph, views)
+            g = self.graph
+            views = view_path(g, start_view, goal_view, self.cfg.weight, self._cut(start_view, goal_view, g))
+        return views, plan_checkpoints(g, views)
 
-    def _cut(self, start_view: int, goal_view: int) -> set[frozenset]:
-        """The view pairs a plan leaves out: the edges found blocked, and
+    def _cut(self, start_view: int, goal_view: int, graph) -> set[frozenset]:
+        """The view pairs a plan over ``graph`` (:attr:`graph`, built once
+        per plan) leaves out: the edges found blocked, and
         every other edge between places whose segment (stored positions, M)
         passes within ``detour_avoid_m`` of an obstacle that blocked one (the
         same furniture would block it too), but for those at the start's
@@ -554,7 +557,7 @@ class Navigator:
         if not self._blocked_at:
             return cut
         ends = {self.exp.info(start_view)["place"], self.exp.info(goal_view)["place"]}
-        for u, v in self.graph.edges():
+        for u, v in graph.edges():
             pu, pv = self.exp.info(u)["place"], self.exp.info(v)["place"]
             if pu != pv and not ends & {pu, pv} and self._passes_obstacle(u, v):
                 cut.add(frozenset((u, v)))
@@ -606,8 +609,9 @@ class Navigator:
         fmap, free_m = self._floor
         if fmap is None:
             return []
-        cut = self._cut(start_view, goal_view)
-        G = nx.subgraph_view(self.graph, filter_edge=lambda u, v, *k: frozenset((u, v)) not in cut)
+        g = self.graph
+        cut = self._cut(start_view, goal_view, g)
+        G = nx.subgraph_view(g, filter_edge=lambda u, v, *k: frozenset((u, v)) not in cut)
         to_start = nx.single_source_dijkstra_path_length(G, start_view, weight="length_m")
         to_goal = nx.single_source_dijkstra_path_length(G, goal_view, weight="length_m")
         if start_view in to_goal:
