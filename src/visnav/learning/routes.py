@@ -207,8 +207,7 @@ class RouteLearner:
         pos = {p: np.asarray(self.exp.info(v)["odom_pose"][:2], float) for p, v in views.items()}
         odo = {p: self.exp.odometry_pose(v)[:2] for p, v in views.items()}
         count = self._shortcut_count()
-        place = {v: int(self.exp.info(v)["place"]) for v in self.exp.view_ids}
-        joined = {frozenset((place[a], place[b])) for a, b in self.exp.graph.edges()}  # one edge a pair at most
+        place, joined = self._places_joined()  # one edge a pair at most
         added: list[int] = []
         sources = sorted({place[v] for v in near_views if v in place})
         for pa in sources:
@@ -249,12 +248,16 @@ class RouteLearner:
                 count[pb] = count.get(pb, 0) + 1
         return added
 
+    def _places_joined(self) -> tuple[dict[int, int], set[frozenset]]:
+        """Each view's place, and the pairs of places an edge joins."""
+        place = {v: int(self.exp.info(v)["place"]) for v in self.exp.view_ids}
+        return place, {frozenset((place[a], place[b])) for a, b in self.exp.graph.edges()}
+
     def _adopt(self, detours, on_plan: set, up: RouteUpdate) -> None:
         """Keep as shortcuts the ``detours`` (view pairs) on the plan of a
         mission that arrived (module docs), where no edge joins their places
         yet and they were not refused."""
-        place = {v: int(self.exp.info(v)["place"]) for v in self.exp.view_ids}
-        joined = {frozenset((place[a], place[b])) for a, b in self.exp.graph.edges()}
+        place, joined = self._places_joined()
         for a, b in ((int(a), int(b)) for a, b in detours):
             if frozenset((a, b)) not in on_plan or a not in place or b not in place:
                 continue
