@@ -31,8 +31,10 @@ there with its camera, its encoders and its sonar only:
    the goal view stops registering (moved furniture, a person on its
    floor), the head turns to another view of the goal's place, which fixes
    the same pose (:meth:`Navigator.goal_anchors`). A robot stuck beside its
-   goal backs off and parks again (``park_*``). It stops when the estimate
-   is within ``stop_translation_m`` and ``stop_rotation_deg``.
+   goal backs off and parks again (``park_*``); a robot stopped by
+   something in its way near the goal lines up behind the goal and comes
+   in straight along the goal's heading (``lineup_*``). It stops when the
+   estimate is within ``stop_translation_m`` and ``stop_rotation_deg``.
 5. **Safety and recovery** (Sect. 3.4). A sonar echo (any sonar of the
    ring) in the body's path closer than ``sonar_stop_m`` stops the robot
    (:meth:`Navigator.clearance_ahead`); it waits for a moving obstacle to
@@ -161,6 +163,15 @@ class NavigationConfig:
     park_backoff_m: float = 0.3
     park_speed_m_s: float = 0.1
     park_attempts: int = 3
+    #: end game: something the sonars find in the way within ``approach_m`` of the goal (furniture beside a goal
+    #: in a tight spot) sends the robot to the point ``lineup_m`` behind the goal on its line of heading (within
+    #: ``lineup_reached_m``); it faces the goal and comes in straight along that line (aiming
+    #: ``lineup_lookahead_m`` ahead on it) to the goal's depth, where it turns to the goal heading and stops, at
+    #: most ``lineup_attempts`` times before the usual detours (the way a view was taken is floor it saw free)
+    lineup_m: float = 0.5
+    lineup_reached_m: float = 0.05
+    lineup_lookahead_m: float = 0.15
+    lineup_attempts: int = 3
     #: stop when the sonar array finds something this near in the body's path (m)
     sonar_stop_m: float = 0.3
     corridor_margin_m: float = 0.05
@@ -331,6 +342,8 @@ class Navigator:
         self._last_odom = None
         self._counted_odom = None  # where res.path_length_m was last counted to
         self._turning = self._backing = False
+        self._lining_up: str | None = None  # the end game's line-up: None, "point", "face" or "straight" (lineup_m)
+        self._lineups, self._lineup_started = 0, False
         self.settled = False  # the end game gave up parking: turned to the goal heading where it is
         self._park_attempts = 0
         self._target_M: np.ndarray | None = None  # where the robot is heading (xy in M), for detours
@@ -775,12 +788,13 @@ class Navigator:
         self._count(res, self.robot.odometry())
         return driven
 
-    def _obstacle(self, res: NavigationResult, ahead_m: float = math.inf) -> bool:
+    def _obstacle(self, res: NavigationResult, ahead_m: float = math.inf, detour=None) -> bool:
         """Sonar safety (Sect. 3.4): something in the way less than
         ``sonar_stop_m`` ahead (or nearer than the ``ahead_m`` still to go
         plus 0.1 m, so that a servo inches up to a goal beside furniture):
-        wait for a moving obstacle, else go around it. Returns False when it
-        had to give up."""
+        wait for a moving obstacle, else go around it (``detour()``, when
+        given and it returns True, stands in for the usual detour). Returns
+        False when it had to give up."""
         cfg = self.cfg
         stop = min(cfg.sonar_stop_m, ahead_m + 0.1)
         if self.clearance_ahead(self.sense()) > stop:
@@ -790,6 +804,8 @@ class Navigator:
             self.robot.drive(0.0, 0.0, 0.2)
             if self.clearance_ahead(self.sense()) > stop + 0.1:
                 return True
+        if detour is not None and detour():
+            return True
         return self._avoid(res, reverse_m=0.2)
 
     def free_heading(self, reading, target_rad: float, need_m: float) -> float | None:
@@ -1095,6 +1111,7 @@ class Navigator:
         k, anchor_since = 0, self.robot.time()
         steer = UnicycleServo(cfg.gains, *self.robot.max_speed, aligned_rad=math.radians(cfg.aligned_deg))
         self._turning = self._backing = self.settled = False
+        self._lining_up, self._lineups, self._lineup_started = None, 0, False
         self._park_attempts = 0
         last_other = last_anchor_fix = -math.inf
         while True:
@@ -1134,11 +1151,45 @@ class Navigator:
             # keep the camera looking along the anchor's heading: the same floor stays in view
             pan = th + float(self.exp.info(anchors[k])["pan_rad"])
             self.robot.set_pan_tilt(self._pan_toward(pan, frame.pan_rad), tilt, wait=False)
-            if v > 0 and not self._obstacle(res, ahead_m=e):
+            if v > 0 and not self._obstacle(res, ahead_m=self._still_to_go(g), detour=self._line_up):
                 return "blocked at the goal"
+            if self._lining_up == "point" and self._lineup_started:
+                self._lineup_started = False
+                continue  # a new command: toward the line
             if not self._drive(v, w, res):
                 return "blocked at the goal"
             self._trace(res, "feedback")
+
+    def _lineup_point(self, g: np.ndarray) -> np.ndarray:
+        """The point (2,) ``lineup_m`` behind the goal on its line of
+        heading, in the base frame (m), for the goal pose ``g`` (3,) in the
+        base frame (m, rad)."""
+        return g[:2] - self.cfg.lineup_m * np.array([math.cos(g[2]), math.sin(g[2])])
+
+    def _still_to_go(self, g: np.ndarray) -> float:
+        """How far (m) the final approach still has to drive to where it is
+        heading: the line-up point while lining up to it, else the goal
+        (``g`` (3,), the goal pose in the base frame, m and rad)."""
+        p = self._lineup_point(g) if self._lining_up == "point" else g[:2]
+        return math.hypot(p[0], p[1])
+
+    def _line_up(self) -> bool:
+        """Something stays in the way of the final approach: whether to line
+        up (``lineup_*``) instead of the usual detour: yes while attempts
+        are left, but not on the way to the line (that way is not free
+        either: the line-up is dropped). A robot that came at a goal in a tight spot from the side meets
+        the furniture beside it; the goal's own line of heading is floor its
+        view saw free."""
+        cfg = self.cfg
+        if self._lining_up == "point":
+            self._lining_up = None
+            return False
+        if self._lineups >= cfg.lineup_attempts:
+            return False
+        self._lineups += 1
+        self._lining_up, self._lineup_started = "point", True
+        self._say("something in the way near the goal: lining up behind it on its line of heading")
+        return True
 
     def _feedback_thesis(self, goal: int, goal_M: np.ndarray, res: NavigationResult, t_end: float) -> str:
         """The thesis's final approach (``servo="thesis"``): every period the
@@ -1234,11 +1285,30 @@ class Navigator:
         e, th = math.hypot(g[0], g[1]), float(wrap_angle(g[2]))
         v_max, w_max = self.robot.max_speed
         k_turn = cfg.gains.k_turn
+        c, s_ = math.cos(g[2]), math.sin(g[2])
+        if self._lining_up == "point":  # to the point lineup_m behind the goal on its line
+            p = self._lineup_point(g)
+            if math.hypot(p[0], p[1]) > cfg.lineup_reached_m:  # turn in place toward it (a round chassis), go
+                bearing = math.atan2(p[1], p[0])
+                w = float(np.clip(k_turn * bearing, -w_max, w_max))
+                return (0.0 if abs(bearing) > math.radians(cfg.turn_done_deg) else cfg.park_speed_m_s), w
+            self._lining_up = "face"
+        if self._lining_up == "face":  # turn in place to face the goal
+            bearing = math.atan2(g[1], g[0])
+            if abs(bearing) > math.radians(cfg.aligned_deg * 4):
+                return 0.0, float(np.clip(k_turn * bearing, -w_max, w_max))
+            self._lining_up = "straight"
+        # goal position in the goal's own frame: how far the robot is behind it and beside its line
+        behind, beside = c * g[0] + s_ * g[1], -s_ * g[0] + c * g[1]
+        if self._lining_up == "straight":  # along the line, to the goal's depth; then turn to its heading there
+            if behind > cfg.park_depth_m:
+                aim = g[:2] - max(behind - cfg.lineup_lookahead_m, 0.0) * np.array([c, s_])
+                bearing = math.atan2(aim[1], aim[0])
+                return cfg.park_speed_m_s * max(0.0, math.cos(bearing)), float(np.clip(k_turn * bearing, -w_max,
+                                                                                       w_max))
+            self._lining_up, self.settled = None, True
         if e > cfg.approach_m:
             return self._steer_through_rel(g)
-        # goal position in the goal's own frame: how far the robot is behind it and beside its line
-        c, s_ = math.cos(g[2]), math.sin(g[2])
-        behind, beside = c * g[0] + s_ * g[1], -s_ * g[0] + c * g[1]
         if self._backing:
             room = self.clearance_ahead(self.sense(), behind=True) > cfg.reverse_stop_m
             if behind < cfg.park_backoff_m and e < 2 * cfg.park_backoff_m and room:
