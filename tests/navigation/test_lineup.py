@@ -7,8 +7,10 @@ points inside the corridor the body sweeps straight ahead (as SonarReading.corri
 import math
 
 import numpy as np
+import pytest
 
 from visnav.control.unicycle import UnicycleServo
+from visnav.errors import InvalidInputError
 from visnav.geometry.pose import relative
 from visnav.navigation.navigator import NavigationConfig, Navigator
 from visnav.robot import corridor_clearance
@@ -86,3 +88,10 @@ def test_line_ups_are_limited_and_a_blocked_way_to_the_line_drops_the_line_up():
     assert nav._line_up()
     nav._lining_up = "straight"
     assert not nav._line_up()  # no attempts left
+
+
+@pytest.mark.parametrize("field", [dict(lineup_m=0.0), dict(lineup_attempts=-1), dict(lineup_face_deg=0.0),
+                                   dict(lineup_reached_m=-0.1), dict(lineup_lookahead_m=-0.1)])
+def test_a_line_up_that_cannot_work_is_refused(field):
+    with pytest.raises(InvalidInputError, match="lineup"):
+        NavigationConfig(**field).validate()

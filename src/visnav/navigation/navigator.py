@@ -165,11 +165,13 @@ class NavigationConfig:
     park_attempts: int = 3
     #: end game: something the sonars find in the way within ``approach_m`` of the goal (furniture beside a goal
     #: in a tight spot) sends the robot to the point ``lineup_m`` behind the goal on its line of heading (within
-    #: ``lineup_reached_m``); it faces the goal and comes in straight along that line (aiming
-    #: ``lineup_lookahead_m`` ahead on it) to the goal's depth, where it turns to the goal heading and stops, at
-    #: most ``lineup_attempts`` times before the usual detours (the way a view was taken is floor it saw free)
+    #: ``lineup_reached_m``); it faces the goal (within ``lineup_face_deg``) and comes in straight along that
+    #: line (aiming ``lineup_lookahead_m`` ahead on it) to the goal's depth, where it turns to the goal heading
+    #: and stops; at most ``lineup_attempts`` times before the usual detours (the way a view was taken is floor
+    #: it saw free)
     lineup_m: float = 0.5
     lineup_reached_m: float = 0.05
+    lineup_face_deg: float = 1.0
     lineup_lookahead_m: float = 0.15
     lineup_attempts: int = 3
     #: stop when the sonar array finds something this near in the body's path (m)
@@ -226,6 +228,10 @@ class NavigationConfig:
                 and self.detour_avoid_m >= 0):
             raise InvalidInputError("detour_edges, detour_clearance_m and detour_avoid_m must be >= 0 and "
                                     "detour_radius_m > 0")
+        if not (self.lineup_attempts >= 0 and self.lineup_m > 0 and self.lineup_reached_m > 0
+                and self.lineup_face_deg > 0 and self.lineup_lookahead_m >= 0):
+            raise InvalidInputError("lineup_attempts and lineup_lookahead_m must be >= 0, lineup_m, "
+                                    "lineup_reached_m and lineup_face_deg > 0")
 
 
 @dataclass(frozen=True)
@@ -1175,11 +1181,11 @@ class Navigator:
 
     def _line_up(self) -> bool:
         """Something stays in the way of the final approach: whether to line
-        up (``lineup_*``) instead of the usual detour: yes while attempts
-        are left, but not on the way to the line (that way is not free
-        either: the line-up is dropped). A robot that came at a goal in a tight spot from the side meets
-        the furniture beside it; the goal's own line of heading is floor its
-        view saw free."""
+        up (``lineup_*``) instead of the usual detour. Yes while attempts are
+        left, but not on the way to the line (that way is not free either:
+        the line-up is dropped). A robot that came at a goal in a tight spot
+        from the side meets the furniture beside it; the goal's own line of
+        heading is floor its view saw free."""
         cfg = self.cfg
         if self._lining_up == "point":
             self._lining_up = None
@@ -1295,7 +1301,7 @@ class Navigator:
             self._lining_up = "face"
         if self._lining_up == "face":  # turn in place to face the goal
             bearing = math.atan2(g[1], g[0])
-            if abs(bearing) > math.radians(cfg.aligned_deg * 4):
+            if abs(bearing) > math.radians(cfg.lineup_face_deg):
                 return 0.0, float(np.clip(k_turn * bearing, -w_max, w_max))
             self._lining_up = "straight"
         # goal position in the goal's own frame: how far the robot is behind it and beside its line
