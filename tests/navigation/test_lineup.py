@@ -30,7 +30,7 @@ class _Nav(Navigator):
         self.cfg = NavigationConfig(**cfg)
         self.robot, self.say = _Robot(), None
         self._turning = self._backing = self.settled = False
-        self._lining_up, self._lineups, self._lineup_started = None, 0, False
+        self._lining_up, self._lineups = None, 0
         self._park_attempts = 0
 
 

@@ -349,7 +349,7 @@ class Navigator:
         self._counted_odom = None  # where res.path_length_m was last counted to
         self._turning = self._backing = False
         self._lining_up: str | None = None  # the end game's line-up: None, "point", "face" or "straight" (lineup_m)
-        self._lineups, self._lineup_started = 0, False
+        self._lineups = 0
         self.settled = False  # the end game gave up parking: turned to the goal heading where it is
         self._park_attempts = 0
         self._target_M: np.ndarray | None = None  # where the robot is heading (xy in M), for detours
@@ -1117,7 +1117,7 @@ class Navigator:
         k, anchor_since = 0, self.robot.time()
         steer = UnicycleServo(cfg.gains, *self.robot.max_speed, aligned_rad=math.radians(cfg.aligned_deg))
         self._turning = self._backing = self.settled = False
-        self._lining_up, self._lineups, self._lineup_started = None, 0, False
+        self._lining_up, self._lineups = None, 0
         self._park_attempts = 0
         last_other = last_anchor_fix = -math.inf
         while True:
@@ -1157,11 +1157,11 @@ class Navigator:
             # keep the camera looking along the anchor's heading: the same floor stays in view
             pan = th + float(self.exp.info(anchors[k])["pan_rad"])
             self.robot.set_pan_tilt(self._pan_toward(pan, frame.pan_rad), tilt, wait=False)
+            lineups = self._lineups
             if v > 0 and not self._obstacle(res, ahead_m=self._still_to_go(g), detour=self._line_up):
                 return "blocked at the goal"
-            if self._lining_up == "point" and self._lineup_started:
-                self._lineup_started = False
-                continue  # a new command: toward the line
+            if self._lineups > lineups:
+                continue  # a line-up began: a new command, toward the line
             if not self._drive(v, w, res):
                 return "blocked at the goal"
             self._trace(res, "feedback")
@@ -1193,7 +1193,7 @@ class Navigator:
         if self._lineups >= cfg.lineup_attempts:
             return False
         self._lineups += 1
-        self._lining_up, self._lineup_started = "point", True
+        self._lining_up = "point"
         self._say("something in the way near the goal: lining up behind it on its line of heading")
         return True
 
