@@ -168,12 +168,15 @@ class NavigationConfig:
     #: ``lineup_reached_m``); it faces the goal (within ``lineup_face_deg``) and comes in straight along that
     #: line (aiming ``lineup_lookahead_m`` ahead on it) to the goal's depth, where it turns to the goal heading
     #: and stops; at most ``lineup_attempts`` times before the usual detours (the way a view was taken is floor
-    #: it saw free)
+    #: it saw free). On that straight leg, driven at ``park_speed_m_s`` with the heading held on the line, the
+    #: sonar check's corridor has ``lineup_margin_m`` either side of the body instead of ``corridor_margin_m``:
+    #: a side sonar places its echo on its axis, up to half a cone nearer the path than the furniture beside it
     lineup_m: float = 0.5
     lineup_reached_m: float = 0.05
     lineup_face_deg: float = 1.0
     lineup_lookahead_m: float = 0.15
     lineup_attempts: int = 3
+    lineup_margin_m: float = 0.02
     #: stop when the sonar array finds something this near in the body's path (m)
     sonar_stop_m: float = 0.3
     corridor_margin_m: float = 0.05
@@ -229,9 +232,11 @@ class NavigationConfig:
             raise InvalidInputError("detour_edges, detour_clearance_m and detour_avoid_m must be >= 0 and "
                                     "detour_radius_m > 0")
         if not (self.lineup_attempts >= 0 and self.lineup_m > 0 and self.lineup_reached_m > 0
-                and self.lineup_face_deg > 0 and self.lineup_lookahead_m >= 0):
+                and self.lineup_face_deg > 0 and self.lineup_lookahead_m >= 0
+                and 0 <= self.lineup_margin_m <= self.corridor_margin_m):
             raise InvalidInputError("lineup_attempts and lineup_lookahead_m must be >= 0, lineup_m, "
-                                    "lineup_reached_m and lineup_face_deg > 0")
+                                    "lineup_reached_m and lineup_face_deg > 0, and lineup_margin_m within "
+                                    "[0, corridor_margin_m]")
 
 
 @dataclass(frozen=True)
@@ -770,14 +775,15 @@ class Navigator:
         odometry frame (:class:`~visnav.control.avoid.EchoMemory`)."""
         return self._echoes.observe(self.robot.sonar(), self.robot.odometry(), self.robot.time())
 
-    def clearance_ahead(self, reading, behind: bool = False) -> float:
+    def clearance_ahead(self, reading, behind: bool = False, margin_m: float | None = None) -> float:
         """Free distance (m) ahead of the chassis along its path (behind it
         with ``behind``) by the sonar ring
         (:meth:`SonarReading.corridor_clearance` with ``body_radius_m`` and
-        ``corridor_margin_m``). A robot with only a forward sonar gives its
-        range ahead and no knowledge (infinity) behind."""
-        return reading.corridor_clearance(self.body_radius_m, self.cfg.corridor_margin_m,
-                                          math.pi if behind else 0.0)
+        ``margin_m``, by default ``corridor_margin_m``). A robot with only a
+        forward sonar gives its range ahead and no knowledge (infinity)
+        behind."""
+        margin = self.cfg.corridor_margin_m if margin_m is None else margin_m
+        return reading.corridor_clearance(self.body_radius_m, margin, math.pi if behind else 0.0)
 
     def _drive_checked(self, v: float, distance_m: float, res: NavigationResult) -> float:
         """Drive straight ``distance_m`` at speed ``v`` (negative: backwards)
@@ -794,21 +800,23 @@ class Navigator:
         self._count(res, self.robot.odometry())
         return driven
 
-    def _obstacle(self, res: NavigationResult, ahead_m: float = math.inf, detour=None) -> bool:
+    def _obstacle(self, res: NavigationResult, ahead_m: float = math.inf, detour=None,
+                  margin_m: float | None = None) -> bool:
         """Sonar safety (Sect. 3.4): something in the way less than
         ``sonar_stop_m`` ahead (or nearer than the ``ahead_m`` still to go
-        plus 0.1 m, so that a servo inches up to a goal beside furniture):
-        wait for a moving obstacle, else go around it (``detour()``, when
-        given and it returns True, stands in for the usual detour). Returns
-        False when it had to give up."""
+        plus 0.1 m, so that a servo inches up to a goal beside furniture) in
+        the corridor of ``margin_m`` beside the body (default
+        ``corridor_margin_m``): wait for a moving obstacle, else go around
+        it (``detour()``, when given and it returns True, stands in for the
+        usual detour). Returns False when it had to give up."""
         cfg = self.cfg
         stop = min(cfg.sonar_stop_m, ahead_m + 0.1)
-        if self.clearance_ahead(self.sense()) > stop:
+        if self.clearance_ahead(self.sense(), margin_m=margin_m) > stop:
             return True
         t0 = self.robot.time()
         while self.robot.time() - t0 < cfg.obstacle_wait_s:  # a person may walk on
             self.robot.drive(0.0, 0.0, 0.2)
-            if self.clearance_ahead(self.sense()) > stop + 0.1:
+            if self.clearance_ahead(self.sense(), margin_m=margin_m) > stop + 0.1:
                 return True
         if detour is not None and detour():
             return True
@@ -1158,7 +1166,8 @@ class Navigator:
             pan = th + float(self.exp.info(anchors[k])["pan_rad"])
             self.robot.set_pan_tilt(self._pan_toward(pan, frame.pan_rad), tilt, wait=False)
             lineups = self._lineups
-            if v > 0 and not self._obstacle(res, ahead_m=self._still_to_go(g), detour=self._line_up):
+            if v > 0 and not self._obstacle(res, ahead_m=self._still_to_go(g), detour=self._line_up,
+                                            margin_m=self._approach_margin()):
                 return "blocked at the goal"
             if self._lineups > lineups:
                 continue  # a line-up began: a new command, toward the line
@@ -1178,6 +1187,13 @@ class Navigator:
         (``g`` (3,), the goal pose in the base frame, m and rad)."""
         p = self._lineup_point(g) if self._lining_up == "point" else g[:2]
         return math.hypot(p[0], p[1])
+
+    def _approach_margin(self) -> float:
+        """The margin (m) beside the body of the final approach's sonar
+        check: ``lineup_margin_m`` on a line-up's straight leg (slow, the
+        heading held on the line, the floor its view saw free), else
+        ``corridor_margin_m``."""
+        return self.cfg.lineup_margin_m if self._lining_up == "straight" else self.cfg.corridor_margin_m
 
     def _line_up(self) -> bool:
         """Something stays in the way of the final approach: whether to line
