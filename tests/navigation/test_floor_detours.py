@@ -116,3 +116,16 @@ def test_other_edges_past_the_obstacle_are_left_out_but_at_the_goal():
     assert nav._cut(0, 4, g) == {frozenset((2, 3))}  # an obstacle by the goal's place is the end game's to judge
     assert nav._cut(2, 5, g) == {frozenset((2, 3))}  # nor are the other ways from where the robot stands
     assert nav.plan(1, 4)[0] == [1, 2, 4] and nav.plan(1, 5)[0] == [1, 0, 5]
+
+
+def test_with_no_detour_the_plan_tries_the_edges_near_the_obstacle_that_were_not_found_blocked():
+    nav = _Nav(_room(wall_to_x=4.0))  # a wall across the room: no detour over the floor
+    g = nav.exp.graph
+    g.add_edge(2, 4, a=2, b=4, length_m=1.8, time_s=6.0, rel_pose=np.zeros(3), kind="explored")  # 0.42 m by it
+    nav._blocked.add(frozenset((2, 3)))
+    nav._blocked_at.append(np.array([2.0, 0.75]))
+    assert frozenset((2, 4)) in nav._cut(0, 5, g)
+    assert nav.plan(0, 5)[0] == [0, 1, 2, 4, 5] and nav._detours == []
+    nav._blocked.add(frozenset((2, 4)))  # that one blocked too: no way left
+    with pytest.raises(NoPathError):
+        nav.plan(0, 5)

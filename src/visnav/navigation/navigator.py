@@ -51,8 +51,9 @@ there with its camera, its encoders and its sonar only:
    plans around it (``max_replans``). When the edges found blocked cut the
    goal off in the graph, the plan may take straight detours over floor the
    explorer saw free (the memory's floor map, :meth:`Navigator.floor_detours`)
-   between the places it can still reach and those that lead to the goal.
-   With no way left, or with something standing at the goal's place that
+   between the places it can still reach and those that lead to the goal;
+   with none, it tries the edges near the obstacle that were not found
+   blocked themselves. With no way left, or with something standing at the goal's place that
    does not move, it stops and says the goal cannot be reached now
    (:data:`UNREACHABLE`).
 
@@ -555,17 +556,25 @@ class Navigator:
     def plan(self, start_view: int, goal_view: int) -> tuple[list[int], list[int]]:
         """Dijkstra path of views and its checkpoints (one view per place,
         the goal view last), never along an edge found blocked in this
-        mission. When those edges cut the goal off, the graph gains this
-        mission's detours over the floor map (:meth:`floor_detours`).
-        Raises NoPathError when even then nothing joins them."""
+        mission, nor, while there is another way, along the edges
+        :meth:`_cut` judges the same obstacles would block. When those cut
+        the goal off, the graph gains this mission's detours over the floor
+        map (:meth:`floor_detours`); with none, the plan may take the edges
+        that pass an obstacle but were not found blocked themselves (the
+        judgement is a guess of the obstacle's size; trying a way beats
+        giving up, and ``max_replans`` bounds the tries). Raises
+        NoPathError when even then nothing joins them."""
         g = self.graph
         try:
             views = view_path(g, start_view, goal_view, self.cfg.weight, self._cut(start_view, goal_view, g))
         except NoPathError:
-            if not self._blocked or not self.floor_detours(start_view, goal_view):
+            if not self._blocked:
                 raise
-            g = self.graph
-            views = view_path(g, start_view, goal_view, self.cfg.weight, self._cut(start_view, goal_view, g))
+            if self.floor_detours(start_view, goal_view):
+                g = self.graph
+                views = view_path(g, start_view, goal_view, self.cfg.weight, self._cut(start_view, goal_view, g))
+            else:
+                views = view_path(g, start_view, goal_view, self.cfg.weight, set(self._blocked))
         return views, plan_checkpoints(g, views)
 
     def _cut(self, start_view: int, goal_view: int, graph) -> set[frozenset]:
