@@ -262,3 +262,87 @@ def test_an_ungated_hybrid_re_ranks_every_query():
     refs, strangers = _textures(5, 8), _textures(6, 6)
     h = HybridRetrieval(HybridConfig(shortlist=5, rerank_min_inliers=0, bag_of_words=False)).fit(refs)
     assert all(h.rank(s).matches.any() for s in strangers) and h.evidence_share is None
+
+
+def test_the_standardiser_weighs_down_dimensions_a_new_condition_turned_to_clutter():
+    """DescriptorStandardiser against its formulas (memory and stream
+    moments, the floor), and on a stream in which a quarter of the
+    dimensions turned to clutter (a change of conditions that the mean
+    shift cannot undo, for the clutter has no common direction): divided
+    by the stream's own spread those dimensions weigh less, and the places
+    the mean shift loses are found; views added later keep the build's
+    moments; reset forgets the stream."""
+    from visnav.appearance.retrieval import DescriptorMeanShift, DescriptorStandardiser
+
+    rng = np.random.default_rng(3)
+    b, P = np.abs(rng.normal(size=64)), np.abs(rng.normal(size=(40, 64)))
+    R = b + 0.3 * P
+    R /= np.linalg.norm(R, axis=1, keepdims=True)
+    order = rng.permutation(40)
+    clutter = np.r_[np.ones(16), np.zeros(48)]
+    Q = R[order] + 0.05 + clutter * 0.1 * rng.normal(size=(40, 64))
+    std = DescriptorStandardiser.of(R, prior_frames=0, floor=1.0)
+    f = R.std(axis=0).mean()
+    Z, norms = std.memory(R)
+    want = (R - R.mean(axis=0)) / (R.std(axis=0) + f)
+    assert np.allclose(Z, want / np.linalg.norm(want, axis=1, keepdims=True), atol=1e-6)
+    assert np.allclose(std.original(Z, norms), R, atol=1e-6)
+    got = [std(q) for q in Q]
+    for k in (1, 5, 39):  # the stream's running moments, this query included
+        v = (Q[k] - Q[: k + 1].mean(axis=0)) / (Q[: k + 1].std(axis=0) + f)
+        assert np.allclose(got[k], v / np.linalg.norm(v), atol=1e-5)
+    shift = DescriptorMeanShift.of(R, prior_frames=0)
+    by_shift = np.mean([int(np.argmax(R @ shift(q))) == t for q, t in zip(Q[10:], order[10:])])
+    by_std = np.mean([int(np.argmax(Z @ z)) == t for z, t in zip(got[10:], order[10:])])
+    assert by_std > 0.9 and by_std > by_shift + 0.15, (by_shift, by_std)  # measured: 1.0 against 0.73
+    prior = DescriptorStandardiser.of(R, prior_frames=20, floor=1.0)
+    first = prior(Q[0])
+    prior.reset()
+    assert np.allclose(prior(Q[0]), first, atol=1e-7)
+    more, _ = prior.memory(R[:3] * 1.1)
+    assert np.allclose(prior.mean_M, R.mean(axis=0)) and more.shape == (3, 64)
+
+
+def test_a_hybrid_with_standardised_first_stage_reports_the_descriptors_cosine_and_grows():
+    from visnav.appearance.global_descriptor import global_descriptors
+    from visnav.appearance.retrieval import HybridConfig, HybridRetrieval
+
+    refs, more = _textures(5, 8), _textures(9, 3)
+    cfg = HybridConfig(shortlist=5, bag_of_words=False, domain_spread=True)
+    h = HybridRetrieval(cfg).fit(refs)
+    D = global_descriptors(refs)
+    assert np.allclose(h.descriptors(np.arange(8)), D, atol=1e-5)  # given back from the standardised rows
+    q = _noisy(refs[3], 1)
+    rk = h.rank(q)
+    assert rk.views[0] == 3
+    h.reset_evidence()
+    plain = HybridRetrieval(HybridConfig(shortlist=5, bag_of_words=False)).fit(refs).rank(q)
+    sims = dict(zip(plain.views.tolist(), plain.similarity.tolist()))
+    for v, s in zip(rk.views.tolist(), rk.similarity.tolist()):  # the mean-shifted query's cosine, as without
+        assert abs(sims[v] - s) < 1e-4
+    h.add(more)
+    assert np.allclose(h.descriptors(np.arange(8, 11)), global_descriptors(more), atol=1e-5)
+    assert h.rank(_noisy(more[1], 2)).views[0] == 9
+    with pytest.raises(InvalidInputError, match="domain_spread"):
+        HybridRetrieval.from_parts(cfg, D, h.features_[:8], index=h.index_)
+
+
+@pytest.mark.data
+@pytest.mark.skipif(not (CORRIDOR.is_dir() and NORDLAND.is_dir()),
+                    reason=f"corridor_vpr and nordland_dev not both found in {CORRIDOR.parent} (see their SOURCE.md)")
+def test_standardising_the_descriptors_per_dimension_lifts_the_corridor_and_the_railway_sequence(tmp_path):
+    """The first stage standardised by each domain's own mean and spread
+    (``HybridConfig.domain_spread``) against the mean shift alone: on the
+    corridor the single frames gain, on the railway frames they hold, and
+    the sequence matcher over the standardised similarities gains on both
+    counts there (the hybrid on that first stage, 0.865 / 0.296, is left to
+    ``visnav eval vpr``: two minutes)."""
+    from visnav.experiments.eval_vpr import eval_vpr_sets
+
+    res = eval_vpr_sets([CORRIDOR, NORDLAND], tmp_path / "v.json", None, progress=False,
+                        methods=("global-adapted", "global-standardised", "sequence", "sequence-standardised"))
+    t = {(m, s): res["table"][m][s]["recall@1"] for m in res["table"] for s in res["sets"]}
+    # measured: 0.865 against 0.739; 0.296 against 0.312; sequence 0.916 against 0.840 (speeds searched)
+    assert t["global-standardised", "corridor_vpr"] >= t["global-adapted", "corridor_vpr"] + 0.08
+    assert t["global-standardised", "nordland_dev"] >= t["global-adapted", "nordland_dev"] - 0.03
+    assert t["sequence-standardised", "nordland_dev"] >= t["sequence", "nordland_dev"] + 0.04

@@ -46,7 +46,7 @@ from visnav.geometry.estimation import estimate_homography
 from visnav.vision.features import FeatureConfig, Features, detect, match, to_grey
 
 __all__ = ["Ranking", "LandmarkVoting", "FeatureMatchRetrieval", "HybridConfig", "HybridRetrieval",
-           "DescriptorMeanShift", "SequenceFilter", "OdometryPlaceFilter", "local_features", "verified_inliers"]
+           "DescriptorMeanShift", "DescriptorStandardiser", "SequenceFilter", "OdometryPlaceFilter", "local_features", "verified_inliers"]
 
 
 @dataclass(frozen=True)
@@ -261,6 +261,16 @@ class HybridConfig:
     #: mean starts as this many frames at the memory's mean (0: no shift). Measured: the descriptor alone on
     #: corridor_vpr 0.658 -> 0.739 and on nordland_dev 0.234 -> 0.312 with 20 (10-50 within 0.01 / 0.02)
     domain_prior_frames: int = 20
+    #: order the first stage by per-dimension standardised descriptors (:class:`DescriptorStandardiser`):
+    #: the memory's by its own mean and spread, the query by the stream's running mean and spread (started as
+    #: ``domain_prior_frames`` frames at the memory's), each spread floored at ``domain_spread_floor`` times
+    #: the memory's mean spread. The index then holds the standardised rows (the descriptors come back from
+    #: them and each row's norm); the similarity reported stays the cosine of the mean-shifted query.
+    #: Measured (recall@1, corridor_vpr / nordland_dev): the first stage 0.739 / 0.312 -> 0.865 / 0.296, the
+    #: sequence matcher over it 0.937 / 0.840 -> 0.946 / 0.916 (floor 0.5; 1.0 gives 0.865 / 0.306 and the
+    #: hybrid 0.856 on the corridor). Off by default until the simulated worlds' localization is measured with it
+    domain_spread: bool = False
+    domain_spread_floor: float = 0.5
 
     def validate(self) -> None:
         if self.rerank_min_inliers < 0:
@@ -270,6 +280,8 @@ class HybridConfig:
                                     f"and {self.evidence_window}")
         if self.domain_prior_frames < 0:
             raise InvalidInputError(f"domain_prior_frames must be >= 0, got {self.domain_prior_frames}")
+        if not (math.isfinite(self.domain_spread_floor) and self.domain_spread_floor > 0):
+            raise InvalidInputError(f"domain_spread_floor must be > 0, got {self.domain_spread_floor}")
         if not 0.0 <= self.evidence_min_share <= 1.0:
             raise InvalidInputError(f"evidence_min_share must be in [0, 1], got {self.evidence_min_share}")
         if self.shortlist < 1:
@@ -338,6 +350,75 @@ class DescriptorMeanShift:
         return (v / n if n > 0 else v).astype(np.float32)
 
 
+class DescriptorStandardiser:
+    """Second-moment domain adaptation of whole-image descriptors: the
+    per-domain feature standardisation of Schubert, Neubert and Protzel
+    (ICRA 2020) with both moments, the query side online.
+
+    A memory descriptor ``r`` (D,) becomes ``unit((r - mean_M) / (sd_M + f))``
+    and a query ``g`` becomes ``unit((g - mean_q) / (sd_q + f))``, where
+    ``mean_M``, ``sd_M`` are the per-dimension mean and spread of the
+    memory's views when it was built, ``mean_q``, ``sd_q`` those of the
+    query stream so far (this query included), started as ``prior_frames``
+    frames with the memory's moments, and the floor ``f`` is
+    ``floor`` times the mean of ``sd_M`` (a dimension that hardly varies is
+    not blown up into noise). Dividing by the spread weighs each grid
+    cell's gradient bins by how much they vary across places rather than
+    by their size, and the stream's own spread undoes a change of contrast
+    common to its frames. Views added later are standardised with the
+    moments of the build (so that stored rows never change); a memory
+    rebuilt from all its views has the moments of all of them. The stream
+    assumption is :class:`DescriptorMeanShift`'s.
+    """
+
+    def __init__(self, mean: np.ndarray, sd: np.ndarray, prior_frames: int, floor: float):
+        self.mean_M = np.asarray(mean, np.float64).copy()
+        self.sd_M = np.asarray(sd, np.float64).copy()
+        self.floor_ = float(floor) * float(self.sd_M.mean()) if len(self.sd_M) else 0.0
+        self.prior = int(prior_frames)
+        self.reset()
+
+    @classmethod
+    def of(cls, descriptors: np.ndarray, prior_frames: int, floor: float) -> "DescriptorStandardiser":
+        """From the memory's descriptors (N, D), N >= 1."""
+        D = np.asarray(descriptors)
+        mean = D.mean(axis=0, dtype=np.float64)
+        sq = np.einsum("ij,ij->j", D, D, dtype=np.float64) / len(D)
+        return cls(mean, np.sqrt(np.maximum(sq - mean**2, 0.0)), prior_frames, floor)
+
+    def reset(self) -> None:
+        """Forget the stream."""
+        self._sum = self.prior * self.mean_M
+        self._sq = self.prior * (self.sd_M**2 + self.mean_M**2)
+        self._n = self.prior
+
+    def memory(self, descriptors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Memory rows (N, D) standardised with the build's moments: float32
+        rows of unit L2 norm, and each row's norm before it was normalised
+        (N,), from which :meth:`original` gives the rows back."""
+        Z = (np.asarray(descriptors, np.float64) - self.mean_M) / (self.sd_M + self.floor_)
+        n = np.linalg.norm(Z, axis=1)
+        return (Z / np.where(n > 0, n, 1.0)[:, None]).astype(np.float32), n
+
+    def original(self, rows: np.ndarray, norms: np.ndarray) -> np.ndarray:
+        """The descriptors (N, D) float32 that :meth:`memory` turned into ``rows`` (N, D) with ``norms`` (N,)."""
+        return (np.asarray(rows, np.float64) * np.asarray(norms, np.float64)[:, None] * (self.sd_M + self.floor_)
+                + self.mean_M).astype(np.float32)
+
+    def __call__(self, g: np.ndarray) -> np.ndarray:
+        """Fold the query descriptor ``g`` (D,) into the stream's moments and
+        return it standardised by them (D,), float32, unit L2 norm."""
+        g = np.asarray(g, np.float64)
+        self._sum = self._sum + g
+        self._sq = self._sq + g * g
+        self._n += 1
+        mean = self._sum / self._n
+        sd = np.sqrt(np.maximum(self._sq / self._n - mean**2, 0.0))
+        z = (g - mean) / (sd + self.floor_)
+        n = float(np.linalg.norm(z))
+        return (z / n if n > 0 else z).astype(np.float32)
+
+
 def _standardise(x: np.ndarray) -> np.ndarray:
     sd = float(x.std())
     return (x - x.mean()) / sd if sd > 1e-12 else np.zeros_like(x)
@@ -366,8 +447,9 @@ class HybridRetrieval:
         query starts with none, which does not count against re-ranking it)
         and its mean descriptor."""
         self._strong: deque[bool] = deque(maxlen=max(self.config.evidence_window, 1))
-        if getattr(self, "shift_", None) is not None:
-            self.shift_.reset()
+        for stream in (getattr(self, "shift_", None), getattr(self, "standardiser_", None)):
+            if stream is not None:
+                stream.reset()
 
     @property
     def evidence_share(self) -> float | None:
@@ -408,11 +490,15 @@ class HybridRetrieval:
 
     def _build(self, descriptors, features, vocabulary, index) -> "HybridRetrieval":
         cfg = self.config
+        self.shift_ = DescriptorMeanShift.of(descriptors, cfg.domain_prior_frames) if cfg.domain_prior_frames else None
+        self.standardiser_, self.norms_, rows = None, None, descriptors
+        if cfg.domain_spread:  # the index holds the standardised rows; the descriptors come back from them
+            self.standardiser_ = DescriptorStandardiser.of(descriptors, cfg.domain_prior_frames, cfg.domain_spread_floor)
+            rows, self.norms_ = self.standardiser_.memory(descriptors)
         if index is None:
             index = make_index(cfg.index, descriptors.shape[1], len(descriptors))
-            index.add(descriptors)
+            index.add(rows)
         self.index_ = index
-        self.shift_ = DescriptorMeanShift.of(descriptors, cfg.domain_prior_frames) if cfg.domain_prior_frames else None
         self.features_: list[Features] = list(features)
         self.words_ = None
         if cfg.bag_of_words and (vocabulary is not None or sum(len(f) for f in self.features_) >= 2):
@@ -430,37 +516,60 @@ class HybridRetrieval:
         cfg = self.config
         D = descriptors if descriptors is not None else global_descriptors(images, cfg.descriptor)
         new = features if features is not None else [local_features(im, cfg.features, cfg.min_width) for im in images]
-        self.index_.add(D)
+        if self.standardiser_ is not None:
+            rows, norms = self.standardiser_.memory(D)
+            self.index_.add(rows)
+            self.norms_ = np.r_[self.norms_, norms]
+        else:
+            self.index_.add(D)
         if self.shift_ is not None:
             self.shift_.add_views(D)
         self.features_.extend(new)
         if self.words_ is not None:
             self.words_.add([f.descriptors for f in new])
 
+    def descriptors(self, ids) -> np.ndarray:
+        """The whole-image descriptors (len(ids), dim) float32 of the views ``ids`` (indices in the order added)."""
+        rows = self.index_.vectors(ids)
+        if self.standardiser_ is None:
+            return rows
+        return self.standardiser_.original(rows, self.norms_[np.asarray(ids, np.int64)])
+
     @classmethod
     def from_parts(cls, config: HybridConfig, descriptors: np.ndarray, features: list[Features], *,
                    vocabulary: Vocabulary | None = None, index=None) -> "HybridRetrieval":
         """Rebuild from stored descriptors (N, dim) and features (no images
         needed); ``vocabulary`` (learned from the features when None) and a
-        built ``index`` over ``descriptors`` may be given."""
+        built ``index`` over ``descriptors`` may be given (not with
+        ``domain_spread``, whose index holds the standardised rows)."""
         if len(descriptors) == 0:
             raise LocalizationError("the memory is empty: no views to localize against")
+        if index is not None and config.domain_spread:
+            raise InvalidInputError("domain_spread builds its own index of standardised rows; pass no index")
         return cls(config)._build(np.asarray(descriptors), features, vocabulary, index)
 
     def rank(self, image: np.ndarray, *, query_features: Features | None = None) -> Ranking:
         if not hasattr(self, "index_"):
             raise InvalidInputError("the retrieval index is not built; call fit first")
         cfg = self.config
-        g = global_descriptor(image, cfg.descriptor)
-        if self.shift_ is not None:
-            g = self.shift_(g)
-        sims, idx = self.index_.search(g, cfg.shortlist)
-        sims, idx = sims[0], idx[0]
-        keep = idx >= 0
-        sims, idx = sims[keep], idx[keep]
-        grid_order = (idx.astype(np.int64), sims.astype(float))
+        raw = global_descriptor(image, cfg.descriptor)
+        g = self.shift_(raw) if self.shift_ is not None else raw
+        if self.standardiser_ is not None:  # ordered by the standardised descriptors, the cosine reported
+            z = self.standardiser_(raw)
+            first, idx = self.index_.search(z, cfg.shortlist)
+            first, idx = first[0], idx[0]
+            keep = idx >= 0
+            first, idx = first[keep], idx[keep]
+            sims = self.descriptors(idx) @ g
+        else:
+            sims, idx = self.index_.search(g, cfg.shortlist)
+            sims, idx = sims[0], idx[0]
+            keep = idx >= 0
+            sims, idx = sims[keep], idx[keep]
+            first = sims
+        grid_order = (idx.astype(np.int64), sims.astype(float), first.astype(float))
         fq = query_features if query_features is not None else local_features(image, cfg.features, cfg.min_width)
-        coarse = sims
+        coarse = first
         if self.words_ is not None:
             w_all = self.words_.similarities(fq.descriptors)
             k = min(cfg.shortlist, len(w_all))
@@ -468,8 +577,9 @@ class HybridRetrieval:
             extra = np.setdiff1d(by_words, idx)
             if len(extra):  # the grid similarity of the views only the words found
                 idx = np.r_[idx, extra]
-                sims = np.r_[sims, self.index_.vectors(extra) @ g]
-            coarse = _standardise(sims) + _standardise(w_all[idx])
+                sims = np.r_[sims, self.descriptors(extra) @ g]
+                first = np.r_[first, self.index_.vectors(extra) @ z] if self.standardiser_ is not None else sims
+            coarse = _standardise(first) + _standardise(w_all[idx])
             top = np.argsort(-coarse, kind="stable")[: cfg.shortlist]
             idx, sims, coarse = idx[top], sims[top], coarse[top]
         counts = np.zeros(len(idx))
@@ -483,8 +593,8 @@ class HybridRetrieval:
             counts[n] = inliers[n] if cfg.verify else len(pairs)
         if cfg.rerank_min_inliers and not self._evidence(fq, idx, counts, inliers, pairs_of):
             # no local evidence, here or lately: the descriptor's own order, its similarity as the score
-            views, gs = grid_order
-            return Ranking(views, gs, np.zeros(len(views)), gs)
+            views, gs, order_by = grid_order
+            return Ranking(views, gs, np.zeros(len(views)), order_by)
         score = (1 - cfg.local_weight) * _standardise(coarse) + cfg.local_weight * _standardise(counts)
         order = np.argsort(-score, kind="stable")
         return Ranking(idx[order].astype(np.int64), sims[order].astype(float), counts[order], score[order])

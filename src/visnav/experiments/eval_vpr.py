@@ -14,7 +14,10 @@ features at >= 640 px, ratio-test match counts against every reference),
 ``global`` (the dense-SIFT whole-image descriptor alone), ``global-adapted``
 (the same with the query stream's mean descriptor moved onto the
 references', :class:`~visnav.appearance.retrieval.DescriptorMeanShift`: the
-default's first stage), ``hybrid``
+default's first stage), ``global-standardised`` (the same standardised per
+dimension, the references by their own mean and spread and the queries by
+the stream's, :class:`~visnav.appearance.retrieval.DescriptorStandardiser`),
+``hybrid``
 (visnav's default: a shortlist of 50 by the global descriptor and visual
 words, re-ranked by ORB matches where the local evidence is strong: the
 query's own, 25 or more homography inliers with one of its five best-matched
@@ -23,14 +26,17 @@ last 20 queries with their own; else the global descriptor's order;
 :class:`~visnav.appearance.retrieval.HybridConfig`),
 ``hybrid-always`` (re-ranked on every query), ``hybrid-per-query`` (the
 gate on each query's own evidence only), ``hybrid-verified`` (re-ranked by
-homography inliers), and
+homography inliers), ``hybrid-standardised`` (its first stage
+``global-standardised``: ``HybridConfig.domain_spread``), and
 ``hybrid-sequence`` (hybrid plus the sequence filter), ``sift`` (the
 thesis's SIFT matcher, Sect. 5.5: ratio-test SIFT match counts against every
 reference), and the sequence matchers (SeqSLAM,
 :class:`~visnav.appearance.sequence.SequenceMatcher`, over 20 frames):
 ``sequence`` (the global descriptor's similarities, speeds 0.5-2
 references per frame searched under a prior centred on one), ``sequence-
-constant`` (the same at one reference per frame) and ``sequence-baseline``
+constant`` (the same at one reference per frame), ``sequence-standardised``
+(``sequence`` over ``global-standardised``'s similarities) and
+``sequence-baseline``
 (SeqSLAM as first published: patch-normalised 64 x 32 thumbnails, 10
 frames, one speed). The sequence methods assume that the CSV lists queries
 in the order they were taken and that the references, sorted by name, are
@@ -69,6 +75,7 @@ from visnav.appearance.global_descriptor import global_descriptors
 from visnav.appearance.kpca import KernelPCA
 from visnav.appearance.retrieval import (
     DescriptorMeanShift,
+    DescriptorStandardiser,
     FeatureMatchRetrieval,
     HybridConfig,
     HybridRetrieval,
@@ -83,9 +90,9 @@ from visnav.vision.features import MIN_IMAGE_SIDE
 
 __all__ = ["load_vpr_set", "read_grey", "eval_vpr", "eval_vpr_sets", "dataset_parts", "METHODS", "DEFAULT_METHOD"]
 
-METHODS = ("kpca", "pca", "orb", "sift", "correlation", "global", "global-adapted", "hybrid", "hybrid-always", "hybrid-per-query",
-           "hybrid-verified", "hybrid-sequence",
-           "sequence", "sequence-constant", "sequence-baseline")
+METHODS = ("kpca", "pca", "orb", "sift", "correlation", "global", "global-adapted", "global-standardised", "hybrid",
+           "hybrid-always", "hybrid-per-query", "hybrid-verified", "hybrid-standardised", "hybrid-sequence",
+           "sequence", "sequence-constant", "sequence-standardised", "sequence-baseline")
 DEFAULT_METHOD = "hybrid"
 
 #: query streams resampled to other paces (references advanced before each query, in order), for ``streams``
@@ -216,6 +223,14 @@ def _scores_global_adapted(refs, queries):
     return [R @ shift(g) for g in global_descriptors(queries)]
 
 
+def _scores_global_standardised(refs, queries):
+    R = global_descriptors(refs)
+    cfg = HybridConfig()
+    std = DescriptorStandardiser.of(R, cfg.domain_prior_frames, cfg.domain_spread_floor)
+    Z, _ = std.memory(R)
+    return [Z @ std(g) for g in global_descriptors(queries)]
+
+
 def _scores_corr(refs, queries):
     def thumb(im):
         t = cv2.resize(im, (32, 24), interpolation=cv2.INTER_AREA).astype(np.float64).ravel()
@@ -308,12 +323,18 @@ def eval_vpr(ref_dir, query_dir, ground_truth_csv, json_path, *, methods=METHODS
         elif m == "sequence-constant":
             global_sims = _scores_global(refs, queries)
             scores = _scores_sequence(global_sims, SequenceMatcherConfig(speeds=(1.0,)))
+        elif m == "sequence-standardised":
+            scores = _scores_sequence(_scores_global_standardised(refs, queries), SequenceMatcherConfig())
         elif m == "sequence-baseline":
             scores = _scores_sequence(_scores_sad(refs, queries), SequenceMatcherConfig(length=10, speeds=(1.0,)))
         elif m == "global":
             scores = global_sims = _scores_global(refs, queries)
         elif m == "global-adapted":
             scores = _scores_global_adapted(refs, queries)
+        elif m == "global-standardised":
+            scores = _scores_global_standardised(refs, queries)
+        elif m == "hybrid-standardised":
+            scores = _scores_ranking(HybridRetrieval(HybridConfig(domain_spread=True)), refs, queries)
         elif m == "hybrid":
             scores = _scores_ranking(HybridRetrieval(), refs, queries)
         elif m == "hybrid-verified":
