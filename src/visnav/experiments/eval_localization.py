@@ -124,6 +124,9 @@ class LocalizationEvalConfig:
     memory: str | None = None
     #: the hybrid's re-ranking gate for this run (HybridConfig.rerank_min_inliers); None: the memory's own
     rerank_min_inliers: int | None = None
+    #: the hybrid's first stage standardised per dimension for this run (HybridConfig.domain_spread); None:
+    #: the memory's own
+    domain_spread: bool | None = None
 
     def validate(self) -> None:
         from visnav.sim.layouts import LAYOUTS  # noqa: PLC0415
@@ -435,6 +438,8 @@ def eval_localization(cfg: LocalizationEvalConfig, json_path, out_dir=None, *, m
     loc_cfg = exp.config
     if cfg.rerank_min_inliers is not None:
         loc_cfg = replace(loc_cfg, retrieval=replace(loc_cfg.retrieval, rerank_min_inliers=cfg.rerank_min_inliers))
+    if cfg.domain_spread is not None:
+        loc_cfg = replace(loc_cfg, retrieval=replace(loc_cfg.retrieval, domain_spread=bool(cfg.domain_spread)))
     localizer = Localizer(exp, loc_cfg)
     ids_index = {vid: i for i, vid in enumerate(exp.view_ids)}
     if len(view_cams) != len(exp):
