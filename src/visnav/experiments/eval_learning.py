@@ -362,7 +362,9 @@ def _missions(cfg, k: int, exp: VisualExperience, localizer: Localizer, base_tru
             learner.settle()  # between missions: evictions to the budget
         runs.append({"goal_view": goal, **sc, "success": bool(ok), "collisions": bumps, "reason": res.reason,
                      "goals_left_out": len(dests) - len(open_goals), "blocked_edges": res.blocked_edges,
-                     "detours": res.detours, **({"ways": learnt_ways} if learnt_ways is not None else {}),
+                     "detours": res.detours, "sim_time_s": res.time_s, "path_length_m": res.path_length_m,
+                     "avoidances": res.avoidances, "relocalizations": res.relocalizations,
+                     **({"ways": learnt_ways} if learnt_ways is not None else {}),
                      **({"wander": wandered} if wandered is not None else {})})
         say(f"pass {k + 1} mission {m + 1}: {'ok' if ok else 'MISS'} {sc['translational_error_mm']:.0f} mm "
             f"({res.reason}); " + (f"wandered to {wandered['visited']} poses, learnt {wandered['learnt']}; "
