@@ -46,7 +46,8 @@ from visnav.geometry.estimation import estimate_homography
 from visnav.vision.features import FeatureConfig, Features, detect, match, to_grey
 
 __all__ = ["Ranking", "LandmarkVoting", "FeatureMatchRetrieval", "HybridConfig", "HybridRetrieval",
-           "DescriptorMeanShift", "DescriptorStandardiser", "SequenceFilter", "OdometryPlaceFilter", "local_features", "verified_inliers"]
+           "DescriptorMeanShift", "DescriptorStandardiser", "SequenceFilter", "OdometryPlaceFilter", "local_features",
+           "verified_inliers"]
 
 
 @dataclass(frozen=True)
@@ -554,19 +555,12 @@ class HybridRetrieval:
         cfg = self.config
         raw = global_descriptor(image, cfg.descriptor)
         g = self.shift_(raw) if self.shift_ is not None else raw
-        if self.standardiser_ is not None:  # ordered by the standardised descriptors, the cosine reported
-            z = self.standardiser_(raw)
-            first, idx = self.index_.search(z, cfg.shortlist)
-            first, idx = first[0], idx[0]
-            keep = idx >= 0
-            first, idx = first[keep], idx[keep]
-            sims = self.descriptors(idx) @ g
-        else:
-            sims, idx = self.index_.search(g, cfg.shortlist)
-            sims, idx = sims[0], idx[0]
-            keep = idx >= 0
-            sims, idx = sims[keep], idx[keep]
-            first = sims
+        # the first stage's order: by the standardised descriptors where they are kept, the cosine reported
+        z = self.standardiser_(raw) if self.standardiser_ is not None else g
+        first, idx = self.index_.search(z, cfg.shortlist)
+        keep = idx[0] >= 0
+        first, idx = first[0][keep], idx[0][keep]
+        sims = self.descriptors(idx) @ g if self.standardiser_ is not None else first
         grid_order = (idx.astype(np.int64), sims.astype(float), first.astype(float))
         fq = query_features if query_features is not None else local_features(image, cfg.features, cfg.min_width)
         coarse = first
