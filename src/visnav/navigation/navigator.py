@@ -53,9 +53,9 @@ there with its camera, its encoders and its sonar only:
    explorer saw free (the memory's floor map, :meth:`Navigator.floor_detours`)
    between the places it can still reach and those that lead to the goal;
    with none, it tries the edges near the obstacle that were not found
-   blocked themselves. With no way left, or with something standing at the goal's place that
-   does not move, it stops and says the goal cannot be reached now
-   (:data:`UNREACHABLE`).
+   blocked themselves. With no way left, or with something standing at the
+   goal's place that does not move, it stops and says the goal cannot be
+   reached now (:data:`UNREACHABLE`).
 
 Frames: ``M`` the memory's odometry frame, ``F`` the robot's odometry frame
 now (:meth:`Robot.reset_odometry`), base x forward, y left. A camera's
